@@ -1,0 +1,1 @@
+//! The procedural face generator (in progress).

@@ -1,0 +1,9 @@
+//! rigsynth: identity-specific facial expression rigs from one neutral face scan.
+//!
+//! The library implements Wang, Bradley, Zafeiriou, Beeler: *Facial Expression Synthesis using a
+//! Global-Local Multilinear Framework*. The binary (`src/main.rs`) is glue over these modules;
+//! `docs/architecture.md` shows how they fit together and `docs/method.md` maps each equation of the
+//! paper to the function implementing it.
+
+pub mod dataset;
+pub mod mesh;

@@ -1,0 +1,1 @@
+//! Similarity / rigid Procrustes alignment.

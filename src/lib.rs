@@ -7,3 +7,4 @@
 
 pub mod dataset;
 pub mod mesh;
+pub mod model;

@@ -5,6 +5,7 @@
 //! `docs/architecture.md` shows how they fit together and `docs/method.md` maps each equation of the
 //! paper to the function implementing it.
 
+pub mod atomic;
 pub mod dataset;
 pub mod mesh;
 pub mod model;

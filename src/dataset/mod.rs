@@ -107,4 +107,21 @@ impl Dataset {
     pub fn shape_points(&self, i: usize, e: usize) -> Vec<[f64; 3]> {
         self.shape(i, e).chunks_exact(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect()
     }
+
+    /// Every field but the (large) shape array, which is left empty.
+    pub fn clone_without_shapes(&self) -> Dataset {
+        Dataset {
+            root: self.root.clone(),
+            units: self.units,
+            template: self.template.clone(),
+            identities: self.identities.clone(),
+            expressions: self.expressions.clone(),
+            neutral: self.neutral,
+            shapes: Vec::new(),
+            landmarks: self.landmarks.clone(),
+            patches: self.patches.clone(),
+            markers: self.markers.clone(),
+            eval_vertices: self.eval_vertices.clone(),
+        }
+    }
 }

@@ -1,3 +1,100 @@
 //! The global-local multilinear model (paper §6.1, §6.2): training and the model file.
+//!
+//! * [`tucker`]: HOSVD of a 3-mode tensor (Eq. 3, Eq. 8).
+//! * [`global`]: the whole-face multilinear model.
+//! * [`patches`]: the patch layout with overlap and blend weights.
+//! * [`markers`]: the sparse sample vertices.
+//! * [`local`]: the per-patch multilinear models.
+//! * [`train`]: dataset → [`Model`]; [`file`]: the versioned, memory-mappable model file.
 
+pub mod buffer;
+pub mod file;
+pub mod global;
+pub mod local;
+pub mod markers;
+pub mod patches;
+pub mod train;
 pub mod tucker;
+
+use std::collections::BTreeMap;
+
+use crate::mesh::Mesh;
+
+pub use file::{load_model, save_model, ModelFileError, MODEL_FORMAT};
+pub use train::{train, TrainError, TrainSettings};
+
+/// Everything about a model that is not a big array: names, settings, provenance.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ModelInfo {
+    /// Always [`MODEL_FORMAT`].
+    pub format: String,
+    /// rigsynth version that trained the model.
+    pub rigsynth_version: String,
+    /// Units of every length in the model: always "mm".
+    pub units: String,
+    /// Training identities, in tensor order.
+    pub identities: Vec<String>,
+    /// Expressions, in tensor order.
+    pub expressions: Vec<String>,
+    /// Index of the neutral expression.
+    pub neutral: usize,
+    /// Named template vertices.
+    pub landmarks: BTreeMap<String, u32>,
+    /// Identities of the dataset left out of training (`train --exclude`).
+    pub excluded_identities: Vec<String>,
+    /// Settings the model was trained with.
+    pub settings: TrainSettings,
+    /// Where the patch layout and markers came from: "dataset" or "automatic".
+    pub patch_source: String,
+    pub marker_source: String,
+    /// Per patch: kept local (identity, expression) ranks.
+    pub local_ranks: Vec<(usize, usize)>,
+    /// Seconds per training stage.
+    pub seconds: BTreeMap<String, f64>,
+    /// sha256 (hex) of the model content; filled in when saved or loaded.
+    #[serde(default)]
+    pub content_hash: String,
+}
+
+impl ModelInfo {
+    /// Short model id: "rsm-" and the first 12 hex digits of the content hash.
+    pub fn id(&self) -> String {
+        format!("rsm-{}", &self.content_hash.get(..12).unwrap_or(&self.content_hash))
+    }
+}
+
+/// A trained global-local model.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub info: ModelInfo,
+    /// Topology, UVs, and the template points (mm).
+    pub template: Mesh,
+    /// The global multilinear model.
+    pub global: global::GlobalModel,
+    /// The patch layout.
+    pub layout: patches::PatchLayout,
+    /// One local model per patch.
+    pub local: Vec<local::LocalModel>,
+    /// Sparse sample vertices (Eq. 7).
+    pub markers: Vec<u32>,
+    /// Vertices errors are measured on.
+    pub eval_vertices: Vec<u32>,
+    /// `#V` RMS expression motion per vertex over the training data (mm): small values mark
+    /// the vertices that barely move, used to align new faces to the model frame.
+    pub vertex_motion: Vec<f32>,
+}
+
+impl Model {
+    /// Number of template vertices.
+    pub fn n_vertices(&self) -> usize {
+        self.template.n_vertices()
+    }
+    /// Number of training identities.
+    pub fn n_identities(&self) -> usize {
+        self.info.identities.len()
+    }
+    /// Number of expressions.
+    pub fn n_expressions(&self) -> usize {
+        self.info.expressions.len()
+    }
+}

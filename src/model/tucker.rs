@@ -17,6 +17,8 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par, Side};
 
+use crate::model::buffer::Floats;
+
 /// Rows of the tensor processed at once (bounds temporary memory to `ROW_BLOCK · #I · #E` f64).
 const ROW_BLOCK: usize = 2048;
 
@@ -51,7 +53,7 @@ pub struct Tucker {
     pub sv_expression: Vec<f64>,
     /// `W = C ×₁ U_vertices`, shape `r_id × r_exp × F`, stored so that `W[a]` is a column-major
     /// `F × r_exp` matrix: element `(f, b, a)` at `(a · r_exp + b) · F + f`.
-    pub core: Vec<f32>,
+    pub core: Floats,
 }
 
 /// Errors of the decomposition.
@@ -212,7 +214,7 @@ pub fn hosvd(
             }
         }
     }
-    Ok(Tucker { n_features: f, u_identity: u_id, u_expression: u_exp, sv_identity: sv_id, sv_expression: sv_exp, core })
+    Ok(Tucker { n_features: f, u_identity: u_id, u_expression: u_exp, sv_identity: sv_id, sv_expression: sv_exp, core: Floats::owned(core) })
 }
 
 /// Copies rows `r0..r0+rows` of the `f × cols` column-major f32 matrix `data`, minus `mean`, into

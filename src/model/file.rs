@@ -1,0 +1,316 @@
+//! The model file: one safetensors file (little-endian arrays + a JSON header, readable from
+//! Python with `safetensors.numpy.load_file`) holding the template, the global and local models,
+//! the patch layout and markers. Its `__metadata__` has one key, `rigsynth`, whose value is the
+//! [`ModelInfo`] JSON, with a sha256 content hash over the info and every array.
+//!
+//! Loading memory-maps the file: the two big arrays (`global.core`, `local.tensors`) are used in
+//! place, never copied, so several workers share one model. Layout: `docs/formats.md`.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use faer::Mat;
+use safetensors::tensor::{Dtype, TensorView};
+use sha2::{Digest, Sha256};
+
+use crate::mesh::{Mesh, Uvs};
+use crate::model::buffer::Floats;
+use crate::model::global::GlobalModel;
+use crate::model::local::LocalModel;
+use crate::model::patches::{Patch, PatchLayout};
+use crate::model::tucker::Tucker;
+use crate::model::{Model, ModelInfo};
+
+/// The format tag of model files this version reads and writes.
+pub const MODEL_FORMAT: &str = "rigsynth.model/1";
+const META_KEY: &str = "rigsynth";
+
+/// Errors of reading and writing model files; each names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelFileError {
+    #[error("{file}: cannot access the model file: {source}")]
+    Io { file: PathBuf, #[source] source: std::io::Error },
+    #[error("{file}: not a rigsynth model (not a safetensors file: {detail})")]
+    NotSafetensors { file: PathBuf, detail: String },
+    #[error("{file}: not a rigsynth model (no \"rigsynth\" metadata)")]
+    NoMetadata { file: PathBuf },
+    #[error("{file}: model format {found:?} is not supported by this rigsynth (reads {MODEL_FORMAT:?}); retrain the model with this version")]
+    Version { file: PathBuf, found: String },
+    #[error("{file}: corrupt model: {what}")]
+    Corrupt { file: PathBuf, what: String },
+    #[error("{file}: content hash mismatch (stored {stored}, computed {computed}): the file was modified or damaged")]
+    Hash { file: PathBuf, stored: String, computed: String },
+}
+
+/// One array to write.
+struct Array {
+    dtype: Dtype,
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+}
+
+fn f32s(shape: Vec<usize>, v: &[f32]) -> Array {
+    Array { dtype: Dtype::F32, shape, bytes: bytemuck::cast_slice(v).to_vec() }
+}
+fn f64s(shape: Vec<usize>, v: &[f64]) -> Array {
+    Array { dtype: Dtype::F64, shape, bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect() }
+}
+fn u32s(shape: Vec<usize>, v: &[u32]) -> Array {
+    Array { dtype: Dtype::U32, shape, bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect() }
+}
+fn mat_rows(m: &Mat<f64>) -> Vec<f64> {
+    (0..m.nrows()).flat_map(|r| (0..m.ncols()).map(move |c| m[(r, c)])).collect()
+}
+
+fn arrays(model: &Model) -> Vec<(String, Array)> {
+    let t = &model.template;
+    let nv = t.n_vertices();
+    let g = &model.global.tucker;
+    let mut a: Vec<(String, Array)> = Vec::new();
+    let pts: Vec<f32> = t.points.iter().flat_map(|p| p.map(|x| x as f32)).collect();
+    a.push(("template.points".into(), f32s(vec![nv, 3], &pts)));
+    a.push(("template.face_offsets".into(), u32s(vec![t.face_offsets.len()], &t.face_offsets)));
+    a.push(("template.face_indices".into(), u32s(vec![t.face_indices.len()], &t.face_indices)));
+    if let Some(uv) = &t.uvs {
+        let c: Vec<f32> = uv.coords.iter().flat_map(|p| p.map(|x| x as f32)).collect();
+        a.push(("template.uv_coords".into(), f32s(vec![uv.coords.len(), 2], &c)));
+        a.push(("template.uv_indices".into(), u32s(vec![uv.corner_indices.len()], &uv.corner_indices)));
+    }
+    a.push(("global.mean".into(), f64s(vec![3 * nv], &model.global.mean)));
+    a.push(("global.core".into(), f32s(vec![g.rank_identity(), g.rank_expression(), g.n_features], &g.core)));
+    a.push(("global.u_identity".into(), f64s(vec![g.u_identity.nrows(), g.u_identity.ncols()], &mat_rows(&g.u_identity))));
+    a.push(("global.u_expression".into(), f64s(vec![g.u_expression.nrows(), g.u_expression.ncols()], &mat_rows(&g.u_expression))));
+    a.push(("global.sv_identity".into(), f64s(vec![g.sv_identity.len()], &g.sv_identity)));
+    a.push(("global.sv_expression".into(), f64s(vec![g.sv_expression.len()], &g.sv_expression)));
+    a.push(("vertex_motion".into(), f32s(vec![nv], &model.vertex_motion)));
+    a.push(("markers".into(), u32s(vec![model.markers.len()], &model.markers)));
+    a.push(("eval_vertices".into(), u32s(vec![model.eval_vertices.len()], &model.eval_vertices)));
+    let l = &model.layout;
+    a.push(("patches.labels".into(), u32s(vec![nv], &l.labels)));
+    let mut offsets = vec![0u32];
+    let mut verts = Vec::new();
+    let mut weights = Vec::new();
+    for p in &l.patches {
+        verts.extend_from_slice(&p.vertices);
+        weights.extend_from_slice(&p.weights);
+        offsets.push(verts.len() as u32);
+    }
+    a.push(("patches.offsets".into(), u32s(vec![offsets.len()], &offsets)));
+    a.push(("patches.vertices".into(), u32s(vec![verts.len()], &verts)));
+    a.push(("patches.weights".into(), f32s(vec![weights.len()], &weights)));
+    let means: Vec<f32> = model.local.iter().flat_map(|m| m.mean.iter().copied()).collect();
+    let tensors: Vec<f32> = model.local.iter().flat_map(|m| m.tensor.iter().copied()).collect();
+    a.push(("local.means".into(), f32s(vec![means.len()], &means)));
+    a.push(("local.tensors".into(), f32s(vec![tensors.len()], &tensors)));
+    a.push(("local.energy".into(), f64s(vec![model.local.len()], &model.local.iter().map(|m| m.energy).collect::<Vec<_>>())));
+    a
+}
+
+fn dtype_name(d: Dtype) -> &'static str {
+    match d {
+        Dtype::F32 => "F32",
+        Dtype::F64 => "F64",
+        Dtype::U32 => "U32",
+        _ => "other",
+    }
+}
+
+/// sha256 over the info JSON (with an empty hash) and every array in name order.
+fn content_hash<'a>(info: &ModelInfo, arrays: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>) -> String {
+    let mut info = info.clone();
+    info.content_hash.clear();
+    let mut h = Sha256::new();
+    h.update(serde_json::to_vec(&info).unwrap_or_default());
+    let mut list: Vec<_> = arrays.collect();
+    list.sort_by(|a, b| a.0.cmp(b.0));
+    for (name, dtype, shape, bytes) in list {
+        h.update(name.as_bytes());
+        h.update(dtype_name(dtype).as_bytes());
+        for s in shape {
+            h.update((*s as u64).to_le_bytes());
+        }
+        h.update(bytes);
+    }
+    hex::encode(h.finalize())
+}
+
+/// Writes `model` to `path` atomically (temporary sibling, fsync, rename) and returns the
+/// content hash, which is also stored in `model.info`.
+pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileError> {
+    let io = |source| ModelFileError::Io { file: path.to_path_buf(), source };
+    let arrays = arrays(model);
+    let hash = content_hash(&model.info, arrays.iter().map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes.as_slice())));
+    model.info.content_hash = hash.clone();
+    let meta = serde_json::to_string(&model.info).map_err(|e| io(std::io::Error::other(e)))?;
+    let views: Vec<(String, TensorView<'_>)> = arrays
+        .iter()
+        .map(|(n, a)| TensorView::new(a.dtype, a.shape.clone(), &a.bytes).map(|v| (n.clone(), v)))
+        .collect::<Result<_, _>>()
+        .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+    let tmp = crate::atomic::temp_sibling(path);
+    safetensors::serialize_to_file(views, Some(HashMap::from([(META_KEY.to_string(), meta)])), &tmp)
+        .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+    crate::atomic::sync_file(&tmp).map_err(io)?;
+    crate::atomic::commit(&tmp, path).map_err(io)?;
+    Ok(hash)
+}
+
+/// Reads and validates a model file, memory-mapping its large arrays. With `verify`, the content
+/// hash is recomputed over the whole file (a few seconds for a paper-scale model).
+pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
+    let file = path.to_path_buf();
+    let corrupt = |what: String| ModelFileError::Corrupt { file: file.clone(), what };
+    let f = std::fs::File::open(path).map_err(|source| ModelFileError::Io { file: file.clone(), source })?;
+    // SAFETY: the model file is treated as immutable while mapped; rigsynth only ever replaces
+    // model files by rename, which leaves existing maps intact.
+    let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|source| ModelFileError::Io { file: file.clone(), source })?;
+    let map = Arc::new(map);
+    let (header_len, meta) = safetensors::SafeTensors::read_metadata(&map[..])
+        .map_err(|e| ModelFileError::NotSafetensors { file: file.clone(), detail: e.to_string() })?;
+    let data_start = 8 + header_len;
+    let info_json = meta.metadata().as_ref().and_then(|m| m.get(META_KEY)).ok_or(ModelFileError::NoMetadata { file: file.clone() })?;
+    let raw: serde_json::Value = serde_json::from_str(info_json).map_err(|e| corrupt(format!("metadata is not JSON: {e}")))?;
+    let found = raw.get("format").and_then(|f| f.as_str()).unwrap_or("(none)").to_string();
+    if found != MODEL_FORMAT {
+        return Err(ModelFileError::Version { file, found });
+    }
+    let info: ModelInfo = serde_json::from_value(raw).map_err(|e| corrupt(format!("metadata: {e}")))?;
+    let tensors = meta.tensors();
+    let get = |name: &str, dtype: Dtype| -> Result<(&[usize], std::ops::Range<usize>), ModelFileError> {
+        let t = tensors.get(name).ok_or_else(|| corrupt(format!("array {name} is missing")))?;
+        if t.dtype != dtype {
+            return Err(corrupt(format!("array {name} has type {:?}, expected {:?}", t.dtype, dtype)));
+        }
+        let (a, b) = t.data_offsets;
+        let r = data_start + a..data_start + b;
+        if r.end > map.len() || a > b {
+            return Err(corrupt(format!("array {name} lies outside the file (truncated?)")));
+        }
+        Ok((t.shape.as_slice(), r))
+    };
+    let u32v = |name: &str| -> Result<Vec<u32>, ModelFileError> {
+        let (_, r) = get(name, Dtype::U32)?;
+        Ok(map[r].chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    };
+    let f64v = |name: &str| -> Result<(Vec<usize>, Vec<f64>), ModelFileError> {
+        let (s, r) = get(name, Dtype::F64)?;
+        Ok((s.to_vec(), map[r].chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect()))
+    };
+    let f32v = |name: &str| -> Result<Floats, ModelFileError> {
+        let (_, r) = get(name, Dtype::F32)?;
+        let len = (r.end - r.start) / 4;
+        Ok(Floats::mapped(map.clone(), r.start, len).unwrap_or_else(|| {
+            Floats::owned(map[r].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+        }))
+    };
+    if verify {
+        let mut list = Vec::new();
+        for (name, t) in &tensors {
+            let (a, b) = t.data_offsets;
+            if data_start + b > map.len() {
+                return Err(corrupt(format!("array {name} lies outside the file (truncated?)")));
+            }
+            list.push((name.as_str(), t.dtype, t.shape.as_slice(), &map[data_start + a..data_start + b]));
+        }
+        let computed = content_hash(&info, list.into_iter());
+        if computed != info.content_hash {
+            return Err(ModelFileError::Hash { file, stored: info.content_hash.clone(), computed });
+        }
+    }
+
+    // Template.
+    let pts = f32v("template.points")?;
+    let nv = pts.len() / 3;
+    let points: Vec<[f64; 3]> = pts.chunks_exact(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect();
+    let mut template = Mesh { points, face_offsets: u32v("template.face_offsets")?, face_indices: u32v("template.face_indices")?, uvs: None };
+    if tensors.contains_key("template.uv_coords") {
+        let c = f32v("template.uv_coords")?;
+        template.uvs = Some(Uvs {
+            coords: c.chunks_exact(2).map(|c| [c[0] as f64, c[1] as f64]).collect(),
+            corner_indices: u32v("template.uv_indices")?,
+        });
+    }
+    template.validate(path).map_err(|e| corrupt(format!("template: {e}")))?;
+
+    // Global model.
+    let (ni, ne) = (info.identities.len(), info.expressions.len());
+    let mean = f64v("global.mean")?.1;
+    let (su, u_id) = f64v("global.u_identity")?;
+    let (se, u_exp) = f64v("global.u_expression")?;
+    let core = f32v("global.core")?;
+    let (cs, _) = get("global.core", Dtype::F32)?;
+    if mean.len() != 3 * nv || su.len() != 2 || se.len() != 2 || su[0] != ni || se[0] != ne || cs != [su[1], se[1], 3 * nv] {
+        return Err(corrupt("global model arrays have inconsistent shapes".into()));
+    }
+    let tucker = Tucker {
+        n_features: 3 * nv,
+        u_identity: Mat::from_fn(su[0], su[1], |r, c| u_id[r * su[1] + c]),
+        u_expression: Mat::from_fn(se[0], se[1], |r, c| u_exp[r * se[1] + c]),
+        sv_identity: f64v("global.sv_identity")?.1,
+        sv_expression: f64v("global.sv_expression")?.1,
+        core,
+    };
+
+    // Patches and local models.
+    let labels = u32v("patches.labels")?;
+    let offsets = u32v("patches.offsets")?;
+    let verts = u32v("patches.vertices")?;
+    let weights = f32v("patches.weights")?;
+    if labels.len() != nv || offsets.first() != Some(&0) || offsets.last().map(|&o| o as usize) != Some(verts.len()) || weights.len() != verts.len()
+        || offsets.windows(2).any(|w| w[0] > w[1]) || verts.iter().any(|&v| v as usize >= nv)
+    {
+        return Err(corrupt("patch arrays are inconsistent".into()));
+    }
+    let np = offsets.len() - 1;
+    let patches: Vec<Patch> = (0..np)
+        .map(|p| {
+            let r = offsets[p] as usize..offsets[p + 1] as usize;
+            Patch { vertices: verts[r.clone()].to_vec(), weights: weights[r].to_vec() }
+        })
+        .collect();
+    let means = f32v("local.means")?;
+    let tens = f32v("local.tensors")?;
+    let (means_range, tens_range) = (get("local.means", Dtype::F32)?.1, get("local.tensors", Dtype::F32)?.1);
+    let energy = f64v("local.energy")?.1;
+    if info.local_ranks.len() != np || energy.len() != np {
+        return Err(corrupt("local model count differs from patch count".into()));
+    }
+    let total_means: usize = patches.iter().map(|p| 3 * p.vertices.len()).sum();
+    if means.len() != total_means || tens.len() != total_means * ni * ne {
+        return Err(corrupt("local model arrays have inconsistent sizes".into()));
+    }
+    let mut local = Vec::with_capacity(np);
+    let (mut om, mut ot) = (0usize, 0usize);
+    for (p, patch) in patches.iter().enumerate() {
+        let f = 3 * patch.vertices.len();
+        let sub = |r: &std::ops::Range<usize>, all: &Floats, off: usize, len: usize| {
+            Floats::mapped(map.clone(), r.start + 4 * off, len).unwrap_or_else(|| Floats::owned(all[off..off + len].to_vec()))
+        };
+        local.push(LocalModel {
+            mean: sub(&means_range, &means, om, f),
+            tensor: sub(&tens_range, &tens, ot, f * ni * ne),
+            rank_identity: info.local_ranks[p].0,
+            rank_expression: info.local_ranks[p].1,
+            energy: energy[p],
+        });
+        om += f;
+        ot += f * ni * ne;
+    }
+    let markers = u32v("markers")?;
+    let eval_vertices = u32v("eval_vertices")?;
+    let vertex_motion = f32v("vertex_motion")?.to_vec();
+    if markers.iter().chain(&eval_vertices).any(|&v| v as usize >= nv) || vertex_motion.len() != nv || info.neutral >= ne {
+        return Err(corrupt("marker, evaluation or motion arrays are inconsistent".into()));
+    }
+    Ok(Model {
+        info,
+        template,
+        global: GlobalModel { mean, tucker },
+        layout: PatchLayout { labels, patches },
+        local,
+        markers,
+        eval_vertices,
+        vertex_motion,
+    })
+}

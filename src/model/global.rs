@@ -1,0 +1,46 @@
+//! The global multilinear model (paper §6.1, Eq. 3): a Tucker decomposition of the whole-face
+//! data tensor `#V·3 × #identities × #expressions`, mean-centred.
+
+use crate::dataset::Dataset;
+use crate::model::tucker::{hosvd, Truncation, Tucker, TuckerError};
+
+/// `shape ≈ mean + W ×₂ u_id ×₃ u_exp` over the whole mesh.
+#[derive(Clone, Debug)]
+pub struct GlobalModel {
+    /// `3 · #V` grand mean over all training shapes (mm, xyz interleaved).
+    pub mean: Vec<f64>,
+    /// The decomposition of the mean-free tensor (features = `3 · #V`).
+    pub tucker: Tucker,
+}
+
+impl GlobalModel {
+    /// Eq. 3: HOSVD of the dataset's full tensor after removing the grand mean.
+    pub fn train(ds: &Dataset, truncation: Truncation) -> Result<GlobalModel, TuckerError> {
+        let f = 3 * ds.n_vertices();
+        let count = ds.n_identities() * ds.n_expressions();
+        let mut mean = vec![0.0f64; f];
+        for c in 0..count {
+            for (m, x) in mean.iter_mut().zip(&ds.shapes[c * f..(c + 1) * f]) {
+                *m += *x as f64;
+            }
+        }
+        let inv = 1.0 / count.max(1) as f64;
+        mean.iter_mut().for_each(|m| *m *= inv);
+        let tucker = hosvd(&ds.shapes, f, ds.n_identities(), ds.n_expressions(), Some(&mean), truncation)?;
+        Ok(GlobalModel { mean, tucker })
+    }
+
+    /// Eq. 6: the shape `mean + W ×₂ u_id ×₃ u_exp` (`3 · #V` values, mm).
+    pub fn pose(&self, u_id: &[f64], u_exp: &[f64]) -> Vec<f64> {
+        let mut s = self.tucker.pose(u_id, u_exp);
+        for (x, m) in s.iter_mut().zip(&self.mean) {
+            *x += m;
+        }
+        s
+    }
+
+    /// The shape the model gives training identity `i` in training expression `e`.
+    pub fn training_shape(&self, i: usize, e: usize) -> Vec<f64> {
+        self.pose(&self.tucker.identity_row(i), &self.tucker.expression_row(e))
+    }
+}

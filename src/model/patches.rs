@@ -1,0 +1,448 @@
+//! The patch layout (paper §6.2, Fig. 4): compact, connected vertex patches covering the face,
+//! each grown by 20% into its neighbours for overlap, with smooth blend weights that fall to zero
+//! at the grown patch's border (used by the reconstruction, [WBGB16]).
+//!
+//! A layout comes either from the dataset (an artist's per-vertex patch ids) or from
+//! [`automatic_labels`]: farthest-point seeds under a geodesic metric stretched where the face
+//! moves most (so moving regions get smaller patches), relaxed by a few geodesic Lloyd rounds.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use crate::mesh::adjacency::VertexAdjacency;
+use crate::mesh::{norm, sub, Mesh};
+
+/// Default number of automatic patches (the paper's artist layout has a few dozen).
+pub const DEFAULT_PATCH_COUNT: usize = 40;
+/// Default growth of every patch, as a fraction of its vertex count (paper: 20%).
+pub const DEFAULT_OVERLAP: f64 = 0.2;
+/// How much motion stretches the layout metric: an edge at the most moving vertex counts
+/// `1 + MOTION_DENSITY` times its length.
+const MOTION_DENSITY: f64 = 2.0;
+/// Geodesic Lloyd relaxation rounds of the automatic layout.
+const LLOYD_ROUNDS: usize = 4;
+/// The overlap band is at least this many median edge lengths wide.
+pub const MIN_BAND_EDGES: f64 = 2.0;
+
+/// One grown patch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Patch {
+    /// Template vertex ids of the grown patch, ascending.
+    pub vertices: Vec<u32>,
+    /// Blend weight per vertex (parallel to `vertices`), normalised so that at every template
+    /// vertex the weights of all patches containing it sum to 1.
+    pub weights: Vec<f32>,
+}
+
+/// The patch layout of a model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PatchLayout {
+    /// Per template vertex, the id of the (un-grown) patch it belongs to.
+    pub labels: Vec<u32>,
+    /// The grown patches, indexed by patch id.
+    pub patches: Vec<Patch>,
+}
+
+/// Errors of patch layouts.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PatchError {
+    #[error("the patch layout has {got} labels but the template has {want} vertices")]
+    LabelCount { got: usize, want: usize },
+    #[error("patch ids must be 0..{count} with none missing; patch {missing} has no vertex")]
+    MissingPatch { missing: usize, count: usize },
+    #[error("patch {patch} has only {count} vertices (at least 4 are needed)")]
+    TooSmall { patch: usize, count: usize },
+    #[error("asked for {asked} patches but the template has only {vertices} vertices")]
+    TooMany { asked: usize, vertices: usize },
+    #[error("motion has {got} entries, the template {want} vertices")]
+    MotionCount { got: usize, want: usize },
+}
+
+impl PatchLayout {
+    /// Number of patches.
+    pub fn n_patches(&self) -> usize {
+        self.patches.len()
+    }
+
+    /// Grows each labelled patch by `overlap` (fraction of its vertex count) and computes blend
+    /// weights. `labels`: one patch id per vertex of `mesh`, ids `0..n` all used.
+    pub fn from_labels(mesh: &Mesh, labels: &[u32], overlap: f64) -> Result<PatchLayout, PatchError> {
+        let nv = mesh.n_vertices();
+        if labels.len() != nv {
+            return Err(PatchError::LabelCount { got: labels.len(), want: nv });
+        }
+        let n = labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
+        let mut cores: Vec<Vec<u32>> = vec![Vec::new(); n];
+        for (v, &l) in labels.iter().enumerate() {
+            cores[l as usize].push(v as u32);
+        }
+        if let Some(missing) = cores.iter().position(|c| c.is_empty()) {
+            return Err(PatchError::MissingPatch { missing, count: n });
+        }
+        if let Some(patch) = cores.iter().position(|c| c.len() < 4) {
+            return Err(PatchError::TooSmall { patch, count: cores[patch].len() });
+        }
+        let adj = VertexAdjacency::new(mesh);
+        let graph = Graph::new(&adj, &mesh.points, None);
+        let grown: Vec<(Vec<u32>, Vec<f64>)> = {
+            use rayon::prelude::*;
+            cores.par_iter().map(|core| grow_patch(&graph, core, overlap)).collect()
+        };
+        // Normalise weights per vertex across patches.
+        let mut total = vec![0.0f64; nv];
+        for (verts, w) in &grown {
+            for (&v, &x) in verts.iter().zip(w) {
+                total[v as usize] += x;
+            }
+        }
+        let patches = grown
+            .into_iter()
+            .map(|(vertices, w)| {
+                let weights = vertices.iter().zip(&w).map(|(&v, &x)| (x / total[v as usize]) as f32).collect();
+                Patch { vertices, weights }
+            })
+            .collect();
+        Ok(PatchLayout { labels: labels.to_vec(), patches })
+    }
+
+    /// Pairs of patches `(i, j)`, `i < j`, that share at least one vertex, with the shared vertices.
+    pub fn overlaps(&self) -> Vec<(usize, usize, Vec<u32>)> {
+        let nv = self.labels.len();
+        let mut owners: Vec<Vec<u32>> = vec![Vec::new(); nv];
+        for (p, patch) in self.patches.iter().enumerate() {
+            for &v in &patch.vertices {
+                owners[v as usize].push(p as u32);
+            }
+        }
+        let mut pairs: std::collections::BTreeMap<(usize, usize), Vec<u32>> = Default::default();
+        for (v, own) in owners.iter().enumerate() {
+            for a in 0..own.len() {
+                for b in a + 1..own.len() {
+                    let (i, j) = (own[a].min(own[b]) as usize, own[a].max(own[b]) as usize);
+                    pairs.entry((i, j)).or_default().push(v as u32);
+                }
+            }
+        }
+        pairs.into_iter().map(|((i, j), v)| (i, j, v)).collect()
+    }
+}
+
+/// The mesh graph with Euclidean edge lengths, optionally stretched by a per-vertex density.
+struct Graph<'a> {
+    adj: &'a VertexAdjacency,
+    points: &'a [[f64; 3]],
+    density: Option<&'a [f64]>,
+    /// Median Euclidean edge length (mm).
+    median_edge: f64,
+}
+
+impl<'a> Graph<'a> {
+    fn new(adj: &'a VertexAdjacency, points: &'a [[f64; 3]], density: Option<&'a [f64]>) -> Graph<'a> {
+        let mut lens: Vec<f64> = (0..points.len())
+            .flat_map(|v| adj.neighbors(v).iter().filter(move |&&w| (w as usize) > v).map(move |&w| norm(sub(points[v], points[w as usize]))))
+            .collect();
+        let median_edge = if lens.is_empty() {
+            0.0
+        } else {
+            let mid = lens.len() / 2;
+            *lens.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+        };
+        Graph { adj, points, density, median_edge }
+    }
+
+    fn len(&self, a: usize, b: usize) -> f64 {
+        let l = norm(sub(self.points[a], self.points[b]));
+        match self.density {
+            Some(d) => l * 0.5 * (d[a] + d[b]),
+            None => l,
+        }
+    }
+
+    /// Multi-source Dijkstra: lowers `dist` from `sources` (distance 0), writing `label` of the
+    /// source into `owner`. Only vertices with `allowed(v)` are entered.
+    fn dijkstra(&self, sources: &[(u32, u32)], dist: &mut [f64], owner: &mut [u32], allowed: impl Fn(usize) -> bool) {
+        let mut heap = BinaryHeap::new();
+        for &(s, l) in sources {
+            dist[s as usize] = 0.0;
+            owner[s as usize] = l;
+            heap.push(Item(0.0, s));
+        }
+        while let Some(Item(d, v)) = heap.pop() {
+            let v = v as usize;
+            if d > dist[v] {
+                continue;
+            }
+            for &w in self.adj.neighbors(v) {
+                let w = w as usize;
+                if !allowed(w) {
+                    continue;
+                }
+                let nd = d + self.len(v, w);
+                if nd < dist[w] {
+                    dist[w] = nd;
+                    owner[w] = owner[v];
+                    heap.push(Item(nd, w as u32));
+                }
+            }
+        }
+    }
+}
+
+#[derive(PartialEq)]
+struct Item(f64, u32);
+impl Eq for Item {}
+impl PartialOrd for Item {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Item {
+    fn cmp(&self, o: &Self) -> Ordering {
+        o.0.total_cmp(&self.0).then(o.1.cmp(&self.1))
+    }
+}
+
+/// Grows `core` by `overlap · |core|` vertices in order of geodesic distance — and at least to a
+/// band [`MIN_BAND_EDGES`] median edge lengths wide, so that blends stay smooth on coarse
+/// meshes where 20% of a patch is less than one ring — and gives every
+/// vertex of the grown patch the weight `smoothstep(d_out / (2 h))`, where `d_out` is its
+/// geodesic distance to the nearest vertex outside the grown patch and `h` the growth width.
+fn grow_patch(g: &Graph<'_>, core: &[u32], overlap: f64) -> (Vec<u32>, Vec<f64>) {
+    let nv = g.points.len();
+    let target = core.len() + (overlap * core.len() as f64).ceil() as usize;
+    let min_width = MIN_BAND_EDGES * g.median_edge;
+    // Distances from the core, visiting vertices in increasing order until `target` are taken.
+    let mut dist = vec![f64::INFINITY; nv];
+    let mut inside = vec![false; nv];
+    let mut heap = BinaryHeap::new();
+    for &v in core {
+        dist[v as usize] = 0.0;
+        heap.push(Item(0.0, v));
+    }
+    let mut taken = Vec::with_capacity(target);
+    let mut width = 0.0f64;
+    while let Some(Item(d, v)) = heap.pop() {
+        let vu = v as usize;
+        if d > dist[vu] || inside[vu] {
+            continue;
+        }
+        if taken.len() >= target && d >= min_width {
+            break;
+        }
+        inside[vu] = true;
+        taken.push(v);
+        width = width.max(d);
+        for &w in g.adj.neighbors(vu) {
+            let nd = d + g.len(vu, w as usize);
+            if nd < dist[w as usize] {
+                dist[w as usize] = nd;
+                heap.push(Item(nd, w));
+            }
+        }
+    }
+    taken.sort_unstable();
+    // Distance to the outside, measured inside the patch from its outer neighbours.
+    let mut d_out = vec![f64::INFINITY; nv];
+    let mut owner = vec![0u32; nv];
+    let mut sources = Vec::new();
+    for &v in &taken {
+        for &w in g.adj.neighbors(v as usize) {
+            if !inside[w as usize] && d_out[w as usize] != 0.0 {
+                d_out[w as usize] = 0.0;
+                sources.push((w, 0));
+            }
+        }
+    }
+    g.dijkstra(&sources, &mut d_out, &mut owner, |w| inside[w]);
+    let band = 2.0 * width.max(f64::MIN_POSITIVE);
+    let weights = taken
+        .iter()
+        .map(|&v| {
+            let x = (d_out[v as usize] / band).min(1.0);
+            // smoothstep; an isolated patch (no outside) has d_out = ∞ → weight 1.
+            (x * x * (3.0 - 2.0 * x)).max(1e-6)
+        })
+        .collect();
+    (taken, weights)
+}
+
+/// An automatic layout: `count` compact, connected patches of roughly even size under a metric
+/// stretched by `motion` (per-vertex expression motion, mm), so that moving regions get more,
+/// smaller patches. Returns one label per vertex.
+pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec<u32>, PatchError> {
+    let nv = mesh.n_vertices();
+    if motion.len() != nv {
+        return Err(PatchError::MotionCount { got: motion.len(), want: nv });
+    }
+    if count == 0 || count * 8 > nv {
+        return Err(PatchError::TooMany { asked: count, vertices: nv });
+    }
+    let adj = VertexAdjacency::new(mesh);
+    let max_motion = motion.iter().cloned().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let density: Vec<f64> = motion.iter().map(|m| 1.0 + MOTION_DENSITY * m / max_motion).collect();
+    let graph = Graph::new(&adj, &mesh.points, Some(&density));
+    // Farthest-point seeds; start at the most moving vertex.
+    let first = (0..nv).max_by(|&a, &b| motion[a].total_cmp(&motion[b]).then(b.cmp(&a))).unwrap_or(0);
+    let mut seeds = vec![first as u32];
+    let mut dist = vec![f64::INFINITY; nv];
+    let mut owner = vec![0u32; nv];
+    graph.dijkstra(&[(first as u32, 0)], &mut dist, &mut owner, |_| true);
+    while seeds.len() < count {
+        let far = (0..nv).max_by(|&a, &b| dist[a].total_cmp(&dist[b]).then(b.cmp(&a))).unwrap_or(0);
+        let l = seeds.len() as u32;
+        seeds.push(far as u32);
+        graph.dijkstra(&[(far as u32, l)], &mut dist, &mut owner, |_| true);
+    }
+    let mut labels = assign(&graph, &seeds, nv);
+    for _ in 0..LLOYD_ROUNDS {
+        // Move each seed to the region vertex nearest the region's centroid.
+        let k = seeds.len();
+        let mut sum = vec![[0.0f64; 3]; k];
+        let mut cnt = vec![0usize; k];
+        for v in 0..nv {
+            let l = labels[v] as usize;
+            for a in 0..3 {
+                sum[l][a] += mesh.points[v][a];
+            }
+            cnt[l] += 1;
+        }
+        let mut best = vec![(f64::INFINITY, 0u32); k];
+        for v in 0..nv {
+            let l = labels[v] as usize;
+            let c = [sum[l][0] / cnt[l] as f64, sum[l][1] / cnt[l] as f64, sum[l][2] / cnt[l] as f64];
+            let d = norm(sub(mesh.points[v], c));
+            if d < best[l].0 {
+                best[l] = (d, v as u32);
+            }
+        }
+        seeds = best.iter().map(|b| b.1).collect();
+        labels = assign(&graph, &seeds, nv);
+    }
+    // Relabel densely (a region can vanish only if two seeds coincide) and order by first vertex.
+    let mut map = vec![u32::MAX; seeds.len()];
+    let mut next = 0u32;
+    for l in labels.iter_mut() {
+        if map[*l as usize] == u32::MAX {
+            map[*l as usize] = next;
+            next += 1;
+        }
+        *l = map[*l as usize];
+    }
+    Ok(labels)
+}
+
+/// Geodesic Voronoi regions of `seeds`; vertices no seed reaches (other mesh components) get
+/// seeds of their own.
+fn assign(graph: &Graph<'_>, seeds: &[u32], nv: usize) -> Vec<u32> {
+    let mut dist = vec![f64::INFINITY; nv];
+    let mut owner = vec![u32::MAX; nv];
+    let sources: Vec<(u32, u32)> = seeds.iter().enumerate().map(|(l, &s)| (s, l as u32)).collect();
+    graph.dijkstra(&sources, &mut dist, &mut owner, |_| true);
+    let mut extra = seeds.len() as u32;
+    for v in 0..nv {
+        if owner[v] == u32::MAX {
+            graph.dijkstra(&[(v as u32, extra)], &mut dist, &mut owner, |_| true);
+            extra += 1;
+        }
+    }
+    owner
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An `n × n` quad grid over [0, 100]² mm.
+    pub(crate) fn grid(n: usize) -> Mesh {
+        let pts = (0..n * n).map(|k| [(k % n) as f64 * 100.0 / (n - 1) as f64, (k / n) as f64 * 100.0 / (n - 1) as f64, 0.0]).collect();
+        let mut quads = Vec::new();
+        for y in 0..n - 1 {
+            for x in 0..n - 1 {
+                let v = (y * n + x) as u32;
+                quads.push([v, v + 1, v + 1 + n as u32, v + n as u32]);
+            }
+        }
+        Mesh::from_polygons(pts, &quads)
+    }
+
+    fn connected(mesh: &Mesh, verts: &[u32]) -> bool {
+        let adj = VertexAdjacency::new(mesh);
+        let set: std::collections::HashSet<u32> = verts.iter().copied().collect();
+        let mut seen = std::collections::HashSet::new();
+        let mut stack = vec![verts[0]];
+        while let Some(v) = stack.pop() {
+            if !seen.insert(v) {
+                continue;
+            }
+            for &w in adj.neighbors(v as usize) {
+                if set.contains(&w) && !seen.contains(&w) {
+                    stack.push(w);
+                }
+            }
+        }
+        seen.len() == verts.len()
+    }
+
+    #[test]
+    fn automatic_layout_is_connected_even_and_denser_where_it_moves() {
+        let mesh = grid(100);
+        // Motion concentrated in the left third.
+        let motion: Vec<f64> = mesh.points.iter().map(|p| if p[0] < 33.0 { 10.0 } else { 0.0 }).collect();
+        let labels = automatic_labels(&mesh, &motion, 24).unwrap();
+        let layout = PatchLayout::from_labels(&mesh, &labels, DEFAULT_OVERLAP).unwrap();
+        assert_eq!(layout.n_patches(), 24);
+        let mut left = 0;
+        for p in 0..layout.n_patches() {
+            let core: Vec<u32> = (0..labels.len() as u32).filter(|&v| labels[v as usize] == p as u32).collect();
+            assert!(connected(&mesh, &core), "patch {p} not connected");
+            let cx: f64 = core.iter().map(|&v| mesh.points[v as usize][0]).sum::<f64>() / core.len() as f64;
+            if cx < 33.0 {
+                left += 1;
+            }
+            // Grown by about 20%.
+            let grown = layout.patches[p].vertices.len() as f64 / core.len() as f64;
+            assert!((1.19..1.9).contains(&grown), "patch {p} grew {grown}");
+        }
+        // The left third has a third of the area but should get clearly more than a third of patches.
+        assert!(left >= 11, "only {left} of 24 patches in the moving third");
+    }
+
+    #[test]
+    fn weights_sum_to_one_and_vanish_at_borders() {
+        let mesh = grid(40);
+        let motion = vec![1.0; mesh.n_vertices()];
+        let labels = automatic_labels(&mesh, &motion, 9).unwrap();
+        let layout = PatchLayout::from_labels(&mesh, &labels, DEFAULT_OVERLAP).unwrap();
+        let mut total = vec![0.0f64; mesh.n_vertices()];
+        for p in &layout.patches {
+            for (&v, &w) in p.vertices.iter().zip(&p.weights) {
+                total[v as usize] += w as f64;
+            }
+        }
+        assert!(total.iter().all(|t| (t - 1.0).abs() < 1e-5));
+        // A vertex on the border of a grown patch (next to an outside vertex) has a small weight
+        // relative to the patch's interior.
+        let adj = VertexAdjacency::new(&mesh);
+        for p in &layout.patches {
+            let set: std::collections::HashSet<u32> = p.vertices.iter().copied().collect();
+            let raw_max = p.weights.iter().cloned().fold(0.0f32, f32::max);
+            for (&v, &w) in p.vertices.iter().zip(&p.weights) {
+                let border = adj.neighbors(v as usize).iter().any(|w| !set.contains(w));
+                if border {
+                    assert!(w < 0.5 * raw_max, "border weight {w} vs max {raw_max}");
+                }
+            }
+        }
+        assert!(!layout.overlaps().is_empty());
+    }
+
+    #[test]
+    fn bad_artist_layouts_are_refused() {
+        let mesh = grid(10);
+        assert_eq!(PatchLayout::from_labels(&mesh, &[0; 5], 0.2), Err(PatchError::LabelCount { got: 5, want: 100 }));
+        let mut labels = vec![0u32; 100];
+        labels[50..].iter_mut().for_each(|l| *l = 2);
+        assert_eq!(PatchLayout::from_labels(&mesh, &labels, 0.2), Err(PatchError::MissingPatch { missing: 1, count: 3 }));
+        assert!(matches!(automatic_labels(&mesh, &vec![0.0; 100], 50), Err(PatchError::TooMany { .. })));
+    }
+}

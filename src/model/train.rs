@@ -1,0 +1,171 @@
+//! Training: a dataset becomes a global model, a patch layout, a marker set and one local model
+//! per patch (paper §6.1, §6.2).
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use crate::dataset::Dataset;
+use crate::model::global::GlobalModel;
+use crate::model::local::{train_local_models, LocalModelError};
+use crate::model::markers::{choose_markers, DEFAULT_MARKER_COUNT};
+use crate::model::patches::{automatic_labels, PatchError, PatchLayout, DEFAULT_OVERLAP, DEFAULT_PATCH_COUNT};
+use crate::model::tucker::{Truncation, TuckerError};
+use crate::model::{Model, ModelInfo, MODEL_FORMAT};
+
+/// Training settings (all have documented defaults).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainSettings {
+    /// Automatic patch count (ignored when the dataset has an artist layout).
+    pub patches: usize,
+    /// Marker count (ignored when the dataset lists markers).
+    pub markers: usize,
+    /// Patch growth for overlap, fraction of the patch's vertex count (paper: 0.2).
+    pub overlap: f64,
+    /// Truncation of the global model.
+    pub global_truncation: Truncation,
+    /// Truncation of every local model.
+    pub local_truncation: Truncation,
+    /// Identities left out of training.
+    pub exclude: Vec<String>,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        TrainSettings {
+            patches: DEFAULT_PATCH_COUNT,
+            markers: DEFAULT_MARKER_COUNT,
+            overlap: DEFAULT_OVERLAP,
+            global_truncation: Truncation::default(),
+            local_truncation: Truncation::default(),
+            exclude: Vec::new(),
+        }
+    }
+}
+
+/// Errors of training.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("--exclude names identity {0:?}, which the dataset does not have")]
+    UnknownExclude(String),
+    #[error("training needs at least 2 identities and 2 expressions, got {identities} × {expressions}")]
+    TooSmall { identities: usize, expressions: usize },
+    #[error("global model: {0}")]
+    Global(#[from] TuckerError),
+    #[error("patch layout: {0}")]
+    Patches(#[from] PatchError),
+    #[error("local models: {0}")]
+    Local(#[from] LocalModelError),
+    #[error("marker {marker} is not a template vertex (the template has {vertices})")]
+    Marker { marker: u32, vertices: usize },
+}
+
+/// The dataset without the identities named in `exclude`.
+pub fn without_identities(ds: &Dataset, exclude: &[String]) -> Result<Dataset, TrainError> {
+    for x in exclude {
+        if !ds.identities.contains(x) {
+            return Err(TrainError::UnknownExclude(x.clone()));
+        }
+    }
+    let keep: Vec<usize> = (0..ds.n_identities()).filter(|&i| !exclude.contains(&ds.identities[i])).collect();
+    let n = 3 * ds.n_vertices() * ds.n_expressions();
+    let mut shapes = Vec::with_capacity(keep.len() * n);
+    for &i in &keep {
+        shapes.extend_from_slice(&ds.shapes[i * n..(i + 1) * n]);
+    }
+    Ok(Dataset { identities: keep.iter().map(|&i| ds.identities[i].clone()).collect(), shapes, ..ds.clone_without_shapes() })
+}
+
+/// Per-vertex RMS, over identities and non-neutral expressions, of the motion from the
+/// identity's neutral (mm). `#V` values.
+pub fn vertex_motion(ds: &Dataset) -> Vec<f64> {
+    let nv = ds.n_vertices();
+    let mut acc = vec![0.0f64; nv];
+    let mut count = 0usize;
+    for i in 0..ds.n_identities() {
+        let n = ds.shape(i, ds.neutral);
+        for e in (0..ds.n_expressions()).filter(|&e| e != ds.neutral) {
+            let s = ds.shape(i, e);
+            for v in 0..nv {
+                let d: f64 = (0..3).map(|a| (s[3 * v + a] as f64 - n[3 * v + a] as f64).powi(2)).sum();
+                acc[v] += d;
+            }
+            count += 1;
+        }
+    }
+    acc.iter().map(|a| (a / count.max(1) as f64).sqrt()).collect()
+}
+
+/// Trains the global-local model on `ds` (minus `settings.exclude`).
+pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError> {
+    let mut seconds = BTreeMap::new();
+    let mut clock = Instant::now();
+    let mut lap = |name: &str, seconds: &mut BTreeMap<String, f64>| {
+        seconds.insert(name.to_string(), clock.elapsed().as_secs_f64());
+        clock = Instant::now();
+    };
+    let subset;
+    let ds = if settings.exclude.is_empty() {
+        ds
+    } else {
+        subset = without_identities(ds, &settings.exclude)?;
+        &subset
+    };
+    if ds.n_identities() < 2 || ds.n_expressions() < 2 {
+        return Err(TrainError::TooSmall { identities: ds.n_identities(), expressions: ds.n_expressions() });
+    }
+    let nv = ds.n_vertices();
+    let motion = vertex_motion(ds);
+    lap("motion", &mut seconds);
+    tracing::info!(vertices = nv, identities = ds.n_identities(), expressions = ds.n_expressions(), "training the global model");
+    let global = GlobalModel::train(ds, settings.global_truncation)?;
+    lap("global", &mut seconds);
+
+    let (labels, patch_source) = match &ds.patches {
+        Some(l) => (l.clone(), "dataset"),
+        None => (automatic_labels(&ds.template, &motion, settings.patches)?, "automatic"),
+    };
+    let layout = PatchLayout::from_labels(&ds.template, &labels, settings.overlap)?;
+    lap("patches", &mut seconds);
+    tracing::info!(patches = layout.n_patches(), source = patch_source, "patch layout");
+
+    let eval_vertices: Vec<u32> = ds.eval_vertices.clone().unwrap_or_else(|| (0..nv as u32).collect());
+    let (markers, marker_source) = match &ds.markers {
+        Some(m) => (m.clone(), "dataset"),
+        None => (choose_markers(&ds.template.points, &motion, Some(&eval_vertices), settings.markers), "automatic"),
+    };
+    if let Some(&marker) = markers.iter().find(|&&m| m as usize >= nv) {
+        return Err(TrainError::Marker { marker, vertices: nv });
+    }
+    lap("markers", &mut seconds);
+
+    tracing::info!(patches = layout.n_patches(), "training local models");
+    let local = train_local_models(ds, &layout, settings.local_truncation)?;
+    lap("local", &mut seconds);
+
+    let info = ModelInfo {
+        format: MODEL_FORMAT.to_string(),
+        rigsynth_version: env!("CARGO_PKG_VERSION").to_string(),
+        units: "mm".to_string(),
+        identities: ds.identities.clone(),
+        expressions: ds.expressions.clone(),
+        neutral: ds.neutral,
+        landmarks: ds.landmarks.clone(),
+        excluded_identities: settings.exclude.clone(),
+        settings: settings.clone(),
+        patch_source: patch_source.to_string(),
+        marker_source: marker_source.to_string(),
+        local_ranks: local.iter().map(|l| (l.rank_identity, l.rank_expression)).collect(),
+        seconds,
+        content_hash: String::new(),
+    };
+    Ok(Model {
+        info,
+        template: ds.template.clone(),
+        global,
+        layout,
+        local,
+        markers,
+        eval_vertices,
+        vertex_motion: motion.iter().map(|&m| m as f32).collect(),
+    })
+}

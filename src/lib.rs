@@ -7,5 +7,8 @@
 
 pub mod atomic;
 pub mod dataset;
+pub mod eval;
 pub mod mesh;
 pub mod model;
+pub mod sparse;
+pub mod synth;

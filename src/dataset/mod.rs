@@ -3,7 +3,14 @@
 //!
 //! In memory every coordinate is in millimetres, whatever the units on disk.
 
+pub mod format;
+pub mod load;
+pub mod stats;
 pub mod synth;
+pub mod write;
+
+pub use load::{check_dataset, load_dataset, DatasetError, Problem};
+pub use write::{write_dataset, WriteError};
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -37,6 +37,23 @@ impl Similarity {
         ]
     }
 
+    /// `Rᵀ · x`.
+    #[inline]
+    pub fn rotate_t(&self, x: [f64; 3]) -> [f64; 3] {
+        let r = &self.rotation;
+        [
+            r[0][0] * x[0] + r[1][0] * x[1] + r[2][0] * x[2],
+            r[0][1] * x[0] + r[1][1] * x[1] + r[2][1] * x[2],
+            r[0][2] * x[0] + r[1][2] * x[1] + r[2][2] * x[2],
+        ]
+    }
+
+    /// `Rᵀ (y − t)`: the inverse of a rigid motion (scale ignored).
+    #[inline]
+    pub fn inverse_rigid(&self, y: [f64; 3]) -> [f64; 3] {
+        self.rotate_t([y[0] - self.translation[0], y[1] - self.translation[1], y[2] - self.translation[2]])
+    }
+
     /// `s · R · x + t`.
     #[inline]
     pub fn apply(&self, x: [f64; 3]) -> [f64; 3] {

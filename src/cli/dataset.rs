@@ -1,0 +1,114 @@
+//! `rigsynth dataset synth` and `rigsynth dataset check`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+
+use crate::cli::progress::spinner;
+use rigsynth::dataset::stats::{expression_identity_variation_mm, expression_motion_mm, identity_spread_mm};
+use rigsynth::dataset::synth::{generate, SynthConfig};
+use rigsynth::dataset::{check_dataset, write_dataset};
+
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Generate a procedural dataset of faces (identities × expressions) in the rigsynth.dataset/1 layout.
+    Synth(SynthArgs),
+    /// Validate a dataset folder and print a summary; exit 1 when there are problems.
+    Check(CheckArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// Output folder (must not exist, or be empty).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of identities.
+    #[arg(long, default_value_t = SynthConfig::default().identities)]
+    pub identities: usize,
+    /// Number of expressions, neutral included.
+    #[arg(long, default_value_t = SynthConfig::default().expressions)]
+    pub expressions: usize,
+    /// Approximate vertex count of every mesh.
+    #[arg(long, default_value_t = SynthConfig::default().vertices)]
+    pub vertices: usize,
+    /// Random seed (same seed, same dataset).
+    #[arg(long, default_value_t = SynthConfig::default().seed)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    /// The dataset folder (with dataset.json).
+    pub dir: PathBuf,
+}
+
+pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
+    match cmd {
+        DatasetCommand::Synth(a) => {
+            let t0 = Instant::now();
+            let cfg = SynthConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: a.seed };
+            let bar = spinner("generating faces", quiet);
+            let ds = generate(&cfg).context("cannot generate the dataset")?;
+            bar.set_message(format!("writing {} meshes", ds.n_identities() * ds.n_expressions()));
+            write_dataset(&ds, &a.out)?;
+            bar.finish_and_clear();
+            println!(
+                "wrote {}: {} identities × {} expressions, {} vertices, {} faces ({:.1} s)",
+                a.out.display(),
+                ds.n_identities(),
+                ds.n_expressions(),
+                ds.n_vertices(),
+                ds.template.n_faces(),
+                t0.elapsed().as_secs_f64()
+            );
+            Ok(true)
+        }
+        DatasetCommand::Check(a) => {
+            let bar = spinner("reading the dataset", quiet);
+            let out = check_dataset(&a.dir);
+            bar.finish_and_clear();
+            if let Some(ds) = &out.dataset {
+                println!("dataset {}", a.dir.display());
+                println!("  units on disk: {} (shown in mm)", ds.units.as_str());
+                println!("  identities: {}   expressions: {} (neutral: {})", ds.n_identities(), ds.n_expressions(), ds.expressions[ds.neutral]);
+                println!("  template: {} vertices, {} faces, UVs: {}", ds.n_vertices(), ds.template.n_faces(), if ds.template.uvs.is_some() { "yes" } else { "no" });
+                if let Some((lo, hi)) = ds.template.bounding_box() {
+                    println!(
+                        "  bounding box: [{:.1}, {:.1}, {:.1}] – [{:.1}, {:.1}, {:.1}] mm (size {:.1} × {:.1} × {:.1})",
+                        lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]
+                    );
+                }
+                println!(
+                    "  landmarks: {}   markers: {}   eval vertices: {}   patch layout: {}",
+                    ds.landmarks.len(),
+                    ds.markers.as_ref().map_or("automatic".to_string(), |m| m.len().to_string()),
+                    ds.eval_vertices.as_ref().map_or("all".to_string(), |m| m.len().to_string()),
+                    ds.patches.as_ref().map_or("automatic".to_string(), |p| format!("{} patches", p.iter().max().map_or(0, |m| m + 1)))
+                );
+                if out.problems.is_empty() {
+                    println!("  identity spread (RMS from the mean neutral): {:.2} mm", identity_spread_mm(ds));
+                    let motion = expression_motion_mm(ds);
+                    let var = expression_identity_variation_mm(ds);
+                    println!("  {:<20} {:>12} {:>22}", "expression", "motion (mm)", "between identities (mm)");
+                    for (e, name) in ds.expressions.iter().enumerate() {
+                        if e != ds.neutral {
+                            println!("  {:<20} {:>12.2} {:>22.2}", name, motion[e], var[e]);
+                        }
+                    }
+                }
+            }
+            if out.problems.is_empty() {
+                println!("no problems found");
+                Ok(true)
+            } else {
+                eprintln!("{} problem(s):", out.problems.len());
+                for p in &out.problems {
+                    eprintln!("  - {p}");
+                }
+                Ok(false)
+            }
+        }
+    }
+}

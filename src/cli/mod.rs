@@ -1,0 +1,62 @@
+//! Command-line front end: clap types, one file per subcommand. Each subcommand turns its flags
+//! into validated library settings, calls the library, and prints what a user needs.
+
+pub mod dataset;
+pub mod model;
+pub mod progress;
+pub mod train;
+
+use clap::{Parser, Subcommand};
+
+/// rigsynth — a complete, identity-specific facial expression rig (blendshapes) from one neutral
+/// face scan, with a global-local multilinear model (Wang, Bradley, Zafeiriou, Beeler).
+///
+/// Typical use: `rigsynth dataset synth --out faces` (or bring your own dataset),
+/// `rigsynth train --dataset faces --out faces.rsm`, then synthesize rigs from neutral scans.
+#[derive(Debug, Parser)]
+#[command(name = "rigsynth", version, propagate_version = true, max_term_width = 100)]
+pub struct Cli {
+    /// More log output (-v: debug, -vv: trace).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Only errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    pub quiet: bool,
+    /// Log format on stderr.
+    #[arg(long, global = true, value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// How log lines are written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line (for farm log collectors).
+    Json,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Work with datasets: generate procedural faces, validate a dataset folder.
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
+    /// Train the global-local model from a dataset.
+    Train(train::TrainArgs),
+    /// Inspect a trained model file.
+    #[command(subcommand)]
+    Model(model::ModelCommand),
+}
+
+/// Runs the parsed command. `Ok(true)`: success; `Ok(false)`: ran, but something failed
+/// (exit 1, already reported); `Err`: could not run (exit 1).
+pub fn run(cli: Cli) -> anyhow::Result<bool> {
+    let quiet = cli.quiet;
+    match cli.command {
+        Command::Dataset(c) => dataset::run(c, quiet),
+        Command::Train(a) => train::run(a, quiet),
+        Command::Model(c) => model::run(c),
+    }
+}

@@ -1,0 +1,49 @@
+//! `rigsynth model info`.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+
+use rigsynth::model::load_model;
+
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// Print what a model file holds; with --verify, recompute its content hash.
+    Info(InfoArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// The model file.
+    pub model: PathBuf,
+    /// Recompute the content hash and fail if it differs.
+    #[arg(long)]
+    pub verify: bool,
+    /// Print the model's metadata as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
+    let ModelCommand::Info(a) = cmd;
+    let model = load_model(&a.model, a.verify)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&model.info)?);
+        return Ok(true);
+    }
+    let g = &model.global.tucker;
+    println!("model {} ({})", a.model.display(), model.info.id());
+    println!("  format {}, trained by rigsynth {}", model.info.format, model.info.rigsynth_version);
+    println!("  {} vertices, {} faces, UVs: {}", model.n_vertices(), model.template.n_faces(), if model.template.uvs.is_some() { "yes" } else { "no" });
+    println!("  {} identities × {} expressions (neutral: {})", model.n_identities(), model.n_expressions(), model.info.expressions[model.info.neutral]);
+    println!("  global ranks: identity {}, expression {}", g.rank_identity(), g.rank_expression());
+    println!("  {} patches ({}), {} markers ({})", model.layout.n_patches(), model.info.patch_source, model.markers.len(), model.info.marker_source);
+    if !model.info.excluded_identities.is_empty() {
+        println!("  held out: {}", model.info.excluded_identities.join(", "));
+    }
+    println!("  expressions: {}", model.info.expressions.join(", "));
+    if a.verify {
+        println!("  content hash verified: {}", model.info.content_hash);
+    }
+    Ok(true)
+}

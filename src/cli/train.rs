@@ -1,0 +1,84 @@
+//! `rigsynth train`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+
+use crate::cli::progress::spinner;
+use rigsynth::dataset::load_dataset;
+use rigsynth::model::tucker::Truncation;
+use rigsynth::model::{save_model, train, TrainSettings};
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The dataset folder.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// The model file to write (conventionally .rsm; it is a safetensors file).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Identities to leave out of training (for held-out evaluation), comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub exclude: Vec<String>,
+    /// Number of automatic patches (ignored when the dataset has a patch layout).
+    #[arg(long, default_value_t = TrainSettings::default().patches)]
+    pub patches: usize,
+    /// Number of markers (ignored when the dataset lists markers).
+    #[arg(long, default_value_t = TrainSettings::default().markers)]
+    pub markers: usize,
+    /// Patch growth for overlap, as a fraction of each patch's vertices.
+    #[arg(long, default_value_t = TrainSettings::default().overlap)]
+    pub overlap: f64,
+    /// Energy kept by the global model's identity and expression modes (1 = full rank).
+    #[arg(long, default_value_t = 1.0)]
+    pub global_energy: f64,
+    /// Energy kept by every local model's identity and expression modes (1 = full rank).
+    #[arg(long, default_value_t = 1.0)]
+    pub local_energy: f64,
+}
+
+pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
+    for (name, v) in [("--global-energy", a.global_energy), ("--local-energy", a.local_energy)] {
+        if !(v > 0.0 && v <= 1.0) {
+            anyhow::bail!("{name} must be in (0, 1], got {v}");
+        }
+    }
+    if !(0.0..=2.0).contains(&a.overlap) {
+        anyhow::bail!("--overlap must be in [0, 2], got {}", a.overlap);
+    }
+    let t0 = Instant::now();
+    let bar = spinner("reading the dataset", quiet);
+    let ds = load_dataset(&a.dataset)?;
+    let settings = TrainSettings {
+        patches: a.patches,
+        markers: a.markers,
+        overlap: a.overlap,
+        global_truncation: Truncation { identity_energy: a.global_energy, expression_energy: a.global_energy },
+        local_truncation: Truncation { identity_energy: a.local_energy, expression_energy: a.local_energy },
+        exclude: a.exclude.clone(),
+    };
+    bar.set_message("training");
+    let mut model = train(&ds, &settings)?;
+    bar.set_message("writing the model");
+    save_model(&mut model, &a.out)?;
+    bar.finish_and_clear();
+    let g = &model.global.tucker;
+    println!(
+        "wrote {} ({}): {} identities × {} expressions, {} vertices; global ranks {} × {}; {} patches; {} markers ({:.1} s)",
+        a.out.display(),
+        model.info.id(),
+        model.n_identities(),
+        model.n_expressions(),
+        model.n_vertices(),
+        g.rank_identity(),
+        g.rank_expression(),
+        model.layout.n_patches(),
+        model.markers.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    if !a.exclude.is_empty() {
+        println!("held out: {}", a.exclude.join(", "));
+    }
+    Ok(true)
+}

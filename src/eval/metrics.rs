@@ -1,0 +1,69 @@
+//! Error metrics of a synthesized shape against the ground truth (paper §7.3).
+
+use crate::mesh::normals::{face_normals_for, vertex_normals_for};
+use crate::mesh::triangulate::triangulate;
+use crate::mesh::{cross, dot, norm, sub, Mesh};
+
+/// Errors of one shape.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ShapeErrors {
+    /// Mean Euclidean vertex distance (mm) over the evaluated vertices.
+    pub position_error_mm: f64,
+    /// Mean angle between vertex normals (degrees) over the evaluated vertices.
+    pub normal_error_deg: f64,
+    /// Triangles whose normal is turned more than 90° from the ground truth's.
+    pub flipped_triangles: usize,
+}
+
+/// Precomputed topology for repeated evaluation.
+pub struct Evaluator<'m> {
+    mesh: &'m Mesh,
+    triangles: Vec<[u32; 3]>,
+    vertices: Vec<u32>,
+}
+
+impl<'m> Evaluator<'m> {
+    /// `mesh`: the topology; `vertices`: the evaluated vertices (all when empty).
+    pub fn new(mesh: &'m Mesh, vertices: &[u32]) -> Evaluator<'m> {
+        let vertices = if vertices.is_empty() { (0..mesh.n_vertices() as u32).collect() } else { vertices.to_vec() };
+        Evaluator { mesh, triangles: triangulate(mesh), vertices }
+    }
+
+    /// Errors of `result` against `truth` (both `#V` points, same units, mm for the report).
+    pub fn errors(&self, result: &[[f64; 3]], truth: &[[f64; 3]]) -> ShapeErrors {
+        let n = self.vertices.len().max(1) as f64;
+        let position = self.vertices.iter().map(|&v| norm(sub(result[v as usize], truth[v as usize]))).sum::<f64>() / n;
+        let nr = vertex_normals_for(self.mesh, result);
+        let nt = vertex_normals_for(self.mesh, truth);
+        let normal = self.vertices.iter().map(|&v| angle_deg(nr[v as usize], nt[v as usize])).sum::<f64>() / n;
+        let flipped = self
+            .triangles
+            .iter()
+            .filter(|t| {
+                let tri = |p: &[[f64; 3]]| cross(sub(p[t[1] as usize], p[t[0] as usize]), sub(p[t[2] as usize], p[t[0] as usize]));
+                dot(tri(result), tri(truth)) < 0.0
+            })
+            .count();
+        ShapeErrors { position_error_mm: position, normal_error_deg: normal, flipped_triangles: flipped }
+    }
+
+    /// Triangles of `result` turned more than 90° from those of `reference` (e.g. the neutral):
+    /// a flip test that needs no ground truth.
+    pub fn flipped_against(&self, result: &[[f64; 3]], reference: &[[f64; 3]]) -> usize {
+        self.errors(result, reference).flipped_triangles
+    }
+}
+
+/// Angle between two directions in degrees (0 when either is zero).
+pub fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let (la, lb) = (norm(a), norm(b));
+    if la == 0.0 || lb == 0.0 {
+        return 0.0;
+    }
+    (dot(a, b) / (la * lb)).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Unit normals per polygon of `points` in the topology of `mesh` (re-exported for callers).
+pub fn polygon_normals(mesh: &Mesh, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    face_normals_for(mesh, points)
+}

@@ -1,0 +1,105 @@
+//! Held-out evaluation: each named identity's neutral goes in, every other expression is
+//! synthesized with each method and compared with the dataset's own mesh.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::dataset::Dataset;
+use crate::eval::metrics::{Evaluator, ShapeErrors};
+use crate::eval::report::{Accumulator, EvalReport};
+use crate::model::Model;
+use crate::synth::method::{synthesize_expression, ModelContext, TargetContext};
+use crate::synth::{Method, SynthError, SynthSettings};
+
+/// Errors of the evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("identity {0:?} is not in the dataset")]
+    UnknownIdentity(String),
+    #[error("the dataset's expression {0:?} is not one of the model's")]
+    UnknownExpression(String),
+    #[error("the dataset has {dataset} vertices, the model {model}: different topology")]
+    Topology { dataset: usize, model: usize },
+    #[error("the dataset's faces differ from the model template's: different topology")]
+    Faces,
+    #[error("no identities to evaluate")]
+    NoIdentities,
+    #[error("identity {identity}: {source}")]
+    Synth { identity: String, #[source] source: SynthError },
+}
+
+/// One identity's raw results: per method, per expression errors.
+pub type IdentityResults = Vec<(Method, String, ShapeErrors)>;
+
+/// Evaluates `methods` on `identities` of `ds` with `model`.
+pub fn evaluate(model: &Model, ds: &Dataset, identities: &[String], methods: &[Method], settings: &SynthSettings) -> Result<EvalReport, EvalError> {
+    if identities.is_empty() {
+        return Err(EvalError::NoIdentities);
+    }
+    if ds.n_vertices() != model.n_vertices() {
+        return Err(EvalError::Topology { dataset: ds.n_vertices(), model: model.n_vertices() });
+    }
+    if ds.template.face_indices != model.template.face_indices || ds.template.face_offsets != model.template.face_offsets {
+        return Err(EvalError::Faces);
+    }
+    let mut expr_map = Vec::new();
+    for (de, name) in ds.expressions.iter().enumerate() {
+        let me = model.info.expressions.iter().position(|e| e == name).ok_or_else(|| EvalError::UnknownExpression(name.clone()))?;
+        expr_map.push((de, me));
+    }
+    let id_idx: Vec<usize> = identities.iter().map(|id| ds.identities.iter().position(|x| x == id).ok_or_else(|| EvalError::UnknownIdentity(id.clone()))).collect::<Result<_, _>>()?;
+    let mut warnings = Vec::new();
+    for id in identities {
+        if model.info.identities.contains(id) {
+            let w = format!("identity {id} was in the model's training set: its errors measure reconstruction, not synthesis");
+            tracing::warn!("{w}");
+            warnings.push(w);
+        }
+    }
+    let ctx = ModelContext::new(model, &settings.solve);
+    let evaluator = Evaluator::new(&ds.template, &model.eval_vertices);
+    let mut seconds: BTreeMap<String, f64> = BTreeMap::new();
+    let mut acc: BTreeMap<Method, Accumulator> = methods.iter().map(|&m| (m, Accumulator::default())).collect();
+    let mut evaluated_expressions = Vec::new();
+    for (&(de, me), name) in expr_map.iter().zip(&ds.expressions) {
+        if de != ds.neutral && me != model.info.neutral {
+            evaluated_expressions.push((de, me, name.clone()));
+        }
+    }
+    for (id, &i) in identities.iter().zip(&id_idx) {
+        let t0 = Instant::now();
+        let neutral = ds.shape_points(i, ds.neutral);
+        let target = TargetContext::new(&ctx, &neutral, methods, settings).map_err(|source| EvalError::Synth { identity: id.clone(), source })?;
+        for (stage, s) in &target.seconds {
+            *seconds.entry(stage.clone()).or_default() += s;
+        }
+        let jobs: Vec<(Method, usize, usize, String)> = methods.iter().flat_map(|&m| evaluated_expressions.iter().map(move |(de, me, n)| (m, *de, *me, n.clone()))).collect();
+        let results: Vec<(Method, String, ShapeErrors, Vec<(String, f64)>)> = jobs
+            .par_iter()
+            .map(|(m, de, me, name)| {
+                let r = synthesize_expression(&ctx, &target, *me, *m, settings)?;
+                let out = target.to_input_frame(&r.points);
+                let truth = ds.shape_points(i, *de);
+                Ok((*m, name.clone(), evaluator.errors(&out, &truth), r.seconds))
+            })
+            .collect::<Result<_, SynthError>>()
+            .map_err(|source| EvalError::Synth { identity: id.clone(), source })?;
+        for (m, name, e, secs) in results {
+            acc.get_mut(&m).map(|a| a.add(id, &name, &e));
+            for (stage, s) in secs {
+                *seconds.entry(format!("{}/{}", m.name(), stage)).or_default() += s;
+            }
+        }
+        tracing::info!(identity = %id, seconds = t0.elapsed().as_secs_f64(), "evaluated");
+    }
+    Ok(EvalReport {
+        methods: acc.iter().map(|(m, a)| (m.name().to_string(), a.finish())).collect(),
+        identities: identities.to_vec(),
+        expressions: evaluated_expressions.into_iter().map(|x| x.2).collect(),
+        model: model.info.id(),
+        seconds,
+        warnings,
+    })
+}

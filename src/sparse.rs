@@ -1,0 +1,108 @@
+//! Sparse symmetric positive-definite systems with a fixed sparsity pattern: the pattern and the
+//! symbolic Cholesky factorisation are computed once, then every new set of values is factored
+//! numerically and solved (faer's supernodal/simplicial sparse Cholesky).
+//!
+//! Values are given as a flat list parallel to the `(row, col)` entries passed at construction
+//! (lower triangle, `row ≥ col`); duplicate entries are summed.
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
+use faer::{Mat, Side};
+
+/// Errors of the sparse solver.
+#[derive(Debug, thiserror::Error)]
+pub enum SparseError {
+    #[error("sparse pattern: {0}")]
+    Pattern(String),
+    #[error("the system matrix is not positive definite (the problem is under-constrained or degenerate)")]
+    NotPositiveDefinite,
+    #[error("{got} values for a pattern of {want} entries")]
+    ValueCount { got: usize, want: usize },
+}
+
+/// A fixed sparsity pattern with its symbolic factorisation.
+#[derive(Clone, Debug)]
+pub struct SpdPattern {
+    n: usize,
+    entries: usize,
+    symbolic: SymbolicSparseColMat<usize>,
+    argsort: Argsort<usize>,
+    llt: SymbolicLlt<usize>,
+}
+
+/// A numeric factorisation, ready to solve.
+#[derive(Clone, Debug)]
+pub struct SpdFactor {
+    llt: Llt<usize, f64>,
+}
+
+impl SpdPattern {
+    /// The pattern of an `n × n` matrix from its lower-triangle entries `(row, col)`, `row ≥ col`.
+    pub fn new(n: usize, lower_entries: &[(usize, usize)]) -> Result<SpdPattern, SparseError> {
+        let pairs: Vec<Pair<usize, usize>> = lower_entries.iter().map(|&(r, c)| Pair::new(r, c)).collect();
+        if let Some(&(r, c)) = lower_entries.iter().find(|&&(r, c)| r < c || r >= n) {
+            return Err(SparseError::Pattern(format!("entry ({r}, {c}) is not in the lower triangle of a {n} × {n} matrix")));
+        }
+        let (symbolic, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        let llt = SymbolicLlt::try_new(symbolic.rb(), Side::Lower).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        Ok(SpdPattern { n, entries: lower_entries.len(), symbolic, argsort, llt })
+    }
+
+    /// Size `n`.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Factors the matrix with these values (parallel to the construction entries).
+    pub fn factor(&self, values: &[f64]) -> Result<SpdFactor, SparseError> {
+        if values.len() != self.entries {
+            return Err(SparseError::ValueCount { got: values.len(), want: self.entries });
+        }
+        let mat = SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        let llt = Llt::try_new_with_symbolic(self.llt.clone(), mat.rb(), Side::Lower).map_err(|_| SparseError::NotPositiveDefinite)?;
+        Ok(SpdFactor { llt })
+    }
+}
+
+impl SpdFactor {
+    /// Solves `A X = B` in place; `rhs` is `n × k`.
+    pub fn solve_in_place(&self, rhs: &mut Mat<f64>) {
+        self.llt.solve_in_place(rhs.as_mut());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solves_a_tridiagonal_system_and_refactors() {
+        let n = 50;
+        let mut entries = Vec::new();
+        for i in 0..n {
+            entries.push((i, i));
+            if i + 1 < n {
+                entries.push((i + 1, i));
+            }
+        }
+        let p = SpdPattern::new(n, &entries).unwrap();
+        for shift in [2.5, 4.0] {
+            let values: Vec<f64> = entries.iter().map(|&(r, c)| if r == c { shift } else { -1.0 }).collect();
+            let f = p.factor(&values).unwrap();
+            let x_true: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+            let mut b = Mat::<f64>::zeros(n, 1);
+            for i in 0..n {
+                b[(i, 0)] = shift * x_true[i] - if i > 0 { x_true[i - 1] } else { 0.0 } - if i + 1 < n { x_true[i + 1] } else { 0.0 };
+            }
+            f.solve_in_place(&mut b);
+            for i in 0..n {
+                assert!((b[(i, 0)] - x_true[i]).abs() < 1e-12);
+            }
+        }
+        // Duplicates are summed; an indefinite matrix is refused.
+        let values: Vec<f64> = entries.iter().map(|&(r, c)| if r == c { -1.0 } else { 0.0 }).collect();
+        assert!(matches!(p.factor(&values), Err(SparseError::NotPositiveDefinite)));
+        assert!(matches!(SpdPattern::new(3, &[(0, 1)]), Err(SparseError::Pattern(_))));
+    }
+}

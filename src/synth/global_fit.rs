@@ -1,0 +1,76 @@
+//! Global model fitting and posing (paper §6.1.0.1–2, Eq. 4–6).
+
+use faer::linalg::solvers::Solve;
+use faer::{Mat, Side};
+
+use crate::model::Model;
+
+/// Default weight of the identity prior in the global fit (chosen by held-out error, see
+/// `docs/results.md`).
+pub const DEFAULT_GLOBAL_PRIOR: f64 = 1e-3;
+
+/// The target's identity in the global model.
+#[derive(Clone, Debug)]
+pub struct GlobalFit {
+    /// `r_id` identity coefficients `u_id^t`.
+    pub u_identity: Vec<f64>,
+    /// RMS distance between the target neutral and the fitted model neutral (mm).
+    pub rms_residual_mm: f64,
+}
+
+/// Errors of the fit.
+#[derive(Debug, thiserror::Error)]
+pub enum GlobalFitError {
+    #[error("the neutral has {got} vertices, the model {want}")]
+    VertexCount { got: usize, want: usize },
+    #[error("the global fit's normal equations are singular")]
+    Singular,
+}
+
+/// Eq. 4 with a prior: `u = argmin ‖A u + μ − t‖² + λ · s² · ‖u − ū‖²`, where
+/// `A = W ×₃ u_exp^neutral` (`3#V × r_id`), `μ` the model mean, `ū` the mean training identity
+/// row of `U_id`, and `s² = tr(AᵀA) / r_id` makes `λ` (`prior`) dimensionless.
+///
+/// A new person lies outside the training span; the prior keeps the fit from chasing the part
+/// of the neutral no training identity explains (which would distort every posed expression).
+pub fn fit_identity(model: &Model, target: &[[f64; 3]], prior: f64) -> Result<GlobalFit, GlobalFitError> {
+    let nv = model.n_vertices();
+    if target.len() != nv {
+        return Err(GlobalFitError::VertexCount { got: target.len(), want: nv });
+    }
+    let t = &model.global.tucker;
+    let a = t.contract_expression(&t.expression_row(model.info.neutral));
+    let r = t.rank_identity();
+    let ni = t.u_identity.nrows();
+    let u_bar: Vec<f64> = (0..r).map(|c| (0..ni).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64).collect();
+    let mut rhs = Mat::<f64>::zeros(3 * nv, 1);
+    for v in 0..nv {
+        for k in 0..3 {
+            rhs[(3 * v + k, 0)] = target[v][k] - model.global.mean[3 * v + k];
+        }
+    }
+    let mut ata = a.transpose() * &a;
+    let mut atb = a.transpose() * &rhs;
+    let s2 = (0..r).map(|c| ata[(c, c)]).sum::<f64>() / r.max(1) as f64;
+    for c in 0..r {
+        ata[(c, c)] += prior * s2;
+        atb[(c, 0)] += prior * s2 * u_bar[c];
+    }
+    let llt = ata.llt(Side::Lower).map_err(|_| GlobalFitError::Singular)?;
+    let u = llt.solve(&atb);
+    let u_identity: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
+    let fitted = model.global.pose(&u_identity, &t.expression_row(model.info.neutral));
+    let mut acc = 0.0;
+    for v in 0..nv {
+        for k in 0..3 {
+            acc += (fitted[3 * v + k] - target[v][k]).powi(2);
+        }
+    }
+    Ok(GlobalFit { u_identity, rms_residual_mm: (acc / nv as f64).sqrt() })
+}
+
+/// Eq. 6: the global model's shape of the fitted identity in expression `e`, as `#V` points.
+pub fn pose_expression(model: &Model, fit: &GlobalFit, e: usize) -> Vec<[f64; 3]> {
+    let s = model.global.pose(&fit.u_identity, &model.global.tucker.expression_row(e));
+    s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}

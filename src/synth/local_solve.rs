@@ -1,0 +1,637 @@
+//! The joint solve of all patches' rigid motions and coefficients (paper §6.3, Eq. 13–16):
+//!
+//! `min_{M_i, α_i}  E_P + E_O + E_C`, with each patch posed as `x_i = R_i (m_i + B_i α_i) + t_i`
+//! (Eq. 9), where
+//!
+//! * `E_P = Σ_{v ∈ V^c} Σ_{i ∋ v} ‖v^c − x_i(v)‖²` (Eq. 14) — position constraints,
+//! * `E_O = λ_O Σ_{v ∈ S} Σ_{(i,j) ∋ v} ‖x_i(v) − x_j(v)‖²` (Eq. 15) — overlap,
+//! * `E_C = λ_C Σ_{v ∈ S} Σ_{(i,j) ∋ v} ‖α_i − α_j‖²` (Eq. 16) — subspace consistency.
+//!
+//! Solver: block-coordinate descent. With the rotations fixed, the energy is quadratic in all
+//! coefficients and translations together: one sparse SPD system (blocks per patch, coupled
+//! between overlapping patches), factored with faer's sparse Cholesky on a pattern whose symbolic
+//! factorisation is computed once per model. With coefficients fixed, each rotation is a weighted
+//! Procrustes problem. The energy never increases; we stop when it decreases by less than
+//! `tolerance` (relative) or after `max_iterations` rounds.
+//!
+//! Two departures, documented in `docs/method.md`: (1) `E_O` is evaluated on at most
+//! `overlap_samples` farthest-point samples per pair of patches, re-weighted to the pair's full
+//! overlap, so the cost does not grow with mesh resolution; (2) the per-vertex sums of `E_O` and
+//! `E_C` are scaled by `reference_vertices / #V`, so `λ_O` and `λ_C` keep the balance against the
+//! fixed-size marker term that they had at the paper's 95k-vertex resolution.
+
+use std::sync::OnceLock;
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
+use rayon::prelude::*;
+
+use crate::mesh::procrustes::{procrustes, Motion, Similarity};
+use crate::model::patches::PatchLayout;
+use crate::sparse::{SparseError, SpdPattern};
+
+/// Settings of the local solves.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolveSettings {
+    /// `λ_O` of Eq. 15 (paper: 0.1).
+    pub lambda_overlap: f64,
+    /// `λ_C` of Eq. 16 (paper: 0.3).
+    pub lambda_consistency: f64,
+    /// Iteration cap of the alternation.
+    pub max_iterations: usize,
+    /// Stop when the energy decreases by less than this fraction in one round.
+    pub tolerance: f64,
+    /// Overlap vertices sampled per pair of patches for `E_O`.
+    pub overlap_samples: usize,
+    /// Resolution at which `λ_O`, `λ_C` have the paper's meaning (its data had 95k vertices).
+    pub reference_vertices: f64,
+    /// Weight of a weak pull of every patch's coefficients towards their prior (the mean training
+    /// shape), relative to the position term's scale; keeps patches far from every constraint
+    /// well-posed.
+    pub prior_weight: f64,
+}
+
+impl Default for SolveSettings {
+    fn default() -> Self {
+        SolveSettings {
+            lambda_overlap: 0.1,
+            lambda_consistency: 0.3,
+            max_iterations: 12,
+            tolerance: 1e-4,
+            overlap_samples: 48,
+            reference_vertices: 95_000.0,
+            prior_weight: 1e-4,
+        }
+    }
+}
+
+/// Errors of the local solve.
+#[derive(Debug, thiserror::Error)]
+pub enum SolveError {
+    #[error("local solve: {0}")]
+    Sparse(#[from] SparseError),
+    #[error("local solve: patch {patch} has a basis of {got} components, the solver was set up for {want}")]
+    BasisSize { patch: usize, got: usize, want: usize },
+    #[error("local solve: the result is not finite (diverged)")]
+    NotFinite,
+}
+
+/// One sampled overlap between patches `i < j`.
+#[derive(Clone, Debug)]
+pub struct OverlapPair {
+    pub i: usize,
+    pub j: usize,
+    /// Local vertex indices of the samples in patch `i` and in patch `j`.
+    pub a: Vec<u32>,
+    pub b: Vec<u32>,
+    /// Weight of the pair: shared vertex count × `reference_vertices / #V`.
+    pub measure: f64,
+}
+
+/// What the solves need from the patch layout only: sampled overlaps and, per block size, the
+/// sparsity pattern with its symbolic factorisation. Built once per model.
+#[derive(Debug)]
+pub struct LayoutCache {
+    pub pairs: Vec<OverlapPair>,
+    /// Number of patches.
+    pub n_patches: usize,
+    patterns: Vec<(usize, OnceLock<Result<SpdPattern, String>>)>,
+    entries: Vec<(usize, OnceLock<Vec<(usize, usize)>>)>,
+}
+
+impl LayoutCache {
+    /// Samples every overlap of `layout` (template points `points`, `#V` of them).
+    pub fn new(layout: &PatchLayout, points: &[[f64; 3]], settings: &SolveSettings, block_sizes: &[usize]) -> LayoutCache {
+        let density = settings.reference_vertices / points.len().max(1) as f64;
+        let pairs = layout
+            .overlaps()
+            .into_par_iter()
+            .map(|(i, j, shared)| {
+                let samples = farthest_samples(points, &shared, settings.overlap_samples);
+                let local = |p: usize, v: u32| layout.patches[p].vertices.binary_search(&v).unwrap_or(0) as u32;
+                OverlapPair {
+                    i,
+                    j,
+                    a: samples.iter().map(|&v| local(i, v)).collect(),
+                    b: samples.iter().map(|&v| local(j, v)).collect(),
+                    measure: shared.len() as f64 * density,
+                }
+            })
+            .collect();
+        LayoutCache {
+            pairs,
+            n_patches: layout.n_patches(),
+            patterns: block_sizes.iter().map(|&n| (n, OnceLock::new())).collect(),
+            entries: block_sizes.iter().map(|&n| (n, OnceLock::new())).collect(),
+        }
+    }
+
+    fn entries(&self, n: usize) -> &Vec<(usize, usize)> {
+        let slot = self.entries.iter().find(|(k, _)| *k == n).map(|(_, s)| s).expect("block size registered at construction");
+        slot.get_or_init(|| block_entries(self.n_patches, n + 3, &self.pairs))
+    }
+
+    fn pattern(&self, n: usize) -> Result<&SpdPattern, SparseError> {
+        let slot = self.patterns.iter().find(|(k, _)| *k == n).map(|(_, s)| s).expect("block size registered at construction");
+        slot.get_or_init(|| SpdPattern::new(self.n_patches * (n + 3), self.entries(n)).map_err(|e| e.to_string()))
+            .as_ref()
+            .map_err(|e| SparseError::Pattern(e.clone()))
+    }
+}
+
+/// Lower-triangle entries of the block system, in the order values are assembled.
+fn block_entries(n_patches: usize, d: usize, pairs: &[OverlapPair]) -> Vec<(usize, usize)> {
+    let mut e = Vec::with_capacity(n_patches * d * (d + 1) / 2 + pairs.len() * d * d);
+    for p in 0..n_patches {
+        for c in 0..d {
+            for r in c..d {
+                e.push((p * d + r, p * d + c));
+            }
+        }
+    }
+    for pair in pairs {
+        // Block (rows of j, columns of i), j > i.
+        for c in 0..d {
+            for r in 0..d {
+                e.push((pair.j * d + r, pair.i * d + c));
+            }
+        }
+    }
+    e
+}
+
+/// Up to `k` of `verts`, spread out by farthest-point sampling (deterministic).
+fn farthest_samples(points: &[[f64; 3]], verts: &[u32], k: usize) -> Vec<u32> {
+    if verts.len() <= k {
+        return verts.to_vec();
+    }
+    let mut dist = vec![f64::INFINITY; verts.len()];
+    let mut chosen = Vec::with_capacity(k);
+    let mut next = 0usize;
+    for _ in 0..k {
+        chosen.push(verts[next]);
+        let p = points[verts[next] as usize];
+        let mut best = (f64::NEG_INFINITY, 0);
+        for (q, &v) in verts.iter().enumerate() {
+            let d = crate::mesh::norm(crate::mesh::sub(points[v as usize], p));
+            dist[q] = dist[q].min(d);
+            if dist[q] > best.0 {
+                best = (dist[q], q);
+            }
+        }
+        next = best.1;
+    }
+    chosen
+}
+
+/// One patch's deformation model for a solve: `x(a) = R (mean(a) + basis(a) α) + t`.
+#[derive(Clone, Debug)]
+pub struct PatchModel {
+    /// `3 · #Vi` rest shape in the patch's local frame (mm).
+    pub mean: Vec<f64>,
+    /// `3·#Vi × n` deformation basis (mm per unit coefficient).
+    pub basis: Mat<f64>,
+}
+
+impl PatchModel {
+    /// `mean + basis · α` at local vertex `a`.
+    fn shape_at(&self, a: usize, alpha: &[f64]) -> [f64; 3] {
+        let mut p = [self.mean[3 * a], self.mean[3 * a + 1], self.mean[3 * a + 2]];
+        for (c, &w) in alpha.iter().enumerate() {
+            let col = self.basis.col_as_slice(c);
+            p[0] += w * col[3 * a];
+            p[1] += w * col[3 * a + 1];
+            p[2] += w * col[3 * a + 2];
+        }
+        p
+    }
+    /// All local points `mean + basis · α`.
+    pub fn shape(&self, alpha: &[f64]) -> Vec<[f64; 3]> {
+        let mut flat = self.mean.clone();
+        for (c, &w) in alpha.iter().enumerate() {
+            for (f, b) in flat.iter_mut().zip(self.basis.col_as_slice(c)) {
+                *f += w * b;
+            }
+        }
+        flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    }
+}
+
+/// Per patch: the `3 × n` sum of basis rows over a set of local vertices.
+fn row_sum(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
+    let mut s = Mat::<f64>::zeros(3, basis.ncols());
+    for c in 0..basis.ncols() {
+        let col = basis.col_as_slice(c);
+        for &a in locals {
+            for k in 0..3 {
+                s[(k, c)] += col[3 * a as usize + k];
+            }
+        }
+    }
+    s
+}
+
+/// The `3·|locals| × n` matrix of basis rows at `locals`.
+fn gather_rows(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
+    Mat::from_fn(3 * locals.len(), basis.ncols(), |r, c| basis[(3 * locals[r / 3] as usize + r % 3, c)])
+}
+
+/// Everything about one solve set-up that does not change with the constraint positions:
+/// bases, which vertices are constrained, and the rotation-free parts of the normal matrix.
+pub struct LocalSystem<'a> {
+    cache: &'a LayoutCache,
+    pub patches: Vec<PatchModel>,
+    /// Per patch, the constrained local vertices.
+    pub constrained: Vec<Vec<u32>>,
+    n: usize,
+    gram: Vec<Mat<f64>>,
+    sum_b: Vec<Mat<f64>>,
+    pair_rows: Vec<(Mat<f64>, Mat<f64>)>,
+    pair_gram: Vec<(Mat<f64>, Mat<f64>)>,
+    pair_sum: Vec<(Mat<f64>, Mat<f64>)>,
+    prior_scale: f64,
+}
+
+/// The solution of one solve.
+#[derive(Clone, Debug)]
+pub struct LocalSolution {
+    /// Per patch rigid motion `M_i` (scale 1).
+    pub motions: Vec<Similarity>,
+    /// Per patch coefficients `α_i`.
+    pub coefficients: Vec<Vec<f64>>,
+    pub energy: Energy,
+    /// Rounds of the alternation.
+    pub iterations: usize,
+}
+
+/// The terms of Eq. 13 at the solution (mm², except `E_C`, in squared coefficients).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Energy {
+    pub position: f64,
+    pub overlap: f64,
+    pub consistency: f64,
+    pub prior: f64,
+    pub total: f64,
+}
+
+impl<'a> LocalSystem<'a> {
+    /// Precomputes the rotation-free parts of the normal matrix for these bases and constraint
+    /// vertex sets. All bases must have the same number of columns `n` (a block size the cache
+    /// was built for).
+    pub fn new(cache: &'a LayoutCache, patches: Vec<PatchModel>, constrained: Vec<Vec<u32>>) -> Result<LocalSystem<'a>, SolveError> {
+        let n = patches.first().map_or(0, |p| p.basis.ncols());
+        if let Some(p) = patches.iter().position(|p| p.basis.ncols() != n) {
+            return Err(SolveError::BasisSize { patch: p, got: patches[p].basis.ncols(), want: n });
+        }
+        let gram: Vec<Mat<f64>> = patches
+            .par_iter()
+            .zip(&constrained)
+            .map(|(p, c)| {
+                let rows = if c.len() * 3 == p.basis.nrows() { p.basis.clone() } else { gather_rows(&p.basis, c) };
+                let mut g = Mat::<f64>::zeros(n, n);
+                matmul(g.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0, Par::Seq);
+                g
+            })
+            .collect();
+        let sum_b = patches.iter().zip(&constrained).map(|(p, c)| row_sum(&p.basis, c)).collect();
+        let pair_rows: Vec<(Mat<f64>, Mat<f64>)> =
+            cache.pairs.par_iter().map(|q| (gather_rows(&patches[q.i].basis, &q.a), gather_rows(&patches[q.j].basis, &q.b))).collect();
+        let pair_gram = pair_rows
+            .par_iter()
+            .map(|(ai, aj)| {
+                let mut gi = Mat::<f64>::zeros(n, n);
+                let mut gj = Mat::<f64>::zeros(n, n);
+                matmul(gi.as_mut(), Accum::Replace, ai.transpose(), ai.as_ref(), 1.0, Par::Seq);
+                matmul(gj.as_mut(), Accum::Replace, aj.transpose(), aj.as_ref(), 1.0, Par::Seq);
+                (gi, gj)
+            })
+            .collect();
+        let pair_sum = cache.pairs.iter().map(|q| (row_sum(&patches[q.i].basis, &q.a), row_sum(&patches[q.j].basis, &q.b))).collect();
+        // Scale of the prior: the mean diagonal of the position term's normal matrix (or, with no
+        // constraints at all, the mean squared basis column norm per vertex).
+        let diag: f64 = gram.iter().map(|g| (0..n).map(|c| g[(c, c)]).sum::<f64>()).sum();
+        let prior_scale = if diag > 0.0 {
+            diag / (n * patches.len()).max(1) as f64
+        } else {
+            let (mut acc, mut cnt) = (0.0, 0usize);
+            for p in &patches {
+                for c in 0..n {
+                    acc += p.basis.col_as_slice(c).iter().map(|x| x * x).sum::<f64>();
+                    cnt += p.basis.nrows() / 3;
+                }
+            }
+            if cnt > 0 && acc > 0.0 { acc / cnt as f64 } else { 1.0 }
+        };
+        Ok(LocalSystem { cache, patches, constrained, n, gram, sum_b, pair_rows, pair_gram, pair_sum, prior_scale })
+    }
+
+    /// Solves for the motions and coefficients given the constraint positions (`targets[i]`
+    /// parallel to `constrained[i]`, mm), initial motions `init`, and per patch prior
+    /// coefficients `priors` (the start value, and the target of the weak prior pull).
+    pub fn solve(&self, targets: &[Vec<[f64; 3]>], init: &[Similarity], priors: &[Vec<f64>], s: &SolveSettings) -> Result<LocalSolution, SolveError> {
+        let np = self.patches.len();
+        let n = self.n;
+        let d = n + 3;
+        let pattern = self.cache.pattern(n)?;
+        let mut motions: Vec<Similarity> = init.to_vec();
+        let mut coefficients: Vec<Vec<f64>> = priors.to_vec();
+        let eps = s.prior_weight * self.prior_scale;
+        let mut energy = self.energy(targets, &motions, &coefficients, priors, s, eps);
+        let mut iterations = 0;
+        let mut values = vec![0.0f64; self.cache.entries(n).len()];
+        for _ in 0..s.max_iterations {
+            iterations += 1;
+            // 1. Coefficients and translations, rotations fixed: one sparse SPD solve.
+            let rhs = self.assemble(targets, &motions, priors, s, eps, &mut values);
+            let factor = pattern.factor(&values)?;
+            let mut z = rhs;
+            factor.solve_in_place(&mut z);
+            if (0..z.nrows()).any(|r| !z[(r, 0)].is_finite()) {
+                return Err(SolveError::NotFinite);
+            }
+            for p in 0..np {
+                coefficients[p] = (0..n).map(|c| z[(p * d + c, 0)]).collect();
+                motions[p].translation = [z[(p * d + n, 0)], z[(p * d + n + 1, 0)], z[(p * d + n + 2, 0)]];
+            }
+            // 2. Rotations (and translations), coefficients fixed: per-patch Procrustes.
+            let posed: Vec<Vec<[f64; 3]>> = self.pose_overlaps(&motions, &coefficients);
+            motions = (0..np).into_par_iter().map(|p| self.best_motion(p, targets, &coefficients, &posed, s).unwrap_or(motions[p])).collect();
+            let e = self.energy(targets, &motions, &coefficients, priors, s, eps);
+            let decrease = (energy.total - e.total) / energy.total.max(f64::MIN_POSITIVE);
+            energy = e;
+            if decrease < s.tolerance {
+                break;
+            }
+        }
+        if !energy.total.is_finite() {
+            return Err(SolveError::NotFinite);
+        }
+        Ok(LocalSolution { motions, coefficients, energy, iterations })
+    }
+
+    /// Fills `values` (the block pattern) and returns the right-hand side for fixed rotations.
+    fn assemble(&self, targets: &[Vec<[f64; 3]>], motions: &[Similarity], priors: &[Vec<f64>], s: &SolveSettings, eps: f64, values: &mut [f64]) -> Mat<f64> {
+        let np = self.patches.len();
+        let n = self.n;
+        let d = n + 3;
+        // Dense diagonal blocks and rhs per patch.
+        let mut diag: Vec<Mat<f64>> = (0..np).map(|_| Mat::<f64>::zeros(d, d)).collect();
+        let mut rhs = Mat::<f64>::zeros(np * d, 1);
+        for p in 0..np {
+            let r = &motions[p];
+            let h = &mut diag[p];
+            let rt = rotation_t(r);
+            let srt = mul_nx3_3x3(&self.sum_b[p], &rt); // (Σ B)ᵀ Rᵀ is n × 3: we store (R ΣB) later.
+            for a in 0..n {
+                for b in 0..n {
+                    h[(a, b)] += self.gram[p][(a, b)];
+                }
+                h[(a, a)] += eps;
+                for k in 0..3 {
+                    h[(a, n + k)] += srt[(a, k)];
+                    h[(n + k, a)] += srt[(a, k)];
+                }
+            }
+            let nc = self.constrained[p].len() as f64;
+            for k in 0..3 {
+                h[(n + k, n + k)] += nc;
+            }
+            // Position rhs: [Σ Bᵀ (Rᵀ p − m); Σ (p − R m)].
+            let patch = &self.patches[p];
+            for (idx, &a) in self.constrained[p].iter().enumerate() {
+                let a = a as usize;
+                let target = targets[p][idx];
+                let local = r.inverse_rigid(target);
+                let m = [patch.mean[3 * a], patch.mean[3 * a + 1], patch.mean[3 * a + 2]];
+                let diff = [local[0] - m[0], local[1] - m[1], local[2] - m[2]];
+                for c in 0..n {
+                    let col = patch.basis.col_as_slice(c);
+                    rhs[(p * d + c, 0)] += col[3 * a] * diff[0] + col[3 * a + 1] * diff[1] + col[3 * a + 2] * diff[2];
+                }
+                let rm = r.rotate(m);
+                for k in 0..3 {
+                    rhs[(p * d + n + k, 0)] += target[k] - rm[k];
+                }
+            }
+            for c in 0..n {
+                rhs[(p * d + c, 0)] += eps * priors[p][c];
+            }
+        }
+        // Overlap pairs: diagonal contributions, coupling blocks, rhs.
+        let lo = s.lambda_overlap;
+        let lc = s.lambda_consistency;
+        let couplings: Vec<Mat<f64>> = self
+            .cache
+            .pairs
+            .par_iter()
+            .enumerate()
+            .map(|(q, pair)| {
+                let w = lo * pair.measure / pair.a.len().max(1) as f64;
+                let (ri, rj) = (&motions[pair.i], &motions[pair.j]);
+                let qm = mul3(&rotation_t(rj), &ri.rotation); // R_jᵀ R_i
+                // Rotate every sampled row block of B_i by Q.
+                let (ai, aj) = &self.pair_rows[q];
+                let mut rot = Mat::<f64>::zeros(ai.nrows(), n);
+                for v in 0..pair.a.len() {
+                    for c in 0..n {
+                        let x = [ai[(3 * v, c)], ai[(3 * v + 1, c)], ai[(3 * v + 2, c)]];
+                        for k in 0..3 {
+                            rot[(3 * v + k, c)] = qm[k][0] * x[0] + qm[k][1] * x[1] + qm[k][2] * x[2];
+                        }
+                    }
+                }
+                let mut hji = Mat::<f64>::zeros(d, d);
+                let mut aa = Mat::<f64>::zeros(n, n);
+                matmul(aa.as_mut(), Accum::Replace, aj.transpose(), rot.as_ref(), 1.0, Par::Seq);
+                let (si, sj) = &self.pair_sum[q];
+                let sjrt = mul_nx3_3x3(sj, &rotation_t(rj)); // n × 3: (Σ B_j)ᵀ R_jᵀ
+                let ris = mul_3x3_3xn(&ri.rotation, si); // 3 × n: R_i Σ B_i
+                let cnt = pair.a.len() as f64;
+                for r in 0..n {
+                    for c in 0..n {
+                        hji[(r, c)] = -w * aa[(r, c)];
+                    }
+                    hji[(r, r)] -= lc * pair.measure;
+                    for k in 0..3 {
+                        hji[(r, n + k)] = -w * sjrt[(r, k)];
+                        hji[(n + k, r)] = -w * ris[(k, r)];
+                    }
+                }
+                for k in 0..3 {
+                    hji[(n + k, n + k)] = -w * cnt;
+                }
+                hji
+            })
+            .collect();
+        for (q, pair) in self.cache.pairs.iter().enumerate() {
+            let w = lo * pair.measure / pair.a.len().max(1) as f64;
+            let (ri, rj) = (&motions[pair.i], &motions[pair.j]);
+            let (gi, gj) = &self.pair_gram[q];
+            let (si, sj) = &self.pair_sum[q];
+            let cnt = pair.a.len() as f64;
+            for (p, g, sm, r) in [(pair.i, gi, si, ri), (pair.j, gj, sj, rj)] {
+                let h = &mut diag[p];
+                let srt = mul_nx3_3x3(sm, &rotation_t(r));
+                for a in 0..n {
+                    for b in 0..n {
+                        h[(a, b)] += w * g[(a, b)];
+                    }
+                    h[(a, a)] += lc * pair.measure;
+                    for k in 0..3 {
+                        h[(a, n + k)] += w * srt[(a, k)];
+                        h[(n + k, a)] += w * srt[(a, k)];
+                    }
+                }
+                for k in 0..3 {
+                    h[(n + k, n + k)] += w * cnt;
+                }
+            }
+            // rhs: g_i −= w Σ J_iᵀ (c_i − c_j), g_j += w Σ J_jᵀ (c_i − c_j), c = R m.
+            let (mi, mj) = (&self.patches[pair.i], &self.patches[pair.j]);
+            for (&a, &b) in pair.a.iter().zip(&pair.b) {
+                let (a, b) = (a as usize, b as usize);
+                let ci = ri.rotate([mi.mean[3 * a], mi.mean[3 * a + 1], mi.mean[3 * a + 2]]);
+                let cj = rj.rotate([mj.mean[3 * b], mj.mean[3 * b + 1], mj.mean[3 * b + 2]]);
+                let diff = [ci[0] - cj[0], ci[1] - cj[1], ci[2] - cj[2]];
+                let li = ri.rotate_t(diff);
+                let lj = rj.rotate_t(diff);
+                for c in 0..n {
+                    let coli = mi.basis.col_as_slice(c);
+                    let colj = mj.basis.col_as_slice(c);
+                    rhs[(pair.i * d + c, 0)] -= w * (coli[3 * a] * li[0] + coli[3 * a + 1] * li[1] + coli[3 * a + 2] * li[2]);
+                    rhs[(pair.j * d + c, 0)] += w * (colj[3 * b] * lj[0] + colj[3 * b + 1] * lj[1] + colj[3 * b + 2] * lj[2]);
+                }
+                for k in 0..3 {
+                    rhs[(pair.i * d + n + k, 0)] -= w * diff[k];
+                    rhs[(pair.j * d + n + k, 0)] += w * diff[k];
+                }
+            }
+        }
+        // Write values in pattern order: diagonal lower triangles, then pair blocks.
+        let mut o = 0;
+        for h in &diag {
+            for c in 0..d {
+                for r in c..d {
+                    values[o] = h[(r, c)];
+                    o += 1;
+                }
+            }
+        }
+        for h in &couplings {
+            for c in 0..d {
+                for r in 0..d {
+                    values[o] = h[(r, c)];
+                    o += 1;
+                }
+            }
+        }
+        rhs
+    }
+
+    /// Current posed positions of every patch at its overlap samples: `posed[q]` holds the
+    /// samples of pair `q` as `[x_i(a) for each sample] ++ [x_j(b) for each sample]`.
+    fn pose_overlaps(&self, motions: &[Similarity], coefficients: &[Vec<f64>]) -> Vec<Vec<[f64; 3]>> {
+        self.cache
+            .pairs
+            .iter()
+            .map(|q| {
+                let mut v: Vec<[f64; 3]> = q.a.iter().map(|&a| motions[q.i].apply(self.patches[q.i].shape_at(a as usize, &coefficients[q.i]))).collect();
+                v.extend(q.b.iter().map(|&b| motions[q.j].apply(self.patches[q.j].shape_at(b as usize, &coefficients[q.j]))));
+                v
+            })
+            .collect()
+    }
+
+    /// The rigid motion of patch `p` best matching its constraints and its neighbours' current
+    /// positions in the overlaps (weighted Procrustes).
+    fn best_motion(&self, p: usize, targets: &[Vec<[f64; 3]>], coefficients: &[Vec<f64>], posed: &[Vec<[f64; 3]>], s: &SolveSettings) -> Option<Similarity> {
+        let patch = &self.patches[p];
+        let mut src = Vec::new();
+        let mut dst = Vec::new();
+        let mut w = Vec::new();
+        for (idx, &a) in self.constrained[p].iter().enumerate() {
+            src.push(patch.shape_at(a as usize, &coefficients[p]));
+            dst.push(targets[p][idx]);
+            w.push(1.0);
+        }
+        for (q, pair) in self.cache.pairs.iter().enumerate() {
+            let k = pair.a.len();
+            let wq = s.lambda_overlap * pair.measure / k.max(1) as f64;
+            if pair.i == p {
+                for (t, &a) in pair.a.iter().enumerate() {
+                    src.push(patch.shape_at(a as usize, &coefficients[p]));
+                    dst.push(posed[q][k + t]);
+                    w.push(wq);
+                }
+            } else if pair.j == p {
+                for (t, &b) in pair.b.iter().enumerate() {
+                    src.push(patch.shape_at(b as usize, &coefficients[p]));
+                    dst.push(posed[q][t]);
+                    w.push(wq);
+                }
+            }
+        }
+        procrustes(&src, &dst, Some(&w), Motion::Rigid).ok()
+    }
+
+    /// The energy terms for a state.
+    fn energy(&self, targets: &[Vec<[f64; 3]>], motions: &[Similarity], coefficients: &[Vec<f64>], priors: &[Vec<f64>], s: &SolveSettings, eps: f64) -> Energy {
+        let mut e = Energy::default();
+        for p in 0..self.patches.len() {
+            for (idx, &a) in self.constrained[p].iter().enumerate() {
+                let x = motions[p].apply(self.patches[p].shape_at(a as usize, &coefficients[p]));
+                e.position += dist2(x, targets[p][idx]);
+            }
+            e.prior += eps * coefficients[p].iter().zip(&priors[p]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        }
+        for pair in &self.cache.pairs {
+            let w = s.lambda_overlap * pair.measure / pair.a.len().max(1) as f64;
+            for (&a, &b) in pair.a.iter().zip(&pair.b) {
+                let xi = motions[pair.i].apply(self.patches[pair.i].shape_at(a as usize, &coefficients[pair.i]));
+                let xj = motions[pair.j].apply(self.patches[pair.j].shape_at(b as usize, &coefficients[pair.j]));
+                e.overlap += w * dist2(xi, xj);
+            }
+            e.consistency += s.lambda_consistency * pair.measure * coefficients[pair.i].iter().zip(&coefficients[pair.j]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        }
+        e.total = e.position + e.overlap + e.consistency + e.prior;
+        e
+    }
+
+    /// Every patch posed at the solution: `x_i` at all its vertices.
+    pub fn pose_patches(&self, sol: &LocalSolution) -> Vec<Vec<[f64; 3]>> {
+        self.patches
+            .par_iter()
+            .enumerate()
+            .map(|(p, patch)| patch.shape(&sol.coefficients[p]).into_iter().map(|x| sol.motions[p].apply(x)).collect())
+            .collect()
+    }
+}
+
+fn dist2(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
+}
+
+fn rotation_t(s: &Similarity) -> [[f64; 3]; 3] {
+    let r = &s.rotation;
+    [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]]
+}
+
+fn mul3(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let mut m = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            m[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    m
+}
+
+/// `(S)ᵀ · M` for a `3 × n` matrix `S` and a 3 × 3 `M`: an `n × 3` matrix.
+fn mul_nx3_3x3(s: &Mat<f64>, m: &[[f64; 3]; 3]) -> Mat<f64> {
+    Mat::from_fn(s.ncols(), 3, |c, k| (0..3).map(|l| s[(l, c)] * m[l][k]).sum())
+}
+
+/// `M · S` for a 3 × 3 `M` and a `3 × n` `S`.
+fn mul_3x3_3xn(m: &[[f64; 3]; 3], s: &Mat<f64>) -> Mat<f64> {
+    Mat::from_fn(3, s.ncols(), |k, c| (0..3).map(|l| m[k][l] * s[(l, c)]).sum())
+}

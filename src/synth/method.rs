@@ -1,0 +1,331 @@
+//! The synthesis methods: the paper's four steps (`global-local`), its two baselines (`global`
+//! [VT02], `transfer` [SP04]) and the ablations of its Fig. 9.
+//!
+//! Work is split by what it depends on: [`ModelContext`] (once per model: overlap samples,
+//! sparsity patterns, symbolic factorisations, marker positions in patches), [`TargetContext`]
+//! (once per target: alignment, global fit, local identity bases with their normal matrices, the
+//! transfer factorisation, the local-expression solve of the neutral), and
+//! [`synthesize_expression`] (per expression).
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::mesh::procrustes::{procrustes, Motion, RobustAlignment, Similarity};
+use crate::model::Model;
+use crate::synth::align::align_to_model;
+use crate::synth::global_fit::{fit_identity, pose_expression, GlobalFit};
+use crate::synth::local_identity::{local_expression_models, local_identity_models, LocalIdentity};
+use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchModel, SolveSettings};
+use crate::synth::reconstruct::blend_patches;
+use crate::synth::transfer::TransferSolver;
+use crate::synth::{SynthError, SynthSettings};
+
+/// A synthesis method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+pub enum Method {
+    /// The paper's method: global fit → sparse samples → local expression models → dense samples →
+    /// local identity models.
+    #[serde(rename = "global-local")]
+    GlobalLocal,
+    /// The posed global multilinear model ([VT02]).
+    #[serde(rename = "global")]
+    Global,
+    /// Deformation transfer of the global model's motion onto the neutral ([SP04]).
+    #[serde(rename = "transfer")]
+    Transfer,
+    /// Ablation (Fig. 9, 2): sparse samples → local expression models only.
+    #[serde(rename = "ablation-sparse-expression")]
+    SparseExpression,
+    /// Ablation (Fig. 9, 3): sparse samples → local identity models.
+    #[serde(rename = "ablation-sparse-identity")]
+    SparseIdentity,
+}
+
+impl Method {
+    /// Every method, in report order.
+    pub const ALL: [Method; 5] = [Method::GlobalLocal, Method::Global, Method::Transfer, Method::SparseExpression, Method::SparseIdentity];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::GlobalLocal => "global-local",
+            Method::Global => "global",
+            Method::Transfer => "transfer",
+            Method::SparseExpression => "ablation-sparse-expression",
+            Method::SparseIdentity => "ablation-sparse-identity",
+        }
+    }
+
+    /// Parses a method name.
+    pub fn parse(s: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == s)
+    }
+}
+
+/// Which positions the dense sampling of §6.2.1.2 hands the local identity solve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DenseConstraints {
+    /// The local-expression result itself (the paper's wording).
+    Positions,
+    /// The target's neutral plus the local-expression model's *motion*
+    /// (`t + x^exp_k − x^exp_neutral`), Eq. 7 applied densely.
+    Motion,
+}
+
+/// What the solves need from the model alone.
+pub struct ModelContext<'m> {
+    pub model: &'m Model,
+    pub cache: LayoutCache,
+    /// Per patch: local indices of the markers in it.
+    pub marker_locals: Vec<Vec<u32>>,
+    /// Per patch: all local indices (dense constraints).
+    pub all_locals: Vec<Vec<u32>>,
+    pub solve: SolveSettings,
+}
+
+impl<'m> ModelContext<'m> {
+    /// Precomputes the per-model parts of every solve.
+    pub fn new(model: &'m Model, solve: &SolveSettings) -> ModelContext<'m> {
+        let cache = LayoutCache::new(&model.layout, &model.template.points, solve, &[model.n_identities(), model.n_expressions()]);
+        let mut is_marker = vec![false; model.n_vertices()];
+        for &m in &model.markers {
+            is_marker[m as usize] = true;
+        }
+        let marker_locals = model
+            .layout
+            .patches
+            .iter()
+            .map(|p| p.vertices.iter().enumerate().filter(|(_, &v)| is_marker[v as usize]).map(|(a, _)| a as u32).collect())
+            .collect();
+        let all_locals = model.layout.patches.iter().map(|p| (0..p.vertices.len() as u32).collect()).collect();
+        ModelContext { model, cache, marker_locals, all_locals, solve: solve.clone() }
+    }
+}
+
+/// Everything computed once per target.
+pub struct TargetContext<'c> {
+    /// The input → model-frame similarity (robust, over the rigid vertices).
+    pub alignment: RobustAlignment,
+    /// The target's neutral in the model frame (`#V` points, mm).
+    pub neutral: Vec<[f64; 3]>,
+    /// Eq. 4.
+    pub fit: GlobalFit,
+    /// Eq. 6 for the neutral, `e^{t,n}`.
+    pub global_neutral: Vec<[f64; 3]>,
+    /// Local identity models (Eq. 11–12), when a method needs them.
+    pub identity: Option<Vec<LocalIdentity>>,
+    /// The dense-constraint identity system.
+    identity_dense: Option<LocalSystem<'c>>,
+    /// The marker-constraint identity system (ablation).
+    identity_sparse: Option<LocalSystem<'c>>,
+    /// Local-expression reconstruction of the neutral (for [`DenseConstraints::Motion`]).
+    expression_neutral: Option<Vec<[f64; 3]>>,
+    transfer: Option<TransferSolver>,
+    /// Seconds spent per preparation stage.
+    pub seconds: Vec<(String, f64)>,
+}
+
+/// The result of one expression.
+#[derive(Clone, Debug)]
+pub struct ExpressionResult {
+    /// `#V` points in the model frame (mm).
+    pub points: Vec<[f64; 3]>,
+    /// Per solve stage: name, final energy terms, iterations.
+    pub solves: Vec<(String, Energy, usize)>,
+    /// Seconds per stage.
+    pub seconds: Vec<(String, f64)>,
+}
+
+impl<'c> TargetContext<'c> {
+    /// Aligns, fits and builds the per-target systems the `methods` need.
+    pub fn new(ctx: &'c ModelContext<'_>, input: &[[f64; 3]], methods: &[Method], settings: &SynthSettings) -> Result<TargetContext<'c>, SynthError> {
+        let model = ctx.model;
+        let mut seconds = Vec::new();
+        let mut clock = Instant::now();
+        let mut lap = |name: &str, seconds: &mut Vec<(String, f64)>| {
+            seconds.push((name.to_string(), clock.elapsed().as_secs_f64()));
+            clock = Instant::now();
+        };
+        let alignment = align_to_model(model, input)?;
+        let neutral: Vec<[f64; 3]> = input.iter().map(|&p| alignment.transform.apply(p)).collect();
+        lap("align", &mut seconds);
+        let fit = fit_identity(model, &neutral, settings.global_prior)?;
+        let global_neutral = pose_expression(model, &fit, model.info.neutral);
+        lap("global_fit", &mut seconds);
+        let wants = |m: Method| methods.contains(&m);
+        let (mut identity, mut identity_dense, mut identity_sparse) = (None, None, None);
+        if wants(Method::GlobalLocal) || wants(Method::SparseIdentity) {
+            let li = local_identity_models(model, &neutral, settings.identity_prior, settings.keep_identity_residual)?;
+            let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
+            if wants(Method::GlobalLocal) {
+                identity_dense = Some(LocalSystem::new(&ctx.cache, models.clone(), ctx.all_locals.clone())?);
+            }
+            if wants(Method::SparseIdentity) {
+                identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.marker_locals.clone())?);
+            }
+            identity = Some(li);
+            lap("local_identity_models", &mut seconds);
+        }
+        let mut target = TargetContext {
+            alignment,
+            neutral,
+            fit,
+            global_neutral,
+            identity,
+            identity_dense,
+            identity_sparse,
+            expression_neutral: None,
+            transfer: None,
+            seconds: Vec::new(),
+        };
+        if wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion {
+            let (pts, _) = target.local_expression_step(ctx, model.info.neutral)?;
+            target.expression_neutral = Some(pts);
+            lap("local_expression_neutral", &mut seconds);
+        }
+        if wants(Method::Transfer) {
+            target.transfer = Some(TransferSolver::new(&model.template, &target.neutral, &target.global_neutral)?);
+            lap("transfer_factor", &mut seconds);
+        }
+        target.seconds = seconds;
+        Ok(target)
+    }
+
+    /// Maps model-frame points back into the input's frame and units.
+    pub fn to_input_frame(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        let inv = self.alignment.transform.inverse();
+        points.iter().map(|&p| inv.apply(p)).collect()
+    }
+
+    /// Eq. 7 at every vertex: the target plus the global model's motion into expression `e`.
+    fn coarse(&self, global_e: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        self.neutral
+            .iter()
+            .zip(global_e)
+            .zip(&self.global_neutral)
+            .map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]])
+            .collect()
+    }
+
+    /// Steps 2–3: sparse samples of the global motion (Eq. 7) → local expression models (Eq. 10)
+    /// → reconstruction. Returns the blended `#V` points and the solve's energy and iterations.
+    fn local_expression_step(&self, ctx: &ModelContext<'_>, e: usize) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+        let model = ctx.model;
+        let coarse = self.coarse(&pose_expression(model, &self.fit, e));
+        let patches = local_expression_models(model, e);
+        let ni = model.n_identities();
+        let prior = vec![1.0 / ni as f64; ni];
+        let init = initial_motions(model, &patches, &prior, &coarse);
+        let system = LocalSystem::new(&ctx.cache, patches, ctx.marker_locals.clone())?;
+        let targets = constraint_targets(model, &ctx.marker_locals, &coarse);
+        let priors = vec![prior; model.layout.n_patches()];
+        let sol = system.solve(&targets, &init, &priors, &ctx.solve)?;
+        let posed = system.pose_patches(&sol);
+        Ok((blend_patches(&model.layout, &posed, model.n_vertices()), (sol.energy, sol.iterations)))
+    }
+
+    /// Step 4: a local identity solve on `system` with constraint positions `source` (`#V`),
+    /// prior coefficients one-hot on expression `e`.
+    fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[Vec<u32>], e: usize, source: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+        let model = ctx.model;
+        let ne = model.n_expressions();
+        let mut prior = vec![0.0; ne];
+        prior[e] = 1.0;
+        let init = initial_motions(model, &system.patches, &prior, source);
+        let targets = constraint_targets(model, locals, source);
+        let priors = vec![prior; model.layout.n_patches()];
+        let sol = system.solve(&targets, &init, &priors, &ctx.solve)?;
+        let posed = system.pose_patches(&sol);
+        Ok((blend_patches(&model.layout, &posed, model.n_vertices()), (sol.energy, sol.iterations)))
+    }
+}
+
+/// Per patch, the positions of `source` (`#V` points) at the patch's constrained local vertices.
+fn constraint_targets(model: &Model, locals: &[Vec<u32>], source: &[[f64; 3]]) -> Vec<Vec<[f64; 3]>> {
+    model
+        .layout
+        .patches
+        .iter()
+        .zip(locals)
+        .map(|(p, l)| l.iter().map(|&a| source[p.vertices[a as usize] as usize]).collect())
+        .collect()
+}
+
+/// Per patch, the rigid motion taking the prior shape `mean + basis · prior` onto `guide`
+/// (`#V` points) over the whole patch.
+fn initial_motions(model: &Model, patches: &[PatchModel], prior: &[f64], guide: &[[f64; 3]]) -> Vec<Similarity> {
+    patches
+        .par_iter()
+        .zip(&model.layout.patches)
+        .map(|(pm, patch)| {
+            let src = pm.shape(prior);
+            let dst: Vec<[f64; 3]> = patch.vertices.iter().map(|&v| guide[v as usize]).collect();
+            procrustes(&src, &dst, None, Motion::Rigid).unwrap_or_default()
+        })
+        .collect()
+}
+
+/// Synthesizes expression `e` with `method` for a prepared target (model frame).
+pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, method: Method, settings: &SynthSettings) -> Result<ExpressionResult, SynthError> {
+    let model = ctx.model;
+    let mut seconds = Vec::new();
+    let mut solves = Vec::new();
+    let t0 = Instant::now();
+    let points = match method {
+        Method::Global => {
+            let p = pose_expression(model, &target.fit, e);
+            seconds.push(("global_pose".to_string(), t0.elapsed().as_secs_f64()));
+            p
+        }
+        Method::Transfer => {
+            let global_e = pose_expression(model, &target.fit, e);
+            let anchor = target.coarse(&global_e);
+            let solver = target.transfer.as_ref().ok_or(SynthError::NotPrepared("transfer"))?;
+            let p = solver.transfer(&global_e, &anchor);
+            seconds.push(("transfer".to_string(), t0.elapsed().as_secs_f64()));
+            p
+        }
+        Method::SparseExpression | Method::GlobalLocal | Method::SparseIdentity if e == model.info.neutral && method != Method::SparseExpression => {
+            // The identity models reproduce the neutral exactly: it is the input.
+            target.neutral.clone()
+        }
+        Method::SparseExpression => {
+            let (p, (en, it)) = target.local_expression_step(ctx, e)?;
+            solves.push(("local_expression".to_string(), en, it));
+            seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
+            p
+        }
+        Method::SparseIdentity => {
+            let coarse = target.coarse(&pose_expression(model, &target.fit, e));
+            let system = target.identity_sparse.as_ref().ok_or(SynthError::NotPrepared("sparse identity system"))?;
+            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.marker_locals, e, &coarse)?;
+            solves.push(("local_identity".to_string(), en, it));
+            seconds.push(("local_identity".to_string(), t0.elapsed().as_secs_f64()));
+            p
+        }
+        Method::GlobalLocal => {
+            let (expr, (en, it)) = target.local_expression_step(ctx, e)?;
+            solves.push(("local_expression".to_string(), en, it));
+            seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
+            let t1 = Instant::now();
+            let dense: Vec<[f64; 3]> = match settings.dense_constraints {
+                DenseConstraints::Positions => expr,
+                DenseConstraints::Motion => {
+                    let n = target.expression_neutral.as_ref().ok_or(SynthError::NotPrepared("neutral expression solve"))?;
+                    target.neutral.iter().zip(&expr).zip(n).map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]]).collect()
+                }
+            };
+            let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
+            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.all_locals, e, &dense)?;
+            solves.push(("local_identity".to_string(), en, it));
+            seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
+            p
+        }
+    };
+    if points.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(SynthError::NotFinite { expression: model.info.expressions[e].clone() });
+    }
+    Ok(ExpressionResult { points, solves, seconds })
+}

@@ -1,0 +1,82 @@
+//! Expression synthesis (paper §6): a full, identity-specific rig from one neutral.
+//!
+//! * [`align`]: input frame ↔ model frame (robust similarity).
+//! * [`global_fit`]: Eq. 4–6. [`sampling`] is folded into [`method`] (Eq. 7).
+//! * [`local_identity`]: local expression (Eq. 10) and identity (Eq. 11–12) models.
+//! * [`local_solve`]: the energy of Eq. 13–16. [`reconstruct`]: the patch blend.
+//! * [`transfer`]: the [SP04] baseline. [`method`]: the methods and ablations.
+//! * [`rig`]: the whole rig for one neutral, every expression in parallel.
+
+pub mod align;
+pub mod global_fit;
+pub mod local_identity;
+pub mod local_solve;
+pub mod method;
+pub mod reconstruct;
+pub mod rig;
+pub mod transfer;
+
+pub use method::{DenseConstraints, Method, ModelContext, TargetContext};
+pub use rig::{synthesize, Rig, RigShape};
+
+use crate::mesh::procrustes::ProcrustesError;
+
+/// Settings of the synthesis (all defaults documented in `docs/method.md`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SynthSettings {
+    /// Weight of the identity prior of the global fit (Eq. 4), dimensionless.
+    pub global_prior: f64,
+    /// Weight of the prior of the per-patch identity fits (Eq. 11), dimensionless.
+    pub identity_prior: f64,
+    /// Keep the part of the target's neutral no training identity explains in every expression.
+    pub keep_identity_residual: bool,
+    /// What the dense sampling hands the local identity solve.
+    pub dense_constraints: DenseConstraints,
+    /// The local solves (Eq. 13–16).
+    pub solve: local_solve::SolveSettings,
+}
+
+impl Default for SynthSettings {
+    fn default() -> Self {
+        SynthSettings {
+            global_prior: global_fit::DEFAULT_GLOBAL_PRIOR,
+            identity_prior: local_identity::DEFAULT_IDENTITY_PRIOR,
+            keep_identity_residual: true,
+            dense_constraints: DenseConstraints::Motion,
+            solve: local_solve::SolveSettings::default(),
+        }
+    }
+}
+
+/// Errors of the synthesis.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("the neutral has {got} vertices but the model's template has {want}: a scan in another topology needs registration first (`rigsynth register`, not available yet)")]
+    VertexCount { got: usize, want: usize },
+    #[error("the neutral's faces differ from the model template's: a scan in another topology needs registration first")]
+    Topology,
+    #[error("the neutral has a NaN or infinite coordinate at vertex {0}")]
+    NonFinite(usize),
+    #[error("the neutral has {count} degenerate (zero-area) faces, e.g. face {first}")]
+    DegenerateFaces { count: usize, first: usize },
+    #[error("unknown expression {name:?} (the model has: {known})")]
+    UnknownExpression { name: String, known: String },
+    #[error("cannot align the neutral to the model: {0}")]
+    Align(#[from] ProcrustesError),
+    #[error("global fit: {0}")]
+    GlobalFit(#[from] global_fit::GlobalFitError),
+    #[error("{0}")]
+    Solve(#[from] local_solve::SolveError),
+    #[error("{0}")]
+    Transfer(#[from] transfer::TransferError),
+    #[error("internal: {0} was not prepared for this method")]
+    NotPrepared(&'static str),
+    #[error("the result for expression {expression} is not finite (the solve diverged)")]
+    NotFinite { expression: String },
+}
+
+impl From<crate::sparse::SparseError> for SynthError {
+    fn from(e: crate::sparse::SparseError) -> Self {
+        SynthError::Solve(local_solve::SolveError::Sparse(e))
+    }
+}

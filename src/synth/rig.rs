@@ -1,0 +1,111 @@
+//! A whole rig: every requested expression of one neutral, in the input's frame and units.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::mesh::normals::face_normals_for;
+use crate::mesh::procrustes::Similarity;
+use crate::mesh::Mesh;
+use crate::model::Model;
+use crate::synth::local_solve::Energy;
+use crate::synth::method::{synthesize_expression, Method, ModelContext, TargetContext};
+use crate::synth::{SynthError, SynthSettings};
+
+/// One synthesized shape.
+#[derive(Clone, Debug)]
+pub struct RigShape {
+    /// Expression name (the model's).
+    pub name: String,
+    /// `#V` points in the input's frame and units.
+    pub points: Vec<[f64; 3]>,
+    /// Solver diagnostics: stage, final energy terms, iterations.
+    pub solves: Vec<(String, Energy, usize)>,
+}
+
+/// A synthesized rig.
+#[derive(Clone, Debug)]
+pub struct Rig {
+    pub method: Method,
+    /// The input neutral (input frame and units).
+    pub neutral: Mesh,
+    /// One shape per requested expression, in model order.
+    pub shapes: Vec<RigShape>,
+    /// The input → model-frame similarity.
+    pub alignment: Similarity,
+    /// RMS residual of the alignment over the rigid vertices (model mm).
+    pub alignment_rms_mm: f64,
+    /// RMS distance between the neutral and the global model's fit of it (mm).
+    pub global_fit_rms_mm: f64,
+    /// Seconds per stage (per-expression stages summed over expressions).
+    pub seconds: BTreeMap<String, f64>,
+}
+
+/// Checks that `neutral` can be synthesized from with `model`.
+pub fn check_neutral(model: &Model, neutral: &Mesh) -> Result<(), SynthError> {
+    if neutral.n_vertices() != model.n_vertices() {
+        return Err(SynthError::VertexCount { got: neutral.n_vertices(), want: model.n_vertices() });
+    }
+    if neutral.face_offsets != model.template.face_offsets || neutral.face_indices != model.template.face_indices {
+        return Err(SynthError::Topology);
+    }
+    if let Some(v) = neutral.points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(SynthError::NonFinite(v));
+    }
+    let normals = face_normals_for(neutral, &neutral.points);
+    let bad: Vec<usize> = normals.iter().enumerate().filter(|(_, n)| !(n[0] * n[0] + n[1] * n[1] + n[2] * n[2] > 0.5)).map(|(f, _)| f).collect();
+    if let Some(&first) = bad.first() {
+        return Err(SynthError::DegenerateFaces { count: bad.len(), first });
+    }
+    Ok(())
+}
+
+/// Resolves expression names to model indices (all of them when `names` is empty).
+pub fn expression_indices(model: &Model, names: &[String]) -> Result<Vec<usize>, SynthError> {
+    if names.is_empty() {
+        return Ok((0..model.n_expressions()).collect());
+    }
+    let mut out: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            model.info.expressions.iter().position(|e| e == n).ok_or_else(|| SynthError::UnknownExpression { name: n.clone(), known: model.info.expressions.join(", ") })
+        })
+        .collect::<Result<_, _>>()?;
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
+/// Synthesizes the expressions `expressions` (model indices) of `neutral` with `method`.
+/// Expressions run in parallel; each is computed independently, so results do not depend on
+/// the thread count.
+pub fn synthesize(ctx: &ModelContext<'_>, neutral: &Mesh, expressions: &[usize], method: Method, settings: &SynthSettings) -> Result<Rig, SynthError> {
+    let model = ctx.model;
+    check_neutral(model, neutral)?;
+    let t0 = Instant::now();
+    let target = TargetContext::new(ctx, &neutral.points, &[method], settings)?;
+    let mut seconds: BTreeMap<String, f64> = target.seconds.iter().cloned().collect();
+    let results: Vec<_> = expressions.par_iter().map(|&e| synthesize_expression(ctx, &target, e, method, settings)).collect::<Result<_, _>>()?;
+    let shapes = expressions
+        .iter()
+        .zip(results)
+        .map(|(&e, r)| {
+            for (stage, s) in &r.seconds {
+                *seconds.entry(stage.clone()).or_default() += s;
+            }
+            RigShape { name: model.info.expressions[e].clone(), points: target.to_input_frame(&r.points), solves: r.solves }
+        })
+        .collect();
+    seconds.insert("total".to_string(), t0.elapsed().as_secs_f64());
+    let rigid: Vec<f64> = target.alignment.residuals.iter().zip(&target.alignment.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();
+    Ok(Rig {
+        method,
+        neutral: neutral.clone(),
+        shapes,
+        alignment: target.alignment.transform,
+        alignment_rms_mm: (rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt(),
+        global_fit_rms_mm: target.fit.rms_residual_mm,
+        seconds,
+    })
+}

@@ -45,7 +45,7 @@ impl SpdPattern {
             return Err(SparseError::Pattern(format!("entry ({r}, {c}) is not in the lower triangle of a {n} × {n} matrix")));
         }
         let (symbolic, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
-        let llt = SymbolicLlt::try_new(symbolic.rb(), Side::Lower).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        let llt = SymbolicLlt::try_new(symbolic.as_ref(), Side::Lower).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
         Ok(SpdPattern { n, entries: lower_entries.len(), symbolic, argsort, llt })
     }
 
@@ -60,7 +60,7 @@ impl SpdPattern {
             return Err(SparseError::ValueCount { got: values.len(), want: self.entries });
         }
         let mat = SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
-        let llt = Llt::try_new_with_symbolic(self.llt.clone(), mat.rb(), Side::Lower).map_err(|_| SparseError::NotPositiveDefinite)?;
+        let llt = Llt::try_new_with_symbolic(self.llt.clone(), mat.as_ref(), Side::Lower).map_err(|_| SparseError::NotPositiveDefinite)?;
         Ok(SpdFactor { llt })
     }
 }

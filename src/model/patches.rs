@@ -9,7 +9,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use crate::mesh::adjacency::VertexAdjacency;
+use crate::mesh::adjacency::{vertex_adjacency, VertexAdjacency};
 use crate::mesh::{norm, sub, Mesh};
 
 /// Default number of automatic patches (the paper's artist layout has a few dozen).
@@ -82,7 +82,7 @@ impl PatchLayout {
         if let Some(patch) = cores.iter().position(|c| c.len() < 4) {
             return Err(PatchError::TooSmall { patch, count: cores[patch].len() });
         }
-        let adj = VertexAdjacency::new(mesh);
+        let adj = vertex_adjacency(mesh);
         let graph = Graph::new(&adj, &mesh.points, None);
         let grown: Vec<(Vec<u32>, Vec<f64>)> = {
             use rayon::prelude::*;
@@ -277,7 +277,7 @@ pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec
     if count == 0 || count * 8 > nv {
         return Err(PatchError::TooMany { asked: count, vertices: nv });
     }
-    let adj = VertexAdjacency::new(mesh);
+    let adj = vertex_adjacency(mesh);
     let max_motion = motion.iter().cloned().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
     let density: Vec<f64> = motion.iter().map(|m| 1.0 + MOTION_DENSITY * m / max_motion).collect();
     let graph = Graph::new(&adj, &mesh.points, Some(&density));
@@ -366,7 +366,7 @@ mod tests {
     }
 
     fn connected(mesh: &Mesh, verts: &[u32]) -> bool {
-        let adj = VertexAdjacency::new(mesh);
+        let adj = vertex_adjacency(mesh);
         let set: std::collections::HashSet<u32> = verts.iter().copied().collect();
         let mut seen = std::collections::HashSet::new();
         let mut stack = vec![verts[0]];
@@ -422,7 +422,7 @@ mod tests {
         assert!(total.iter().all(|t| (t - 1.0).abs() < 1e-5));
         // A vertex on the border of a grown patch (next to an outside vertex) has a small weight
         // relative to the patch's interior.
-        let adj = VertexAdjacency::new(&mesh);
+        let adj = vertex_adjacency(&mesh);
         for p in &layout.patches {
             let set: std::collections::HashSet<u32> = p.vertices.iter().copied().collect();
             let raw_max = p.weights.iter().cloned().fold(0.0f32, f32::max);

@@ -4,6 +4,7 @@
 //! In memory every coordinate is in millimetres, whatever the units on disk.
 
 pub mod format;
+pub mod ict;
 pub mod load;
 pub mod stats;
 pub mod synth;

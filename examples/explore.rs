@@ -12,18 +12,30 @@ fn main() {
     let ds = ict::assemble(&ict::default_dir(), nid, &ict::DEFAULT_EXPRESSIONS, 7).unwrap();
     println!("assembled {} x {} x {} in {:.1}s", ds.n_identities(), ds.n_expressions(), ds.n_vertices(), t0.elapsed().as_secs_f64());
     let held: Vec<String> = ds.identities[nid - 4..].to_vec();
-    let settings = TrainSettings { exclude: held.clone(), ..Default::default() };
+    let envu = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<usize>().ok());
+    let mut settings = TrainSettings { exclude: held.clone(), ..Default::default() };
+    if let Some(v) = envu("MARKERS") { settings.markers = v; }
+    if let Some(v) = envu("PATCHES") { settings.patches = v; }
     let t0 = Instant::now();
     let model = train(&ds, &settings).unwrap();
     println!("trained in {:.1}s: {:?}", t0.elapsed().as_secs_f64(), model.info.seconds);
     let mut s = SynthSettings::default();
     if let Some(x) = args.get(2) { s.global_prior = x.parse().unwrap(); }
     if let Some(x) = args.get(3) { s.dense_constraints = if x == "pos" { rigsynth::synth::DenseConstraints::Positions } else { rigsynth::synth::DenseConstraints::Motion }; }
+    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Some(v) = env("LO") { s.solve.lambda_overlap = v; }
+    if let Some(v) = env("LC") { s.solve.lambda_consistency = v; }
+    if let Some(v) = env("REFV") { s.solve.reference_vertices = v; }
+    if let Some(v) = env("IDP") { s.identity_prior = v; }
+    if let Some(v) = env("PW") { s.solve.prior_weight = v; }
+    if let Some(v) = env("CW") { s.coarse_weight = v; }
+    if std::env::var("ABS").is_ok() { s.expression_form = rigsynth::synth::ExpressionForm::Absolute; }
+    let methods: Vec<Method> = match std::env::var("METHODS") { Ok(m) => m.split(',').map(|x| Method::parse(x).unwrap()).collect(), Err(_) => Method::ALL.to_vec() };
     let t0 = Instant::now();
-    let r = evaluate(&model, &ds, &held, &Method::ALL, &s).unwrap();
+    let r = evaluate(&model, &ds, &held, &methods, &s).unwrap();
     println!("eval in {:.1}s", t0.elapsed().as_secs_f64());
     for (m, rep) in &r.methods {
         println!("{:<28} pos {:.3} mm  normal {:.2} deg  flipped {}  worst {:.2}", m, rep.position_error_mm, rep.normal_error_deg, rep.flipped_triangles, rep.worst_position_error_mm);
     }
-    for (k, v) in &r.seconds { println!("  {k}: {v:.2}s"); }
+    if std::env::var("SECS").is_ok() { for (k, v) in &r.seconds { println!("  {k}: {v:.2}s"); } }
 }

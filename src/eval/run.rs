@@ -58,7 +58,7 @@ pub fn evaluate(model: &Model, ds: &Dataset, identities: &[String], methods: &[M
             warnings.push(w);
         }
     }
-    let ctx = ModelContext::new(model, &settings.solve);
+    let ctx = ModelContext::new(model, &settings.solve, settings.coarse_weight);
     let evaluator = Evaluator::new(&ds.template, &model.eval_vertices);
     let mut seconds: BTreeMap<String, f64> = BTreeMap::new();
     let mut acc: BTreeMap<Method, Accumulator> = methods.iter().map(|&m| (m, Accumulator::default())).collect();

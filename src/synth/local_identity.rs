@@ -25,6 +25,8 @@ pub struct LocalIdentity {
     pub frame: Similarity,
     /// RMS of the neutral residual `r_i` the identity mode does not explain (mm).
     pub residual_rms_mm: f64,
+    /// The target's neutral patch in the local model's frame (`3 · #Vi`, mm).
+    pub local_neutral: Vec<f64>,
 }
 
 /// Builds every patch's local identity model from the target's neutral `target` (`#V` points,
@@ -96,6 +98,7 @@ pub fn local_identity_models(model: &Model, target: &[[f64; 3]], prior: f64, kee
                 model: PatchModel { mean: rest, basis },
                 frame: to_local.inverse(),
                 residual_rms_mm: (acc / nvp.max(1) as f64).sqrt(),
+                local_neutral: local_pts,
             })
         })
         .collect()
@@ -127,6 +130,26 @@ pub fn local_expression_models(model: &Model, e: usize) -> Vec<PatchModel> {
                 mean: local.mean.iter().map(|&x| x as f64).collect(),
                 basis: MatBlock { data: local.expression_block(e, ni), rows: f, cols: ni }.to_mat(),
             }
+        })
+        .collect()
+}
+
+/// The local expression model of expression `e` in *motion form*: rest shape the target's own
+/// neutral patch (`local_neutrals[i]`, local frame), basis `P_i[e] − P_i[neutral]` — each
+/// training identity's motion from its neutral into `e`. Coefficients still mean "how much of
+/// training identity j", but the solve matches the coarse motion instead of the training
+/// identities' absolute shape, so the target keeps its identity through the sparse step.
+pub fn local_expression_motion_models(model: &Model, e: usize, local_neutrals: &[Vec<f64>]) -> Vec<PatchModel> {
+    let ni = model.n_identities();
+    let n = model.info.neutral;
+    model
+        .local
+        .par_iter()
+        .zip(local_neutrals)
+        .map(|(local, rest)| {
+            let f = local.n_features();
+            let (be, bn) = (local.expression_block(e, ni), local.expression_block(n, ni));
+            PatchModel { mean: rest.clone(), basis: Mat::from_fn(f, ni, |r, c| (be[c * f + r] - bn[c * f + r]) as f64) }
         })
         .collect()
 }

@@ -217,18 +217,36 @@ impl PatchModel {
     }
 }
 
-/// Per patch: the `3 × n` sum of basis rows over a set of local vertices.
-fn row_sum(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
+/// Per patch: the `3 × n` (weighted) sum of basis rows over a set of local vertices.
+fn row_sum(basis: &Mat<f64>, locals: &[u32], weights: Option<&[f64]>) -> Mat<f64> {
     let mut s = Mat::<f64>::zeros(3, basis.ncols());
     for c in 0..basis.ncols() {
         let col = basis.col_as_slice(c);
-        for &a in locals {
+        for (q, &a) in locals.iter().enumerate() {
+            let w = weights.map_or(1.0, |w| w[q]);
             for k in 0..3 {
-                s[(k, c)] += col[3 * a as usize + k];
+                s[(k, c)] += w * col[3 * a as usize + k];
             }
         }
     }
     s
+}
+
+/// Which local vertices of a patch carry position constraints (Eq. 14), and with what weight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PatchConstraints {
+    /// Local vertex indices.
+    pub locals: Vec<u32>,
+    /// Weight per constrained vertex (1 for the paper's unweighted `E_P`).
+    pub weights: Vec<f64>,
+}
+
+impl PatchConstraints {
+    /// Every listed vertex with weight 1.
+    pub fn uniform(locals: Vec<u32>) -> PatchConstraints {
+        let weights = vec![1.0; locals.len()];
+        PatchConstraints { locals, weights }
+    }
 }
 
 /// The `3·|locals| × n` matrix of basis rows at `locals`.
@@ -241,8 +259,8 @@ fn gather_rows(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
 pub struct LocalSystem<'a> {
     cache: &'a LayoutCache,
     pub patches: Vec<PatchModel>,
-    /// Per patch, the constrained local vertices.
-    pub constrained: Vec<Vec<u32>>,
+    /// Per patch, the constrained local vertices and their weights.
+    pub constrained: Vec<PatchConstraints>,
     n: usize,
     gram: Vec<Mat<f64>>,
     sum_b: Vec<Mat<f64>>,
@@ -278,7 +296,7 @@ impl<'a> LocalSystem<'a> {
     /// Precomputes the rotation-free parts of the normal matrix for these bases and constraint
     /// vertex sets. All bases must have the same number of columns `n` (a block size the cache
     /// was built for).
-    pub fn new(cache: &'a LayoutCache, patches: Vec<PatchModel>, constrained: Vec<Vec<u32>>) -> Result<LocalSystem<'a>, SolveError> {
+    pub fn new(cache: &'a LayoutCache, patches: Vec<PatchModel>, constrained: Vec<PatchConstraints>) -> Result<LocalSystem<'a>, SolveError> {
         let n = patches.first().map_or(0, |p| p.basis.ncols());
         if let Some(p) = patches.iter().position(|p| p.basis.ncols() != n) {
             return Err(SolveError::BasisSize { patch: p, got: patches[p].basis.ncols(), want: n });
@@ -287,13 +305,27 @@ impl<'a> LocalSystem<'a> {
             .par_iter()
             .zip(&constrained)
             .map(|(p, c)| {
-                let rows = if c.len() * 3 == p.basis.nrows() { p.basis.clone() } else { gather_rows(&p.basis, c) };
+                let mut rows = if c.locals.len() * 3 == p.basis.nrows() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize) {
+                    p.basis.clone()
+                } else {
+                    gather_rows(&p.basis, &c.locals)
+                };
+                for (q, &w) in c.weights.iter().enumerate() {
+                    if w != 1.0 {
+                        let sw = w.max(0.0).sqrt();
+                        for col in 0..n {
+                            for k in 0..3 {
+                                rows[(3 * q + k, col)] *= sw;
+                            }
+                        }
+                    }
+                }
                 let mut g = Mat::<f64>::zeros(n, n);
                 matmul(g.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0, Par::Seq);
                 g
             })
             .collect();
-        let sum_b = patches.iter().zip(&constrained).map(|(p, c)| row_sum(&p.basis, c)).collect();
+        let sum_b = patches.iter().zip(&constrained).map(|(p, c)| row_sum(&p.basis, &c.locals, Some(&c.weights))).collect();
         let pair_rows: Vec<(Mat<f64>, Mat<f64>)> =
             cache.pairs.par_iter().map(|q| (gather_rows(&patches[q.i].basis, &q.a), gather_rows(&patches[q.j].basis, &q.b))).collect();
         let pair_gram = pair_rows
@@ -306,7 +338,7 @@ impl<'a> LocalSystem<'a> {
                 (gi, gj)
             })
             .collect();
-        let pair_sum = cache.pairs.iter().map(|q| (row_sum(&patches[q.i].basis, &q.a), row_sum(&patches[q.j].basis, &q.b))).collect();
+        let pair_sum = cache.pairs.iter().map(|q| (row_sum(&patches[q.i].basis, &q.a, None), row_sum(&patches[q.j].basis, &q.b, None))).collect();
         // Scale of the prior: the mean diagonal of the position term's normal matrix (or, with no
         // constraints at all, the mean squared basis column norm per vertex).
         let diag: f64 = gram.iter().map(|g| (0..n).map(|c| g[(c, c)]).sum::<f64>()).sum();
@@ -392,13 +424,13 @@ impl<'a> LocalSystem<'a> {
                     h[(n + k, a)] += srt[(a, k)];
                 }
             }
-            let nc = self.constrained[p].len() as f64;
+            let nc: f64 = self.constrained[p].weights.iter().sum();
             for k in 0..3 {
                 h[(n + k, n + k)] += nc;
             }
             // Position rhs: [Σ Bᵀ (Rᵀ p − m); Σ (p − R m)].
             let patch = &self.patches[p];
-            for (idx, &a) in self.constrained[p].iter().enumerate() {
+            for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
                 let a = a as usize;
                 let target = targets[p][idx];
                 let local = r.inverse_rigid(target);
@@ -406,11 +438,11 @@ impl<'a> LocalSystem<'a> {
                 let diff = [local[0] - m[0], local[1] - m[1], local[2] - m[2]];
                 for c in 0..n {
                     let col = patch.basis.col_as_slice(c);
-                    rhs[(p * d + c, 0)] += col[3 * a] * diff[0] + col[3 * a + 1] * diff[1] + col[3 * a + 2] * diff[2];
+                    rhs[(p * d + c, 0)] += wc * (col[3 * a] * diff[0] + col[3 * a + 1] * diff[1] + col[3 * a + 2] * diff[2]);
                 }
                 let rm = r.rotate(m);
                 for k in 0..3 {
-                    rhs[(p * d + n + k, 0)] += target[k] - rm[k];
+                    rhs[(p * d + n + k, 0)] += wc * (target[k] - rm[k]);
                 }
             }
             for c in 0..n {
@@ -549,10 +581,10 @@ impl<'a> LocalSystem<'a> {
         let mut src = Vec::new();
         let mut dst = Vec::new();
         let mut w = Vec::new();
-        for (idx, &a) in self.constrained[p].iter().enumerate() {
+        for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
             src.push(patch.shape_at(a as usize, &coefficients[p]));
             dst.push(targets[p][idx]);
-            w.push(1.0);
+            w.push(wc);
         }
         for (q, pair) in self.cache.pairs.iter().enumerate() {
             let k = pair.a.len();
@@ -578,9 +610,9 @@ impl<'a> LocalSystem<'a> {
     fn energy(&self, targets: &[Vec<[f64; 3]>], motions: &[Similarity], coefficients: &[Vec<f64>], priors: &[Vec<f64>], s: &SolveSettings, eps: f64) -> Energy {
         let mut e = Energy::default();
         for p in 0..self.patches.len() {
-            for (idx, &a) in self.constrained[p].iter().enumerate() {
+            for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
                 let x = motions[p].apply(self.patches[p].shape_at(a as usize, &coefficients[p]));
-                e.position += dist2(x, targets[p][idx]);
+                e.position += wc * dist2(x, targets[p][idx]);
             }
             e.prior += eps * coefficients[p].iter().zip(&priors[p]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
         }

@@ -15,8 +15,8 @@ use crate::mesh::procrustes::{procrustes, Motion, RobustAlignment, Similarity};
 use crate::model::Model;
 use crate::synth::align::align_to_model;
 use crate::synth::global_fit::{fit_identity, pose_expression, GlobalFit};
-use crate::synth::local_identity::{local_expression_models, local_identity_models, LocalIdentity};
-use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchModel, SolveSettings};
+use crate::synth::local_identity::{local_expression_models, local_expression_motion_models, local_identity_models, LocalIdentity};
+use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstraints, PatchModel, SolveSettings};
 use crate::synth::reconstruct::blend_patches;
 use crate::synth::transfer::TransferSolver;
 use crate::synth::{SynthError, SynthSettings};
@@ -74,33 +74,63 @@ pub enum DenseConstraints {
     Motion,
 }
 
+/// How the sparse step uses the local expression models.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExpressionForm {
+    /// As in the paper: rest shape `m_i`, basis `P_i[k]`, fitted to the absolute sparse positions.
+    Absolute,
+    /// Rest shape the target's own neutral patch, basis `P_i[k] − P_i[neutral]` (see
+    /// [`local_expression_motion_models`]).
+    Motion,
+}
+
 /// What the solves need from the model alone.
 pub struct ModelContext<'m> {
     pub model: &'m Model,
     pub cache: LayoutCache,
-    /// Per patch: local indices of the markers in it.
-    pub marker_locals: Vec<Vec<u32>>,
-    /// Per patch: all local indices (dense constraints).
-    pub all_locals: Vec<Vec<u32>>,
+    /// Per patch: the markers in it (weight 1) — the sparse samples of Eq. 7 — and, when
+    /// `coarse_weight > 0`, every other vertex with that weight.
+    pub sparse: Vec<PatchConstraints>,
+    /// Per patch: the markers alone (the ablation with sparse identity constraints).
+    pub markers_only: Vec<PatchConstraints>,
+    /// Per patch: every vertex (dense constraints).
+    pub dense: Vec<PatchConstraints>,
     pub solve: SolveSettings,
 }
 
 impl<'m> ModelContext<'m> {
     /// Precomputes the per-model parts of every solve.
-    pub fn new(model: &'m Model, solve: &SolveSettings) -> ModelContext<'m> {
+    /// `coarse_weight`: weight of the global model's coarse shape at non-marker vertices in the
+    /// sparse step ([`SynthSettings::coarse_weight`]).
+    pub fn new(model: &'m Model, solve: &SolveSettings, coarse_weight: f64) -> ModelContext<'m> {
         let cache = LayoutCache::new(&model.layout, &model.template.points, solve, &[model.n_identities(), model.n_expressions()]);
         let mut is_marker = vec![false; model.n_vertices()];
         for &m in &model.markers {
             is_marker[m as usize] = true;
         }
-        let marker_locals = model
+        let markers_only: Vec<PatchConstraints> = model
             .layout
             .patches
             .iter()
-            .map(|p| p.vertices.iter().enumerate().filter(|(_, &v)| is_marker[v as usize]).map(|(a, _)| a as u32).collect())
+            .map(|p| PatchConstraints::uniform(p.vertices.iter().enumerate().filter(|(_, &v)| is_marker[v as usize]).map(|(a, _)| a as u32).collect()))
             .collect();
-        let all_locals = model.layout.patches.iter().map(|p| (0..p.vertices.len() as u32).collect()).collect();
-        ModelContext { model, cache, marker_locals, all_locals, solve: solve.clone() }
+        let sparse = model
+            .layout
+            .patches
+            .iter()
+            .map(|p| {
+                if coarse_weight > 0.0 {
+                    let locals: Vec<u32> = (0..p.vertices.len() as u32).collect();
+                    let weights = p.vertices.iter().map(|&v| if is_marker[v as usize] { 1.0 } else { coarse_weight }).collect();
+                    PatchConstraints { locals, weights }
+                } else {
+                    PatchConstraints::uniform(p.vertices.iter().enumerate().filter(|(_, &v)| is_marker[v as usize]).map(|(a, _)| a as u32).collect())
+                }
+            })
+            .collect();
+        let dense = model.layout.patches.iter().map(|p| PatchConstraints::uniform((0..p.vertices.len() as u32).collect())).collect();
+        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone() }
     }
 }
 
@@ -117,7 +147,7 @@ pub struct TargetContext<'c> {
     /// Local identity models (Eq. 11–12), when a method needs them.
     pub identity: Option<Vec<LocalIdentity>>,
     /// The dense-constraint identity system.
-    identity_dense: Option<LocalSystem<'c>>,
+    pub identity_dense: Option<LocalSystem<'c>>,
     /// The marker-constraint identity system (ablation).
     identity_sparse: Option<LocalSystem<'c>>,
     /// Local-expression reconstruction of the neutral (for [`DenseConstraints::Motion`]).
@@ -156,14 +186,15 @@ impl<'c> TargetContext<'c> {
         lap("global_fit", &mut seconds);
         let wants = |m: Method| methods.contains(&m);
         let (mut identity, mut identity_dense, mut identity_sparse) = (None, None, None);
-        if wants(Method::GlobalLocal) || wants(Method::SparseIdentity) {
+        let motion_form = settings.expression_form == ExpressionForm::Motion;
+        if wants(Method::GlobalLocal) || wants(Method::SparseIdentity) || (motion_form && wants(Method::SparseExpression)) {
             let li = local_identity_models(model, &neutral, settings.identity_prior, settings.keep_identity_residual)?;
             let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
             if wants(Method::GlobalLocal) {
-                identity_dense = Some(LocalSystem::new(&ctx.cache, models.clone(), ctx.all_locals.clone())?);
+                identity_dense = Some(LocalSystem::new(&ctx.cache, models.clone(), ctx.dense.clone())?);
             }
             if wants(Method::SparseIdentity) {
-                identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.marker_locals.clone())?);
+                identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.markers_only.clone())?);
             }
             identity = Some(li);
             lap("local_identity_models", &mut seconds);
@@ -180,8 +211,8 @@ impl<'c> TargetContext<'c> {
             transfer: None,
             seconds: Vec::new(),
         };
-        if wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion {
-            let (pts, _) = target.local_expression_step(ctx, model.info.neutral)?;
+        if wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion && !motion_form {
+            let (pts, _) = target.local_expression_step(ctx, model.info.neutral, settings)?;
             target.expression_neutral = Some(pts);
             lap("local_expression_neutral", &mut seconds);
         }
@@ -200,7 +231,7 @@ impl<'c> TargetContext<'c> {
     }
 
     /// Eq. 7 at every vertex: the target plus the global model's motion into expression `e`.
-    fn coarse(&self, global_e: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    pub fn coarse(&self, global_e: &[[f64; 3]]) -> Vec<[f64; 3]> {
         self.neutral
             .iter()
             .zip(global_e)
@@ -211,15 +242,22 @@ impl<'c> TargetContext<'c> {
 
     /// Steps 2–3: sparse samples of the global motion (Eq. 7) → local expression models (Eq. 10)
     /// → reconstruction. Returns the blended `#V` points and the solve's energy and iterations.
-    fn local_expression_step(&self, ctx: &ModelContext<'_>, e: usize) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+    pub fn local_expression_step(&self, ctx: &ModelContext<'_>, e: usize, settings: &SynthSettings) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
         let model = ctx.model;
         let coarse = self.coarse(&pose_expression(model, &self.fit, e));
-        let patches = local_expression_models(model, e);
+        let patches = match (settings.expression_form, &self.identity) {
+            (ExpressionForm::Motion, Some(li)) => {
+                let rests: Vec<Vec<f64>> = li.iter().map(|l| l.local_neutral.clone()).collect();
+                local_expression_motion_models(model, e, &rests)
+            }
+            (ExpressionForm::Motion, None) => return Err(SynthError::NotPrepared("target neutral patches")),
+            (ExpressionForm::Absolute, _) => local_expression_models(model, e),
+        };
         let ni = model.n_identities();
         let prior = vec![1.0 / ni as f64; ni];
         let init = initial_motions(model, &patches, &prior, &coarse);
-        let system = LocalSystem::new(&ctx.cache, patches, ctx.marker_locals.clone())?;
-        let targets = constraint_targets(model, &ctx.marker_locals, &coarse);
+        let system = LocalSystem::new(&ctx.cache, patches, ctx.sparse.clone())?;
+        let targets = constraint_targets(model, &ctx.sparse, &coarse);
         let priors = vec![prior; model.layout.n_patches()];
         let sol = system.solve(&targets, &init, &priors, &ctx.solve)?;
         let posed = system.pose_patches(&sol);
@@ -228,7 +266,7 @@ impl<'c> TargetContext<'c> {
 
     /// Step 4: a local identity solve on `system` with constraint positions `source` (`#V`),
     /// prior coefficients one-hot on expression `e`.
-    fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[Vec<u32>], e: usize, source: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+    pub fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
         let model = ctx.model;
         let ne = model.n_expressions();
         let mut prior = vec![0.0; ne];
@@ -243,13 +281,13 @@ impl<'c> TargetContext<'c> {
 }
 
 /// Per patch, the positions of `source` (`#V` points) at the patch's constrained local vertices.
-fn constraint_targets(model: &Model, locals: &[Vec<u32>], source: &[[f64; 3]]) -> Vec<Vec<[f64; 3]>> {
+fn constraint_targets(model: &Model, constraints: &[PatchConstraints], source: &[[f64; 3]]) -> Vec<Vec<[f64; 3]>> {
     model
         .layout
         .patches
         .iter()
-        .zip(locals)
-        .map(|(p, l)| l.iter().map(|&a| source[p.vertices[a as usize] as usize]).collect())
+        .zip(constraints)
+        .map(|(p, c)| c.locals.iter().map(|&a| source[p.vertices[a as usize] as usize]).collect())
         .collect()
 }
 
@@ -292,7 +330,7 @@ pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>,
             target.neutral.clone()
         }
         Method::SparseExpression => {
-            let (p, (en, it)) = target.local_expression_step(ctx, e)?;
+            let (p, (en, it)) = target.local_expression_step(ctx, e, settings)?;
             solves.push(("local_expression".to_string(), en, it));
             seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
             p
@@ -300,25 +338,27 @@ pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>,
         Method::SparseIdentity => {
             let coarse = target.coarse(&pose_expression(model, &target.fit, e));
             let system = target.identity_sparse.as_ref().ok_or(SynthError::NotPrepared("sparse identity system"))?;
-            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.marker_locals, e, &coarse)?;
+            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.markers_only, e, &coarse)?;
             solves.push(("local_identity".to_string(), en, it));
             seconds.push(("local_identity".to_string(), t0.elapsed().as_secs_f64()));
             p
         }
         Method::GlobalLocal => {
-            let (expr, (en, it)) = target.local_expression_step(ctx, e)?;
+            let (expr, (en, it)) = target.local_expression_step(ctx, e, settings)?;
             solves.push(("local_expression".to_string(), en, it));
             seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
             let t1 = Instant::now();
             let dense: Vec<[f64; 3]> = match settings.dense_constraints {
                 DenseConstraints::Positions => expr,
+                // In motion form the sparse result already is the target plus a motion.
+                DenseConstraints::Motion if settings.expression_form == ExpressionForm::Motion => expr,
                 DenseConstraints::Motion => {
                     let n = target.expression_neutral.as_ref().ok_or(SynthError::NotPrepared("neutral expression solve"))?;
                     target.neutral.iter().zip(&expr).zip(n).map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]]).collect()
                 }
             };
             let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
-            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.all_locals, e, &dense)?;
+            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.dense, e, &dense)?;
             solves.push(("local_identity".to_string(), en, it));
             seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
             p

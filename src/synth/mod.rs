@@ -16,7 +16,7 @@ pub mod reconstruct;
 pub mod rig;
 pub mod transfer;
 
-pub use method::{DenseConstraints, Method, ModelContext, TargetContext};
+pub use method::{DenseConstraints, ExpressionForm, Method, ModelContext, TargetContext};
 pub use rig::{synthesize, Rig, RigShape};
 
 use crate::mesh::procrustes::ProcrustesError;
@@ -32,6 +32,11 @@ pub struct SynthSettings {
     pub keep_identity_residual: bool,
     /// What the dense sampling hands the local identity solve.
     pub dense_constraints: DenseConstraints,
+    /// How the sparse step uses the local expression models.
+    pub expression_form: ExpressionForm,
+    /// Weight, relative to a marker, of the global model's coarse shape at every other vertex in
+    /// the sparse step (0 = markers only, as in the paper).
+    pub coarse_weight: f64,
     /// The local solves (Eq. 13–16).
     pub solve: local_solve::SolveSettings,
 }
@@ -43,6 +48,8 @@ impl Default for SynthSettings {
             identity_prior: local_identity::DEFAULT_IDENTITY_PRIOR,
             keep_identity_residual: true,
             dense_constraints: DenseConstraints::Motion,
+            expression_form: ExpressionForm::Motion,
+            coarse_weight: 0.01,
             solve: local_solve::SolveSettings::default(),
         }
     }

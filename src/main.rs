@@ -9,6 +9,9 @@ use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
     let cli = cli::Cli::parse();
+    // rigsynth parallelises across expressions and patches itself; keep faer's kernels serial so
+    // results do not depend on the thread count.
+    faer::set_global_parallelism(faer::Par::Seq);
     let level = if cli.quiet {
         "error"
     } else {

@@ -2,8 +2,10 @@
 //! into validated library settings, calls the library, and prints what a user needs.
 
 pub mod dataset;
+pub mod eval;
 pub mod model;
 pub mod progress;
+pub mod synth;
 pub mod train;
 
 use clap::{Parser, Subcommand};
@@ -45,6 +47,10 @@ pub enum Command {
     Dataset(dataset::DatasetCommand),
     /// Train the global-local model from a dataset.
     Train(train::TrainArgs),
+    /// Synthesize an identity-specific expression rig from one neutral face.
+    Synth(synth::SynthArgs),
+    /// Evaluate the methods on held-out identities of a dataset (paper §7).
+    Eval(eval::EvalArgs),
     /// Inspect a trained model file.
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -57,6 +63,8 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
         Command::Dataset(c) => dataset::run(c, quiet),
         Command::Train(a) => train::run(a, quiet),
+        Command::Synth(a) => synth::run(a, quiet),
+        Command::Eval(a) => eval::run(a, quiet),
         Command::Model(c) => model::run(c),
     }
 }

@@ -1,0 +1,99 @@
+//! Training on a small in-memory dataset, the model file round trip, and refusal of bad files.
+
+mod common;
+
+use common::small_dataset;
+use rigsynth::model::{load_model, save_model, train, ModelFileError, TrainSettings};
+
+fn settings() -> TrainSettings {
+    TrainSettings { patches: 8, markers: 40, ..Default::default() }
+}
+
+#[test]
+fn full_rank_global_model_reproduces_every_training_mesh_after_a_round_trip() {
+    let ds = small_dataset(7, 5);
+    let mut model = train(&ds, &settings()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.rsm");
+    let hash = save_model(&mut model, &path).unwrap();
+    assert_eq!(hash.len(), 64);
+    let loaded = load_model(&path, true).unwrap();
+    assert_eq!(loaded.info, model.info);
+    assert_eq!(loaded.template, model.template);
+    assert_eq!(loaded.layout, model.layout);
+    assert_eq!(loaded.markers, model.markers);
+    assert!(loaded.global.tucker.core.is_mapped(), "big arrays should be memory-mapped");
+    for i in 0..ds.n_identities() {
+        for e in 0..ds.n_expressions() {
+            let shape = loaded.global.training_shape(i, e);
+            let worst = shape.iter().zip(ds.shape(i, e)).map(|(a, b)| (a - *b as f64).abs()).fold(0.0, f64::max);
+            assert!(worst < 1e-3, "identity {i} expression {e}: {worst} mm");
+        }
+    }
+    // The local models hold each aligned training patch exactly at full rank.
+    for (p, l) in loaded.local.iter().enumerate() {
+        assert_eq!(l.rank_identity, 7, "patch {p}");
+        assert!((l.energy - 1.0).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn exclude_leaves_identities_out() {
+    let ds = small_dataset(6, 3);
+    let model = train(&ds, &TrainSettings { exclude: vec!["id02".into(), "id05".into()], ..settings() }).unwrap();
+    assert_eq!(model.info.identities, vec!["id00", "id01", "id03", "id04"]);
+    assert_eq!(model.info.excluded_identities, vec!["id02", "id05"]);
+    assert!(train(&ds, &TrainSettings { exclude: vec!["nobody".into()], ..settings() }).is_err());
+}
+
+#[test]
+fn truncation_reduces_ranks() {
+    let ds = small_dataset(8, 5);
+    let mut s = settings();
+    s.global_truncation.identity_energy = 0.9;
+    s.local_truncation.expression_energy = 0.9;
+    let model = train(&ds, &s).unwrap();
+    assert!(model.global.tucker.rank_identity() < 8);
+    assert!(model.local.iter().any(|l| l.rank_expression < 5));
+}
+
+#[test]
+fn bad_model_files_are_refused_with_the_file_named() {
+    let ds = small_dataset(4, 3);
+    let mut model = train(&ds, &settings()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.rsm");
+    save_model(&mut model, &path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+
+    let junk = dir.path().join("junk.rsm");
+    std::fs::write(&junk, b"definitely not a model").unwrap();
+    let e = load_model(&junk, false).unwrap_err();
+    assert!(matches!(e, ModelFileError::NotSafetensors { .. }) && e.to_string().contains("junk.rsm"), "{e}");
+
+    let truncated = dir.path().join("truncated.rsm");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(load_model(&truncated, false).is_err());
+
+    // Another format version.
+    let tag = b"rigsynth.model/1";
+    let at = bytes.windows(tag.len()).position(|w| w == tag).expect("format tag in the header");
+    let mut other_bytes = bytes.clone();
+    other_bytes[at + tag.len() - 1] = b'9';
+    let other = dir.path().join("other.rsm");
+    std::fs::write(&other, &other_bytes).unwrap();
+    let e = load_model(&other, false).unwrap_err();
+    assert!(matches!(e, ModelFileError::Version { .. }), "{e}");
+    assert!(e.to_string().contains("rigsynth.model/9"));
+
+    // A flipped byte in the data is caught by --verify.
+    let mut damaged = bytes.clone();
+    let k = damaged.len() - 100;
+    damaged[k] ^= 0x40;
+    let dpath = dir.path().join("damaged.rsm");
+    std::fs::write(&dpath, &damaged).unwrap();
+    assert!(matches!(load_model(&dpath, true), Err(ModelFileError::Hash { .. })));
+
+    let missing = load_model(&dir.path().join("absent.rsm"), false).unwrap_err();
+    assert!(missing.to_string().contains("absent.rsm"));
+}

@@ -1,0 +1,97 @@
+//! Synthesis on a small in-memory dataset: equivariance under rigid motion and scale, bad input,
+//! thread-count independence, and exactness on training identities.
+
+mod common;
+
+use common::small_dataset;
+use rigsynth::mesh::procrustes::{axis_angle, Similarity};
+use rigsynth::model::{train, TrainSettings};
+use rigsynth::synth::{synthesize, Method, ModelContext, SynthError, SynthSettings};
+
+fn setup() -> (rigsynth::dataset::Dataset, rigsynth::model::Model) {
+    let ds = small_dataset(9, 5);
+    let model = train(&ds, &TrainSettings { patches: 8, markers: 40, exclude: vec!["id08".into()], ..Default::default() }).unwrap();
+    (ds, model)
+}
+
+#[test]
+fn synth_of_a_moved_neutral_is_the_moved_synth() {
+    let (ds, model) = setup();
+    let s = SynthSettings::default();
+    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+    let neutral = ds.template.with_points(ds.shape_points(8, 0));
+    let all: Vec<usize> = (0..model.n_expressions()).collect();
+    let motion = Similarity { scale: 0.1, rotation: axis_angle([0.3, 1.0, -0.2], 2.0), translation: [100.0, -40.0, 7.0] };
+    let moved = neutral.with_points(neutral.points.iter().map(|&p| motion.apply(p)).collect());
+    for method in Method::ALL {
+        let a = synthesize(&ctx, &neutral, &all, method, &s).unwrap();
+        let b = synthesize(&ctx, &moved, &all, method, &s).unwrap();
+        for (sa, sb) in a.shapes.iter().zip(&b.shapes) {
+            for (p, q) in sa.points.iter().zip(&sb.points) {
+                let mp = motion.apply(*p);
+                let d = rigsynth::mesh::norm(rigsynth::mesh::sub(mp, *q));
+                assert!(d < 1e-5 * 10.0, "{} {}: {d}", method.name(), sa.name);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_neutral_comes_back_unchanged_and_results_do_not_depend_on_threads() {
+    let (ds, model) = setup();
+    let s = SynthSettings::default();
+    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+    let neutral = ds.template.with_points(ds.shape_points(8, 0));
+    let all: Vec<usize> = (0..model.n_expressions()).collect();
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let a = one.install(|| synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &s).unwrap());
+    let b = two.install(|| synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &s).unwrap());
+    for (sa, sb) in a.shapes.iter().zip(&b.shapes) {
+        assert_eq!(sa.points, sb.points, "{}", sa.name);
+    }
+    let n = &a.shapes[model.info.neutral];
+    for (p, q) in n.points.iter().zip(&neutral.points) {
+        assert!(rigsynth::mesh::norm(rigsynth::mesh::sub(*p, *q)) < 1e-9);
+    }
+}
+
+#[test]
+fn training_identities_are_reproduced_closely() {
+    let ds = small_dataset(9, 5);
+    let model = train(&ds, &TrainSettings { patches: 8, markers: 40, ..Default::default() }).unwrap();
+    let s = SynthSettings::default();
+    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+    let neutral = ds.template.with_points(ds.shape_points(3, 0));
+    let all: Vec<usize> = (0..model.n_expressions()).collect();
+    let rig = synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &s).unwrap();
+    for (e, shape) in rig.shapes.iter().enumerate() {
+        let truth = ds.shape_points(3, e);
+        let mean_dist = |x: &[[f64; 3]], y: &[[f64; 3]]| x.iter().zip(y).map(|(a, b)| rigsynth::mesh::norm(rigsynth::mesh::sub(*a, *b))).sum::<f64>() / y.len() as f64;
+        let err = mean_dist(&shape.points, &truth);
+        let motion = mean_dist(&neutral.points, &truth);
+        assert!(err <= 0.1 * motion + 1e-9, "expression {}: {err} mm for {motion} mm of motion", shape.name);
+    }
+}
+
+#[test]
+fn bad_neutrals_are_refused() {
+    let (ds, model) = setup();
+    let s = SynthSettings::default();
+    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+    let good = ds.template.with_points(ds.shape_points(8, 0));
+    let mut nan = good.clone();
+    nan.points[17][1] = f64::NAN;
+    assert!(matches!(synthesize(&ctx, &nan, &[1], Method::GlobalLocal, &s), Err(SynthError::NonFinite(17))));
+    let fewer = rigsynth::mesh::Mesh::from_polygons(good.points[..100].to_vec(), &[[0u32, 1, 2]]);
+    assert!(matches!(synthesize(&ctx, &fewer, &[1], Method::GlobalLocal, &s), Err(SynthError::VertexCount { .. })));
+    let mut degenerate = good.clone();
+    let f = degenerate.face(5).to_vec();
+    for &v in &f {
+        degenerate.points[v as usize] = degenerate.points[f[0] as usize];
+    }
+    assert!(matches!(synthesize(&ctx, &degenerate, &[1], Method::GlobalLocal, &s), Err(SynthError::DegenerateFaces { .. })));
+    let mut other = good.clone();
+    other.face_indices.swap(0, 1);
+    assert!(matches!(synthesize(&ctx, &other, &[1], Method::GlobalLocal, &s), Err(SynthError::Topology)));
+}

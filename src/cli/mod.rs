@@ -1,6 +1,7 @@
 //! Command-line front end: clap types, one file per subcommand. Each subcommand turns its flags
 //! into validated library settings, calls the library, and prints what a user needs.
 
+pub mod bench;
 pub mod dataset;
 pub mod eval;
 pub mod model;
@@ -54,6 +55,9 @@ pub enum Command {
     /// Inspect a trained model file.
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// Benchmarks (figures for docs/performance.md).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Runs the parsed command. `Ok(true)`: success; `Ok(false)`: ran, but something failed
@@ -66,5 +70,6 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Synth(a) => synth::run(a, quiet),
         Command::Eval(a) => eval::run(a, quiet),
         Command::Model(c) => model::run(c),
+        Command::Bench(c) => bench::run(c),
     }
 }

@@ -201,7 +201,7 @@ pub(crate) fn jaw_weight(f: &Face, q: [f64; 2]) -> f64 {
 }
 
 /// Vertical fall-off lengths of the lid motions (design mm).
-const LID_LAM_UP: f64 = 12.0;
+const LID_LAM_UP: f64 = 14.0;
 const LID_LAM_DOWN: f64 = 8.0;
 
 impl Deformer {
@@ -449,7 +449,9 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
     match name {
         "neutral" => {}
         "jawOpen" => {
-            b.jaw(0.21 * (1.0 + 0.6 * (a - 1.0)), 0.0, 0.0, [0.0, -1.5 * a, 1.0 + 1.0 * st.aux]);
+            // Longer lower faces open further; the style varies it a little more.
+            let angle = 0.21 * (1.0 + 0.7 * (a - 1.0)) * (1.0 + 1.6 * f.id.lowerface_k);
+            b.jaw(angle, 0.0, 0.0, [0.0, -1.5 * a, 1.0 + 1.0 * st.aux]);
             for kk in 0..2 {
                 let c = f.mouth_corner(kk);
                 b.pull(c, [-SIDES[kk], -0.4], 2.5 * st.side_amp(kk), 16.0, 24.0, 16.0, Side::Both);
@@ -460,13 +462,15 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
         "mouthSmile_L" | "mouthSmile_R" => {
             let anchor = [sg * f.id.zyg_anchor[k][0], f.id.zyg_anchor[k][1]];
             let dir = rot2(unit2([anchor[0] - corner[0], anchor[1] - corner[1]]), st.turn);
-            let amt = 11.0 * a;
-            b.pull([corner[0] + 2.0 * dir[0], corner[1] + 2.0 * dir[1]], dir, amt, 34.0, 30.0, 20.0, Side::Both);
+            // Longer zygomatic muscles (anchor further from the corner) pull further.
+            let reach = ((anchor[0] - corner[0]).powi(2) + (anchor[1] - corner[1]).powi(2)).sqrt();
+            let amt = 0.17 * reach * a;
+            b.pull([corner[0] + 2.0 * dir[0], corner[1] + 2.0 * dir[1]], dir, amt, 38.0, 30.0, 20.0, Side::Both);
             b.pull([sg * 13.0, m0 + 4.0], [sg * 0.4, 1.0], 2.0 * a, 12.0, 14.0, 12.0, Side::Upper);
             // Cheek bulges where the pull compresses it; the nasolabial fold deepens.
-            let apple = [corner[0] + 19.0 * dir[0], corner[1] + 19.0 * dir[1]];
-            b.bump(apple, 17.0, 14.0, 3.8 * a * (1.0 + 0.3 * st.aux), Side::Both);
-            b.bump([sg * 27.0, -31.0], 5.0, 12.0, -1.0 * a, Side::Both);
+            let apple = [corner[0] + 22.0 * dir[0], corner[1] + 22.0 * dir[1]];
+            b.bump(apple, 18.0, 15.0, (4.0 + 0.5 * f.id.cheek_fat) * a * (1.0 + 0.2 * st.aux), Side::Both);
+            b.bump([sg * 35.0, -34.0], 4.5, 13.0, -0.8 * a, Side::Both);
             b.lid(k, 0.05 * a, 1.0 * a);
             b.crows_feet(k, 0.35 * a);
             // A little sympathetic motion on the other side.
@@ -496,6 +500,8 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             b.jaw(0.04 * a, 0.0, 0.0, [0.0, 0.0, 0.0]);
         }
         "browInnerUp" => {
+            let a = a * (1.0 + 1.5 * f.id.forehead_k);
+            let st = &Style { amp: a, ..*st };
             for kk in 0..2 {
                 b.pull([SIDES[kk] * 16.0, 47.0], [SIDES[kk] * 0.05, 1.0], 7.0 * st.side_amp(kk), 34.0, 14.0, 18.0, Side::Both);
             }
@@ -523,12 +529,12 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             b.push3([0.0, m0], 22.0, 14.0, [0.0, 0.0, 2.0 * a], Side::Both);
         }
         "noseSneer_L" | "noseSneer_R" => {
-            b.pull([sg * 15.0, -12.0], rot2([sg * 0.2, 1.0], st.turn), 4.0 * a, 22.0, 16.0, 13.0, Side::Both);
+            b.pull([sg * 15.0, -12.0], rot2([sg * 0.2, 1.0], st.turn), 5.5 * a, 26.0, 16.0, 13.0, Side::Both);
             b.pull([sg * 10.0, m0 + 5.0], [0.0, 1.0], 1.5 * a, 12.0, 10.0, 12.0, Side::Upper);
             b.pull([sg * 14.0, 45.0], [0.0, -1.0], 1.5 * a, 12.0, 14.0, 14.0, Side::Both);
             b.bump([sg * 22.0, -18.0], 8.0, 8.0, 1.0 * a, Side::Both);
             let w = f.id.wr.clone();
-            b.wrinkle(Shape::Lines { n: unit2([sg * 0.45, 1.0]), bend: 0.0 }, [sg * 9.0, 16.0], 8.0, 11.0, w.bunny_wl, w.bunny_depth, 0.3, 1.0);
+            b.wrinkle(Shape::Lines { n: unit2([sg * 0.45, 1.0]), bend: 0.0 }, [sg * 10.0, 6.0], 9.0, 12.0, w.bunny_wl, w.bunny_depth, 0.3, 1.0);
         }
         "mouthFrown_L" | "mouthFrown_R" => {
             let anchor = [sg * f.id.dao_anchor[k][0], f.id.dao_anchor[k][1]];
@@ -546,6 +552,7 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             b.jaw(0.02 * a, sg * 0.03 * a, -sg * 45.0, [sg * 7.0 * a, 0.0, 0.0]);
         }
         "browOuterUp_L" | "browOuterUp_R" => {
+            let a = a * (1.0 + 1.5 * f.id.forehead_k);
             b.pull([sg * 48.0, 48.0], [sg * 0.08, 1.0], 6.5 * a, 32.0, 14.0, 20.0, Side::Both);
             b.forehead_lines(sg * 45.0, 28.0, 0.8);
         }
@@ -605,7 +612,7 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             b.crows_feet(k, 0.5);
         }
         "eyeWide_L" | "eyeWide_R" => {
-            b.lid(k, -0.35 * a, -0.6 * a);
+            b.lid(k, -0.25 * a, -0.6 * a);
             b.pull([sg * 36.0, 47.0], [0.0, 1.0], 2.5 * a, 20.0, 12.0, 20.0, Side::Both);
         }
         _ => {}

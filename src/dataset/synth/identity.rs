@@ -230,7 +230,7 @@ impl Identity {
         // Skin.
         let noise_amp = skin * (1.0 + 0.25 * z()).max(0.3);
         let wr = WrinkleParams {
-            forehead_wl: 10.0 + 1.6 * z(),
+            forehead_wl: 10.0 * (1.0 + 1.2 * forehead_k) + 1.0 * z(),
             forehead_depth: (0.9 + 0.35 * z()).max(0.2),
             forehead_bend: 0.0025 * z(),
             forehead_phase: std::f64::consts::PI * (1.0 + 0.43 * z()),
@@ -246,19 +246,19 @@ impl Identity {
             seed: seeds[1],
         };
         // Expression anatomy: the hinge follows the face's size, plus an individual offset.
-        let pivot = [0.0, -22.0 + 3.0 * z() - 20.0 * lowerface_k, -80.0 + 4.0 * z()];
+        let pivot = [0.0, -22.0 + 2.5 * z() - 20.0 * lowerface_k, -80.0 + 2.0 * z() - 0.5 * (ell[2] - 92.0)];
         let jaw_pivot = [
             ORIGIN[0] + scale[0] * (pivot[0] - ORIGIN[0]),
             ORIGIN[1] + scale[1] * (pivot[1] - ORIGIN[1]),
             ORIGIN[2] + scale[2] * (pivot[2] - ORIGIN[2]),
         ];
-        let (as_, at_) = (3.0 * z(), 3.0 * z());
+        let (as_, at_) = (1.5 * z(), 1.5 * z());
         let zyg_anchor = [[75.0 + zyg_pos[0][0] + as_, 6.0 + zyg_pos[0][1] + at_], [75.0 + zyg_pos[1][0] + as_, 6.0 + zyg_pos[1][1] + at_]];
         let (ds_, dt_) = (3.0 * z(), 3.0 * z());
         let dao_anchor = [[44.0 + ds_, -78.0 + dt_], [44.0 + ds_, -78.0 + dt_]];
         let styles = (0..n_styles)
             .map(|_| Style {
-                amp: (1.0 + 0.15 * z()).clamp(0.65, 1.35),
+                amp: (1.0 + 0.12 * z()).clamp(0.7, 1.3),
                 asym: 0.08 * z(),
                 turn: 0.1 * z(),
                 aux: 0.5 * z(),

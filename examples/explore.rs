@@ -9,9 +9,13 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let nid: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(24);
     let t0 = Instant::now();
-    let ds = ict::assemble(&ict::default_dir(), nid, &ict::DEFAULT_EXPRESSIONS, 7).unwrap();
+    let ds = if std::env::var("ICT").is_ok() { ict::assemble(&ict::default_dir(), nid, &ict::DEFAULT_EXPRESSIONS, 7).unwrap() } else {
+        let v = std::env::var("VERTS").ok().and_then(|x| x.parse().ok()).unwrap_or(10000);
+        let ne = std::env::var("NEXP").ok().and_then(|x| x.parse().ok()).unwrap_or(21);
+        rigsynth::dataset::synth::generate(&rigsynth::dataset::synth::SynthConfig { identities: nid, expressions: ne, vertices: v, seed: 1 }).unwrap() };
     println!("assembled {} x {} x {} in {:.1}s", ds.n_identities(), ds.n_expressions(), ds.n_vertices(), t0.elapsed().as_secs_f64());
-    let held: Vec<String> = ds.identities[nid - 4..].to_vec();
+    let nheld = std::env::var("HELD").ok().and_then(|x| x.parse().ok()).unwrap_or(4usize);
+    let held: Vec<String> = ds.identities[nid - nheld..].to_vec();
     let envu = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<usize>().ok());
     let mut settings = TrainSettings { exclude: held.clone(), ..Default::default() };
     if let Some(v) = envu("MARKERS") { settings.markers = v; }
@@ -36,6 +40,12 @@ fn main() {
     println!("eval in {:.1}s", t0.elapsed().as_secs_f64());
     for (m, rep) in &r.methods {
         println!("{:<28} pos {:.3} mm  normal {:.2} deg  flipped {}  worst {:.2}", m, rep.position_error_mm, rep.normal_error_deg, rep.flipped_triangles, rep.worst_position_error_mm);
+    }
+    if std::env::var("DETAIL").is_ok() {
+        let names: Vec<&String> = r.methods["transfer"].per_expression.keys().collect();
+        print!("{:<16}", "expr"); for m in r.methods.keys() { print!(" {:>10}", &m[..m.len().min(10)]); } println!();
+        for n in &names { print!("{:<16}", n); for m in r.methods.values() { print!(" {:>10.3}", m.per_expression[*n].position_error_mm); } println!(); }
+        for n in r.methods["transfer"].per_identity.keys() { print!("{:<16}", n); for m in r.methods.values() { print!(" {:>10.3}", m.per_identity[n].position_error_mm); } println!(); }
     }
     if std::env::var("SECS").is_ok() { for (k, v) in &r.seconds { println!("  {k}: {v:.2}s"); } }
 }

@@ -7,7 +7,7 @@ use crate::model::Model;
 
 /// Default weight of the identity prior in the global fit (chosen by held-out error, see
 /// `docs/results.md`).
-pub const DEFAULT_GLOBAL_PRIOR: f64 = 1e-3;
+pub const DEFAULT_GLOBAL_PRIOR: f64 = 10.0;
 
 /// The target's identity in the global model.
 #[derive(Clone, Debug)]

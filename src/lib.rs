@@ -6,6 +6,7 @@
 //! paper to the function implementing it.
 
 pub mod atomic;
+pub mod cache;
 pub mod dataset;
 pub mod eval;
 pub mod mesh;

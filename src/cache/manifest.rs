@@ -1,0 +1,226 @@
+//! `manifest.json`: what is in a cache and how it was made (format tag `rigsynth.cache/1`,
+//! schema `schemas/cache-manifest.schema.json`, fields described in `docs/cache-formats.md`).
+//!
+//! The manifest lists every other file of the cache with its size and SHA-256, so a reader can
+//! check a cache ([`verify_cache`]). Fields are only ever added, never renamed.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{self, Read};
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+
+use super::exr::{UvMapLayout, VatLayout};
+use super::gltf::GltfLayout;
+use super::preview::PreviewLayout;
+use super::usd::UsdLayout;
+use crate::atomic;
+
+/// Problems reading, writing or checking a manifest.
+#[derive(Debug, thiserror::Error)]
+pub enum ManifestError {
+    #[error("{file}: cannot read: {source}")]
+    Read { file: PathBuf, #[source] source: io::Error },
+    #[error("{file}: cannot write: {source}")]
+    Write { file: PathBuf, #[source] source: io::Error },
+    #[error("{file}: not a valid cache manifest: {source}")]
+    Parse { file: PathBuf, #[source] source: serde_json::Error },
+    #[error("{file}: format is {found:?}, expected {expected:?}")]
+    Format { file: PathBuf, found: String, expected: &'static str },
+    #[error("{file}: {what}")]
+    Mismatch { file: PathBuf, what: String },
+}
+
+/// The input the rig was synthesized from.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InputInfo {
+    /// File name (no folder).
+    pub file: String,
+    /// SHA-256 of the file's bytes, lowercase hex.
+    pub sha256: String,
+    /// Size in bytes.
+    pub bytes: u64,
+}
+
+/// The model the rig was synthesized with.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ModelInfo {
+    pub id: Option<String>,
+    /// The model file's content hash.
+    pub hash: Option<String>,
+}
+
+/// One expression of the cache.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ExpressionEntry {
+    /// Position in model order (= glTF target, USD blend shape, VAT block, UV tile).
+    pub index: usize,
+    /// The name, unchanged (glTF `targetNames`).
+    pub name: String,
+    /// The USD blend shape name (an identifier; see `usd::usd_identifiers`).
+    pub usd_name: String,
+    /// `shapes/<file>.obj` when OBJs were written.
+    pub obj: Option<String>,
+}
+
+/// One file of the cache.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OutputFile {
+    /// Path relative to the cache folder, `/`-separated.
+    pub path: String,
+    /// What it is: `glb`, `gltf`, `gltf-bin`, `usda`, `vat-exr`, `uvmaps-exr`, `obj`, `preview`.
+    pub kind: String,
+    pub bytes: u64,
+    /// SHA-256, lowercase hex.
+    pub sha256: String,
+}
+
+/// Solver diagnostics of one shape.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolveEntry {
+    pub expression: String,
+    pub stage: String,
+    /// The energy terms at the solution (mm², except the consistency term).
+    pub energy: crate::synth::local_solve::Energy,
+    pub iterations: usize,
+}
+
+/// How well the input was fitted.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Diagnostics {
+    /// Input → model-frame similarity: `scale`, row-major `rotation`, `translation`.
+    pub alignment: serde_json::Value,
+    /// RMS alignment residual over the rigid vertices (model mm).
+    pub alignment_rms_mm: f64,
+    /// RMS distance between the neutral and its global model fit (mm).
+    pub global_fit_rms_mm: f64,
+    /// Every solve of every shape.
+    pub solves: Vec<SolveEntry>,
+    /// Free-form diagnostics passed by the caller (`CacheRequest::extra`).
+    pub extra: serde_json::Value,
+}
+
+/// The EXR layouts.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ExrInfo {
+    pub vat: VatLayout,
+    /// Present when the template has UVs.
+    pub uv_maps: Option<UvMapLayout>,
+}
+
+/// The whole manifest.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Manifest {
+    /// Always `rigsynth.cache/1`.
+    pub format: String,
+    pub rigsynth_version: String,
+    /// The cache name (folder and file stem).
+    pub name: String,
+    pub input: Option<InputInfo>,
+    pub model: ModelInfo,
+    /// Synthesis method name (e.g. `global-local`).
+    pub method: String,
+    /// Units of the rig's points (`mm`, `cm` or `m`): OBJ, USD stage units, EXR deltas.
+    pub units: String,
+    /// Metres per unit of `units`.
+    pub meters_per_unit: f64,
+    /// Always `Y`.
+    pub up_axis: String,
+    /// `#V` of the template.
+    pub vertices: usize,
+    /// `#F` polygons of the template.
+    pub faces: usize,
+    /// Whether the template has UVs.
+    pub has_uvs: bool,
+    /// The expressions in model order.
+    pub expressions: Vec<ExpressionEntry>,
+    /// Every file of the cache but the manifest itself.
+    pub outputs: Vec<OutputFile>,
+    /// Seconds per stage: `synth.<stage>` from the synthesis, `cache.<step>` from writing.
+    pub seconds: BTreeMap<String, f64>,
+    pub diagnostics: Diagnostics,
+    /// Registration residuals of the input, when the caller passed them
+    /// (`extra.registration`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub registration: Option<serde_json::Value>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gltf: Option<GltfLayout>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub usd: Option<UsdLayout>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exr: Option<ExrInfo>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preview: Option<PreviewLayout>,
+}
+
+/// Size and SHA-256 (lowercase hex) of a file, streamed.
+pub fn sha256_file(path: &Path) -> Result<(u64, String), ManifestError> {
+    let read = |source| ManifestError::Read { file: path.to_path_buf(), source };
+    let mut f = File::open(path).map_err(read)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut total = 0u64;
+    loop {
+        let n = f.read(&mut buf).map_err(read)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+        total += n as u64;
+    }
+    Ok((total, hex::encode(hasher.finalize())))
+}
+
+/// Writes `manifest` as pretty JSON to `path`, atomically.
+pub fn write_manifest(path: &Path, manifest: &Manifest) -> Result<(), ManifestError> {
+    let mut text = serde_json::to_vec_pretty(manifest)
+        .map_err(|e| ManifestError::Write { file: path.to_path_buf(), source: io::Error::other(e) })?;
+    text.push(b'\n');
+    atomic::write_file(path, &text).map_err(|source| ManifestError::Write { file: path.to_path_buf(), source })
+}
+
+/// Reads a manifest and checks its format tag.
+pub fn read_manifest(path: &Path) -> Result<Manifest, ManifestError> {
+    let bytes = std::fs::read(path).map_err(|source| ManifestError::Read { file: path.to_path_buf(), source })?;
+    let m: Manifest =
+        serde_json::from_slice(&bytes).map_err(|source| ManifestError::Parse { file: path.to_path_buf(), source })?;
+    if m.format != super::CACHE_FORMAT {
+        return Err(ManifestError::Format { file: path.to_path_buf(), found: m.format, expected: super::CACHE_FORMAT });
+    }
+    Ok(m)
+}
+
+/// Reads `<dir>/manifest.json` and checks that every listed file exists with the listed size
+/// and SHA-256, and that the folder holds no unlisted file.
+pub fn verify_cache(dir: &Path) -> Result<Manifest, ManifestError> {
+    let m = read_manifest(&dir.join("manifest.json"))?;
+    let mut listed = std::collections::BTreeSet::new();
+    for out in &m.outputs {
+        if out.path.split('/').any(|c| c.is_empty() || c == "." || c == "..") {
+            return Err(ManifestError::Mismatch { file: dir.join("manifest.json"), what: format!("bad output path {:?}", out.path) });
+        }
+        let file = dir.join(&out.path);
+        let (bytes, sha) = sha256_file(&file)?;
+        if bytes != out.bytes || sha != out.sha256 {
+            return Err(ManifestError::Mismatch {
+                file,
+                what: format!("is {bytes} bytes with SHA-256 {sha}, the manifest says {} bytes, {}", out.bytes, out.sha256),
+            });
+        }
+        listed.insert(file);
+    }
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let entries = std::fs::read_dir(&d).map_err(|source| ManifestError::Read { file: d.clone(), source })?;
+        for e in entries {
+            let p = e.map_err(|source| ManifestError::Read { file: d.clone(), source })?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p != dir.join("manifest.json") && !listed.contains(&p) {
+                return Err(ManifestError::Mismatch { file: p, what: "is not listed in the manifest".into() });
+            }
+        }
+    }
+    Ok(m)
+}

@@ -6,9 +6,10 @@
 //!   depends on the topology only, so every shape is cut the same way.
 //! - **Vertices**: one glTF vertex per unique (source vertex, UV index) pair met by a triangle
 //!   corner, numbered in order of first use, so vertices are split at UV seams. Source vertices
-//!   on no face are dropped. The map back is stored in the file as the application-specific
-//!   attribute `_SOURCE_VERTEX` (`FLOAT` scalar, exact below 2^24 vertices; left out above) and
-//!   returned in [`GltfLayout::source_vertex`].
+//!   on no face are dropped. The map back (glTF vertex → source vertex) is stored in the file
+//!   as an `UNSIGNED_INT` scalar accessor named by `primitive.extras.sourceVertexAccessor` (not
+//!   a vertex attribute: readers that refuse unknown attribute semantics still load the file)
+//!   and returned in [`GltfLayout::source_vertex`].
 //! - **Attributes**: `POSITION` (with `min`/`max`), `NORMAL` (area-weighted unit vertex normals
 //!   of the polygon mesh, see [`super::data`]), `TEXCOORD_0` when the mesh has UVs, written as
 //!   `(u, 1 − v)` because glTF puts the texture origin at the top left (the mesh reader flips
@@ -295,12 +296,12 @@ fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec
         let a = bin.accessor(json!({"bufferView": view, "componentType": FLOAT, "count": n, "type": "VEC2"}));
         attributes.insert("TEXCOORD_0".into(), json!(a));
     }
-    if data.n_vertices() < (1 << 24) {
-        let bytes: Vec<u8> = split.source.iter().flat_map(|&v| (v as f32).to_le_bytes()).collect();
-        let view = bin.view(&bytes, Some(ARRAY_BUFFER));
-        let a = bin.accessor(json!({"bufferView": view, "componentType": FLOAT, "count": n, "type": "SCALAR"}));
-        attributes.insert("_SOURCE_VERTEX".into(), json!(a));
-    }
+    // The source-vertex map: an accessor named from the primitive's extras only (not a vertex
+    // attribute, so readers that refuse unknown attribute semantics still load the file).
+    let source_bytes: Vec<u8> = split.source.iter().flat_map(|&v| v.to_le_bytes()).collect();
+    let source_view = bin.view(&source_bytes, None);
+    let source_accessor =
+        bin.accessor(json!({"bufferView": source_view, "componentType": UNSIGNED_INT, "count": n, "type": "SCALAR"}));
     let (index_bytes, index_type): (Vec<u8>, u32) = if n < u16::MAX as usize {
         (split.indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect(), UNSIGNED_SHORT)
     } else {
@@ -332,7 +333,7 @@ fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec
         "indices": indices,
         "mode": 4,
         "targets": targets,
-        "extras": {"targetNames": names},
+        "extras": {"targetNames": names, "sourceVertexAccessor": source_accessor},
     });
     let mut buffer = json!({"byteLength": bin.data.len()});
     if let Some(uri) = bin_uri {
@@ -347,7 +348,7 @@ fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec
                     "format": super::CACHE_FORMAT,
                     "sourceUnits": data.units.as_str(),
                     "metersPerSourceUnit": mpu,
-                    "sourceVertexAttribute": "_SOURCE_VERTEX",
+                    "sourceVertexAccessor": source_accessor,
                 }
             }
         },

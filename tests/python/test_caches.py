@@ -8,6 +8,7 @@ $RIGSYNTH_CACHE_TEST_OUT (one sub-folder per cache, each with a manifest.json):
     cargo test --release --test cache_writer
     .venv/bin/python -m pytest tests/python
 
+- every manifest.json: its hashes and sizes, and schemas/cache-manifest.schema.json;
 - every .usda: opened with usd-core (pxr), every registered UsdValidation validator must report
   0 problems; our structural checks (defaultPrim a SkelRoot, metersPerUnit / upAxis, one
   BlendShape target per name, offsets vs pointIndices counts, the SkelAnimation's one-hot
@@ -29,11 +30,13 @@ import struct
 import subprocess
 from pathlib import Path
 
+import jsonschema
 import pytest
 from pxr import Sdf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt
 
 ROOT = Path(__file__).resolve().parents[2]
 VALIDATE_GLTF = ROOT / "tests" / "tools" / "validate_gltf.mjs"
+MANIFEST_SCHEMA = ROOT / "schemas" / "cache-manifest.schema.json"
 OUT = os.environ.get("RIGSYNTH_CACHE_TEST_OUT", "")
 OUT_DIR = Path(OUT) if OUT else None
 
@@ -220,6 +223,23 @@ def test_manifest_hashes(cache):
         data = (cache / out["path"]).read_bytes()
         assert len(data) == out["bytes"], out["path"]
         assert hashlib.sha256(data).hexdigest() == out["sha256"], out["path"]
+
+
+@needs_out
+@pytest.mark.parametrize("cache", CACHES, ids=lambda p: p.name)
+def test_manifest_matches_schema(cache):
+    schema = json.loads(MANIFEST_SCHEMA.read_text(encoding="utf-8"))
+    jsonschema.Draft202012Validator.check_schema(schema)
+    m = json.loads((cache / "manifest.json").read_text(encoding="utf-8"))
+    errors = sorted(jsonschema.Draft202012Validator(schema).iter_errors(m), key=str)
+    for e in errors:
+        print(f"{list(e.absolute_path)}: {e.message}")
+    assert errors == []
+    # The schema can fail: a manifest with a wrong format tag or a bad hash is refused.
+    bad = dict(m, format="rigsynth.cache/0")
+    assert not jsonschema.Draft202012Validator(schema).is_valid(bad)
+    bad = dict(m, outputs=[dict(m["outputs"][0], sha256="xyz")])
+    assert not jsonschema.Draft202012Validator(schema).is_valid(bad)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs the real clients the cache tests validate against, idempotently:
-#   - <repo>/.venv: Python venv with usd-core (26.x, OpenUSD's Python bindings) and pytest;
+#   - <repo>/.venv: Python venv with usd-core (26.x, OpenUSD's Python bindings), pytest, and
+#     jsonschema (to check manifests against schemas/cache-manifest.schema.json);
 #   - tests/tools/node_modules: the Khronos glTF validator (npm `gltf-validator`, pinned by
 #     package.json + package-lock.json in this folder).
 # Quiet on success; any failing step stops the script with its output and a non-zero exit.
@@ -11,6 +12,7 @@ root="$(cd "$here/../.." && pwd)"
 venv="$root/.venv"
 usd_spec='usd-core>=26,<27'
 pytest_spec='pytest>=8,<10'
+jsonschema_spec='jsonschema>=4.18,<5'
 
 fail() { echo "setup.sh: $*" >&2; exit 1; }
 # Runs a command quietly; prints its output only when it fails.
@@ -34,14 +36,14 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if ! "$venv/bin/python" - <<'PY' >/dev/null 2>&1
 import importlib.metadata as m, sys
-usd = m.version("usd-core"); pt = m.version("pytest")
-sys.exit(0 if usd.split(".")[0] == "26" and int(pt.split(".")[0]) >= 8 else 1)
+usd = m.version("usd-core"); pt = m.version("pytest"); js = m.version("jsonschema")
+sys.exit(0 if usd.split(".")[0] == "26" and int(pt.split(".")[0]) >= 8 and js.split(".")[0] == "4" else 1)
 PY
 then
-    quiet "$venv/bin/python" -m pip install --disable-pip-version-check --quiet "$usd_spec" "$pytest_spec"
+    quiet "$venv/bin/python" -m pip install --disable-pip-version-check --quiet "$usd_spec" "$pytest_spec" "$jsonschema_spec"
 fi
-"$venv/bin/python" -c 'from pxr import Usd, UsdSkel, UsdValidation' >/dev/null 2>&1 \
-    || fail "usd-core installed but 'from pxr import Usd, UsdSkel, UsdValidation' fails"
+"$venv/bin/python" -c 'from pxr import Usd, UsdSkel, UsdValidation; import jsonschema, pytest' >/dev/null 2>&1 \
+    || fail "the venv's packages are installed but 'from pxr import Usd, UsdSkel, UsdValidation; import jsonschema, pytest' fails"
 
 cd "$here"
 if [ ! -f node_modules/gltf-validator/package.json ]; then

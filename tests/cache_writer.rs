@@ -374,7 +374,7 @@ fn check_exr(dir: &Path, m: &Manifest, rig: &Rig, units: Units, uv_size: usize) 
             let (r, g, b, a) = (get("R"), get("G"), get("B"), get("A"));
             let raster = UvRaster::new(&rig.neutral, uv_size).unwrap();
             let cov = raster.coverage();
-            assert!(cov.iter().any(|&c| c == 1.0), "some texels are covered");
+            assert!(cov.contains(&1.0), "some texels are covered");
             let tile = uv_size * uv_size;
             for s in 0..rig.shapes.len() {
                 let want = raster.rasterize(|v| data.delta(s, v));

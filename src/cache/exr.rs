@@ -37,7 +37,7 @@ pub enum ExrError {
     Io { file: PathBuf, #[source] source: std::io::Error },
     #[error("{file}: cannot encode the EXR image: {source}")]
     Encode { file: PathBuf, #[source] source: exr::error::Error },
-    #[error("{file}: the image would be {width} × {height} pixels, too large")]
+    #[error("{file}: the image would be {width} × {height} pixels, too large (use a smaller UV map size)")]
     TooLarge { file: PathBuf, width: usize, height: usize },
     #[error("{file}: UV map size {size} is out of range (1 … 8192)")]
     BadSize { file: PathBuf, size: usize },
@@ -48,6 +48,10 @@ pub const MAX_VAT_WIDTH: usize = 4096;
 
 /// Largest image side written (EXR itself allows `i32` coordinates).
 const MAX_SIDE: usize = 1 << 30;
+
+/// Most pixels in the UV-map image (`S² · #S`): 2^27 pixels of 4 `f32` channels are 2 GiB in
+/// memory while encoding. 53 expressions at `S = 1024` fit; at 2048 they do not.
+pub const MAX_UV_MAP_PIXELS: usize = 1 << 27;
 
 /// Layout of the vertex-animation texture, as recorded in the manifest.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -108,8 +112,10 @@ fn file_name(path: &Path) -> String {
 
 /// Common header attributes.
 fn attributes(data: &CacheData<'_>, kind: &str) -> LayerAttributes {
-    let mut a = LayerAttributes::default();
-    a.software_name = Some(Text::from(format!("rigsynth {}", env!("CARGO_PKG_VERSION")).as_str()));
+    let mut a = LayerAttributes {
+        software_name: Some(Text::from(format!("rigsynth {}", env!("CARGO_PKG_VERSION")).as_str())),
+        ..LayerAttributes::default()
+    };
     a.other.insert(Text::from("rigsynthFormat"), AttributeValue::Text(Text::from(super::CACHE_FORMAT)));
     a.other.insert(Text::from("rigsynthKind"), AttributeValue::Text(Text::from(kind)));
     a.other.insert(Text::from("rigsynthUnits"), AttributeValue::Text(Text::from(data.units.as_str())));
@@ -197,13 +203,15 @@ pub fn write_uv_maps(path: &Path, data: &CacheData<'_>, size: usize) -> Result<O
     if !(1..=8192).contains(&size) {
         return Err(ExrError::BadSize { file: path.to_path_buf(), size });
     }
-    let Some(raster) = UvRaster::new(data.mesh(), size) else { return Ok(None) };
+    if data.mesh().uvs.is_none() {
+        return Ok(None);
+    }
     let ns = data.n_shapes();
-    let height = size.checked_mul(ns).filter(|&h| h <= MAX_SIDE).ok_or(ExrError::TooLarge {
-        file: path.to_path_buf(),
-        width: size,
-        height: size.saturating_mul(ns),
-    })?;
+    let height = size
+        .checked_mul(ns)
+        .filter(|&h| h <= MAX_SIDE && h.saturating_mul(size) <= MAX_UV_MAP_PIXELS)
+        .ok_or(ExrError::TooLarge { file: path.to_path_buf(), width: size, height: size.saturating_mul(ns) })?;
+    let Some(raster) = UvRaster::new(data.mesh(), size) else { return Ok(None) };
     let tile = size * size;
     let mut rgb = [vec![0f32; tile * ns], vec![0f32; tile * ns], vec![0f32; tile * ns]];
     let coverage = raster.coverage();

@@ -160,9 +160,9 @@ mod tests {
         for row in GLYPHS.iter().flatten() {
             assert!(*row < 32);
         }
-        for a in 0..GLYPHS.len() {
-            for b in a + 1..GLYPHS.len() {
-                assert_ne!(GLYPHS[a], GLYPHS[b], "{:?} and {:?}", (a as u8 + 32) as char, (b as u8 + 32) as char);
+        for (a, ga) in GLYPHS.iter().enumerate() {
+            for (b, gb) in GLYPHS.iter().enumerate().skip(a + 1) {
+                assert_ne!(ga, gb, "{:?} and {:?}", (a as u8 + 32) as char, (b as u8 + 32) as char);
             }
         }
         assert_eq!(glyph('é'), glyph('?'));

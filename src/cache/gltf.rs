@@ -110,11 +110,11 @@ impl GlbError {
 /// The GLB container around `doc` and the binary buffer `bin`.
 fn glb_bytes(doc: &Value, bin: &[u8]) -> Result<Vec<u8>, GlbError> {
     let mut json_chunk = serde_json::to_vec(doc).map_err(GlbError::Json)?;
-    while json_chunk.len() % 4 != 0 {
+    while !json_chunk.len().is_multiple_of(4) {
         json_chunk.push(b' ');
     }
     let mut bin_chunk = bin.to_vec();
-    while bin_chunk.len() % 4 != 0 {
+    while !bin_chunk.len().is_multiple_of(4) {
         bin_chunk.push(0);
     }
     let total = 12 + 8 + json_chunk.len() + if bin_chunk.is_empty() { 0 } else { 8 + bin_chunk.len() };
@@ -191,7 +191,7 @@ struct Bin {
 impl Bin {
     /// Appends `bytes` 4-byte aligned as a new buffer view; returns its index.
     fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
-        while self.data.len() % 4 != 0 {
+        while !self.data.len().is_multiple_of(4) {
             self.data.push(0);
         }
         let mut v = json!({"buffer": 0, "byteOffset": self.data.len(), "byteLength": bytes.len()});
@@ -389,7 +389,7 @@ mod tests {
         assert_eq!(json_len % 4, 0);
         assert_eq!(&bytes[16..20], b"JSON");
         let json_end = 20 + json_len;
-        assert!(bytes[20..json_end].ends_with(b" ") || serde_json::to_vec(&doc).unwrap().len() % 4 == 0);
+        assert!(bytes[20..json_end].ends_with(b" ") || serde_json::to_vec(&doc).unwrap().len().is_multiple_of(4));
         let bin_len = u32::from_le_bytes(bytes[json_end..json_end + 4].try_into().unwrap()) as usize;
         assert_eq!(bin_len, 8);
         assert_eq!(&bytes[json_end + 4..json_end + 8], b"BIN\0");

@@ -153,7 +153,7 @@ pub struct CacheRequest {
     /// Free-form diagnostics recorded in the manifest (`diagnostics.extra`); a
     /// `registration` member is also copied to the manifest's top-level `registration`.
     pub extra: serde_json::Value,
-    /// UV-space delta map tile size `S` (pixels, 1 … 8192), default 256.
+    /// UV-space delta map tile size `S` (pixels, 1 … 8192, and `S² · #S ≤ 2^27`), default 256.
     pub uv_map_size: usize,
 }
 

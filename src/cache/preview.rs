@@ -148,7 +148,7 @@ fn render_tile(points: &[[f64; 3]], normals: &[[f64; 3]], triangles: &[[u32; 3]]
         let p = t.map(|v| view.project(points[v as usize]));
         // Screen y points down, so a counter-clockwise (front-facing) triangle has negative area.
         let area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[1][1] - p[0][1]) * (p[2][0] - p[0][0]);
-        if !(area < 0.0) {
+        if area.is_nan() || area >= 0.0 {
             continue;
         }
         let lo_x = p.iter().map(|q| q[0]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;

@@ -44,7 +44,7 @@ impl UvRaster {
                 [uv[0] * s, (1.0 - uv[1]) * s]
             });
             let area = edge(p[0], p[1], p[2]);
-            if !(area.abs() > 1e-12) {
+            if area.is_nan() || area.abs() <= 1e-12 {
                 continue;
             }
             let lo_x = p.iter().map(|q| q[0]).fold(f64::INFINITY, f64::min);

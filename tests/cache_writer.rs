@@ -516,7 +516,7 @@ fn grid_cache_without_uvs_in_metres_round_trips() {
             *p = p.map(|c| c / 1000.0);
         }
     }
-    let mut req = CacheRequest::new("grid_nouv_m");
+    let mut req = CacheRequest::new("grid nouv m-é");
     req.formats = all_formats();
     req.units = Units::M;
     let m = write_and_check(&out, &rig, &req);

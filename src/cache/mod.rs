@@ -235,6 +235,7 @@ pub fn write_cache(out_dir: &Path, rig: &Rig, req: &CacheRequest) -> Result<Cach
         let _ = fs::remove_dir_all(&tmp);
         return Err(e);
     }
+    tracing::info!(dir = %final_dir.display(), files = manifest.outputs.len() + 1, "cache written");
     Ok(CacheOutput { dir: final_dir, manifest })
 }
 

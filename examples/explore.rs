@@ -16,14 +16,18 @@ fn main() {
     println!("assembled {} x {} x {} in {:.1}s", ds.n_identities(), ds.n_expressions(), ds.n_vertices(), t0.elapsed().as_secs_f64());
     let nheld = std::env::var("HELD").ok().and_then(|x| x.parse().ok()).unwrap_or(4usize);
     let held: Vec<String> = ds.identities[nid - nheld..].to_vec();
+    let mut s_samples = 48usize;
     let envu = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<usize>().ok());
     let mut settings = TrainSettings { exclude: held.clone(), ..Default::default() };
     if let Some(v) = envu("MARKERS") { settings.markers = v; }
     if let Some(v) = envu("PATCHES") { settings.patches = v; }
+    if let Some(v) = std::env::var("OVERLAP").ok().and_then(|x| x.parse::<f64>().ok()) { settings.overlap = v; }
+    if let Some(v) = envu("SAMPLES") { s_samples = v; }
     let t0 = Instant::now();
     let model = train(&ds, &settings).unwrap();
     println!("trained in {:.1}s: {:?}", t0.elapsed().as_secs_f64(), model.info.seconds);
     let mut s = SynthSettings::default();
+    s.solve.overlap_samples = s_samples;
     if let Some(x) = args.get(2) { s.global_prior = x.parse().unwrap(); }
     if let Some(x) = args.get(3) { s.dense_constraints = if x == "pos" { rigsynth::synth::DenseConstraints::Positions } else { rigsynth::synth::DenseConstraints::Motion }; }
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
@@ -44,7 +48,7 @@ fn main() {
     if std::env::var("DETAIL").is_ok() {
         let names: Vec<&String> = r.methods["transfer"].per_expression.keys().collect();
         print!("{:<16}", "expr"); for m in r.methods.keys() { print!(" {:>10}", &m[..m.len().min(10)]); } println!();
-        for n in &names { print!("{:<16}", n); for m in r.methods.values() { print!(" {:>10.3}", m.per_expression[*n].position_error_mm); } println!(); }
+        for n in &names { print!("{:<16}", n); for m in r.methods.values() { print!(" {:>6.3}/{:<5.2}", m.per_expression[*n].position_error_mm, m.per_expression[*n].normal_error_deg); } println!(); }
         for n in r.methods["transfer"].per_identity.keys() { print!("{:<16}", n); for m in r.methods.values() { print!(" {:>10.3}", m.per_identity[n].position_error_mm); } println!(); }
     }
     if std::env::var("SECS").is_ok() { for (k, v) in &r.seconds { println!("  {k}: {v:.2}s"); } }

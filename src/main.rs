@@ -16,8 +16,9 @@ fn main() -> ExitCode {
         "error"
     } else {
         match cli.verbose {
-            0 => "info",
-            1 => "debug",
+            0 => "warn",
+            1 => "info",
+            2 => "debug",
             _ => "trace",
         }
     };

@@ -101,17 +101,22 @@ fn synth_writes_one_obj_per_expression_and_a_summary_and_refuses_bad_input() {
     ok(&["train", "--dataset", s(&ds_dir), "--out", s(&model), "--exclude", "id007", "--patches", "12"]);
     let out = d.path().join("out");
     let neutral = ds_dir.join("id007").join("neutral.obj");
-    ok(&["synth", "--model", s(&model), "--neutral", s(&neutral), "--out", s(&out)]);
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("neutral/synth.json")).unwrap()).unwrap();
-    let names: Vec<String> = summary["expressions"].as_array().unwrap().iter().map(|x| x.as_str().unwrap().to_string()).collect();
-    assert_eq!(names.len(), 6);
+    ok(&["synth", "--model", s(&model), "--neutral", s(&neutral), "--out", s(&out), "--formats", "glb,usda,exr,obj,preview"]);
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("neutral/manifest.json")).unwrap()).unwrap();
+    let names: Vec<String> = manifest["expressions"].as_array().unwrap().iter().map(|x| x["name"].as_str().unwrap().to_string()).collect();
+    // Every expression but the neutral, which is the base mesh.
+    assert_eq!(names.len(), 5);
+    assert!(!names.contains(&"neutral".to_string()));
     for n in &names {
         let mesh = rigsynth::mesh::io::read_mesh(&out.join("neutral/shapes").join(format!("{n}.obj"))).unwrap();
         assert_eq!(mesh.n_vertices(), load_model(&model, false).unwrap().n_vertices());
     }
-    assert!(summary["seconds"]["total"].as_f64().unwrap() > 0.0);
+    for f in ["neutral.glb", "neutral.usda", "neutral.vat.exr", "preview.png"] {
+        assert!(out.join("neutral").join(f).is_file(), "{f} missing");
+    }
+    assert!(rigsynth::cache::manifest::verify_cache(&out.join("neutral")).is_ok());
     // A subset, another method.
-    ok(&["synth", "--model", s(&model), "--neutral", s(&neutral), "--out", s(&out), "--method", "transfer", "--expressions", "jawOpen"]);
+    ok(&["synth", "--model", s(&model), "--neutral", s(&neutral), "--out", s(&out), "--method", "transfer", "--expressions", "jawOpen", "--formats", "obj"]);
     assert!(out.join("neutral/shapes/jawOpen.obj").exists() && !out.join("neutral/shapes/mouthSmile_L.obj").exists());
     // Bad input: unknown expression, a file of another topology, NaNs, a missing file.
     let e = rigsynth(&["synth", "--model", s(&model), "--neutral", s(&neutral), "--out", s(&out), "--expressions", "grin"]);

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod dataset;
+pub mod demo;
 pub mod eval;
 pub mod model;
 pub mod progress;
@@ -19,7 +20,7 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "rigsynth", version, propagate_version = true, max_term_width = 100)]
 pub struct Cli {
-    /// More log output (-v: debug, -vv: trace).
+    /// More log output (-v: progress of each stage, -vv: debug, -vvv: trace).
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     pub verbose: u8,
     /// Only errors.
@@ -43,6 +44,8 @@ pub enum LogFormat {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The whole pipeline on built-in procedural faces: generate, train, evaluate, write a rig.
+    Demo(demo::DemoArgs),
     /// Work with datasets: generate procedural faces, validate a dataset folder.
     #[command(subcommand)]
     Dataset(dataset::DatasetCommand),
@@ -65,6 +68,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<bool> {
     let quiet = cli.quiet;
     match cli.command {
+        Command::Demo(a) => demo::run(a, quiet),
         Command::Dataset(c) => dataset::run(c, quiet),
         Command::Train(a) => train::run(a, quiet),
         Command::Synth(a) => synth::run(a, quiet),

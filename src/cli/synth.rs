@@ -1,13 +1,15 @@
 //! `rigsynth synth`: one neutral in, a full rig out.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
 
 use crate::cli::progress::spinner;
-use rigsynth::mesh::io::{read_mesh, write_mesh};
+use rigsynth::cache::{write_cache, CacheFormat, CacheRequest};
+use rigsynth::dataset::Units;
+use rigsynth::mesh::io::read_mesh;
 use rigsynth::model::load_model;
 use rigsynth::synth::rig::expression_indices;
 use rigsynth::synth::{synthesize, Method, ModelContext, SynthSettings};
@@ -30,9 +32,14 @@ pub struct SynthArgs {
     /// Only these expressions (comma-separated model names); default: all.
     #[arg(long, value_delimiter = ',')]
     pub expressions: Vec<String>,
-    /// Output formats, comma-separated. Available now: obj.
-    #[arg(long, value_delimiter = ',', default_value = "obj")]
-    pub formats: Vec<String>,
+    /// Cache formats, comma-separated: glb, gltf, usda, exr, obj, preview (the manifest is
+    /// always written).
+    #[arg(long, default_value = "glb,usda,exr,preview")]
+    pub formats: String,
+    /// Units of the neutral's coordinates (recorded in the caches: glTF is written in metres,
+    /// USD with metersPerUnit).
+    #[arg(long, default_value = "mm", value_parser = parse_units)]
+    pub units: Units,
     /// Weight of the overlap term λ_O (paper Eq. 15).
     #[arg(long, default_value_t = SynthSettings::default().solve.lambda_overlap)]
     pub lambda_overlap: f64,
@@ -41,16 +48,16 @@ pub struct SynthArgs {
     pub lambda_consistency: f64,
 }
 
+pub fn parse_units(s: &str) -> Result<Units, String> {
+    Units::parse(s).ok_or_else(|| format!("unknown units {s:?} (use mm, cm or m)"))
+}
+
 pub fn parse_method(s: &str) -> Result<Method, String> {
     Method::parse(s).ok_or_else(|| format!("unknown method {s:?} (use {})", Method::ALL.map(|m| m.name()).join(", ")))
 }
 
 pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
-    for f in &a.formats {
-        if f != "obj" {
-            anyhow::bail!("unknown or not yet available output format {f:?} (available: obj)");
-        }
-    }
+    let formats = CacheFormat::parse_list(&a.formats)?;
     let t0 = Instant::now();
     let bar = spinner("loading the model", quiet);
     let model = load_model(&a.model, false)?;
@@ -64,52 +71,30 @@ pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     let rig = synthesize(&ctx, &neutral, &expressions, a.method, &settings).with_context(|| format!("{}: cannot synthesize", a.neutral.display()))?;
     bar.set_message("writing");
     let name = a.neutral.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "rig".into());
-    let dir = write_outputs(&a.out, &name, &rig, &model.info.id(), &a.neutral)?;
+    let request = CacheRequest {
+        formats,
+        units: a.units,
+        input_file: Some(a.neutral.clone()),
+        model_id: Some(model.info.id()),
+        model_hash: Some(model.info.content_hash.clone()),
+        extra: diagnostics(&rig),
+        ..CacheRequest::new(name)
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
+    let dir = write_cache(&a.out, &rig, &request)?.dir;
     bar.finish_and_clear();
     println!("wrote {} shapes to {} ({:.2} s, method {})", rig.shapes.len(), dir.display(), t0.elapsed().as_secs_f64(), a.method.name());
     Ok(true)
 }
 
-/// Writes `OUT/<name>/shapes/<expr>.obj` and `OUT/<name>/synth.json` into a temporary folder
-/// that is renamed into place when complete.
-fn write_outputs(out: &Path, name: &str, rig: &rigsynth::synth::Rig, model_id: &str, input: &Path) -> anyhow::Result<PathBuf> {
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the output folder", out.display()))?;
-    let dir = out.join(name);
-    let tmp = rigsynth::atomic::temp_sibling(&dir);
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp)?;
-    }
-    let result = (|| -> anyhow::Result<()> {
-        std::fs::create_dir_all(tmp.join("shapes"))?;
-        for s in &rig.shapes {
-            write_mesh(&tmp.join("shapes").join(format!("{}.obj", s.name)), &rig.neutral.with_points(s.points.clone()))?;
-        }
-        let summary = serde_json::json!({
-            "format": "rigsynth.synth-summary/1",
-            "input": input.display().to_string(),
-            "model": model_id,
-            "method": rig.method.name(),
-            "expressions": rig.shapes.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
-            "seconds": rig.seconds,
-            "alignment": {"scale": rig.alignment.scale, "rotation": rig.alignment.rotation, "translation": rig.alignment.translation, "rms_mm": rig.alignment_rms_mm},
-            "global_fit_rms_mm": rig.global_fit_rms_mm,
-            "solves": rig.shapes.iter().map(|s| serde_json::json!({"expression": s.name, "stages": s.solves.iter().map(|(stage, e, it)| serde_json::json!({"stage": stage, "energy": e, "iterations": it})).collect::<Vec<_>>()})).collect::<Vec<_>>(),
-        });
-        rigsynth::atomic::write_file(&tmp.join("synth.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
-        rigsynth::atomic::sync_parent(&tmp.join("shapes").join("x"))?;
-        if dir.exists() {
-            let old = out.join(format!(".{name}.old-{}", std::process::id()));
-            std::fs::rename(&dir, &old)?;
-            rigsynth::atomic::commit(&tmp, &dir)?;
-            std::fs::remove_dir_all(&old)?;
-        } else {
-            rigsynth::atomic::commit(&tmp, &dir)?;
-        }
-        Ok(())
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_dir_all(&tmp);
-        return Err(e);
-    }
-    Ok(dir)
+/// The solver diagnostics and alignment of a rig, as recorded in the cache manifest.
+pub fn diagnostics(rig: &rigsynth::synth::Rig) -> serde_json::Value {
+    serde_json::json!({
+        "alignment": {"scale": rig.alignment.scale, "rotation": rig.alignment.rotation, "translation": rig.alignment.translation, "rms_mm": rig.alignment_rms_mm},
+        "global_fit_rms_mm": rig.global_fit_rms_mm,
+        "solves": rig.shapes.iter().map(|s| serde_json::json!({
+            "expression": s.name,
+            "stages": s.solves.iter().map(|(stage, e, it)| serde_json::json!({"stage": stage, "energy": e, "iterations": it})).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+    })
 }

@@ -61,10 +61,11 @@ pub fn check_neutral(model: &Model, neutral: &Mesh) -> Result<(), SynthError> {
     Ok(())
 }
 
-/// Resolves expression names to model indices (all of them when `names` is empty).
+/// Resolves expression names to model indices; when `names` is empty, every expression but the
+/// neutral (which is the rig's base mesh, not a blend shape).
 pub fn expression_indices(model: &Model, names: &[String]) -> Result<Vec<usize>, SynthError> {
     if names.is_empty() {
-        return Ok((0..model.n_expressions()).collect());
+        return Ok((0..model.n_expressions()).filter(|&e| e != model.info.neutral).collect());
     }
     let mut out: Vec<usize> = names
         .iter()

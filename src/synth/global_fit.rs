@@ -16,6 +16,10 @@ pub struct GlobalFit {
     pub u_identity: Vec<f64>,
     /// RMS distance between the target neutral and the fitted model neutral (mm).
     pub rms_residual_mm: f64,
+    /// `W ×₂ u_id^t`: the `3#V × r_exp` matrix mapping expression coefficients to this
+    /// identity's shape (minus the mean), built once per target so that posing an expression
+    /// is one matrix–vector product.
+    pub identity_core: Mat<f64>,
 }
 
 /// Errors of the fit.
@@ -59,18 +63,46 @@ pub fn fit_identity(model: &Model, target: &[[f64; 3]], prior: f64) -> Result<Gl
     let llt = ata.llt(Side::Lower).map_err(|_| GlobalFitError::Singular)?;
     let u = llt.solve(&atb);
     let u_identity: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
-    let fitted = model.global.pose(&u_identity, &t.expression_row(model.info.neutral));
+    let identity_core = identity_core(model, &u_identity);
+    let fitted = pose_with(model, &identity_core, model.info.neutral);
     let mut acc = 0.0;
     for v in 0..nv {
         for k in 0..3 {
             acc += (fitted[3 * v + k] - target[v][k]).powi(2);
         }
     }
-    Ok(GlobalFit { u_identity, rms_residual_mm: (acc / nv as f64).sqrt() })
+    Ok(GlobalFit { u_identity, rms_residual_mm: (acc / nv as f64).sqrt(), identity_core })
+}
+
+/// `Σ_a u_a W[a]`: the core contracted with the identity coefficients (`3#V × r_exp`).
+fn identity_core(model: &Model, u: &[f64]) -> Mat<f64> {
+    let t = &model.global.tucker;
+    let (f, r_exp) = (t.n_features, t.rank_expression());
+    let mut out = Mat::<f64>::zeros(f, r_exp);
+    for (a, &w) in u.iter().enumerate() {
+        let block = t.core_slice(a);
+        for b in 0..r_exp {
+            for (o, x) in out.col_as_slice_mut(b).iter_mut().zip(&block[b * f..(b + 1) * f]) {
+                *o += w * *x as f64;
+            }
+        }
+    }
+    out
+}
+
+/// `mean + (W ×₂ u) · u_exp^e`, `3#V` values.
+fn pose_with(model: &Model, identity_core: &Mat<f64>, e: usize) -> Vec<f64> {
+    let u_exp = model.global.tucker.expression_row(e);
+    let mut s = model.global.mean.clone();
+    for (b, &w) in u_exp.iter().enumerate() {
+        for (o, x) in s.iter_mut().zip(identity_core.col_as_slice(b)) {
+            *o += w * x;
+        }
+    }
+    s
 }
 
 /// Eq. 6: the global model's shape of the fitted identity in expression `e`, as `#V` points.
 pub fn pose_expression(model: &Model, fit: &GlobalFit, e: usize) -> Vec<[f64; 3]> {
-    let s = model.global.pose(&fit.u_identity, &model.global.tucker.expression_row(e));
-    s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    pose_with(model, &fit.identity_core, e).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }

@@ -194,17 +194,6 @@ pub struct PatchModel {
 }
 
 impl PatchModel {
-    /// `mean + basis · α` at local vertex `a`.
-    fn shape_at(&self, a: usize, alpha: &[f64]) -> [f64; 3] {
-        let mut p = [self.mean[3 * a], self.mean[3 * a + 1], self.mean[3 * a + 2]];
-        for (c, &w) in alpha.iter().enumerate() {
-            let col = self.basis.col_as_slice(c);
-            p[0] += w * col[3 * a];
-            p[1] += w * col[3 * a + 1];
-            p[2] += w * col[3 * a + 2];
-        }
-        p
-    }
     /// All local points `mean + basis · α`.
     pub fn shape(&self, alpha: &[f64]) -> Vec<[f64; 3]> {
         let mut flat = self.mean.clone();
@@ -264,7 +253,9 @@ pub struct LocalSystem<'a> {
     n: usize,
     gram: Vec<Mat<f64>>,
     sum_b: Vec<Mat<f64>>,
-    pair_rows: Vec<(Mat<f64>, Mat<f64>)>,
+    /// Per pair, `K^{kl} = Σ_v B_j(b_v, k)ᵀ B_i(a_v, l)` (`n × n`, index `3k + l`), so that the
+    /// rotated coupling `Σ_v B_j(b_v)ᵀ Q B_i(a_v) = Σ_kl Q_kl K^{kl}` costs `9 n²` per round.
+    pair_cross: Vec<Vec<Mat<f64>>>,
     pair_gram: Vec<(Mat<f64>, Mat<f64>)>,
     pair_sum: Vec<(Mat<f64>, Mat<f64>)>,
     prior_scale: f64,
@@ -338,6 +329,21 @@ impl<'a> LocalSystem<'a> {
                 (gi, gj)
             })
             .collect();
+        let pair_cross = pair_rows
+            .par_iter()
+            .map(|(ai, aj)| {
+                let rows = ai.nrows() / 3;
+                let split = |m: &Mat<f64>, k: usize| Mat::<f64>::from_fn(rows, n, |v, c| m[(3 * v + k, c)]);
+                let (ai_k, aj_k): (Vec<Mat<f64>>, Vec<Mat<f64>>) = (0..3).map(|k| (split(ai, k), split(aj, k))).unzip();
+                (0..9)
+                    .map(|kl| {
+                        let mut m = Mat::<f64>::zeros(n, n);
+                        matmul(m.as_mut(), Accum::Replace, aj_k[kl / 3].transpose(), ai_k[kl % 3].as_ref(), 1.0, Par::Seq);
+                        m
+                    })
+                    .collect()
+            })
+            .collect();
         let pair_sum = cache.pairs.iter().map(|q| (row_sum(&patches[q.i].basis, &q.a, None), row_sum(&patches[q.j].basis, &q.b, None))).collect();
         // Scale of the prior: the mean diagonal of the position term's normal matrix (or, with no
         // constraints at all, the mean squared basis column norm per vertex).
@@ -354,7 +360,7 @@ impl<'a> LocalSystem<'a> {
             }
             if cnt > 0 && acc > 0.0 { acc / cnt as f64 } else { 1.0 }
         };
-        Ok(LocalSystem { cache, patches, constrained, n, gram, sum_b, pair_rows, pair_gram, pair_sum, prior_scale })
+        Ok(LocalSystem { cache, patches, constrained, n, gram, sum_b, pair_cross, pair_gram, pair_sum, prior_scale })
     }
 
     /// Solves for the motions and coefficients given the constraint positions (`targets[i]`
@@ -368,7 +374,8 @@ impl<'a> LocalSystem<'a> {
         let mut motions: Vec<Similarity> = init.to_vec();
         let mut coefficients: Vec<Vec<f64>> = priors.to_vec();
         let eps = s.prior_weight * self.prior_scale;
-        let mut energy = self.energy(targets, &motions, &coefficients, priors, s, eps);
+        let mut shapes = self.local_shapes(&coefficients);
+        let mut energy = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
         let mut iterations = 0;
         let mut values = vec![0.0f64; self.cache.entries(n).len()];
         for _ in 0..s.max_iterations {
@@ -386,9 +393,10 @@ impl<'a> LocalSystem<'a> {
                 motions[p].translation = [z[(p * d + n, 0)], z[(p * d + n + 1, 0)], z[(p * d + n + 2, 0)]];
             }
             // 2. Rotations (and translations), coefficients fixed: per-patch Procrustes.
-            let posed: Vec<Vec<[f64; 3]>> = self.pose_overlaps(&motions, &coefficients);
-            motions = (0..np).into_par_iter().map(|p| self.best_motion(p, targets, &coefficients, &posed, s).unwrap_or(motions[p])).collect();
-            let e = self.energy(targets, &motions, &coefficients, priors, s, eps);
+            shapes = self.local_shapes(&coefficients);
+            let posed: Vec<Vec<[f64; 3]>> = self.pose_overlaps(&motions, &shapes);
+            motions = (0..np).into_par_iter().map(|p| self.best_motion(p, targets, &shapes, &posed, s).unwrap_or(motions[p])).collect();
+            let e = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
             let decrease = (energy.total - e.total) / energy.total.max(f64::MIN_POSITIVE);
             energy = e;
             if decrease < s.tolerance {
@@ -428,22 +436,25 @@ impl<'a> LocalSystem<'a> {
             for k in 0..3 {
                 h[(n + k, n + k)] += nc;
             }
-            // Position rhs: [Σ Bᵀ (Rᵀ p − m); Σ (p − R m)].
+            // Position rhs: [Σ Bᵀ (Rᵀ p − m); Σ (p − R m)], the first part as column dot products
+            // with the weighted local differences (contiguous in memory).
             let patch = &self.patches[p];
+            let mut dfull = vec![0.0f64; patch.mean.len()];
             for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
                 let a = a as usize;
                 let target = targets[p][idx];
                 let local = r.inverse_rigid(target);
                 let m = [patch.mean[3 * a], patch.mean[3 * a + 1], patch.mean[3 * a + 2]];
-                let diff = [local[0] - m[0], local[1] - m[1], local[2] - m[2]];
-                for c in 0..n {
-                    let col = patch.basis.col_as_slice(c);
-                    rhs[(p * d + c, 0)] += wc * (col[3 * a] * diff[0] + col[3 * a + 1] * diff[1] + col[3 * a + 2] * diff[2]);
+                for k in 0..3 {
+                    dfull[3 * a + k] += wc * (local[k] - m[k]);
                 }
                 let rm = r.rotate(m);
                 for k in 0..3 {
                     rhs[(p * d + n + k, 0)] += wc * (target[k] - rm[k]);
                 }
+            }
+            for c in 0..n {
+                rhs[(p * d + c, 0)] += patch.basis.col_as_slice(c).iter().zip(&dfull).map(|(b, x)| b * x).sum::<f64>();
             }
             for c in 0..n {
                 rhs[(p * d + c, 0)] += eps * priors[p][c];
@@ -461,20 +472,17 @@ impl<'a> LocalSystem<'a> {
                 let w = lo * pair.measure / pair.a.len().max(1) as f64;
                 let (ri, rj) = (&motions[pair.i], &motions[pair.j]);
                 let qm = mul3(&rotation_t(rj), &ri.rotation); // R_jᵀ R_i
-                // Rotate every sampled row block of B_i by Q.
-                let (ai, aj) = &self.pair_rows[q];
-                let mut rot = Mat::<f64>::zeros(ai.nrows(), n);
-                for v in 0..pair.a.len() {
+                // Σ_v B_j(b_v)ᵀ Q B_i(a_v) = Σ_kl Q_kl K^{kl}.
+                let mut hji = Mat::<f64>::zeros(d, d);
+                let mut aa = Mat::<f64>::zeros(n, n);
+                for (kl, km) in self.pair_cross[q].iter().enumerate() {
+                    let qkl = qm[kl / 3][kl % 3];
                     for c in 0..n {
-                        let x = [ai[(3 * v, c)], ai[(3 * v + 1, c)], ai[(3 * v + 2, c)]];
-                        for k in 0..3 {
-                            rot[(3 * v + k, c)] = qm[k][0] * x[0] + qm[k][1] * x[1] + qm[k][2] * x[2];
+                        for (o, x) in aa.col_as_slice_mut(c).iter_mut().zip(km.col_as_slice(c)) {
+                            *o += qkl * x;
                         }
                     }
                 }
-                let mut hji = Mat::<f64>::zeros(d, d);
-                let mut aa = Mat::<f64>::zeros(n, n);
-                matmul(aa.as_mut(), Accum::Replace, aj.transpose(), rot.as_ref(), 1.0, Par::Seq);
                 let (si, sj) = &self.pair_sum[q];
                 let sjrt = mul_nx3_3x3(sj, &rotation_t(rj)); // n × 3: (Σ B_j)ᵀ R_jᵀ
                 let ris = mul_3x3_3xn(&ri.rotation, si); // 3 × n: R_i Σ B_i
@@ -562,27 +570,32 @@ impl<'a> LocalSystem<'a> {
 
     /// Current posed positions of every patch at its overlap samples: `posed[q]` holds the
     /// samples of pair `q` as `[x_i(a) for each sample] ++ [x_j(b) for each sample]`.
-    fn pose_overlaps(&self, motions: &[Similarity], coefficients: &[Vec<f64>]) -> Vec<Vec<[f64; 3]>> {
+    fn pose_overlaps(&self, motions: &[Similarity], shapes: &[Vec<[f64; 3]>]) -> Vec<Vec<[f64; 3]>> {
         self.cache
             .pairs
             .iter()
             .map(|q| {
-                let mut v: Vec<[f64; 3]> = q.a.iter().map(|&a| motions[q.i].apply(self.patches[q.i].shape_at(a as usize, &coefficients[q.i]))).collect();
-                v.extend(q.b.iter().map(|&b| motions[q.j].apply(self.patches[q.j].shape_at(b as usize, &coefficients[q.j]))));
+                let mut v: Vec<[f64; 3]> = q.a.iter().map(|&a| motions[q.i].apply(shapes[q.i][a as usize])).collect();
+                v.extend(q.b.iter().map(|&b| motions[q.j].apply(shapes[q.j][b as usize])));
                 v
             })
             .collect()
     }
 
+    /// Every patch's local shape `mean + basis · α` (local frame).
+    fn local_shapes(&self, coefficients: &[Vec<f64>]) -> Vec<Vec<[f64; 3]>> {
+        self.patches.par_iter().zip(coefficients).map(|(p, a)| p.shape(a)).collect()
+    }
+
     /// The rigid motion of patch `p` best matching its constraints and its neighbours' current
     /// positions in the overlaps (weighted Procrustes).
-    fn best_motion(&self, p: usize, targets: &[Vec<[f64; 3]>], coefficients: &[Vec<f64>], posed: &[Vec<[f64; 3]>], s: &SolveSettings) -> Option<Similarity> {
-        let patch = &self.patches[p];
+    fn best_motion(&self, p: usize, targets: &[Vec<[f64; 3]>], shapes: &[Vec<[f64; 3]>], posed: &[Vec<[f64; 3]>], s: &SolveSettings) -> Option<Similarity> {
+        let shape = &shapes[p];
         let mut src = Vec::new();
         let mut dst = Vec::new();
         let mut w = Vec::new();
         for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
-            src.push(patch.shape_at(a as usize, &coefficients[p]));
+            src.push(shape[a as usize]);
             dst.push(targets[p][idx]);
             w.push(wc);
         }
@@ -591,13 +604,13 @@ impl<'a> LocalSystem<'a> {
             let wq = s.lambda_overlap * pair.measure / k.max(1) as f64;
             if pair.i == p {
                 for (t, &a) in pair.a.iter().enumerate() {
-                    src.push(patch.shape_at(a as usize, &coefficients[p]));
+                    src.push(shape[a as usize]);
                     dst.push(posed[q][k + t]);
                     w.push(wq);
                 }
             } else if pair.j == p {
                 for (t, &b) in pair.b.iter().enumerate() {
-                    src.push(patch.shape_at(b as usize, &coefficients[p]));
+                    src.push(shape[b as usize]);
                     dst.push(posed[q][t]);
                     w.push(wq);
                 }
@@ -607,11 +620,11 @@ impl<'a> LocalSystem<'a> {
     }
 
     /// The energy terms for a state.
-    fn energy(&self, targets: &[Vec<[f64; 3]>], motions: &[Similarity], coefficients: &[Vec<f64>], priors: &[Vec<f64>], s: &SolveSettings, eps: f64) -> Energy {
+    fn energy(&self, targets: &[Vec<[f64; 3]>], motions: &[Similarity], coefficients: &[Vec<f64>], shapes: &[Vec<[f64; 3]>], priors: &[Vec<f64>], s: &SolveSettings, eps: f64) -> Energy {
         let mut e = Energy::default();
         for p in 0..self.patches.len() {
             for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
-                let x = motions[p].apply(self.patches[p].shape_at(a as usize, &coefficients[p]));
+                let x = motions[p].apply(shapes[p][a as usize]);
                 e.position += wc * dist2(x, targets[p][idx]);
             }
             e.prior += eps * coefficients[p].iter().zip(&priors[p]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
@@ -619,8 +632,8 @@ impl<'a> LocalSystem<'a> {
         for pair in &self.cache.pairs {
             let w = s.lambda_overlap * pair.measure / pair.a.len().max(1) as f64;
             for (&a, &b) in pair.a.iter().zip(&pair.b) {
-                let xi = motions[pair.i].apply(self.patches[pair.i].shape_at(a as usize, &coefficients[pair.i]));
-                let xj = motions[pair.j].apply(self.patches[pair.j].shape_at(b as usize, &coefficients[pair.j]));
+                let xi = motions[pair.i].apply(shapes[pair.i][a as usize]);
+                let xj = motions[pair.j].apply(shapes[pair.j][b as usize]);
                 e.overlap += w * dist2(xi, xj);
             }
             e.consistency += s.lambda_consistency * pair.measure * coefficients[pair.i].iter().zip(&coefficients[pair.j]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();

@@ -1,0 +1,61 @@
+//! Realistic data: a dataset assembled from ICT-FaceKit (`../shared/data/ict-facekit`, MIT) with
+//! identity-specific expressions (see `rigsynth::dataset::ict`). Skips cleanly when the folder is
+//! absent (it is not part of the repository).
+
+use rigsynth::dataset::ict;
+use rigsynth::eval::evaluate;
+use rigsynth::model::{load_model, save_model, train, TrainSettings};
+use rigsynth::synth::{Method, SynthSettings};
+
+fn dataset(n: usize) -> Option<rigsynth::dataset::Dataset> {
+    let dir = ict::default_dir();
+    if !ict::available(&dir) {
+        eprintln!("skipping: ICT-FaceKit data not found at {}", dir.display());
+        return None;
+    }
+    Some(ict::assemble(&dir, n, &ict::DEFAULT_EXPRESSIONS, 7).expect("assemble the ICT dataset"))
+}
+
+#[test]
+fn training_on_ict_reproduces_every_training_mesh() {
+    let Some(ds) = dataset(12) else { return };
+    assert_eq!(ds.n_vertices(), 11_248);
+    assert!(ds.template.faces().all(|f| f.len() == 4), "ICT's template is all quads");
+    let mut model = train(&ds, &TrainSettings::default()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ict.rsm");
+    save_model(&mut model, &path).unwrap();
+    let model = load_model(&path, true).unwrap();
+    let mut worst = 0.0f64;
+    for i in 0..ds.n_identities() {
+        for e in 0..ds.n_expressions() {
+            for (a, b) in model.global.training_shape(i, e).iter().zip(ds.shape(i, e)) {
+                worst = worst.max((a - *b as f64).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-3, "worst reconstruction error {worst} mm");
+}
+
+#[test]
+fn global_local_beats_the_baselines_on_ict() {
+    let Some(ds) = dataset(30) else { return };
+    let held: Vec<String> = ds.identities[26..].to_vec();
+    let model = train(&ds, &TrainSettings { exclude: held.clone(), ..Default::default() }).unwrap();
+    let r = evaluate(&model, &ds, &held, &[Method::GlobalLocal, Method::Global, Method::Transfer], &SynthSettings::default()).unwrap();
+    let gl = &r.methods["global-local"];
+    for base in ["global", "transfer"] {
+        let b = &r.methods[base];
+        assert!(gl.position_error_mm < b.position_error_mm, "position: global-local {} vs {base} {}", gl.position_error_mm, b.position_error_mm);
+        assert!(gl.normal_error_deg < b.normal_error_deg, "normals: global-local {} vs {base} {}", gl.normal_error_deg, b.normal_error_deg);
+    }
+    eprintln!(
+        "ICT held-out: global-local {:.3} mm / {:.2}°, transfer {:.3} / {:.2}, global {:.3} / {:.2}",
+        gl.position_error_mm,
+        gl.normal_error_deg,
+        r.methods["transfer"].position_error_mm,
+        r.methods["transfer"].normal_error_deg,
+        r.methods["global"].position_error_mm,
+        r.methods["global"].normal_error_deg
+    );
+}

@@ -17,6 +17,25 @@ pub enum DatasetCommand {
     Synth(SynthArgs),
     /// Validate a dataset folder and print a summary; exit 1 when there are problems.
     Check(CheckArgs),
+    /// Assemble a realistic dataset from ICT-FaceKit's skin model (random identities from its PCA
+    /// modes, identity-specific expressions; see docs/results.md).
+    Ict(IctArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct IctArgs {
+    /// The ICT-FaceKit folder (template.obj, meta.json, *_f32.bin).
+    #[arg(long, default_value = "../shared/data/ict-facekit")]
+    pub ict: PathBuf,
+    /// Output folder (must not exist, or be empty).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of random identities.
+    #[arg(long, default_value_t = 40)]
+    pub identities: usize,
+    /// Random seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
 }
 
 #[derive(Debug, Args)]
@@ -63,6 +82,17 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
                 ds.template.n_faces(),
                 t0.elapsed().as_secs_f64()
             );
+            Ok(true)
+        }
+        DatasetCommand::Ict(a) => {
+            if !rigsynth::dataset::ict::available(&a.ict) {
+                anyhow::bail!("{}: no ICT-FaceKit data (template.obj, meta.json, identity_modes_skin_f32.bin, expression_deltas_skin_f32.bin)", a.ict.display());
+            }
+            let bar = spinner("assembling", quiet);
+            let ds = rigsynth::dataset::ict::assemble(&a.ict, a.identities, &rigsynth::dataset::ict::DEFAULT_EXPRESSIONS, a.seed)?;
+            write_dataset(&ds, &a.out)?;
+            bar.finish_and_clear();
+            println!("wrote {}: {} identities × {} expressions, {} vertices (ICT-FaceKit skin, mm)", a.out.display(), ds.n_identities(), ds.n_expressions(), ds.n_vertices());
             Ok(true)
         }
         DatasetCommand::Check(a) => {

@@ -6,11 +6,11 @@ use std::time::Instant;
 use clap::Args;
 
 use crate::cli::progress::spinner;
-use crate::cli::synth::parse_method;
+use crate::cli::synth::{parse_method, SynthFlags};
 use rigsynth::dataset::load_dataset;
 use rigsynth::eval::evaluate;
 use rigsynth::model::load_model;
-use rigsynth::synth::{Method, SynthSettings};
+use rigsynth::synth::Method;
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -29,16 +29,20 @@ pub struct EvalArgs {
     /// Methods to evaluate (default: all, ablations included).
     #[arg(long, value_delimiter = ',', value_parser = parse_method)]
     pub methods: Vec<Method>,
+    #[command(flatten)]
+    pub tuning: SynthFlags,
 }
 
 pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     let t0 = Instant::now();
+    a.tuning.settings()?;
     let bar = spinner("loading", quiet);
     let model = load_model(&a.model, false)?;
     let ds = load_dataset(&a.dataset)?;
     let methods = if a.methods.is_empty() { Method::ALL.to_vec() } else { a.methods.clone() };
     bar.set_message(format!("evaluating {} identities", a.identities.len()));
-    let report = evaluate(&model, &ds, &a.identities, &methods, &SynthSettings::default())?;
+    let settings = a.tuning.settings()?;
+    let report = evaluate(&model, &ds, &a.identities, &methods, &settings)?;
     bar.finish_and_clear();
     rigsynth::atomic::write_file(&a.report, serde_json::to_string_pretty(&report)?.as_bytes())?;
     for w in &report.warnings {

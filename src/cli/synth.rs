@@ -12,7 +12,7 @@ use rigsynth::dataset::Units;
 use rigsynth::mesh::io::read_mesh;
 use rigsynth::model::load_model;
 use rigsynth::synth::rig::expression_indices;
-use rigsynth::synth::{synthesize, Method, ModelContext, SynthSettings};
+use rigsynth::synth::{synthesize, ExpressionForm, Method, ModelContext, SynthSettings};
 
 #[derive(Debug, Args)]
 pub struct SynthArgs {
@@ -40,12 +40,65 @@ pub struct SynthArgs {
     /// USD with metersPerUnit).
     #[arg(long, default_value = "mm", value_parser = parse_units)]
     pub units: Units,
+    #[command(flatten)]
+    pub tuning: SynthFlags,
+}
+
+/// The synthesis settings a user may change (defaults in docs/method.md).
+#[derive(Debug, Args)]
+pub struct SynthFlags {
     /// Weight of the overlap term λ_O (paper Eq. 15).
     #[arg(long, default_value_t = SynthSettings::default().solve.lambda_overlap)]
     pub lambda_overlap: f64,
     /// Weight of the subspace-consistency term λ_C (paper Eq. 16).
     #[arg(long, default_value_t = SynthSettings::default().solve.lambda_consistency)]
     pub lambda_consistency: f64,
+    /// Weight of the identity prior of the global fit (Eq. 4).
+    #[arg(long, default_value_t = SynthSettings::default().global_prior)]
+    pub global_prior: f64,
+    /// Weight of the identity prior of the per-patch identity fits (Eq. 11).
+    #[arg(long, default_value_t = SynthSettings::default().identity_prior)]
+    pub identity_prior: f64,
+    /// Weight of the global model's coarse shape at non-marker vertices in the sparse step
+    /// (0 = markers only, as in the paper).
+    #[arg(long, default_value_t = SynthSettings::default().coarse_weight)]
+    pub coarse_weight: f64,
+    /// Local expression models fitted to the coarse motion ("motion") or to absolute positions
+    /// as in the paper ("absolute").
+    #[arg(long, default_value = "motion", value_parser = ["motion", "absolute"])]
+    pub expression_form: String,
+    /// Iteration cap of the local solves.
+    #[arg(long, default_value_t = SynthSettings::default().solve.max_iterations)]
+    pub max_iterations: usize,
+}
+
+impl SynthFlags {
+    /// Validated settings.
+    pub fn settings(&self) -> anyhow::Result<SynthSettings> {
+        let mut s = SynthSettings::default();
+        for (name, v) in [
+            ("--lambda-overlap", self.lambda_overlap),
+            ("--lambda-consistency", self.lambda_consistency),
+            ("--global-prior", self.global_prior),
+            ("--identity-prior", self.identity_prior),
+            ("--coarse-weight", self.coarse_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                anyhow::bail!("{name} must be a finite number ≥ 0, got {v}");
+            }
+        }
+        if self.max_iterations == 0 {
+            anyhow::bail!("--max-iterations must be at least 1");
+        }
+        s.solve.lambda_overlap = self.lambda_overlap;
+        s.solve.lambda_consistency = self.lambda_consistency;
+        s.solve.max_iterations = self.max_iterations;
+        s.global_prior = self.global_prior;
+        s.identity_prior = self.identity_prior;
+        s.coarse_weight = self.coarse_weight;
+        s.expression_form = if self.expression_form == "absolute" { ExpressionForm::Absolute } else { ExpressionForm::Motion };
+        Ok(s)
+    }
 }
 
 pub fn parse_units(s: &str) -> Result<Units, String> {
@@ -62,9 +115,7 @@ pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     let bar = spinner("loading the model", quiet);
     let model = load_model(&a.model, false)?;
     let neutral = read_mesh(&a.neutral)?;
-    let mut settings = SynthSettings::default();
-    settings.solve.lambda_overlap = a.lambda_overlap;
-    settings.solve.lambda_consistency = a.lambda_consistency;
+    let settings = a.tuning.settings()?;
     let expressions = expression_indices(&model, &a.expressions)?;
     bar.set_message(format!("synthesizing {} expressions", expressions.len()));
     let ctx = ModelContext::new(&model, &settings.solve, settings.coarse_weight);

@@ -57,7 +57,7 @@ impl Default for SolveSettings {
             lambda_overlap: 0.1,
             lambda_consistency: 0.3,
             max_iterations: 12,
-            tolerance: 1e-4,
+            tolerance: 1e-3,
             overlap_samples: 48,
             reference_vertices: 95_000.0,
             prior_weight: 1e-4,

@@ -49,7 +49,7 @@ impl Default for SynthSettings {
             keep_identity_residual: true,
             dense_constraints: DenseConstraints::Motion,
             expression_form: ExpressionForm::Motion,
-            coarse_weight: 0.5,
+            coarse_weight: 1.0,
             solve: local_solve::SolveSettings::default(),
         }
     }

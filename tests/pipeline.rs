@@ -19,6 +19,19 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -115,6 +128,10 @@ fn synth_writes_one_obj_per_expression_and_a_summary_and_refuses_bad_input() {
         assert!(out.join("neutral").join(f).is_file(), "{f} missing");
     }
     assert!(rigsynth::cache::manifest::verify_cache(&out.join("neutral")).is_ok());
+    // Hand the synthesized cache to the Python suite (usd-core validators, glTF-Validator).
+    if let Ok(dest) = std::env::var("RIGSYNTH_CACHE_TEST_OUT") {
+        copy_dir(&out.join("neutral"), &Path::new(&dest).join("pipeline-synth"));
+    }
     // A subset, another method.
     ok(&["synth", "--model", s(&model), "--neutral", s(&neutral), "--out", s(&out), "--method", "transfer", "--expressions", "jawOpen", "--formats", "obj"]);
     assert!(out.join("neutral/shapes/jawOpen.obj").exists() && !out.join("neutral/shapes/mouthSmile_L.obj").exists());

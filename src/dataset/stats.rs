@@ -20,32 +20,10 @@ pub fn expression_motion_mm(ds: &Dataset) -> Vec<f64> {
         .collect()
 }
 
-/// Per expression: how much the expression differs between identities — the RMS over
-/// identities and vertices of `δ_{i,e} − mean_i δ_{i,e}`, where `δ_{i,e}` is identity `i`'s motion
-/// from its own neutral (mm). 0 means every identity performs the expression identically.
-pub fn expression_identity_variation_mm(ds: &Dataset) -> Vec<f64> {
-    let nv = ds.n_vertices();
-    let ni = ds.n_identities();
-    (0..ds.n_expressions())
-        .map(|e| {
-            let mut mean = vec![0.0f64; 3 * nv];
-            for i in 0..ni {
-                let (s, n) = (ds.shape(i, e), ds.shape(i, ds.neutral));
-                for k in 0..3 * nv {
-                    mean[k] += (s[k] - n[k]) as f64 / ni as f64;
-                }
-            }
-            let mut acc = 0.0;
-            for i in 0..ni {
-                let (s, n) = (ds.shape(i, e), ds.shape(i, ds.neutral));
-                for k in 0..3 * nv {
-                    acc += ((s[k] - n[k]) as f64 - mean[k]).powi(2);
-                }
-            }
-            (acc / (nv * ni).max(1) as f64).sqrt()
-        })
-        .collect()
-}
+/// Per expression: how much the expression differs between identities once each identity's
+/// neutral is removed (mm, over the evaluation vertices) — see
+/// [`crate::dataset::synth::metrics::expression_variation_mm`].
+pub use crate::dataset::synth::metrics::expression_variation_mm as expression_identity_variation_mm;
 
 /// RMS over vertices of how far each identity's neutral is from the mean neutral (mm).
 pub fn identity_spread_mm(ds: &Dataset) -> f64 {

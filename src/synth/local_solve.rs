@@ -471,7 +471,7 @@ impl<'a> LocalSystem<'a> {
             .map(|(q, pair)| {
                 let w = lo * pair.measure / pair.a.len().max(1) as f64;
                 let (ri, rj) = (&motions[pair.i], &motions[pair.j]);
-                let qm = mul3(&rotation_t(rj), &ri.rotation); // R_jᵀ R_i
+                let qm = crate::mesh::mat3_mul(&rotation_t(rj), &ri.rotation); // R_jᵀ R_i
                 // Σ_v B_j(b_v)ᵀ Q B_i(a_v) = Σ_kl Q_kl K^{kl}.
                 let mut hji = Mat::<f64>::zeros(d, d);
                 let mut aa = Mat::<f64>::zeros(n, n);
@@ -657,18 +657,7 @@ fn dist2(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 fn rotation_t(s: &Similarity) -> [[f64; 3]; 3] {
-    let r = &s.rotation;
-    [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]]
-}
-
-fn mul3(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let mut m = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            m[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    m
+    crate::mesh::mat3_transpose(&s.rotation)
 }
 
 /// `(S)ᵀ · M` for a `3 × n` matrix `S` and a 3 × 3 `M`: an `n × 3` matrix.

@@ -113,7 +113,7 @@ impl TransferSolver {
             let d = |k: usize| deformed[t[k] as usize];
             let w_frame = frame(d(0), d(1), d(2));
             // S = W · V_s⁻¹ (3 × 3).
-            let s = mul3(&w_frame, &self.source_inv[j]);
+            let s = crate::mesh::mat3_mul(&w_frame, &self.source_inv[j]);
             let coef = vertex_gradients(&self.grads[j]);
             let w = self.sqrt_area[j] * self.sqrt_area[j];
             for (x, &v) in t.iter().enumerate() {
@@ -147,16 +147,6 @@ fn frame(p0: [f64; 3], p1: [f64; 3], p2: [f64; 3]) -> [[f64; 3]; 3] {
     let l = norm(c).sqrt().max(1e-300);
     let n = [c[0] / l, c[1] / l, c[2] / l];
     [[e1[0], e2[0], n[0]], [e1[1], e2[1], n[1]], [e1[2], e2[2], n[2]]]
-}
-
-fn mul3(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let mut m = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            m[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    m
 }
 
 fn invert3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {

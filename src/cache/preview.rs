@@ -62,11 +62,7 @@ pub fn write_preview(path: &Path, data: &CacheData<'_>) -> Result<PreviewLayout,
     }
     let triangles = triangulate(data.mesh());
     let (lo, hi) = data.extent();
-    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
-    let view = View {
-        scale: if span > 0.0 { (TILE as f64 * 0.9) / span } else { 1.0 },
-        centre: [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
-    };
+    let view = View::framing(TILE, lo, hi);
     let mut labels = vec!["neutral".to_string()];
     labels.extend(data.names.iter().cloned());
     let tiles: Vec<Vec<[u8; 3]>> = (0..count)
@@ -112,7 +108,7 @@ pub fn write_preview(path: &Path, data: &CacheData<'_>) -> Result<PreviewLayout,
 }
 
 /// `label`, cut to at most `max_width` pixels (ending in `..` when cut).
-fn fit_label(label: &str, max_width: usize) -> String {
+pub(crate) fn fit_label(label: &str, max_width: usize) -> String {
     if text_width(label, 1) <= max_width {
         return label.to_string();
     }
@@ -122,23 +118,52 @@ fn fit_label(label: &str, max_width: usize) -> String {
     s
 }
 
-/// Orthographic front view: screen = (centre-relative x, −y) · scale + tile centre.
-struct View {
-    scale: f64,
-    centre: [f64; 2],
+/// Orthographic front view of a `size × size` tile: screen = (centre-relative x, −y) · scale +
+/// tile centre. `scale` is in pixels per model unit (mm).
+pub(crate) struct View {
+    pub size: usize,
+    pub scale: f64,
+    pub centre: [f64; 2],
 }
 
 impl View {
+    /// The view of a `size × size` tile framing the XY extent `lo … hi` (90 % of the tile).
+    pub fn framing(size: usize, lo: [f64; 3], hi: [f64; 3]) -> View {
+        let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        View {
+            size,
+            scale: if span > 0.0 && span.is_finite() { (size as f64 * 0.9) / span } else { 1.0 },
+            centre: [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
+        }
+    }
+
     fn project(&self, p: [f64; 3]) -> [f64; 3] {
-        let h = TILE as f64 / 2.0;
+        let h = self.size as f64 / 2.0;
         [h + (p[0] - self.centre[0]) * self.scale, h - (p[1] - self.centre[1]) * self.scale, p[2]]
     }
 }
 
-/// Renders one shape into a `TILE × TILE` RGB tile.
+/// How [`rasterize`] colours the surface.
+pub(crate) enum Paint<'a> {
+    /// The preview's albedo, Lambert-shaded by the interpolated vertex normals (`normals`).
+    Lit { normals: &'a [[f64; 3]] },
+    /// Unshaded: a per-vertex scalar, interpolated per pixel, through `map` (so the colours
+    /// match a colour bar exactly).
+    Scalar { values: &'a [f64], map: &'a (dyn Fn(f64) -> [u8; 3] + Sync) },
+}
+
+/// Renders one shape into a `TILE × TILE` RGB tile with the preview's shading.
 fn render_tile(points: &[[f64; 3]], normals: &[[f64; 3]], triangles: &[[u32; 3]], view: &View) -> Vec<[u8; 3]> {
-    let mut color = vec![BACKGROUND; TILE * TILE];
-    let mut depth = vec![f64::NEG_INFINITY; TILE * TILE];
+    rasterize(points, triangles, view, BACKGROUND, &Paint::Lit { normals })
+}
+
+/// Renders `points` (triangles indexing it; indices must be in range, as are those of a
+/// validated mesh) into a `view.size²` RGB tile on `background`: back faces culled, z-buffer
+/// (larger z is nearer), pixel centres sampled.
+pub(crate) fn rasterize(points: &[[f64; 3]], triangles: &[[u32; 3]], view: &View, background: [u8; 3], paint: &Paint<'_>) -> Vec<[u8; 3]> {
+    let size = view.size;
+    let mut color = vec![background; size * size];
+    let mut depth = vec![f64::NEG_INFINITY; size * size];
     let light = {
         let l: [f64; 3] = [-0.35, 0.45, 1.0];
         let n = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
@@ -153,8 +178,8 @@ fn render_tile(points: &[[f64; 3]], normals: &[[f64; 3]], triangles: &[[u32; 3]]
         }
         let lo_x = p.iter().map(|q| q[0]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
         let lo_y = p.iter().map(|q| q[1]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
-        let hi_x = p.iter().map(|q| q[0]).fold(f64::NEG_INFINITY, f64::max).ceil().min(TILE as f64 - 1.0);
-        let hi_y = p.iter().map(|q| q[1]).fold(f64::NEG_INFINITY, f64::max).ceil().min(TILE as f64 - 1.0);
+        let hi_x = p.iter().map(|q| q[0]).fold(f64::NEG_INFINITY, f64::max).ceil().min(size as f64 - 1.0);
+        let hi_y = p.iter().map(|q| q[1]).fold(f64::NEG_INFINITY, f64::max).ceil().min(size as f64 - 1.0);
         if hi_x < 0.0 || hi_y < 0.0 {
             continue;
         }
@@ -167,22 +192,27 @@ fn render_tile(points: &[[f64; 3]], normals: &[[f64; 3]], triangles: &[[u32; 3]]
                     continue;
                 }
                 let z = w[0] * p[0][2] + w[1] * p[1][2] + w[2] * p[2][2];
-                let i = y * TILE + x;
+                let i = y * size + x;
                 if z <= depth[i] {
                     continue;
                 }
                 depth[i] = z;
-                let mut n = [0.0; 3];
-                for k in 0..3 {
-                    let nk = normals[t[k] as usize];
-                    for c in 0..3 {
-                        n[c] += w[k] * nk[c];
+                color[i] = match paint {
+                    Paint::Lit { normals } => {
+                        let mut n = [0.0; 3];
+                        for k in 0..3 {
+                            let nk = normals[t[k] as usize];
+                            for c in 0..3 {
+                                n[c] += w[k] * nk[c];
+                            }
+                        }
+                        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                        let lambert = if len > 0.0 { ((n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len).max(0.0) } else { 0.0 };
+                        let shade = 0.18 + 0.82 * lambert;
+                        ALBEDO.map(|a| (a * shade * 255.0).round().clamp(0.0, 255.0) as u8)
                     }
-                }
-                let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                let lambert = if len > 0.0 { ((n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len).max(0.0) } else { 0.0 };
-                let shade = 0.18 + 0.82 * lambert;
-                color[i] = ALBEDO.map(|a| (a * shade * 255.0).round().clamp(0.0, 255.0) as u8);
+                    Paint::Scalar { values, map } => map((0..3).map(|k| w[k] * values[t[k] as usize]).sum()),
+                };
             }
         }
     }
@@ -204,7 +234,7 @@ mod tests {
 
     #[test]
     fn front_facing_triangle_is_shaded_back_facing_culled() {
-        let view = View { scale: 100.0, centre: [0.0, 0.0] };
+        let view = View { size: TILE, scale: 100.0, centre: [0.0, 0.0] };
         let points = vec![[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.5, 0.0]];
         let normals = vec![[0.0, 0.0, 1.0]; 3];
         let front = render_tile(&points, &normals, &[[0, 1, 2]], &view);

@@ -8,7 +8,8 @@ use clap::Args;
 use crate::cli::progress::spinner;
 use crate::cli::synth::{parse_method, SynthFlags};
 use rigsynth::dataset::load_dataset;
-use rigsynth::eval::evaluate;
+use rigsynth::eval::evaluate_keeping;
+use rigsynth::eval::plots::{default_heatmap_pairs, heatmap_file_name, write_error_heatmap, write_report_plots, PLOT_METHODS};
 use rigsynth::model::load_model;
 use rigsynth::synth::Method;
 
@@ -29,6 +30,10 @@ pub struct EvalArgs {
     /// Methods to evaluate (default: all, ablations included).
     #[arg(long, value_delimiter = ',', value_parser = parse_method)]
     pub methods: Vec<Method>,
+    /// Also write PNG plots into this folder (created): bar charts of the errors per
+    /// expression and per identity, and error heatmaps of a few shapes.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
     #[command(flatten)]
     pub tuning: SynthFlags,
 }
@@ -42,9 +47,33 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     let methods = if a.methods.is_empty() { Method::ALL.to_vec() } else { a.methods.clone() };
     bar.set_message(format!("evaluating {} identities", a.identities.len()));
     let settings = a.tuning.settings()?;
-    let report = evaluate(&model, &ds, &a.identities, &methods, &settings)?;
+    // Heatmaps of the first identity's jawOpen / mouthSmile_L / browInnerUp (else its first
+    // three evaluated expressions).
+    let keep = match &a.plots {
+        Some(_) => {
+            let evaluated: Vec<String> = ds.expressions.iter().enumerate().filter(|(e, n)| *e != ds.neutral && model.info.expressions.get(model.info.neutral) != Some(*n)).map(|(_, n)| n.clone()).collect();
+            default_heatmap_pairs(&a.identities, &evaluated)
+        }
+        None => Vec::new(),
+    };
+    let (report, kept) = evaluate_keeping(&model, &ds, &a.identities, &methods, &settings, &keep)?;
     bar.finish_and_clear();
     rigsynth::atomic::write_file(&a.report, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    if let Some(dir) = &a.plots {
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: cannot create the plots folder: {e}", dir.display()))?;
+        let mut files = write_report_plots(dir, &report)?;
+        for k in &kept {
+            let results: Vec<(&str, Vec<[f64; 3]>)> = PLOT_METHODS.iter().filter_map(|m| k.results.iter().find(|(n, _)| n == m).map(|(n, p)| (n.as_str(), p.clone()))).collect();
+            if results.is_empty() {
+                continue;
+            }
+            let path = dir.join(heatmap_file_name(&k.identity, &k.expression));
+            let title = format!("{} {}: position error", k.identity, k.expression);
+            write_error_heatmap(&path, &title, &ds.template, &k.truth, &results, None)?;
+            files.push(path);
+        }
+        println!("plots: {} files in {}", files.len(), dir.display());
+    }
     for w in &report.warnings {
         eprintln!("WARNING: {w}");
     }

@@ -33,8 +33,26 @@ pub enum EvalError {
 /// One identity's raw results: per method, per expression errors.
 pub type IdentityResults = Vec<(Method, String, ShapeErrors)>;
 
+/// The shapes of one (identity, expression) pair kept for a heatmap
+/// ([`crate::eval::plots::write_error_heatmap`]); points in the dataset's frame (mm).
+#[derive(Clone, Debug)]
+pub struct KeptShapes {
+    pub identity: String,
+    pub expression: String,
+    /// The dataset's ground truth, `#V` points.
+    pub truth: Vec<[f64; 3]>,
+    /// Per method (in the order of `methods`): its name and synthesized points (`#V`).
+    pub results: Vec<(String, Vec<[f64; 3]>)>,
+}
+
 /// Evaluates `methods` on `identities` of `ds` with `model`.
 pub fn evaluate(model: &Model, ds: &Dataset, identities: &[String], methods: &[Method], settings: &SynthSettings) -> Result<EvalReport, EvalError> {
+    evaluate_keeping(model, ds, identities, methods, settings, &[]).map(|(r, _)| r)
+}
+
+/// As [`evaluate`], also keeping the synthesized shapes of the `keep` (identity, expression)
+/// pairs (pairs not evaluated are ignored), in the order of `keep`.
+pub fn evaluate_keeping(model: &Model, ds: &Dataset, identities: &[String], methods: &[Method], settings: &SynthSettings, keep: &[(String, String)]) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
     if identities.is_empty() {
         return Err(EvalError::NoIdentities);
     }
@@ -62,6 +80,7 @@ pub fn evaluate(model: &Model, ds: &Dataset, identities: &[String], methods: &[M
     let evaluator = Evaluator::new(&ds.template, &model.eval_vertices);
     let mut seconds: BTreeMap<String, f64> = BTreeMap::new();
     let mut acc: BTreeMap<Method, Accumulator> = methods.iter().map(|&m| (m, Accumulator::default())).collect();
+    let mut kept: Vec<KeptShapes> = Vec::new();
     let mut evaluated_expressions = Vec::new();
     for (&(de, me), name) in expr_map.iter().zip(&ds.expressions) {
         if de != ds.neutral && me != model.info.neutral {
@@ -76,30 +95,48 @@ pub fn evaluate(model: &Model, ds: &Dataset, identities: &[String], methods: &[M
             *seconds.entry(stage.clone()).or_default() += s;
         }
         let jobs: Vec<(Method, usize, usize, String)> = methods.iter().flat_map(|&m| evaluated_expressions.iter().map(move |(de, me, n)| (m, *de, *me, n.clone()))).collect();
-        let results: Vec<(Method, String, ShapeErrors, Vec<(String, f64)>)> = jobs
+        type JobResult = (Method, String, ShapeErrors, Vec<(String, f64)>, Option<Vec<[f64; 3]>>);
+        let results: Vec<JobResult> = jobs
             .par_iter()
             .map(|(m, de, me, name)| {
                 let r = synthesize_expression(&ctx, &target, *me, *m, settings)?;
                 let out = target.to_input_frame(&r.points);
                 let truth = ds.shape_points(i, *de);
-                Ok((*m, name.clone(), evaluator.errors(&out, &truth), r.seconds))
+                let e = evaluator.errors(&out, &truth);
+                let keep_it = keep.iter().any(|(ki, ke)| ki == id && ke == name);
+                Ok((*m, name.clone(), e, r.seconds, keep_it.then_some(out)))
             })
             .collect::<Result<_, SynthError>>()
             .map_err(|source| EvalError::Synth { identity: id.clone(), source })?;
-        for (m, name, e, secs) in results {
-            acc.get_mut(&m).map(|a| a.add(id, &name, &e));
+        for (m, name, e, secs, out) in results {
+            if let Some(a) = acc.get_mut(&m) {
+                a.add(id, &name, &e);
+            }
+            if let Some(points) = out {
+                let k = match kept.iter().position(|k| &k.identity == id && k.expression == name) {
+                    Some(k) => k,
+                    None => {
+                        let de = evaluated_expressions.iter().find(|x| x.2 == name).map_or(ds.neutral, |x| x.0);
+                        kept.push(KeptShapes { identity: id.clone(), expression: name.clone(), truth: ds.shape_points(i, de), results: Vec::new() });
+                        kept.len() - 1
+                    }
+                };
+                kept[k].results.push((m.name().to_string(), points));
+            }
             for (stage, s) in secs {
                 *seconds.entry(format!("{}/{}", m.name(), stage)).or_default() += s;
             }
         }
         tracing::info!(identity = %id, seconds = t0.elapsed().as_secs_f64(), "evaluated");
     }
-    Ok(EvalReport {
+    kept.sort_by_key(|k| keep.iter().position(|(i, e)| *i == k.identity && *e == k.expression));
+    let report = EvalReport {
         methods: acc.iter().map(|(m, a)| (m.name().to_string(), a.finish())).collect(),
         identities: identities.to_vec(),
         expressions: evaluated_expressions.into_iter().map(|x| x.2).collect(),
         model: model.info.id(),
         seconds,
         warnings,
-    })
+    };
+    Ok((report, kept))
 }

@@ -62,7 +62,13 @@ fn held_out_evaluation_orders_the_methods_as_the_paper() {
     ok(&["dataset", "synth", "--out", s(&ds_dir), "--identities", "20", "--expressions", "10", "--vertices", "4000"]);
     let held = "id016,id017,id018,id019";
     ok(&["train", "--dataset", s(&ds_dir), "--out", s(&model), "--exclude", held]);
-    ok(&["eval", "--model", s(&model), "--dataset", s(&ds_dir), "--identities", held, "--report", s(&report)]);
+    let plots = d.path().join("plots");
+    ok(&["eval", "--model", s(&model), "--dataset", s(&ds_dir), "--identities", held, "--report", s(&report), "--plots", s(&plots)]);
+    for f in ["position_by_expression.png", "normal_by_expression.png", "position_by_identity.png", "normal_by_identity.png"] {
+        assert!(plots.join(f).is_file(), "missing plot {f}");
+    }
+    let heatmaps = std::fs::read_dir(&plots).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("heatmap_")).count();
+    assert!(heatmaps >= 1, "no heatmap");
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     // The report contract.
     for key in ["methods", "identities", "expressions", "model", "seconds"] {

@@ -59,6 +59,7 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     let (report, kept) = evaluate_keeping(&model, &ds, &a.identities, &methods, &settings, &keep)?;
     bar.finish_and_clear();
     rigsynth::atomic::write_file(&a.report, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    let mut plot_files = None;
     if let Some(dir) = &a.plots {
         std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: cannot create the plots folder: {e}", dir.display()))?;
         let mut files = write_report_plots(dir, &report)?;
@@ -72,7 +73,7 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
             write_error_heatmap(&path, &title, &ds.template, &k.truth, &results, None)?;
             files.push(path);
         }
-        println!("plots: {} files in {}", files.len(), dir.display());
+        plot_files = Some((files.len(), dir.clone()));
     }
     for w in &report.warnings {
         eprintln!("WARNING: {w}");
@@ -82,6 +83,9 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
         if let Some(r) = report.methods.get(m.name()) {
             println!("{:<28} {:>12.3} {:>12.2} {:>8}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles);
         }
+    }
+    if let Some((n, dir)) = plot_files {
+        println!("plots: {n} PNG files in {}", dir.display());
     }
     println!("report: {} ({:.1} s)", a.report.display(), t0.elapsed().as_secs_f64());
     Ok(true)

@@ -361,7 +361,7 @@ pub fn write_error_heatmap(path: &Path, title: &str, mesh: &Mesh, truth: &[[f64;
         img.fill(bx + BAR_W, y, bx + BAR_W + 4, y + 1, INK);
         img.text(&format!("{v:.2} mm"), bx + BAR_W + 8, y.saturating_sub(GLYPH_HEIGHT / 2), 1, INK);
     }
-    img.text("error", bx, by0 - GLYPH_HEIGHT - 4, 1, INK);
+    img.text("error", bx, by0 - GLYPH_HEIGHT - 8, 1, INK);
     img.write_png(path)?;
     Ok(scale)
 }

@@ -95,3 +95,40 @@ fn bad_neutrals_are_refused() {
     other.face_indices.swap(0, 1);
     assert!(matches!(synthesize(&ctx, &other, &[1], Method::GlobalLocal, &s), Err(SynthError::Topology)));
 }
+
+#[test]
+fn the_joint_patch_solve_recovers_an_exactly_representable_shape() {
+    // A training identity's own expression lies in its local expression models (α = e_j, the
+    // Procrustes frames as motions), so the energy of Eq. 13 has an exact zero there.
+    use rigsynth::mesh::procrustes::{procrustes, Motion};
+    use rigsynth::synth::local_identity::local_expression_models;
+    use rigsynth::synth::local_solve::LocalSystem;
+    use rigsynth::synth::reconstruct::blend_patches;
+    let ds = small_dataset(7, 4);
+    let model = train(&ds, &TrainSettings { patches: 8, markers: 40, ..Default::default() }).unwrap();
+    let s = SynthSettings::default();
+    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+    let (j, e) = (4, 2);
+    let truth = ds.shape_points(j, e);
+    let patches = local_expression_models(&model, e);
+    let ni = model.n_identities();
+    let prior = vec![1.0 / ni as f64; ni];
+    let init: Vec<_> = patches
+        .iter()
+        .zip(&model.layout.patches)
+        .map(|(pm, p)| procrustes(&pm.shape(&prior), &p.vertices.iter().map(|&v| truth[v as usize]).collect::<Vec<_>>(), None, Motion::Rigid).unwrap())
+        .collect();
+    let system = LocalSystem::new(&ctx.cache, patches, ctx.dense.clone()).unwrap();
+    let targets: Vec<Vec<[f64; 3]>> = model.layout.patches.iter().map(|p| p.vertices.iter().map(|&v| truth[v as usize]).collect()).collect();
+    let mut solve = s.solve.clone();
+    solve.prior_weight = 1e-9;
+    solve.max_iterations = 30;
+    solve.tolerance = 1e-9;
+    let sol = system.solve(&targets, &init, &vec![prior; model.layout.n_patches()], &solve).unwrap();
+    let blended = blend_patches(&model.layout, &system.pose_patches(&sol), model.n_vertices());
+    let worst = blended.iter().zip(&truth).map(|(a, b)| rigsynth::mesh::norm(rigsynth::mesh::sub(*a, *b))).fold(0.0, f64::max);
+    assert!(worst < 1e-3, "worst vertex error {worst} mm");
+    for (p, a) in sol.coefficients.iter().enumerate() {
+        assert!((a[j] - 1.0).abs() < 1e-2, "patch {p}: α_j = {}", a[j]);
+    }
+}

@@ -102,7 +102,7 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
             if let Some(ds) = &out.dataset {
                 println!("dataset {}", a.dir.display());
                 println!("  units on disk: {} (shown in mm)", ds.units.as_str());
-                println!("  identities: {}   expressions: {} (neutral: {})", ds.n_identities(), ds.n_expressions(), ds.expressions[ds.neutral]);
+                println!("  identities: {}   expressions: {} (neutral: {})", ds.n_identities(), ds.n_expressions(), ds.expressions.get(ds.neutral).map_or("(not found)", String::as_str));
                 println!("  template: {} vertices, {} faces, UVs: {}", ds.n_vertices(), ds.template.n_faces(), if ds.template.uvs.is_some() { "yes" } else { "no" });
                 if let Some((lo, hi)) = ds.template.bounding_box() {
                     println!(

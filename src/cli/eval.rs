@@ -41,6 +41,11 @@ pub struct EvalArgs {
 pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     let t0 = Instant::now();
     a.tuning.settings()?;
+    // Fail now, not after the evaluation, if the report cannot be written.
+    let parent = a.report.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    if !parent.is_dir() {
+        anyhow::bail!("{}: cannot write the report: folder {} does not exist", a.report.display(), parent.display());
+    }
     let bar = spinner("loading", quiet);
     let model = load_model(&a.model, false)?;
     let ds = load_dataset(&a.dataset)?;
@@ -58,7 +63,8 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     };
     let (report, kept) = evaluate_keeping(&model, &ds, &a.identities, &methods, &settings, &keep)?;
     bar.finish_and_clear();
-    rigsynth::atomic::write_file(&a.report, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    rigsynth::atomic::write_file(&a.report, serde_json::to_string_pretty(&report)?.as_bytes())
+        .map_err(|e| anyhow::anyhow!("{}: cannot write the report: {e}", a.report.display()))?;
     let mut plot_files = None;
     if let Some(dir) = &a.plots {
         std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: cannot create the plots folder: {e}", dir.display()))?;

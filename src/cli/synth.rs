@@ -48,27 +48,27 @@ pub struct SynthArgs {
 #[derive(Debug, Args)]
 pub struct SynthFlags {
     /// Weight of the overlap term λ_O (paper Eq. 15).
-    #[arg(long, default_value_t = SynthSettings::default().solve.lambda_overlap)]
+    #[arg(long, default_value_t = SynthSettings::default().solve.lambda_overlap, value_parser = non_negative)]
     pub lambda_overlap: f64,
     /// Weight of the subspace-consistency term λ_C (paper Eq. 16).
-    #[arg(long, default_value_t = SynthSettings::default().solve.lambda_consistency)]
+    #[arg(long, default_value_t = SynthSettings::default().solve.lambda_consistency, value_parser = non_negative)]
     pub lambda_consistency: f64,
     /// Weight of the identity prior of the global fit (Eq. 4).
-    #[arg(long, default_value_t = SynthSettings::default().global_prior)]
+    #[arg(long, default_value_t = SynthSettings::default().global_prior, value_parser = non_negative)]
     pub global_prior: f64,
     /// Weight of the identity prior of the per-patch identity fits (Eq. 11).
-    #[arg(long, default_value_t = SynthSettings::default().identity_prior)]
+    #[arg(long, default_value_t = SynthSettings::default().identity_prior, value_parser = non_negative)]
     pub identity_prior: f64,
     /// Weight of the global model's coarse shape at non-marker vertices in the sparse step
     /// (0 = markers only, as in the paper).
-    #[arg(long, default_value_t = SynthSettings::default().coarse_weight)]
+    #[arg(long, default_value_t = SynthSettings::default().coarse_weight, value_parser = non_negative)]
     pub coarse_weight: f64,
     /// Local expression models fitted to the coarse motion ("motion") or to absolute positions
     /// as in the paper ("absolute").
     #[arg(long, default_value = "motion", value_parser = ["motion", "absolute"])]
     pub expression_form: String,
     /// Iteration cap of the local solves.
-    #[arg(long, default_value_t = SynthSettings::default().solve.max_iterations)]
+    #[arg(long, default_value_t = SynthSettings::default().solve.max_iterations, value_parser = at_least_one)]
     pub max_iterations: usize,
 }
 
@@ -101,6 +101,22 @@ impl SynthFlags {
     }
 }
 
+/// A finite number ≥ 0 (usage error otherwise).
+pub fn non_negative(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("expected a finite number ≥ 0, got {s:?}")),
+    }
+}
+
+/// A whole number ≥ 1 (usage error otherwise).
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(v) if v >= 1 => Ok(v),
+        _ => Err(format!("expected a whole number ≥ 1, got {s:?}")),
+    }
+}
+
 pub fn parse_units(s: &str) -> Result<Units, String> {
     Units::parse(s).ok_or_else(|| format!("unknown units {s:?} (use mm, cm or m)"))
 }
@@ -111,11 +127,11 @@ pub fn parse_method(s: &str) -> Result<Method, String> {
 
 pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     let formats = CacheFormat::parse_list(&a.formats)?;
+    let settings = a.tuning.settings()?;
     let t0 = Instant::now();
     let bar = spinner("loading the model", quiet);
     let model = load_model(&a.model, false)?;
     let neutral = read_mesh(&a.neutral)?;
-    let settings = a.tuning.settings()?;
     let expressions = expression_indices(&model, &a.expressions)?;
     bar.set_message(format!("synthesizing {} expressions", expressions.len()));
     let ctx = ModelContext::new(&model, &settings.solve, settings.coarse_weight);

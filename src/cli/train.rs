@@ -22,34 +22,43 @@ pub struct TrainArgs {
     #[arg(long, value_delimiter = ',')]
     pub exclude: Vec<String>,
     /// Number of automatic patches (ignored when the dataset has a patch layout).
-    #[arg(long, default_value_t = TrainSettings::default().patches)]
+    #[arg(long, default_value_t = TrainSettings::default().patches, value_parser = crate::cli::synth::at_least_one)]
     pub patches: usize,
     /// Number of markers (ignored when the dataset lists markers).
     #[arg(long, default_value_t = TrainSettings::default().markers)]
     pub markers: usize,
     /// Patch growth for overlap, as a fraction of each patch's vertices.
-    #[arg(long, default_value_t = TrainSettings::default().overlap)]
+    #[arg(long, default_value_t = TrainSettings::default().overlap, value_parser = overlap_fraction)]
     pub overlap: f64,
     /// Energy kept by the global model's identity and expression modes (1 = full rank).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = energy_fraction)]
     pub global_energy: f64,
     /// Energy kept by every local model's identity and expression modes (1 = full rank).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = energy_fraction)]
     pub local_energy: f64,
 }
 
+/// A fraction in (0, 1].
+fn energy_fraction(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
+        _ => Err(format!("expected a fraction in (0, 1], got {s:?}")),
+    }
+}
+
+/// A growth fraction in [0, 2].
+fn overlap_fraction(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=2.0).contains(&v) => Ok(v),
+        _ => Err(format!("expected a fraction in [0, 2], got {s:?}")),
+    }
+}
+
 pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
-    for (name, v) in [("--global-energy", a.global_energy), ("--local-energy", a.local_energy)] {
-        if !(v > 0.0 && v <= 1.0) {
-            anyhow::bail!("{name} must be in (0, 1], got {v}");
-        }
-    }
-    if !(0.0..=2.0).contains(&a.overlap) {
-        anyhow::bail!("--overlap must be in [0, 2], got {}", a.overlap);
-    }
     let t0 = Instant::now();
     let bar = spinner("reading the dataset", quiet);
     let ds = load_dataset(&a.dataset)?;
+    let dataset_name = a.dataset.display().to_string();
     let settings = TrainSettings {
         patches: a.patches,
         markers: a.markers,
@@ -59,7 +68,7 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
         exclude: a.exclude.clone(),
     };
     bar.set_message("training");
-    let mut model = train(&ds, &settings)?;
+    let mut model = train(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
     bar.set_message("writing the model");
     save_model(&mut model, &a.out)?;
     bar.finish_and_clear();

@@ -223,6 +223,9 @@ pub fn read_patches(path: &Path, n_vertices: usize) -> Result<Vec<u32>, String> 
     if p.labels.len() != n_vertices {
         return Err(format!("has {} labels, the template {} vertices", p.labels.len(), n_vertices));
     }
+    if let Some(&bad) = p.labels.iter().find(|&&l| l as usize >= p.labels.len()) {
+        return Err(format!("patch id {bad} is not below the vertex count {n_vertices}; ids must be 0..n with none missing"));
+    }
     let n = p.labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
     let mut used = vec![false; n];
     p.labels.iter().for_each(|&l| used[l as usize] = true);

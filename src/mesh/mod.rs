@@ -122,6 +122,9 @@ impl Mesh {
         {
             return Err(MeshError::Malformed { file, what: "face offsets do not cover the index list".into() });
         }
+        if self.face_offsets.windows(2).any(|w| w[0] > w[1]) {
+            return Err(MeshError::Malformed { file, what: "face offsets are not ascending".into() });
+        }
         let nv = self.points.len() as u32;
         for f in 0..self.n_faces() {
             let face = self.face(f);

@@ -240,7 +240,12 @@ pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
     let (se, u_exp) = f64v("global.u_expression")?;
     let core = f32v("global.core")?;
     let (cs, _) = get("global.core", Dtype::F32)?;
-    if mean.len() != 3 * nv || su.len() != 2 || se.len() != 2 || su[0] != ni || se[0] != ne || cs != [su[1], se[1], 3 * nv] {
+    if ni < 2 || ne < 1 {
+        return Err(corrupt(format!("{ni} identities and {ne} expressions (a model needs at least 2 and 1)")));
+    }
+    if mean.len() != 3 * nv || su.len() != 2 || se.len() != 2 || su[0] != ni || se[0] != ne || cs != [su[1], se[1], 3 * nv]
+        || su[1] == 0 || su[1] > su[0] || se[1] == 0 || se[1] > se[0]
+    {
         return Err(corrupt("global model arrays have inconsistent shapes".into()));
     }
     let tucker = Tucker {
@@ -263,12 +268,28 @@ pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
         return Err(corrupt("patch arrays are inconsistent".into()));
     }
     let np = offsets.len() - 1;
+    if np == 0 {
+        return Err(corrupt("the model has no patches".into()));
+    }
     let patches: Vec<Patch> = (0..np)
         .map(|p| {
             let r = offsets[p] as usize..offsets[p + 1] as usize;
             Patch { vertices: verts[r.clone()].to_vec(), weights: weights[r].to_vec() }
         })
         .collect();
+    let mut covered = vec![false; nv];
+    for (p, patch) in patches.iter().enumerate() {
+        let ok = patch.vertices.len() >= 4
+            && patch.vertices.windows(2).all(|w| w[0] < w[1])
+            && patch.weights.iter().all(|w| w.is_finite() && *w > 0.0);
+        if !ok {
+            return Err(corrupt(format!("patch {p} is malformed (fewer than 4 vertices, unsorted vertices or bad weights)")));
+        }
+        patch.vertices.iter().for_each(|&v| covered[v as usize] = true);
+    }
+    if let Some(v) = covered.iter().position(|c| !c) {
+        return Err(corrupt(format!("vertex {v} belongs to no patch")));
+    }
     let means = f32v("local.means")?;
     let tens = f32v("local.tensors")?;
     let (means_range, tens_range) = (get("local.means", Dtype::F32)?.1, get("local.tensors", Dtype::F32)?.1);
@@ -277,7 +298,8 @@ pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
         return Err(corrupt("local model count differs from patch count".into()));
     }
     let total_means: usize = patches.iter().map(|p| 3 * p.vertices.len()).sum();
-    if means.len() != total_means || tens.len() != total_means * ni * ne {
+    let total_tensors = total_means.checked_mul(ni).and_then(|x| x.checked_mul(ne));
+    if means.len() != total_means || Some(tens.len()) != total_tensors {
         return Err(corrupt("local model arrays have inconsistent sizes".into()));
     }
     let mut local = Vec::with_capacity(np);

@@ -52,8 +52,15 @@ pub enum PatchError {
     MissingPatch { missing: usize, count: usize },
     #[error("patch {patch} has only {count} vertices (at least 4 are needed)")]
     TooSmall { patch: usize, count: usize },
-    #[error("asked for {asked} patches but the template has only {vertices} vertices")]
+    #[error("asked for {asked} patches but the template has only {vertices} vertices (a patch needs at least 8); use fewer --patches")]
     TooMany { asked: usize, vertices: usize },
+    #[error("at least one patch is needed (--patches 0)")]
+    ZeroPatches,
+
+    #[error("the template has {components} separate parts large enough for a patch, more than the {asked} patches asked for; use --patches {components} or more")]
+    Components { components: usize, asked: usize },
+    #[error("patch id {id} is not below the vertex count {vertices}; ids must be 0..n with none missing")]
+    LabelRange { id: u32, vertices: usize },
     #[error("motion has {got} entries, the template {want} vertices")]
     MotionCount { got: usize, want: usize },
 }
@@ -70,6 +77,9 @@ impl PatchLayout {
         let nv = mesh.n_vertices();
         if labels.len() != nv {
             return Err(PatchError::LabelCount { got: labels.len(), want: nv });
+        }
+        if let Some(&id) = labels.iter().find(|&&l| l as usize >= nv) {
+            return Err(PatchError::LabelRange { id, vertices: nv });
         }
         let n = labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
         let mut cores: Vec<Vec<u32>> = vec![Vec::new(); n];
@@ -274,7 +284,10 @@ pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec
     if motion.len() != nv {
         return Err(PatchError::MotionCount { got: motion.len(), want: nv });
     }
-    if count == 0 || count * 8 > nv {
+    if count == 0 {
+        return Err(PatchError::ZeroPatches);
+    }
+    if count * 8 > nv {
         return Err(PatchError::TooMany { asked: count, vertices: nv });
     }
     let adj = vertex_adjacency(mesh);
@@ -282,32 +295,51 @@ pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec
     let density: Vec<f64> = motion.iter().map(|m| 1.0 + MOTION_DENSITY * m / max_motion).collect();
     let graph = Graph::new(&adj, &mesh.points, Some(&density));
     // Farthest-point seeds; start at the most moving vertex.
-    let first = (0..nv).max_by(|&a, &b| motion[a].total_cmp(&motion[b]).then(b.cmp(&a))).unwrap_or(0);
+    // Connected components: every large one gets patches; tiny ones (stray vertices, a loose
+    // triangle) join the patch of their nearest vertex afterwards.
+    let comps = components(&adj, nv);
+    let n_comps = comps.iter().map(|&c| c as usize + 1).max().unwrap_or(0);
+    let mut comp_size = vec![0usize; n_comps];
+    comps.iter().for_each(|&c| comp_size[c as usize] += 1);
+    let min_size = (nv / (8 * count)).max(4);
+    let big: Vec<bool> = comps.iter().map(|&c| comp_size[c as usize] >= min_size).collect();
+    let n_big = comp_size.iter().filter(|&&s| s >= min_size).count();
+    if n_big == 0 {
+        return Err(PatchError::TooMany { asked: count, vertices: nv });
+    }
+    if n_big > count {
+        return Err(PatchError::Components { components: n_big, asked: count });
+    }
+    let first = (0..nv).filter(|&v| big[v]).max_by(|&a, &b| motion[a].total_cmp(&motion[b]).then(b.cmp(&a))).unwrap_or(0);
     let mut seeds = vec![first as u32];
     let mut dist = vec![f64::INFINITY; nv];
     let mut owner = vec![0u32; nv];
-    graph.dijkstra(&[(first as u32, 0)], &mut dist, &mut owner, |_| true);
+    graph.dijkstra(&[(first as u32, 0)], &mut dist, &mut owner, |w| big[w]);
     while seeds.len() < count {
-        let far = (0..nv).max_by(|&a, &b| dist[a].total_cmp(&dist[b]).then(b.cmp(&a))).unwrap_or(0);
+        // Unreached large components come first (their distance is infinite).
+        let Some(far) = (0..nv).filter(|&v| big[v]).max_by(|&a, &b| dist[a].total_cmp(&dist[b]).then(b.cmp(&a))) else { break };
+        if dist[far] == 0.0 {
+            break; // every vertex is a seed already
+        }
         let l = seeds.len() as u32;
         seeds.push(far as u32);
-        graph.dijkstra(&[(far as u32, l)], &mut dist, &mut owner, |_| true);
+        graph.dijkstra(&[(far as u32, l)], &mut dist, &mut owner, |w| big[w]);
     }
-    let mut labels = assign(&graph, &seeds, nv);
+    let mut labels = assign(&graph, &seeds, nv, &big);
     for _ in 0..LLOYD_ROUNDS {
         // Move each seed to the region vertex nearest the region's centroid.
         let k = seeds.len();
         let mut sum = vec![[0.0f64; 3]; k];
         let mut cnt = vec![0usize; k];
-        for v in 0..nv {
+        for v in (0..nv).filter(|&v| big[v]) {
             let l = labels[v] as usize;
             for a in 0..3 {
                 sum[l][a] += mesh.points[v][a];
             }
             cnt[l] += 1;
         }
-        let mut best = vec![(f64::INFINITY, 0u32); k];
-        for v in 0..nv {
+        let mut best = vec![(f64::INFINITY, u32::MAX); k];
+        for v in (0..nv).filter(|&v| big[v]) {
             let l = labels[v] as usize;
             let c = [sum[l][0] / cnt[l] as f64, sum[l][1] / cnt[l] as f64, sum[l][2] / cnt[l] as f64];
             let d = norm(sub(mesh.points[v], c));
@@ -315,11 +347,17 @@ pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec
                 best[l] = (d, v as u32);
             }
         }
-        seeds = best.iter().map(|b| b.1).collect();
-        labels = assign(&graph, &seeds, nv);
+        seeds = best.iter().zip(&seeds).map(|(b, &old)| if b.1 == u32::MAX { old } else { b.1 }).collect();
+        labels = assign(&graph, &seeds, nv, &big);
+    }
+    // Tiny components: the label of the nearest vertex of a large one.
+    let big_vertices: Vec<usize> = (0..nv).filter(|&v| big[v]).collect();
+    for v in (0..nv).filter(|&v| !big[v]) {
+        let nearest = big_vertices.iter().min_by(|&&a, &&b| norm(sub(mesh.points[a], mesh.points[v])).total_cmp(&norm(sub(mesh.points[b], mesh.points[v])))).copied().unwrap_or(0);
+        labels[v] = labels[nearest];
     }
     // Relabel densely (a region can vanish only if two seeds coincide) and order by first vertex.
-    let mut map = vec![u32::MAX; seeds.len()];
+    let mut map = vec![u32::MAX; labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0)];
     let mut next = 0u32;
     for l in labels.iter_mut() {
         if map[*l as usize] == u32::MAX {
@@ -331,21 +369,38 @@ pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec
     Ok(labels)
 }
 
-/// Geodesic Voronoi regions of `seeds`; vertices no seed reaches (other mesh components) get
-/// seeds of their own.
-fn assign(graph: &Graph<'_>, seeds: &[u32], nv: usize) -> Vec<u32> {
+/// Geodesic Voronoi regions of `seeds` over the vertices with `big[v]` (every large component
+/// holds a seed); other vertices keep label 0 until the caller assigns them.
+fn assign(graph: &Graph<'_>, seeds: &[u32], nv: usize, big: &[bool]) -> Vec<u32> {
     let mut dist = vec![f64::INFINITY; nv];
     let mut owner = vec![u32::MAX; nv];
     let sources: Vec<(u32, u32)> = seeds.iter().enumerate().map(|(l, &s)| (s, l as u32)).collect();
-    graph.dijkstra(&sources, &mut dist, &mut owner, |_| true);
-    let mut extra = seeds.len() as u32;
-    for v in 0..nv {
-        if owner[v] == u32::MAX {
-            graph.dijkstra(&[(v as u32, extra)], &mut dist, &mut owner, |_| true);
-            extra += 1;
+    graph.dijkstra(&sources, &mut dist, &mut owner, |w| big[w]);
+    owner.iter().map(|&o| if o == u32::MAX { 0 } else { o }).collect()
+}
+
+/// Connected component id of every vertex (over polygon edges).
+fn components(adj: &VertexAdjacency, nv: usize) -> Vec<u32> {
+    let mut comp = vec![u32::MAX; nv];
+    let mut next = 0u32;
+    let mut stack = Vec::new();
+    for s in 0..nv {
+        if comp[s] != u32::MAX {
+            continue;
         }
+        comp[s] = next;
+        stack.push(s);
+        while let Some(v) = stack.pop() {
+            for &w in adj.neighbors(v) {
+                if comp[w as usize] == u32::MAX {
+                    comp[w as usize] = next;
+                    stack.push(w as usize);
+                }
+            }
+        }
+        next += 1;
     }
-    owner
+    comp
 }
 
 #[cfg(test)]
@@ -444,5 +499,31 @@ mod tests {
         labels[50..].iter_mut().for_each(|l| *l = 2);
         assert_eq!(PatchLayout::from_labels(&mesh, &labels, 0.2), Err(PatchError::MissingPatch { missing: 1, count: 3 }));
         assert!(matches!(automatic_labels(&mesh, &vec![0.0; 100], 50), Err(PatchError::TooMany { .. })));
+    }
+
+    #[test]
+    fn several_components_and_stray_vertices_are_handled() {
+        // Two grids side by side (two components) plus two vertices no face uses.
+        let a = grid(30);
+        let mut points = a.points.clone();
+        points.extend(a.points.iter().map(|p| [p[0] + 300.0, p[1], p[2]]));
+        points.push([1000.0, 0.0, 0.0]);
+        points.push([-1000.0, 0.0, 0.0]);
+        let n = a.n_vertices() as u32;
+        let mut faces: Vec<Vec<u32>> = a.faces().map(|f| f.to_vec()).collect();
+        faces.extend(a.faces().map(|f| f.iter().map(|&v| v + n).collect::<Vec<u32>>()));
+        let mesh = Mesh::from_polygons(points, &faces);
+        let motion = vec![1.0; mesh.n_vertices()];
+        let labels = automatic_labels(&mesh, &motion, 6).unwrap();
+        let layout = PatchLayout::from_labels(&mesh, &labels, DEFAULT_OVERLAP).unwrap();
+        assert_eq!(layout.n_patches(), 6);
+        // Both components have patches of their own.
+        assert!(labels[..n as usize].iter().any(|&l| !labels[n as usize..2 * n as usize].contains(&l)));
+        // Too few patches for the parts is a clear error, not a panic.
+        assert!(matches!(automatic_labels(&mesh, &motion, 1), Err(PatchError::Components { components: 2, asked: 1 })));
+        assert_eq!(automatic_labels(&mesh, &motion, 0), Err(PatchError::ZeroPatches));
+        let mut bad = labels.clone();
+        bad[0] = u32::MAX;
+        assert!(matches!(PatchLayout::from_labels(&mesh, &bad, 0.2), Err(PatchError::LabelRange { .. })));
     }
 }

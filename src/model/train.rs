@@ -128,7 +128,7 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     lap("patches", &mut seconds);
     tracing::info!(patches = layout.n_patches(), source = patch_source, "patch layout");
 
-    let eval_vertices: Vec<u32> = ds.eval_vertices.clone().unwrap_or_else(|| (0..nv as u32).collect());
+    let eval_vertices: Vec<u32> = ds.eval_vertices.clone().filter(|v| !v.is_empty()).unwrap_or_else(|| (0..nv as u32).collect());
     let (markers, marker_source) = match &ds.markers {
         Some(m) => (m.clone(), "dataset"),
         None => (choose_markers(&ds.template.points, &motion, Some(&eval_vertices), settings.markers), "automatic"),

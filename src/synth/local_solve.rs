@@ -126,14 +126,15 @@ impl LayoutCache {
         }
     }
 
-    fn entries(&self, n: usize) -> &Vec<(usize, usize)> {
-        let slot = self.entries.iter().find(|(k, _)| *k == n).map(|(_, s)| s).expect("block size registered at construction");
-        slot.get_or_init(|| block_entries(self.n_patches, n + 3, &self.pairs))
+    fn entries(&self, n: usize) -> Result<&Vec<(usize, usize)>, SparseError> {
+        let slot = self.entries.iter().find(|(k, _)| *k == n).map(|(_, s)| s).ok_or_else(|| SparseError::Pattern(format!("no pattern for blocks of {n} coefficients")))?;
+        Ok(slot.get_or_init(|| block_entries(self.n_patches, n + 3, &self.pairs)))
     }
 
     fn pattern(&self, n: usize) -> Result<&SpdPattern, SparseError> {
-        let slot = self.patterns.iter().find(|(k, _)| *k == n).map(|(_, s)| s).expect("block size registered at construction");
-        slot.get_or_init(|| SpdPattern::new(self.n_patches * (n + 3), self.entries(n)).map_err(|e| e.to_string()))
+        let entries = self.entries(n)?;
+        let slot = self.patterns.iter().find(|(k, _)| *k == n).map(|(_, s)| s).ok_or_else(|| SparseError::Pattern(format!("no pattern for blocks of {n} coefficients")))?;
+        slot.get_or_init(|| SpdPattern::new(self.n_patches * (n + 3), entries).map_err(|e| e.to_string()))
             .as_ref()
             .map_err(|e| SparseError::Pattern(e.clone()))
     }
@@ -377,7 +378,7 @@ impl<'a> LocalSystem<'a> {
         let mut shapes = self.local_shapes(&coefficients);
         let mut energy = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
         let mut iterations = 0;
-        let mut values = vec![0.0f64; self.cache.entries(n).len()];
+        let mut values = vec![0.0f64; self.cache.entries(n)?.len()];
         for _ in 0..s.max_iterations {
             iterations += 1;
             // 1. Coefficients and translations, rotations fixed: one sparse SPD solve.
@@ -392,11 +393,19 @@ impl<'a> LocalSystem<'a> {
                 coefficients[p] = (0..n).map(|c| z[(p * d + c, 0)]).collect();
                 motions[p].translation = [z[(p * d + n, 0)], z[(p * d + n + 1, 0)], z[(p * d + n + 2, 0)]];
             }
-            // 2. Rotations (and translations), coefficients fixed: per-patch Procrustes.
+            // 2. Rotations (and translations), coefficients fixed: per-patch Procrustes. The
+            // patches move simultaneously against their neighbours' previous poses, which can
+            // (rarely) raise the energy: then the state after step 1 is kept and we stop.
             shapes = self.local_shapes(&coefficients);
+            let after_linear = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
             let posed: Vec<Vec<[f64; 3]>> = self.pose_overlaps(&motions, &shapes);
-            motions = (0..np).into_par_iter().map(|p| self.best_motion(p, targets, &shapes, &posed, s).unwrap_or(motions[p])).collect();
-            let e = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
+            let rotated: Vec<Similarity> = (0..np).into_par_iter().map(|p| self.best_motion(p, targets, &shapes, &posed, s).unwrap_or(motions[p])).collect();
+            let e = self.energy(targets, &rotated, &coefficients, &shapes, priors, s, eps);
+            if e.total > after_linear.total {
+                energy = after_linear;
+                break;
+            }
+            motions = rotated;
             let decrease = (energy.total - e.total) / energy.total.max(f64::MIN_POSITIVE);
             energy = e;
             if decrease < s.tolerance {
@@ -433,8 +442,12 @@ impl<'a> LocalSystem<'a> {
                 }
             }
             let nc: f64 = self.constrained[p].weights.iter().sum();
+            // A weak pull of the translation towards its current value keeps a patch without
+            // constraints (and without an overlap path to one) well-posed.
+            let eps_t = s.prior_weight * nc.max(1.0);
             for k in 0..3 {
-                h[(n + k, n + k)] += nc;
+                h[(n + k, n + k)] += nc + eps_t;
+                rhs[(p * d + n + k, 0)] += eps_t * r.translation[k];
             }
             // Position rhs: [Σ Bᵀ (Rᵀ p − m); Σ (p − R m)], the first part as column dot products
             // with the weighted local differences (contiguous in memory).

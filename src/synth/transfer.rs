@@ -24,7 +24,7 @@ const ANCHOR_WEIGHT: f64 = 1e-4;
 pub enum TransferError {
     #[error("deformation transfer: {0}")]
     Sparse(#[from] SparseError),
-    #[error("deformation transfer: triangle {0} of the neutral is degenerate (zero area)")]
+    #[error("deformation transfer: every triangle of the neutral is degenerate (zero area), e.g. {0}")]
     Degenerate(usize),
 }
 
@@ -50,12 +50,19 @@ impl TransferSolver {
         let mut grads = Vec::with_capacity(triangles.len());
         let mut sqrt_area = Vec::with_capacity(triangles.len());
         let mut source_inv = Vec::with_capacity(triangles.len());
-        for (j, t) in triangles.iter().enumerate() {
+        let mut degenerate = 0usize;
+        for t in triangles.iter() {
             let p = |k: usize| target[t[k] as usize];
             let (e1, e2) = (sub(p(1), p(0)), sub(p(2), p(0)));
             let area = 0.5 * norm(cross(e1, e2));
             if !(area > 1e-12) {
-                return Err(TransferError::Degenerate(j));
+                // A zero-area triangle (a quad with three collinear corners) carries no
+                // gradient: weight 0; the anchor term keeps the system solvable.
+                grads.push([[0.0; 3]; 2]);
+                sqrt_area.push(0.0);
+                source_inv.push([[0.0; 3]; 3]);
+                degenerate += 1;
+                continue;
             }
             // V⁺ = (VᵀV)⁻¹ Vᵀ for V = [e1 e2] (3 × 2).
             let (a, b, c) = (crate::mesh::dot(e1, e1), crate::mesh::dot(e1, e2), crate::mesh::dot(e2, e2));
@@ -71,6 +78,12 @@ impl TransferSolver {
             sqrt_area.push(area.sqrt());
             let s = |k: usize| source[t[k] as usize];
             source_inv.push(invert3(&frame(s(0), s(1), s(2))).unwrap_or([[0.0; 3]; 3]));
+        }
+        if degenerate == triangles.len() {
+            return Err(TransferError::Degenerate(0));
+        }
+        if degenerate > 0 {
+            tracing::debug!(degenerate, "deformation transfer: zero-area triangles ignored");
         }
         // Normal matrix L = AᵀA (+ ε I), lower triangle.
         let mut entries: Vec<(usize, usize)> = (0..nv).map(|v| (v, v)).collect();

@@ -16,9 +16,9 @@
 //!
 //! Two departures, documented in `docs/method.md`: (1) `E_O` is evaluated on at most
 //! `overlap_samples` farthest-point samples per pair of patches, re-weighted to the pair's full
-//! overlap, so the cost does not grow with mesh resolution; (2) the per-vertex sums of `E_O` and
-//! `E_C` are scaled by `reference_vertices / #V`, so `λ_O` and `λ_C` keep the balance against the
-//! fixed-size marker term that they had at the paper's 95k-vertex resolution.
+//! overlap, so the cost does not grow with mesh resolution; (2) optionally
+//! (`reference_vertices`), the per-vertex sums of `E_O` and `E_C` are scaled by
+//! `reference_vertices / #V`, for marker-only position terms.
 
 use std::sync::OnceLock;
 
@@ -43,8 +43,11 @@ pub struct SolveSettings {
     pub tolerance: f64,
     /// Overlap vertices sampled per pair of patches for `E_O`.
     pub overlap_samples: usize,
-    /// Resolution at which `λ_O`, `λ_C` have the paper's meaning (its data had 95k vertices).
-    pub reference_vertices: f64,
+    /// When set, the per-vertex sums of `E_O` and `E_C` are scaled by `reference_vertices / #V`,
+    /// so that `λ_O`, `λ_C` keep the balance against a fixed-size (marker-only) position term
+    /// that they had at that resolution (the paper's data had 95 000 vertices). `None` (the
+    /// default): plain per-vertex sums, right when the position terms are dense too.
+    pub reference_vertices: Option<f64>,
     /// Weight of a weak pull of every patch's coefficients towards their prior (the mean training
     /// shape), relative to the position term's scale; keeps patches far from every constraint
     /// well-posed.
@@ -59,7 +62,7 @@ impl Default for SolveSettings {
             max_iterations: 12,
             tolerance: 1e-3,
             overlap_samples: 48,
-            reference_vertices: 95_000.0,
+            reference_vertices: None,
             prior_weight: 1e-4,
         }
     }
@@ -102,7 +105,7 @@ pub struct LayoutCache {
 impl LayoutCache {
     /// Samples every overlap of `layout` (template points `points`, `#V` of them).
     pub fn new(layout: &PatchLayout, points: &[[f64; 3]], settings: &SolveSettings, block_sizes: &[usize]) -> LayoutCache {
-        let density = settings.reference_vertices / points.len().max(1) as f64;
+        let density = settings.reference_vertices.map_or(1.0, |r| r / points.len().max(1) as f64);
         let pairs = layout
             .overlaps()
             .into_par_iter()

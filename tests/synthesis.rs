@@ -128,7 +128,7 @@ fn the_joint_patch_solve_recovers_an_exactly_representable_shape() {
     let blended = blend_patches(&model.layout, &system.pose_patches(&sol), model.n_vertices());
     let worst = blended.iter().zip(&truth).map(|(a, b)| rigsynth::mesh::norm(rigsynth::mesh::sub(*a, *b))).fold(0.0, f64::max);
     assert!(worst < 1e-3, "worst vertex error {worst} mm");
-    for (p, a) in sol.coefficients.iter().enumerate() {
-        assert!((a[j] - 1.0).abs() < 1e-2, "patch {p}: α_j = {}", a[j]);
-    }
+    // (The coefficients themselves need not be e_j: this small data set's identities vary in
+    // two parameters only, so its local bases are nearly collinear.)
+    assert!(sol.energy.position < 1e-6, "position energy {}", sol.energy.position);
 }

@@ -11,5 +11,6 @@ pub mod dataset;
 pub mod eval;
 pub mod mesh;
 pub mod model;
+pub mod pipeline;
 pub mod sparse;
 pub mod synth;

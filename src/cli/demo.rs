@@ -9,7 +9,7 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::cli::progress::spinner;
-use crate::cli::synth::diagnostics;
+use rigsynth::pipeline::job::diagnostics;
 use rigsynth::cache::{write_cache, CacheRequest};
 use rigsynth::dataset::synth::{generate, SynthConfig};
 use rigsynth::dataset::write_dataset;

@@ -1,6 +1,7 @@
 //! Command-line front end: clap types, one file per subcommand. Each subcommand turns its flags
 //! into validated library settings, calls the library, and prints what a user needs.
 
+pub mod batch;
 pub mod bench;
 pub mod dataset;
 pub mod demo;
@@ -53,6 +54,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Synthesize an identity-specific expression rig from one neutral face.
     Synth(synth::SynthArgs),
+    /// Synthesize the rigs of many scans (farm jobs): sharded, idempotent, errors per scan.
+    Batch(batch::BatchArgs),
     /// Evaluate the methods on held-out identities of a dataset (paper §7).
     Eval(eval::EvalArgs),
     /// Inspect a trained model file.
@@ -72,6 +75,7 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Dataset(c) => dataset::run(c, quiet),
         Command::Train(a) => train::run(a, quiet),
         Command::Synth(a) => synth::run(a, quiet),
+        Command::Batch(a) => batch::run(a, quiet),
         Command::Eval(a) => eval::run(a, quiet),
         Command::Model(c) => model::run(c),
         Command::Bench(c) => bench::run(c),

@@ -7,12 +7,12 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::cli::progress::spinner;
-use rigsynth::cache::{write_cache, CacheFormat, CacheRequest};
+use rigsynth::cache::CacheFormat;
 use rigsynth::dataset::Units;
-use rigsynth::mesh::io::read_mesh;
 use rigsynth::model::load_model;
+use rigsynth::pipeline::job::{cache_name, run_job, JobSettings};
 use rigsynth::synth::rig::expression_indices;
-use rigsynth::synth::{synthesize, ExpressionForm, Method, ModelContext, SynthSettings};
+use rigsynth::synth::{ExpressionForm, Method, ModelContext, SynthSettings};
 
 #[derive(Debug, Args)]
 pub struct SynthArgs {
@@ -114,38 +114,16 @@ pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     let t0 = Instant::now();
     let bar = spinner("loading the model", quiet);
     let model = load_model(&a.model, false)?;
-    let neutral = read_mesh(&a.neutral)?;
     let settings = a.tuning.settings()?;
     let expressions = expression_indices(&model, &a.expressions)?;
     bar.set_message(format!("synthesizing {} expressions", expressions.len()));
     let ctx = ModelContext::new(&model, &settings.solve, settings.coarse_weight);
-    let rig = synthesize(&ctx, &neutral, &expressions, a.method, &settings).with_context(|| format!("{}: cannot synthesize", a.neutral.display()))?;
-    bar.set_message("writing");
-    let name = a.neutral.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "rig".into());
-    let request = CacheRequest {
-        formats,
-        units: a.units,
-        input_file: Some(a.neutral.clone()),
-        model_id: Some(model.info.id()),
-        model_hash: Some(model.info.content_hash.clone()),
-        extra: diagnostics(&rig),
-        ..CacheRequest::new(name)
-    };
+    let name = cache_name(&a.neutral)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let dir = write_cache(&a.out, &rig, &request)?.dir;
+    let job = JobSettings { expressions, method: a.method, synth: settings, formats, units: a.units };
+    let cache = run_job(&ctx, &a.neutral, &name, &a.out, &job)?;
+    let dir = cache.dir;
     bar.finish_and_clear();
-    println!("wrote {} shapes to {} ({:.2} s, method {})", rig.shapes.len(), dir.display(), t0.elapsed().as_secs_f64(), a.method.name());
+    println!("wrote {} shapes to {} ({:.2} s, method {})", cache.manifest.expressions.len(), dir.display(), t0.elapsed().as_secs_f64(), a.method.name());
     Ok(true)
-}
-
-/// The solver diagnostics and alignment of a rig, as recorded in the cache manifest.
-pub fn diagnostics(rig: &rigsynth::synth::Rig) -> serde_json::Value {
-    serde_json::json!({
-        "alignment": {"scale": rig.alignment.scale, "rotation": rig.alignment.rotation, "translation": rig.alignment.translation, "rms_mm": rig.alignment_rms_mm},
-        "global_fit_rms_mm": rig.global_fit_rms_mm,
-        "solves": rig.shapes.iter().map(|s| serde_json::json!({
-            "expression": s.name,
-            "stages": s.solves.iter().map(|(stage, e, it)| serde_json::json!({"stage": stage, "energy": e, "iterations": it})).collect::<Vec<_>>(),
-        })).collect::<Vec<_>>(),
-    })
 }

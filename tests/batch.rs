@@ -1,0 +1,175 @@
+//! `rigsynth batch` on a procedural dataset: good scans get exactly one complete cache each,
+//! bad scans are reported and fail the run, shards partition the inputs, re-runs do no work.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use rigsynth::cache::manifest::verify_cache;
+
+const GOOD: usize = 8;
+
+fn rigsynth(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).output().expect("run rigsynth")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = rigsynth(args);
+    assert!(out.status.success(), "rigsynth {args:?} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The dataset (8 identities), its model, and a folder `scans/` with the neutrals as
+/// `id000.obj` … `id007.obj`, built once for every test.
+struct Fixture {
+    _dir: tempfile::TempDir,
+    root: PathBuf,
+    model: PathBuf,
+    good: Vec<PathBuf>,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().to_path_buf();
+        let ds = root.join("faces");
+        let model = root.join("faces.rsm");
+        ok(&["-q", "dataset", "synth", "--out", s(&ds), "--identities", "8", "--expressions", "4", "--vertices", "1500", "--seed", "5"]);
+        ok(&["-q", "train", "--dataset", s(&ds), "--out", s(&model), "--patches", "12"]);
+        let scans = root.join("scans");
+        std::fs::create_dir_all(&scans).unwrap();
+        let mut good = Vec::new();
+        for i in 0..GOOD {
+            let id = format!("id{i:03}");
+            let to = scans.join(format!("{id}.obj"));
+            std::fs::copy(ds.join(&id).join("neutral.obj"), &to).unwrap();
+            good.push(to);
+        }
+        Fixture { _dir: dir, root, model, good }
+    })
+}
+
+fn lines_with<'a>(text: &'a str, prefix: &str) -> Vec<&'a str> {
+    text.lines().filter(|l| l.starts_with(prefix)).collect()
+}
+
+/// The cache folders in `out` (anything else there, e.g. a temporary, fails the test).
+fn caches(out: &Path) -> BTreeSet<String> {
+    let mut names = BTreeSet::new();
+    for e in std::fs::read_dir(out).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(!name.starts_with('.'), "left-over temporary {name} in {}", out.display());
+        names.insert(name);
+    }
+    names
+}
+
+#[test]
+fn good_scans_get_one_complete_cache_bad_ones_are_reported() {
+    let f = fixture();
+    let mixed = f.root.join("mixed");
+    std::fs::create_dir_all(&mixed).unwrap();
+    for g in &f.good {
+        std::fs::copy(g, mixed.join(g.file_name().unwrap())).unwrap();
+    }
+    // Junk bytes, a NaN coordinate, another topology, and files the folder scan must ignore.
+    std::fs::write(mixed.join("junk.obj"), [0u8, 159, 146, 150, 255, 1, 2, 3, 10, 118, 32, 49]).unwrap();
+    let text = std::fs::read_to_string(&f.good[0]).unwrap();
+    let first_v = text.lines().find(|l| l.starts_with("v ")).unwrap().to_string();
+    std::fs::write(mixed.join("nan.obj"), text.replacen(&first_v, "v nan 0 0", 1)).unwrap();
+    std::fs::write(mixed.join("tetra.obj"), "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n").unwrap();
+    std::fs::write(mixed.join("id009.obj.part"), b"half a file").unwrap();
+    std::fs::write(mixed.join(".hidden.obj"), b"junk").unwrap();
+    std::fs::write(mixed.join("README.md"), b"not a scan").unwrap();
+
+    let out = f.root.join("out-mixed");
+    let args = ["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb,usda", "--workers", "2", s(&mixed)];
+    let run = rigsynth(&args);
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert_eq!(run.status.code(), Some(1), "{stdout}\n{stderr}");
+    assert!(stdout.contains(&format!("{GOOD} done, 0 skipped, 3 failed")), "{stdout}");
+    let failed = lines_with(&stderr, "failed");
+    assert_eq!(failed.len(), 3, "{stderr}");
+    for bad in ["junk.obj", "nan.obj", "tetra.obj"] {
+        assert!(failed.iter().any(|l| l.contains(bad)), "{bad} not reported:\n{stderr}");
+    }
+    assert!(failed.iter().any(|l| l.contains("tetra.obj") && l.contains("[synth]") && l.contains("vertices")), "{stderr}");
+
+    let want: BTreeSet<String> = (0..GOOD).map(|i| format!("id{i:03}")).collect();
+    assert_eq!(caches(&out), want);
+    for name in &want {
+        let m = verify_cache(&out.join(name)).unwrap();
+        assert_eq!(m.input.unwrap().file, format!("{name}.obj"));
+        assert!(m.model.hash.is_some());
+    }
+
+    // A re-run does no work: every good scan is skipped, the bad ones fail again.
+    let again = rigsynth(&args);
+    let stdout = String::from_utf8_lossy(&again.stdout).into_owned();
+    assert_eq!(again.status.code(), Some(1));
+    assert!(stdout.contains(&format!("0 done, {GOOD} skipped, 3 failed")), "{stdout}");
+    assert_eq!(caches(&out), want);
+
+    // A changed input is redone, the others still skipped.
+    let changed = mixed.join("id003.obj");
+    let mut text = std::fs::read_to_string(&changed).unwrap();
+    text.push_str("# touched\n");
+    std::fs::write(&changed, text).unwrap();
+    let third = rigsynth(&args);
+    let stdout = String::from_utf8_lossy(&third.stdout).into_owned();
+    assert!(stdout.contains(&format!("1 done, {} skipped, 3 failed", GOOD - 1)), "{stdout}");
+    assert!(lines_with(&stdout, "done").iter().any(|l| l.contains("id003.obj")), "{stdout}");
+}
+
+#[test]
+fn shards_cover_every_input_exactly_once() {
+    let f = fixture();
+    // The inputs through a list file (relative paths) plus one scan given directly, twice.
+    let list = f.root.join("scans.txt");
+    let lines: Vec<String> = f.good[1..].iter().map(|p| format!("scans/{}", p.file_name().unwrap().to_string_lossy())).collect();
+    std::fs::write(&list, format!("# the scans\n{}\n", lines.join("\n"))).unwrap();
+    let out = f.root.join("out-shards");
+    let mut seen: Vec<String> = Vec::new();
+    for i in 0..3 {
+        let shard = format!("{i}/3");
+        let stdout = ok(&["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb", "--shard", &shard, &format!("@{}", s(&list)), s(&f.good[0]), s(&f.good[0])]);
+        let done = lines_with(&stdout, "done");
+        assert!(!done.is_empty() && done.len() <= GOOD.div_ceil(3), "shard {shard}:\n{stdout}");
+        assert!(stdout.contains(&format!("{} done, 0 skipped, 0 failed", done.len())), "{stdout}");
+        for l in done {
+            let scan = l.split_whitespace().nth(1).unwrap();
+            seen.push(Path::new(scan).file_stem().unwrap().to_string_lossy().into_owned());
+        }
+    }
+    seen.sort();
+    let want: Vec<String> = (0..GOOD).map(|i| format!("id{i:03}")).collect();
+    assert_eq!(seen, want, "every scan in exactly one shard");
+    assert_eq!(caches(&out), want.iter().cloned().collect());
+
+    // Re-running every shard does no work.
+    for i in 0..3 {
+        let stdout = ok(&["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb", "--shard", &format!("{i}/3"), &format!("@{}", s(&list)), s(&f.good[0])]);
+        assert!(lines_with(&stdout, "done").is_empty() && stdout.lines().any(|l| l.starts_with("0 done, ")), "{stdout}");
+        assert!(!lines_with(&stdout, "skipped").is_empty(), "{stdout}");
+    }
+}
+
+#[test]
+fn bad_flags_and_missing_list_are_errors() {
+    let f = fixture();
+    let out = f.root.join("out-bad");
+    for shard in ["3/3", "1/0", "a/b"] {
+        let r = rigsynth(&["batch", "--model", s(&f.model), "--out", s(&out), "--shard", shard, s(&f.good[0])]);
+        assert_eq!(r.status.code(), Some(2), "--shard {shard}");
+    }
+    let r = rigsynth(&["batch", "--model", s(&f.model), "--out", s(&out), "@/nonexistent/list.txt"]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("list.txt"));
+}

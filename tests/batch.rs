@@ -1,28 +1,16 @@
 //! `rigsynth batch` on a procedural dataset: good scans get exactly one complete cache each,
 //! bad scans are reported and fail the run, shards partition the inputs, re-runs do no work.
 
+mod common;
+
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+use common::cli::{junk, model_and_scans, nan_copy, ok, rigsynth, s};
 use rigsynth::cache::manifest::verify_cache;
 
 const GOOD: usize = 8;
-
-fn rigsynth(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).output().expect("run rigsynth")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = rigsynth(args);
-    assert!(out.status.success(), "rigsynth {args:?} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// The dataset (8 identities), its model, and a folder `scans/` with the neutrals as
 /// `id000.obj` … `id007.obj`, built once for every test.
@@ -38,19 +26,7 @@ fn fixture() -> &'static Fixture {
     F.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
         let root = dir.path().to_path_buf();
-        let ds = root.join("faces");
-        let model = root.join("faces.rsm");
-        ok(&["-q", "dataset", "synth", "--out", s(&ds), "--identities", "8", "--expressions", "4", "--vertices", "1500", "--seed", "5"]);
-        ok(&["-q", "train", "--dataset", s(&ds), "--out", s(&model), "--patches", "12"]);
-        let scans = root.join("scans");
-        std::fs::create_dir_all(&scans).unwrap();
-        let mut good = Vec::new();
-        for i in 0..GOOD {
-            let id = format!("id{i:03}");
-            let to = scans.join(format!("{id}.obj"));
-            std::fs::copy(ds.join(&id).join("neutral.obj"), &to).unwrap();
-            good.push(to);
-        }
+        let (model, good) = model_and_scans(&root, GOOD);
         Fixture { _dir: dir, root, model, good }
     })
 }
@@ -79,10 +55,8 @@ fn good_scans_get_one_complete_cache_bad_ones_are_reported() {
         std::fs::copy(g, mixed.join(g.file_name().unwrap())).unwrap();
     }
     // Junk bytes, a NaN coordinate, another topology, and files the folder scan must ignore.
-    std::fs::write(mixed.join("junk.obj"), [0u8, 159, 146, 150, 255, 1, 2, 3, 10, 118, 32, 49]).unwrap();
-    let text = std::fs::read_to_string(&f.good[0]).unwrap();
-    let first_v = text.lines().find(|l| l.starts_with("v ")).unwrap().to_string();
-    std::fs::write(mixed.join("nan.obj"), text.replacen(&first_v, "v nan 0 0", 1)).unwrap();
+    junk(&mixed.join("junk.obj"));
+    nan_copy(&f.good[0], &mixed.join("nan.obj"));
     std::fs::write(mixed.join("tetra.obj"), "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n").unwrap();
     std::fs::write(mixed.join("id009.obj.part"), b"half a file").unwrap();
     std::fs::write(mixed.join(".hidden.obj"), b"junk").unwrap();

@@ -10,6 +10,7 @@ pub mod model;
 pub mod progress;
 pub mod synth;
 pub mod train;
+pub mod watch;
 
 use clap::{Parser, Subcommand};
 
@@ -56,6 +57,8 @@ pub enum Command {
     Synth(synth::SynthArgs),
     /// Synthesize the rigs of many scans (farm jobs): sharded, idempotent, errors per scan.
     Batch(batch::BatchArgs),
+    /// The ingest daemon: scans dropped into ROOT/ingest/ become caches in ROOT/out/.
+    Watch(watch::WatchArgs),
     /// Evaluate the methods on held-out identities of a dataset (paper §7).
     Eval(eval::EvalArgs),
     /// Inspect a trained model file.
@@ -76,6 +79,7 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Train(a) => train::run(a, quiet),
         Command::Synth(a) => synth::run(a, quiet),
         Command::Batch(a) => batch::run(a, quiet),
+        Command::Watch(a) => watch::run(a, quiet),
         Command::Eval(a) => eval::run(a, quiet),
         Command::Model(c) => model::run(c),
         Command::Bench(c) => bench::run(c),

@@ -1,6 +1,8 @@
 //! Shared helpers of the integration tests.
 #![allow(dead_code)]
 
+pub mod cli;
+
 use rigsynth::dataset::{Dataset, Units};
 use rigsynth::mesh::Mesh;
 

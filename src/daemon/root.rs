@@ -1,0 +1,153 @@
+//! The watched root: its folders, claiming a scan, moving it on.
+
+use std::fs;
+use std::io;
+use std::path::{Path, PathBuf};
+
+use crate::atomic;
+use crate::mesh::io::MeshFormat;
+use crate::pipeline::inputs::is_temporary;
+
+/// Errors of the root's folders.
+#[derive(Debug, thiserror::Error)]
+pub enum RootError {
+    #[error("{path}: {what}: {source}")]
+    Io { path: PathBuf, what: &'static str, #[source] source: io::Error },
+}
+
+fn io_err(path: &Path, what: &'static str) -> impl FnOnce(io::Error) -> RootError {
+    let path = path.to_path_buf();
+    move |source| RootError::Io { path, what, source }
+}
+
+/// A root folder holding `ingest/ processing/ done/ failed/ out/`.
+#[derive(Clone, Debug)]
+pub struct Root {
+    pub ingest: PathBuf,
+    pub processing: PathBuf,
+    pub done: PathBuf,
+    pub failed: PathBuf,
+    pub out: PathBuf,
+}
+
+/// A file seen in a folder: path, size, modification time.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Seen {
+    pub path: PathBuf,
+    pub bytes: u64,
+    pub modified: Option<std::time::SystemTime>,
+}
+
+impl Root {
+    /// The folders of `root`, created when missing.
+    pub fn open(root: &Path) -> Result<Root, RootError> {
+        let r = Root {
+            ingest: root.join("ingest"),
+            processing: root.join("processing"),
+            done: root.join("done"),
+            failed: root.join("failed"),
+            out: root.join("out"),
+        };
+        for d in [&r.ingest, &r.processing, &r.done, &r.failed, &r.out] {
+            fs::create_dir_all(d).map_err(io_err(d, "cannot create the folder"))?;
+        }
+        Ok(r)
+    }
+
+    /// The scans in `dir`: visible, non-temporary files with a mesh extension, sorted by path.
+    /// Other files (sidecars, notes) are left alone.
+    pub fn scans_in(dir: &Path) -> Result<Vec<Seen>, RootError> {
+        let mut out = Vec::new();
+        for entry in fs::read_dir(dir).map_err(io_err(dir, "cannot list the folder"))? {
+            let entry = entry.map_err(io_err(dir, "cannot list the folder"))?;
+            let path = entry.path();
+            if is_temporary(&entry.file_name().to_string_lossy()) || MeshFormat::from_path(&path).is_none() {
+                continue;
+            }
+            // A file that vanished between the listing and here was claimed by someone else.
+            let Ok(meta) = entry.metadata() else { continue };
+            if meta.is_file() {
+                out.push(Seen { path, bytes: meta.len(), modified: meta.modified().ok() });
+            }
+        }
+        out.sort_by(|a, b| a.path.cmp(&b.path));
+        Ok(out)
+    }
+
+    /// Claims `scan` (in `ingest/`): links it as `processing/<name>` — which fails when that
+    /// name exists, so two daemons never both claim it — then removes it from `ingest/`.
+    /// `Ok(None)`: another daemon claimed it first, or a scan of that name is in processing.
+    pub fn claim(&self, scan: &Path) -> Result<Option<PathBuf>, RootError> {
+        let Some(name) = scan.file_name() else { return Ok(None) };
+        let target = self.processing.join(name);
+        match fs::hard_link(scan, &target) {
+            Ok(()) => {}
+            Err(e) if matches!(e.kind(), io::ErrorKind::AlreadyExists | io::ErrorKind::NotFound) => return Ok(None),
+            Err(e) if e.kind() == io::ErrorKind::Unsupported => {
+                // A file system without hard links: rename, after checking the name is free.
+                if fs::symlink_metadata(&target).is_ok() {
+                    return Ok(None);
+                }
+                match fs::rename(scan, &target) {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
+                    Err(e) => return Err(io_err(scan, "cannot claim the scan")(e)),
+                }
+            }
+            Err(e) => return Err(io_err(scan, "cannot claim the scan")(e)),
+        }
+        match fs::remove_file(scan) {
+            Ok(()) => {}
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io_err(scan, "cannot remove the claimed scan from ingest")(e)),
+        }
+        atomic::sync_parent(&target).map_err(io_err(&target, "cannot sync the processing folder"))?;
+        Ok(Some(target))
+    }
+
+    /// A free name for `file_name` in `dir`: the name itself, or `<stem>.<n>.<ext>`.
+    pub fn free_name(dir: &Path, file_name: &str) -> PathBuf {
+        let first = dir.join(file_name);
+        if fs::symlink_metadata(&first).is_err() {
+            return first;
+        }
+        let (stem, ext) = match file_name.rsplit_once('.') {
+            Some((s, e)) if !s.is_empty() => (s, format!(".{e}")),
+            _ => (file_name, String::new()),
+        };
+        (1u64..)
+            .map(|n| dir.join(format!("{stem}.{n}{ext}")))
+            .find(|p| fs::symlink_metadata(p).is_err())
+            .unwrap_or(first)
+    }
+
+    /// Moves `from` to `to` durably.
+    pub fn move_to(from: &Path, to: &Path) -> Result<(), RootError> {
+        fs::rename(from, to).map_err(io_err(from, "cannot move the scan"))?;
+        atomic::sync_parent(to).map_err(io_err(to, "cannot sync the folder"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn claim_moves_once_and_refuses_a_taken_name() {
+        let d = tempfile::tempdir().unwrap();
+        let r = Root::open(d.path()).unwrap();
+        let scan = r.ingest.join("a.obj");
+        fs::write(&scan, b"v 0 0 0\n").unwrap();
+        fs::write(r.ingest.join("b.obj.part"), b"x").unwrap();
+        assert_eq!(Root::scans_in(&r.ingest).unwrap().len(), 1);
+        let claimed = r.claim(&scan).unwrap().unwrap();
+        assert_eq!(claimed, r.processing.join("a.obj"));
+        assert!(!scan.exists());
+        assert_eq!(r.claim(&scan).unwrap(), None, "already claimed");
+        fs::write(&scan, b"again").unwrap();
+        assert_eq!(r.claim(&scan).unwrap(), None, "name in processing");
+        assert!(scan.exists());
+        fs::write(r.done.join("a.obj"), b"old").unwrap();
+        assert_eq!(Root::free_name(&r.done, "a.obj"), r.done.join("a.1.obj"));
+    }
+}

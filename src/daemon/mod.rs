@@ -17,6 +17,7 @@
 //! scan never ends up with a partial or a second cache.
 
 pub mod failure;
+pub mod name_lock;
 pub mod root;
 pub mod stability;
 pub mod watch;

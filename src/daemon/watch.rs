@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{bounded, RecvTimeoutError, TrySendError};
 
 use super::failure::ErrorReport;
+use super::name_lock::NameLocks;
 use super::root::{Root, RootError};
 use super::stability::Stability;
 use crate::pipeline::job::{self, JobSettings, Stage};
@@ -68,6 +69,8 @@ pub fn watch(ctx: &ModelContext<'_>, root: &Root, settings: &WatchSettings, job:
     let (ev_tx, ev_rx) = bounded::<Event>(workers);
     let mut tracker = Stability::new(settings.stable);
     let mut in_flight = 0usize;
+    let locks = NameLocks::new();
+    let locks = &locks;
     let count = |e: &Event, summary: &mut WatchSummary| match e {
         Event::Done { .. } => summary.done += 1,
         Event::Failed { .. } => summary.failed += 1,
@@ -79,7 +82,7 @@ pub fn watch(ctx: &ModelContext<'_>, root: &Root, settings: &WatchSettings, job:
             let ev_tx = ev_tx.clone();
             s.spawn(move || {
                 for scan in job_rx {
-                    if ev_tx.send(process(ctx, root, &scan, job)).is_err() {
+                    if ev_tx.send(process(ctx, root, &scan, job, locks)).is_err() {
                         break;
                     }
                 }
@@ -151,10 +154,11 @@ pub fn watch(ctx: &ModelContext<'_>, root: &Root, settings: &WatchSettings, job:
 }
 
 /// One claimed scan (in `processing/`): the cache, then the move to `done/` or `failed/`.
-fn process(ctx: &ModelContext<'_>, root: &Root, scan: &Path, settings: &JobSettings) -> Event {
+fn process(ctx: &ModelContext<'_>, root: &Root, scan: &Path, settings: &JobSettings, locks: &NameLocks) -> Event {
     let file_name = scan.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let outcome = (|| -> Result<(PathBuf, bool), job::JobError> {
         let name = job::cache_name(scan)?;
+        let _writing = locks.lock(&name);
         let sha = job::input_sha256(scan)?;
         if job::cached(&root.out, &name, &sha, &ctx.model.info.content_hash) {
             return Ok((root.out.join(&name), true));

@@ -112,3 +112,68 @@ fn sigterm_stops_the_daemon_with_exit_0_and_a_growing_file_waits() {
     assert_eq!(status.code(), Some(0), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("stopped: 1 done, 0 failed"), "{stdout}");
 }
+
+#[test]
+fn two_daemons_on_one_root_never_process_a_scan_twice() {
+    use std::io::BufRead;
+    let d = tempfile::tempdir().unwrap();
+    let (model, good) = model_and_scans(d.path(), 6);
+    let root = d.path().join("root");
+    let spawn = || {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+            .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--workers", "1", "--poll-ms", "20", "--stable-ms", "100"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, rx) = std::sync::mpsc::channel::<String>();
+        let reader = std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout).lines() {
+                let line = line.unwrap();
+                let _ = tx.send(line.clone());
+            }
+        });
+        (child, rx, reader)
+    };
+    let (mut a, a_rx, a_reader) = spawn();
+    let (mut b, b_rx, b_reader) = spawn();
+    let mut lines: [Vec<String>; 2] = [Vec::new(), Vec::new()];
+    for (i, rx) in [&a_rx, &b_rx].into_iter().enumerate() {
+        let first = rx.recv_timeout(Duration::from_secs(30)).expect("daemon started");
+        assert!(first.starts_with("watching"), "{first}");
+        lines[i].push(first);
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    // Drop the scans by rename so each appears complete.
+    let ingest = root.join("ingest");
+    for g in &good {
+        let tmp = ingest.join(format!("{}.part", g.file_name().unwrap().to_string_lossy()));
+        std::fs::copy(g, &tmp).unwrap();
+        std::fs::rename(&tmp, ingest.join(g.file_name().unwrap())).unwrap();
+    }
+    let t0 = Instant::now();
+    while names(&root.join("done")).len() < good.len() {
+        assert!(t0.elapsed() < Duration::from_secs(120), "not all scans done: {:?}", names(&root.join("done")));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    for child in [&a, &b] {
+        assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    }
+    assert_eq!(a.wait().unwrap().code(), Some(0));
+    assert_eq!(b.wait().unwrap().code(), Some(0));
+    a_reader.join().unwrap();
+    b_reader.join().unwrap();
+    lines[0].extend(a_rx.try_iter());
+    lines[1].extend(b_rx.try_iter());
+    let claimed = |l: &Vec<String>| -> Vec<String> {
+        l.iter().filter(|x| x.starts_with("claimed")).map(|x| Path::new(x.split_whitespace().nth(1).unwrap()).file_name().unwrap().to_string_lossy().into_owned()).collect()
+    };
+    let mut all: Vec<String> = claimed(&lines[0]).into_iter().chain(claimed(&lines[1])).collect();
+    all.sort();
+    let want: Vec<String> = (0..good.len()).map(|i| format!("id{i:03}.obj")).collect();
+    assert_eq!(all, want, "each scan claimed exactly once:\n{lines:#?}");
+    assert_eq!(names(&root.join("done")), want);
+    assert_eq!(names(&root.join("out")).len(), good.len());
+    assert!(names(&root.join("processing")).is_empty() && names(&root.join("failed")).is_empty());
+}

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{bounded, RecvTimeoutError, TrySendError};
+use crossbeam_channel::{bounded, TrySendError};
 
 use super::failure::ErrorReport;
 use super::name_lock::NameLocks;
@@ -120,17 +120,14 @@ pub fn watch(ctx: &ModelContext<'_>, root: &Root, settings: &WatchSettings, job:
                     return Ok(());
                 }
                 let deadline = Instant::now() + settings.poll;
-                loop {
-                    match ev_rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
-                        Ok(e) => {
-                            in_flight -= 1;
-                            count(&e, &mut summary);
-                            log(&e);
-                            if !pending.is_empty() {
-                                break;
-                            }
-                        }
-                        Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => break,
+                // Wait out the poll period, handling outcomes; a freed slot with claimed scans
+                // waiting ends the wait early.
+                while let Ok(e) = ev_rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+                    in_flight -= 1;
+                    count(&e, &mut summary);
+                    log(&e);
+                    if !pending.is_empty() {
+                        break;
                     }
                 }
             }

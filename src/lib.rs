@@ -7,9 +7,11 @@
 
 pub mod atomic;
 pub mod cache;
+pub mod daemon;
 pub mod dataset;
 pub mod eval;
 pub mod mesh;
 pub mod model;
+pub mod pipeline;
 pub mod sparse;
 pub mod synth;

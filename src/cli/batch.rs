@@ -6,15 +6,11 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 
-use crate::cli::synth::{parse_method, parse_units, SynthFlags};
-use rigsynth::cache::CacheFormat;
-use rigsynth::dataset::Units;
+use crate::cli::synth::JobFlags;
 use rigsynth::model::load_model;
 use rigsynth::pipeline::batch::{run_batch, Outcome};
 use rigsynth::pipeline::inputs::{expand, Shard};
-use rigsynth::pipeline::job::JobSettings;
-use rigsynth::synth::rig::expression_indices;
-use rigsynth::synth::{Method, ModelContext};
+use rigsynth::synth::ModelContext;
 
 #[derive(Debug, Args)]
 pub struct BatchArgs {
@@ -31,21 +27,8 @@ pub struct BatchArgs {
     /// Scans processed at once (each also uses rayon threads across expressions).
     #[arg(long, default_value_t = 2)]
     pub workers: usize,
-    /// Synthesis method.
-    #[arg(long, default_value = "global-local", value_parser = parse_method)]
-    pub method: Method,
-    /// Only these expressions (comma-separated model names); default: all.
-    #[arg(long, value_delimiter = ',')]
-    pub expressions: Vec<String>,
-    /// Cache formats, comma-separated: glb, gltf, usda, exr, obj, preview (the manifest is
-    /// always written).
-    #[arg(long, default_value = "glb,usda,exr,preview")]
-    pub formats: String,
-    /// Units of the scans' coordinates.
-    #[arg(long, default_value = "mm", value_parser = parse_units)]
-    pub units: Units,
     #[command(flatten)]
-    pub tuning: SynthFlags,
+    pub job: JobFlags,
     /// Scans: mesh files, folders (their mesh files, not recursive), or list files
     /// (`@list.txt` or a `.txt` file: one path per line, relative to the list's folder).
     #[arg(required = true)]
@@ -60,16 +43,14 @@ pub fn run(a: BatchArgs, quiet: bool) -> anyhow::Result<bool> {
     if a.workers == 0 {
         anyhow::bail!("--workers must be at least 1");
     }
-    let formats = CacheFormat::parse_list(&a.formats)?;
-    let settings = a.tuning.settings()?;
+    a.job.validate()?;
     let scans = expand(&a.inputs)?;
     let shard = a.shard.unwrap_or(Shard::ALL);
     let t0 = Instant::now();
     let model = load_model(&a.model, false)?;
-    let expressions = expression_indices(&model, &a.expressions)?;
-    let ctx = ModelContext::new(&model, &settings.solve, settings.coarse_weight);
+    let job = a.job.job_settings(&model)?;
+    let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let job = JobSettings { expressions, method: a.method, synth: settings, formats, units: a.units };
     let summary = run_batch(&ctx, &scans, shard, &a.out, a.workers, &job, |o| match &o.outcome {
         Outcome::Done { dir } => {
             if !quiet {

@@ -26,22 +26,49 @@ pub struct SynthArgs {
     /// Output folder; the rig goes to OUT/<name of the neutral file>/.
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub job: JobFlags,
+}
+
+/// What every front door (synth, batch, watch) asks of a job.
+#[derive(Debug, Args)]
+pub struct JobFlags {
     /// Synthesis method.
     #[arg(long, default_value = "global-local", value_parser = parse_method)]
     pub method: Method,
-    /// Only these expressions (comma-separated model names); default: all.
+    /// Only these expressions (comma-separated model names); default: all but the neutral.
     #[arg(long, value_delimiter = ',')]
     pub expressions: Vec<String>,
     /// Cache formats, comma-separated: glb, gltf, usda, exr, obj, preview (the manifest is
     /// always written).
     #[arg(long, default_value = "glb,usda,exr,preview")]
     pub formats: String,
-    /// Units of the neutral's coordinates (recorded in the caches: glTF is written in metres,
+    /// Units of the scans' coordinates (recorded in the caches: glTF is written in metres,
     /// USD with metersPerUnit).
     #[arg(long, default_value = "mm", value_parser = parse_units)]
     pub units: Units,
     #[command(flatten)]
     pub tuning: SynthFlags,
+}
+
+impl JobFlags {
+    /// Checks the flags that need no model (formats, tuning); call before loading anything.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        CacheFormat::parse_list(&self.formats)?;
+        self.tuning.settings()?;
+        Ok(())
+    }
+
+    /// The job settings for `model` (resolves the expression names).
+    pub fn job_settings(&self, model: &rigsynth::model::Model) -> anyhow::Result<JobSettings> {
+        Ok(JobSettings {
+            expressions: expression_indices(model, &self.expressions)?,
+            method: self.method,
+            synth: self.tuning.settings()?,
+            formats: CacheFormat::parse_list(&self.formats)?,
+            units: self.units,
+        })
+    }
 }
 
 /// The synthesis settings a user may change (defaults in docs/method.md).
@@ -126,20 +153,18 @@ pub fn parse_method(s: &str) -> Result<Method, String> {
 }
 
 pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
-    let formats = CacheFormat::parse_list(&a.formats)?;
-    let settings = a.tuning.settings()?;
+    a.job.validate()?;
     let t0 = Instant::now();
     let bar = spinner("loading the model", quiet);
     let model = load_model(&a.model, false)?;
-    let expressions = expression_indices(&model, &a.expressions)?;
-    bar.set_message(format!("synthesizing {} expressions", expressions.len()));
-    let ctx = ModelContext::new(&model, &settings.solve, settings.coarse_weight);
+    let job = a.job.job_settings(&model)?;
+    bar.set_message(format!("synthesizing {} expressions", job.expressions.len()));
+    let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);
     let name = cache_name(&a.neutral)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let job = JobSettings { expressions, method: a.method, synth: settings, formats, units: a.units };
     let cache = run_job(&ctx, &a.neutral, &name, &a.out, &job)?;
     let dir = cache.dir;
     bar.finish_and_clear();
-    println!("wrote {} shapes to {} ({:.2} s, method {})", cache.manifest.expressions.len(), dir.display(), t0.elapsed().as_secs_f64(), a.method.name());
+    println!("wrote {} shapes to {} ({:.2} s, method {})", cache.manifest.expressions.len(), dir.display(), t0.elapsed().as_secs_f64(), job.method.name());
     Ok(true)
 }

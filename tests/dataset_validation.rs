@@ -8,15 +8,9 @@ use rigsynth::mesh::io::write_mesh;
 use rigsynth::mesh::Mesh;
 
 fn grid(n: usize, z: f64) -> Mesh {
-    let pts = (0..n * n).map(|k| [(k % n) as f64, (k / n) as f64, z]).collect();
-    let mut quads = Vec::new();
-    for y in 0..n - 1 {
-        for x in 0..n - 1 {
-            let v = (y * n + x) as u32;
-            quads.push([v, v + 1, v + 1 + n as u32, v + n as u32]);
-        }
-    }
-    Mesh::from_polygons(pts, &quads)
+    let mut m = Mesh::quad_grid(n - 1);
+    m.points.iter_mut().for_each(|p| p[2] = z);
+    m
 }
 
 /// A valid 2 identities × 3 expressions dataset.

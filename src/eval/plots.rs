@@ -432,12 +432,8 @@ mod tests {
         assert_eq!(colored(SERIES[2]), 0, "no third series");
     }
 
-    /// A flat `k × k` grid of unit quads in the z = 0 plane, facing +z.
     fn grid(k: usize) -> Mesh {
-        let points: Vec<[f64; 3]> = (0..=k).flat_map(|y| (0..=k).map(move |x| [x as f64, y as f64, 0.0])).collect();
-        let at = |x: usize, y: usize| (y * (k + 1) + x) as u32;
-        let quads: Vec<[u32; 4]> = (0..k).flat_map(|y| (0..k).map(move |x| [at(x, y), at(x + 1, y), at(x + 1, y + 1), at(x, y + 1)])).collect();
-        Mesh::from_polygons(points, &quads)
+        Mesh::quad_grid(k)
     }
 
     #[test]

@@ -139,16 +139,7 @@ mod tests {
 
     /// An `n × n` grid of quads over `(n + 1)²` vertices, vertex `j (n + 1) + i` at `(i, j)`.
     fn grid(n: u32) -> Mesh {
-        let w = n + 1;
-        let points = (0..w * w).map(|k| [(k % w) as f64, (k / w) as f64, 0.0]).collect();
-        let mut quads = Vec::new();
-        for j in 0..n {
-            for i in 0..n {
-                let v = j * w + i;
-                quads.push([v, v + 1, v + w + 1, v + w]);
-            }
-        }
-        Mesh::from_polygons(points, &quads)
+        Mesh::quad_grid(n as usize)
     }
 
     #[test]

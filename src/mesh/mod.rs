@@ -50,6 +50,22 @@ impl Mesh {
         Mesh { points, face_offsets, face_indices, uvs: None }
     }
 
+    /// A flat grid of `cells × cells` unit quads in the z = 0 plane, facing +z (counter-clockwise),
+    /// over `(cells + 1)²` vertices; vertex `y (cells + 1) + x` at `(x, y, 0)`. For tests and
+    /// examples.
+    pub fn quad_grid(cells: usize) -> Mesh {
+        let w = cells + 1;
+        let points = (0..w * w).map(|k| [(k % w) as f64, (k / w) as f64, 0.0]).collect();
+        let mut quads = Vec::with_capacity(cells * cells);
+        for y in 0..cells {
+            for x in 0..cells {
+                let v = (y * w + x) as u32;
+                quads.push([v, v + 1, v + 1 + w as u32, v + w as u32]);
+            }
+        }
+        Mesh::from_polygons(points, &quads)
+    }
+
     /// Number of vertices `#V`.
     pub fn n_vertices(&self) -> usize {
         self.points.len()

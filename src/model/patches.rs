@@ -409,15 +409,10 @@ mod tests {
 
     /// An `n × n` quad grid over [0, 100]² mm.
     pub(crate) fn grid(n: usize) -> Mesh {
-        let pts = (0..n * n).map(|k| [(k % n) as f64 * 100.0 / (n - 1) as f64, (k / n) as f64 * 100.0 / (n - 1) as f64, 0.0]).collect();
-        let mut quads = Vec::new();
-        for y in 0..n - 1 {
-            for x in 0..n - 1 {
-                let v = (y * n + x) as u32;
-                quads.push([v, v + 1, v + 1 + n as u32, v + n as u32]);
-            }
-        }
-        Mesh::from_polygons(pts, &quads)
+        let mut m = Mesh::quad_grid(n - 1);
+        let step = 100.0 / (n - 1) as f64;
+        m.points.iter_mut().for_each(|p| *p = [p[0] * step, p[1] * step, 0.0]);
+        m
     }
 
     fn connected(mesh: &Mesh, verts: &[u32]) -> bool {

@@ -33,7 +33,7 @@ fn dropped_scans_become_caches_and_bad_ones_fail_with_a_report() {
     std::fs::create_dir_all(root.join("processing")).unwrap();
     std::fs::copy(&good[1], root.join("processing").join("crashed.obj")).unwrap();
 
-    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--exit-when-idle", "--poll-ms", "50", "--stable-ms", "200"]);
+    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--exit-when-idle", "--poll-ms", "50", "--stable-ms", "200", "--listen", "off"]);
     let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
     assert!(run.status.success(), "{stdout}\n{stderr}");
@@ -52,7 +52,7 @@ fn dropped_scans_become_caches_and_bad_ones_fail_with_a_report() {
         let report: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("failed").join(format!("{bad}.error.json"))).unwrap()).unwrap();
         assert_eq!(report["format"], "rigsynth.error/1");
         assert_eq!(report["scan"], bad);
-        assert!(["read", "synth"].contains(&report["stage"].as_str().unwrap()), "{report}");
+        assert!(["read", "register"].contains(&report["stage"].as_str().unwrap()), "{report}");
         assert!(report["error"].as_str().unwrap().contains(bad), "{report}");
         assert_eq!(report["rigsynth_version"], env!("CARGO_PKG_VERSION"));
         assert!(report["time"].as_str().unwrap().ends_with('Z'), "{report}");
@@ -66,7 +66,7 @@ fn sigterm_stops_the_daemon_with_exit_0_and_a_growing_file_waits() {
     let (model, good) = model_and_scans(d.path(), 2);
     let root = d.path().join("root");
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
-        .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--poll-ms", "50", "--stable-ms", "1500"])
+        .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--poll-ms", "50", "--stable-ms", "1500", "--listen", "127.0.0.1:0"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -119,9 +119,9 @@ fn two_daemons_on_one_root_never_process_a_scan_twice() {
     let d = tempfile::tempdir().unwrap();
     let (model, good) = model_and_scans(d.path(), 6);
     let root = d.path().join("root");
-    let spawn = || {
+    let spawn = |node: &str| {
         let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
-            .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--workers", "1", "--poll-ms", "20", "--stable-ms", "100"])
+            .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--workers", "1", "--poll-ms", "20", "--stable-ms", "100", "--listen", "off", "--node", node])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -136,8 +136,8 @@ fn two_daemons_on_one_root_never_process_a_scan_twice() {
         });
         (child, rx, reader)
     };
-    let (mut a, a_rx, a_reader) = spawn();
-    let (mut b, b_rx, b_reader) = spawn();
+    let (mut a, a_rx, a_reader) = spawn("node-a");
+    let (mut b, b_rx, b_reader) = spawn("node-b");
     let mut lines: [Vec<String>; 2] = [Vec::new(), Vec::new()];
     for (i, rx) in [&a_rx, &b_rx].into_iter().enumerate() {
         let first = rx.recv_timeout(Duration::from_secs(30)).expect("daemon started");
@@ -189,7 +189,7 @@ fn kill_9_then_restart_gives_every_scan_exactly_one_cache() {
     for g in &good {
         std::fs::copy(g, ingest.join(g.file_name().unwrap())).unwrap();
     }
-    let args = ["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb,usda", "--workers", "2", "--poll-ms", "20", "--stable-ms", "50"];
+    let args = ["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb,usda", "--workers", "2", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off"];
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
     // Kill as soon as the first scan is claimed: scans are in flight.
     let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();

@@ -10,6 +10,7 @@ use crate::cli::synth::JobFlags;
 use rigsynth::model::load_model;
 use rigsynth::pipeline::batch::{run_batch, Outcome};
 use rigsynth::pipeline::inputs::{expand, Shard};
+use rigsynth::pipeline::stages::{PipelineSettings, StageCounts};
 use rigsynth::synth::ModelContext;
 
 #[derive(Debug, Args)]
@@ -24,8 +25,8 @@ pub struct BatchArgs {
     /// list, e.g. `--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`.
     #[arg(long, value_parser = parse_shard)]
     pub shard: Option<Shard>,
-    /// Scans processed at once (each also uses rayon threads across expressions).
-    #[arg(long, default_value_t = 2)]
+    /// Workers per pipeline stage (each job also uses rayon threads across expressions).
+    #[arg(long, default_value_t = 1)]
     pub workers: usize,
     #[command(flatten)]
     pub job: JobFlags,
@@ -51,7 +52,8 @@ pub fn run(a: BatchArgs, quiet: bool) -> anyhow::Result<bool> {
     let job = a.job.job_settings(&model)?;
     let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let summary = run_batch(&ctx, &scans, shard, &a.out, a.workers, &job, |o| match &o.outcome {
+    let pipeline = PipelineSettings { workers: StageCounts::all(a.workers), ..PipelineSettings::default() };
+    let summary = run_batch(&ctx, &scans, shard, &a.out, &pipeline, &job, |o| match &o.outcome {
         Outcome::Done { dir } => {
             if !quiet {
                 println!("done     {} → {}", o.scan.display(), dir.display());

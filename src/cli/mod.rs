@@ -79,7 +79,7 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Train(a) => train::run(a, quiet),
         Command::Synth(a) => synth::run(a, quiet),
         Command::Batch(a) => batch::run(a, quiet),
-        Command::Watch(a) => watch::run(a, quiet),
+        Command::Watch(a) => watch::run(a, quiet, cli.log_format == LogFormat::Json),
         Command::Eval(a) => eval::run(a, quiet),
         Command::Model(c) => model::run(c),
         Command::Bench(c) => bench::run(c),

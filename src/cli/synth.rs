@@ -11,7 +11,7 @@ use rigsynth::cache::CacheFormat;
 use rigsynth::dataset::Units;
 use rigsynth::model::load_model;
 use rigsynth::pipeline::job::{cache_name, run_job, JobSettings};
-use rigsynth::synth::rig::expression_indices;
+use rigsynth::pipeline::options::JobOptions;
 use rigsynth::synth::{ExpressionForm, Method, ModelContext, SynthSettings};
 
 #[derive(Debug, Args)]
@@ -33,41 +33,47 @@ pub struct SynthArgs {
 /// What every front door (synth, batch, watch) asks of a job.
 #[derive(Debug, Args)]
 pub struct JobFlags {
-    /// Synthesis method.
-    #[arg(long, default_value = "global-local", value_parser = parse_method)]
-    pub method: Method,
+    /// Synthesis method [default: global-local].
+    #[arg(long, value_parser = parse_method)]
+    pub method: Option<Method>,
     /// Only these expressions (comma-separated model names); default: all but the neutral.
     #[arg(long, value_delimiter = ',')]
     pub expressions: Vec<String>,
     /// Cache formats, comma-separated: glb, gltf, usda, exr, obj, preview (the manifest is
-    /// always written).
-    #[arg(long, default_value = "glb,usda,exr,preview")]
-    pub formats: String,
+    /// always written) [default: glb,usda,exr,preview].
+    #[arg(long)]
+    pub formats: Option<String>,
     /// Units of the scans' coordinates (recorded in the caches: glTF is written in metres,
-    /// USD with metersPerUnit).
-    #[arg(long, default_value = "mm", value_parser = parse_units)]
-    pub units: Units,
+    /// USD with metersPerUnit) [default: mm].
+    #[arg(long, value_parser = parse_units)]
+    pub units: Option<Units>,
     #[command(flatten)]
     pub tuning: SynthFlags,
 }
 
 impl JobFlags {
+    /// The job options the flags set (unset flags leave lower layers in charge).
+    pub fn options(&self) -> JobOptions {
+        JobOptions {
+            method: self.method,
+            expressions: (!self.expressions.is_empty()).then(|| self.expressions.clone()),
+            formats: self.formats.as_ref().map(|f| f.split(',').map(|x| x.trim().to_string()).collect()),
+            units: self.units,
+        }
+    }
+
     /// Checks the flags that need no model (formats, tuning); call before loading anything.
     pub fn validate(&self) -> anyhow::Result<()> {
-        CacheFormat::parse_list(&self.formats)?;
+        if let Some(f) = &self.formats {
+            CacheFormat::parse_list(f)?;
+        }
         self.tuning.settings()?;
         Ok(())
     }
 
     /// The job settings for `model` (resolves the expression names).
     pub fn job_settings(&self, model: &rigsynth::model::Model) -> anyhow::Result<JobSettings> {
-        Ok(JobSettings {
-            expressions: expression_indices(model, &self.expressions)?,
-            method: self.method,
-            synth: self.tuning.settings()?,
-            formats: CacheFormat::parse_list(&self.formats)?,
-            units: self.units,
-        })
+        Ok(self.options().settings(model, &self.tuning.settings()?, std::path::Path::new("the command line"))?)
     }
 }
 
@@ -160,9 +166,9 @@ pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     let job = a.job.job_settings(&model)?;
     bar.set_message(format!("synthesizing {} expressions", job.expressions.len()));
     let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);
-    let name = cache_name(&a.neutral)?;
+    cache_name(&a.neutral)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let cache = run_job(&ctx, &a.neutral, &name, &a.out, &job)?;
+    let cache = run_job(&ctx, &a.neutral, &a.out, &job)?;
     let dir = cache.dir;
     bar.finish_and_clear();
     println!("wrote {} shapes to {} ({:.2} s, method {})", cache.manifest.expressions.len(), dir.display(), t0.elapsed().as_secs_f64(), job.method.name());

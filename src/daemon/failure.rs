@@ -21,7 +21,7 @@ pub struct ErrorReport {
     pub format: String,
     /// The scan's file name (as in `failed/`).
     pub scan: String,
-    /// The stage that failed: `ingest`, `read`, `synth` or `export`.
+    /// The stage that failed ([`Stage::name`]).
     pub stage: String,
     pub error: String,
     /// When it failed, RFC 3339 UTC (`2026-12-14T13:55:55Z`).

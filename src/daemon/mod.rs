@@ -16,8 +16,14 @@
 //! idempotent (skipped when the cache already records the same input and model hashes), so a
 //! scan never ends up with a partial or a second cache.
 
+pub mod config;
 pub mod failure;
+pub mod fs_events;
+pub mod journal;
 pub mod name_lock;
 pub mod root;
+pub mod server;
+pub mod sidecar;
 pub mod stability;
+pub mod status;
 pub mod watch;

@@ -20,14 +20,20 @@ fn io_err(path: &Path, what: &'static str) -> impl FnOnce(io::Error) -> RootErro
     move |source| RootError::Io { path, what, source }
 }
 
-/// A root folder holding `ingest/ processing/ done/ failed/ out/`.
+/// A root folder holding `ingest/ processing/ done/ failed/ out/ journal/`.
 #[derive(Clone, Debug)]
 pub struct Root {
+    /// The root itself.
+    pub dir: PathBuf,
+    /// The first ingest folder (`ingest/` by default).
     pub ingest: PathBuf,
+    /// Every ingest folder: (path relative to the root, full path).
+    pub ingest_folders: Vec<(PathBuf, PathBuf)>,
     pub processing: PathBuf,
     pub done: PathBuf,
     pub failed: PathBuf,
     pub out: PathBuf,
+    pub journal: PathBuf,
 }
 
 /// A file seen in a folder: path, size, modification time.
@@ -39,19 +45,87 @@ pub struct Seen {
 }
 
 impl Root {
-    /// The folders of `root`, created when missing.
+    /// The folders of `root` with the one ingest folder `ingest/`, created when missing.
     pub fn open(root: &Path) -> Result<Root, RootError> {
+        Root::open_with(root, &[PathBuf::from("ingest")])
+    }
+
+    /// The folders of `root` with the ingest folders `ingest` (relative to the root, checked
+    /// by [`super::config::WatchConfig::validate`]), created when missing.
+    pub fn open_with(root: &Path, ingest: &[PathBuf]) -> Result<Root, RootError> {
+        let ingest_folders: Vec<(PathBuf, PathBuf)> = ingest.iter().map(|rel| (rel.clone(), root.join(rel))).collect();
         let r = Root {
-            ingest: root.join("ingest"),
+            dir: root.to_path_buf(),
+            ingest: ingest_folders.first().map(|(_, p)| p.clone()).unwrap_or_else(|| root.join("ingest")),
+            ingest_folders,
             processing: root.join("processing"),
             done: root.join("done"),
             failed: root.join("failed"),
             out: root.join("out"),
+            journal: root.join("journal"),
         };
-        for d in [&r.ingest, &r.processing, &r.done, &r.failed, &r.out] {
+        for d in r.ingest_folders.iter().map(|(_, p)| p).chain([&r.processing, &r.done, &r.failed, &r.out, &r.journal]) {
             fs::create_dir_all(d).map_err(io_err(d, "cannot create the folder"))?;
         }
         Ok(r)
+    }
+
+    /// The full path of the ingest folder `rel` (the first one when `rel` is not configured).
+    pub fn ingest_dir(&self, rel: &Path) -> &Path {
+        self.ingest_folders.iter().find(|(r, _)| r == rel).map(|(_, p)| p.as_path()).unwrap_or(&self.ingest)
+    }
+
+    /// Every visible, non-temporary file in `dir` (scans and sidecars), sorted by path.
+    pub fn files_in(dir: &Path) -> Result<Vec<Seen>, RootError> {
+        let mut out = Vec::new();
+        for entry in fs::read_dir(dir).map_err(io_err(dir, "cannot list the folder"))? {
+            let entry = entry.map_err(io_err(dir, "cannot list the folder"))?;
+            if is_temporary(&entry.file_name().to_string_lossy()) {
+                continue;
+            }
+            let Ok(meta) = entry.metadata() else { continue };
+            if meta.is_file() {
+                out.push(Seen { path: entry.path(), bytes: meta.len(), modified: meta.modified().ok() });
+            }
+        }
+        out.sort_by(|a, b| a.path.cmp(&b.path));
+        Ok(out)
+    }
+
+    /// Moves the sidecars of the scan `from` (`<stem>.job.json`, `<stem>.landmarks.json`)
+    /// beside `to`, named after `to`'s stem. Missing sidecars are skipped.
+    pub fn move_sidecars(from: &Path, to: &Path) -> Result<(), RootError> {
+        for (kind, side) in super::sidecar::sidecars_of(from) {
+            let dest = super::sidecar::sidecar_path(to, kind);
+            match fs::rename(&side, &dest) {
+                Ok(()) => atomic::sync_parent(&dest).map_err(io_err(&dest, "cannot sync the folder"))?,
+                Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+                Err(e) => return Err(io_err(&side, "cannot move the sidecar")(e)),
+            }
+        }
+        Ok(())
+    }
+
+    /// Puts the claimed scan `scan` (in `processing/`) back into the folder `dir` under its
+    /// own name, with its sidecars — exclusively: when that name is taken (a new scan of the
+    /// same name, or another daemon putting it back first) nothing moves and `Ok(false)`.
+    pub fn put_back(scan: &Path, dir: &Path) -> Result<bool, RootError> {
+        let Some(name) = scan.file_name() else { return Ok(false) };
+        let target = dir.join(name);
+        Root::move_sidecars(scan, &target)?;
+        match fs::hard_link(scan, &target) {
+            Ok(()) => {}
+            Err(e) if matches!(e.kind(), io::ErrorKind::AlreadyExists | io::ErrorKind::NotFound) => return Ok(false),
+            Err(e) => return Err(io_err(scan, "cannot put the scan back")(e)),
+        }
+        match fs::remove_file(scan) {
+            Ok(()) => {}
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io_err(scan, "cannot remove the scan from processing")(e)),
+        }
+        atomic::sync_parent(&target).map_err(io_err(&target, "cannot sync the folder"))?;
+        atomic::sync_parent(scan).map_err(io_err(scan, "cannot sync the processing folder"))?;
+        Ok(true)
     }
 
     /// The scans in `dir`: visible, non-temporary files with a mesh extension, sorted by path.

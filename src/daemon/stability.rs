@@ -35,6 +35,11 @@ impl Stability {
         }
         ready
     }
+
+    /// When the earliest file still settling becomes ready, if it stays unchanged.
+    pub fn next_deadline(&self) -> Option<Instant> {
+        self.state.values().map(|&(_, _, since)| since + self.period).min()
+    }
 }
 
 #[cfg(test)]

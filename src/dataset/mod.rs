@@ -22,7 +22,7 @@ use crate::mesh::Mesh;
 pub const DATASET_FORMAT: &str = "rigsynth.dataset/1";
 
 /// Length units a dataset or scan may be written in. Inside rigsynth everything is mm.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Units {
     Mm,

@@ -1,17 +1,19 @@
-//! A batch run: the scans of one shard through a bounded pool of workers, each scan skipped
-//! when its cache is already complete for this input and model, failures reported per scan.
+//! A batch run: the scans of one shard through the staged pipeline ([`super::stages`]), each
+//! scan skipped when its cache is already complete for this input and model, failures reported
+//! per scan.
 //!
-//! A feeder sends the shard's scans into a bounded crossbeam channel (capacity = worker
-//! count), so at most `2 · workers` scans are claimed at any time; workers send outcomes into
-//! another bounded channel that the caller's thread drains, reporting each as it arrives.
+//! A feeder sends the shard's scans into a bounded crossbeam channel, so only as many scans as
+//! the pipeline has room for are in memory at any time; the caller's thread drains the
+//! pipeline's events, reporting each scan as it finishes.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use crossbeam_channel::bounded;
+use crossbeam_channel::{bounded, unbounded};
 
 use super::inputs::Shard;
 use super::job::{self, JobSettings, Stage};
+use super::stages::{run_pipeline, JobInput, Outcome as StageOutcome, PipelineEvent, PipelineSettings, StageLoad};
 use crate::synth::ModelContext;
 
 /// What happened to one scan.
@@ -47,37 +49,50 @@ impl std::fmt::Display for Summary {
 }
 
 /// Runs the scans of `shard` of `scans` (the whole sorted input list, as from
-/// [`super::inputs::expand`]) with `workers` workers (at least 1), writing caches to `out`.
-/// `report` is called on the caller's thread for each scan as it finishes.
+/// [`super::inputs::expand`]) through the staged pipeline with `workers` per stage, writing
+/// caches to `out`. `report` is called on the caller's thread for each scan as it finishes.
 ///
 /// Two scans with the same cache name (file stem) cannot both be written: over the whole list
 /// (so every shard agrees), the first in path order is processed and the others fail.
-pub fn run_batch(ctx: &ModelContext<'_>, scans: &[PathBuf], shard: Shard, out: &Path, workers: usize, settings: &JobSettings, mut report: impl FnMut(&ScanOutcome)) -> Summary {
+pub fn run_batch(ctx: &ModelContext<'_>, scans: &[PathBuf], shard: Shard, out: &Path, workers: &PipelineSettings, settings: &JobSettings, mut report: impl FnMut(&ScanOutcome)) -> Summary {
     let mut first_of: HashMap<String, PathBuf> = HashMap::new();
-    let mut jobs: Vec<(PathBuf, Result<String, Outcome>)> = Vec::new();
+    let mut jobs: Vec<JobInput> = Vec::new();
+    let mut summary = Summary::default();
+    let mut count = |o: &ScanOutcome, summary: &mut Summary| {
+        match o.outcome {
+            Outcome::Done { .. } => summary.done += 1,
+            Outcome::Skipped { .. } => summary.skipped += 1,
+            Outcome::Failed { .. } => summary.failed += 1,
+        }
+        report(o);
+    };
     for (i, scan) in scans.iter().enumerate() {
-        let name = job::cache_name(scan).map_err(|e| Outcome::Failed { stage: e.stage(), error: e.to_string() });
-        let name = match name {
+        let taken = match job::cache_name(scan) {
             Ok(n) => match first_of.get(&n) {
-                Some(first) => Err(Outcome::Failed {
+                Some(first) => Some(Outcome::Failed {
                     stage: Stage::Ingest,
                     error: format!("{}: its cache name {n:?} is already taken by {} (cache names are file stems)", scan.display(), first.display()),
                 }),
                 None => {
-                    first_of.insert(n.clone(), scan.clone());
-                    Ok(n)
+                    first_of.insert(n, scan.clone());
+                    None
                 }
             },
-            Err(o) => Err(o),
+            // The pipeline reports the naming error.
+            Err(_) => None,
         };
-        if shard.contains(i) {
-            jobs.push((scan.clone(), name));
+        if !shard.contains(i) {
+            continue;
+        }
+        match taken {
+            Some(outcome) => count(&ScanOutcome { scan: scan.clone(), outcome }, &mut summary),
+            None => jobs.push(JobInput { id: jobs.len() as u64, scan: scan.clone(), out: out.to_path_buf(), settings: settings.clone() }),
         }
     }
-    let workers = workers.max(1);
-    let mut summary = Summary::default();
-    let (job_tx, job_rx) = bounded::<(PathBuf, Result<String, Outcome>)>(workers);
-    let (out_tx, out_rx) = bounded::<ScanOutcome>(workers);
+    let names: Vec<PathBuf> = jobs.iter().map(|j| j.scan.clone()).collect();
+    let (job_tx, job_rx) = bounded::<JobInput>(1);
+    let (ev_tx, ev_rx) = unbounded::<PipelineEvent>();
+    let load = StageLoad::default();
     std::thread::scope(|s| {
         s.spawn(move || {
             for j in jobs {
@@ -86,46 +101,18 @@ pub fn run_batch(ctx: &ModelContext<'_>, scans: &[PathBuf], shard: Shard, out: &
                 }
             }
         });
-        for _ in 0..workers {
-            let job_rx = job_rx.clone();
-            let out_tx = out_tx.clone();
-            s.spawn(move || {
-                for (scan, name) in job_rx {
-                    let outcome = match name {
-                        Ok(name) => process(ctx, &scan, &name, out, settings),
-                        Err(o) => o,
-                    };
-                    if out_tx.send(ScanOutcome { scan, outcome }).is_err() {
-                        break;
-                    }
-                }
-            });
-        }
-        drop(out_tx);
-        for o in out_rx {
-            match o.outcome {
-                Outcome::Done { .. } => summary.done += 1,
-                Outcome::Skipped { .. } => summary.skipped += 1,
-                Outcome::Failed { .. } => summary.failed += 1,
+        let load = &load;
+        s.spawn(move || run_pipeline(ctx, workers, job_rx, ev_tx, load));
+        for e in ev_rx {
+            if let PipelineEvent::Finished { id, outcome, .. } = e {
+                let outcome = match outcome {
+                    StageOutcome::Done { dir, skipped: true } => Outcome::Skipped { dir },
+                    StageOutcome::Done { dir, skipped: false } => Outcome::Done { dir },
+                    StageOutcome::Failed { stage, error } => Outcome::Failed { stage, error },
+                };
+                count(&ScanOutcome { scan: names[id as usize].clone(), outcome }, &mut summary);
             }
-            report(&o);
         }
     });
     summary
-}
-
-/// One scan: skip when cached, else the job.
-fn process(ctx: &ModelContext<'_>, scan: &Path, name: &str, out: &Path, settings: &JobSettings) -> Outcome {
-    let failed = |e: job::JobError| Outcome::Failed { stage: e.stage(), error: e.to_string() };
-    let sha = match job::input_sha256(scan) {
-        Ok(s) => s,
-        Err(e) => return failed(e),
-    };
-    if job::cached(out, name, &sha, &ctx.model.info.content_hash) {
-        return Outcome::Skipped { dir: out.join(name) };
-    }
-    match job::run_job(ctx, scan, name, out, settings) {
-        Ok(c) => Outcome::Done { dir: c.dir },
-        Err(e) => failed(e),
-    }
 }

@@ -12,9 +12,9 @@ use crate::cache::names::check_cache_name;
 use crate::cache::{write_cache, CacheError, CacheFormat, CacheOutput, CacheRequest};
 use crate::dataset::Units;
 use crate::mesh::io::read_mesh;
-use crate::mesh::MeshError;
-use crate::synth::rig::Rig;
-use crate::synth::{synthesize, Method, ModelContext, SynthError, SynthSettings};
+use crate::mesh::{Mesh, MeshError};
+use crate::synth::rig::{check_neutral, Rig, RigJob};
+use crate::synth::{Method, ModelContext, SynthError, SynthSettings};
 
 /// What every job of a run shares: how to synthesize and what to write.
 #[derive(Clone, Debug)]
@@ -28,26 +28,39 @@ pub struct JobSettings {
     pub units: Units,
 }
 
-/// The stage of a job that failed (recorded in error reports).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
+/// A stage of a job: the daemon runs each on its own workers (recorded in error reports and
+/// the journal; `synth` is kept for reports of older versions, which had one synthesis stage).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum Stage {
-    /// Naming the cache, hashing the input.
+    /// Naming the cache, hashing the input, reading the sidecars.
     Ingest,
     /// Reading the mesh.
     Read,
-    /// Alignment, global fit, local solves.
-    Synth,
-    /// Writing the cache.
+    /// Bringing the scan into the template's topology (checks: vertex count, faces, NaN).
+    Register,
+    /// Alignment into the model frame and the global fit (Eq. 4–6).
+    GlobalFit,
+    /// Sparse samples and local expression models (Eq. 7, 10, 13–16).
+    LocalExpression,
+    /// Local identity models and the dense solve (Eq. 11–12).
+    LocalIdentity,
+    /// Writing the cache, moving the scan to `done/`.
     Export,
 }
 
 impl Stage {
+    /// The pipeline's stages, in order (reading belongs to the ingest worker).
+    pub const PIPELINE: [Stage; 6] = [Stage::Ingest, Stage::Register, Stage::GlobalFit, Stage::LocalExpression, Stage::LocalIdentity, Stage::Export];
+
     pub fn name(self) -> &'static str {
         match self {
             Stage::Ingest => "ingest",
             Stage::Read => "read",
-            Stage::Synth => "synth",
+            Stage::Register => "register",
+            Stage::GlobalFit => "global_fit",
+            Stage::LocalExpression => "local_expression",
+            Stage::LocalIdentity => "local_identity",
             Stage::Export => "export",
         }
     }
@@ -62,8 +75,10 @@ pub enum JobError {
     Hash { file: PathBuf, #[source] source: ManifestError },
     #[error("{file}: cannot read the mesh: {source}")]
     Read { file: PathBuf, #[source] source: MeshError },
+    #[error("{file}: {what}")]
+    Options { file: PathBuf, what: String },
     #[error("{file}: cannot synthesize: {source}")]
-    Synth { file: PathBuf, #[source] source: SynthError },
+    Synth { file: PathBuf, stage: Stage, #[source] source: SynthError },
     #[error("{file}: cannot write the cache: {source}")]
     Export { file: PathBuf, #[source] source: CacheError },
 }
@@ -72,12 +87,84 @@ impl JobError {
     /// The stage that failed.
     pub fn stage(&self) -> Stage {
         match self {
-            JobError::Name { .. } | JobError::Hash { .. } => Stage::Ingest,
+            JobError::Name { .. } | JobError::Hash { .. } | JobError::Options { .. } => Stage::Ingest,
             JobError::Read { .. } => Stage::Read,
-            JobError::Synth { .. } => Stage::Synth,
+            JobError::Synth { stage, .. } => *stage,
             JobError::Export { .. } => Stage::Export,
         }
     }
+
+    /// Whether trying again may succeed: the file vanished or could not be read for a reason
+    /// of the moment (a network share hiccup), not because of what it holds.
+    pub fn is_transient(&self) -> bool {
+        let transient = |e: &std::io::Error| {
+            use std::io::ErrorKind::*;
+            matches!(e.kind(), NotFound | Interrupted | WouldBlock | TimedOut | ConnectionReset | ConnectionAborted | StaleNetworkFileHandle | ResourceBusy)
+        };
+        match self {
+            JobError::Read { source: MeshError::Io { source, .. }, .. } => transient(source),
+            JobError::Hash { source: ManifestError::Read { source, .. }, .. } => transient(source),
+            _ => false,
+        }
+    }
+}
+
+/// A scan read from disk, before registration.
+#[derive(Clone, Debug)]
+pub struct Loaded {
+    /// The scan file.
+    pub scan: PathBuf,
+    /// Its cache name ([`cache_name`]).
+    pub name: String,
+    /// SHA-256 of the file (lowercase hex).
+    pub sha256: String,
+    pub mesh: Mesh,
+}
+
+/// Stage "ingest" (with reading): names, hashes and reads `scan`.
+pub fn load(scan: &Path) -> Result<Loaded, JobError> {
+    let name = cache_name(scan)?;
+    let sha256 = input_sha256(scan)?;
+    let mesh = read_mesh(scan).map_err(|source| JobError::Read { file: scan.to_path_buf(), source })?;
+    Ok(Loaded { scan: scan.to_path_buf(), name, sha256, mesh })
+}
+
+/// Stage "register": the scan as a neutral in the model template's topology. A scan already in
+/// that topology is checked (vertex count, faces, finite coordinates, no degenerate faces).
+pub fn register(ctx: &ModelContext<'_>, loaded: Loaded) -> Result<Loaded, JobError> {
+    check_neutral(ctx.model, &loaded.mesh).map_err(|source| JobError::Synth { file: loaded.scan.clone(), stage: Stage::Register, source })?;
+    Ok(loaded)
+}
+
+/// Stage "global fit": starts the rig of a registered scan.
+pub fn global_fit<'c>(ctx: &'c ModelContext<'_>, loaded: &Loaded, settings: &JobSettings) -> Result<RigJob<'c>, JobError> {
+    RigJob::global_fit(ctx, loaded.mesh.clone(), &settings.expressions, settings.method, &settings.synth)
+        .map_err(|source| JobError::Synth { file: loaded.scan.clone(), stage: Stage::GlobalFit, source })
+}
+
+/// Stage "local expression".
+pub fn local_expression<'c>(ctx: &'c ModelContext<'_>, scan: &Path, rig: &mut RigJob<'c>, settings: &JobSettings) -> Result<(), JobError> {
+    rig.local_expression(ctx, &settings.synth).map_err(|source| JobError::Synth { file: scan.to_path_buf(), stage: Stage::LocalExpression, source })
+}
+
+/// Stage "local identity".
+pub fn local_identity<'c>(ctx: &'c ModelContext<'_>, scan: &Path, rig: &mut RigJob<'c>, settings: &JobSettings) -> Result<(), JobError> {
+    rig.local_identity(ctx, &settings.synth).map_err(|source| JobError::Synth { file: scan.to_path_buf(), stage: Stage::LocalIdentity, source })
+}
+
+/// Stage "export": writes the cache `out/<name>` with the input and model hashes.
+pub fn export(ctx: &ModelContext<'_>, loaded: &Loaded, rig: &Rig, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
+    let model = ctx.model;
+    let request = CacheRequest {
+        formats: settings.formats.clone(),
+        units: settings.units,
+        input_file: Some(loaded.scan.clone()),
+        model_id: Some(model.info.id()),
+        model_hash: Some(model.info.content_hash.clone()),
+        extra: diagnostics(rig),
+        ..CacheRequest::new(&loaded.name)
+    };
+    write_cache(out, rig, &request).map_err(|source| JobError::Export { file: loaded.scan.clone(), source })
 }
 
 /// The cache name of a scan: its file stem (`scans/anna.obj` → `anna`).
@@ -102,23 +189,13 @@ pub fn input_sha256(scan: &Path) -> Result<String, JobError> {
     sha256_file(scan).map(|(_, sha)| sha).map_err(|source| JobError::Hash { file: scan.to_path_buf(), source })
 }
 
-/// Reads `scan`, synthesizes its rig and writes the cache `out/<name>`.
-pub fn run_job(ctx: &ModelContext<'_>, scan: &Path, name: &str, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
-    let file = || scan.to_path_buf();
-    let neutral = read_mesh(scan).map_err(|source| JobError::Read { file: file(), source })?;
-    let rig = synthesize(ctx, &neutral, &settings.expressions, settings.method, &settings.synth)
-        .map_err(|source| JobError::Synth { file: file(), source })?;
-    let model = ctx.model;
-    let request = CacheRequest {
-        formats: settings.formats.clone(),
-        units: settings.units,
-        input_file: Some(scan.to_path_buf()),
-        model_id: Some(model.info.id()),
-        model_hash: Some(model.info.content_hash.clone()),
-        extra: diagnostics(&rig),
-        ..CacheRequest::new(name)
-    };
-    write_cache(out, &rig, &request).map_err(|source| JobError::Export { file: file(), source })
+/// Reads `scan`, synthesizes its rig and writes the cache `out/<name>`: every stage in a row.
+pub fn run_job(ctx: &ModelContext<'_>, scan: &Path, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
+    let loaded = register(ctx, load(scan)?)?;
+    let mut rig = global_fit(ctx, &loaded, settings)?;
+    local_expression(ctx, scan, &mut rig, settings)?;
+    local_identity(ctx, scan, &mut rig, settings)?;
+    export(ctx, &loaded, &rig.finish(), out, settings)
 }
 
 /// The solver diagnostics and alignment of a rig, as recorded in the cache manifest.

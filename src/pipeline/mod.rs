@@ -1,11 +1,12 @@
-//! Scans to caches without a person at the keyboard: the job that turns one scan into one
-//! cache ([`job`]), the expansion of command-line inputs into a sorted, sharded list of scans
-//! ([`inputs`]), and the farm batch run over many scans with a bounded worker pool ([`batch`]).
+//! Scans to caches without a person at the keyboard: the stages that turn one scan into one
+//! cache ([`job`]), the staged worker pipeline joining them with bounded channels ([`stages`]),
+//! the expansion of command-line inputs into a sorted, sharded list of scans ([`inputs`]), and
+//! the farm batch run over many scans ([`batch`]).
 //!
 //! ```text
 //! INPUT... ──inputs::expand──▶ sorted scans ──inputs::shard──▶ this task's scans
-//!   ──bounded channel──▶ N workers: skip if cached (manifest hashes) │ read → synth → write_cache
-//!   ──bounded channel──▶ outcomes (done / skipped / failed, naming the scan)
+//!   ──bounded channel──▶ ingest (skip if cached) → register → global fit → local expression
+//!   → local identity → export ──events──▶ outcomes (done / skipped / failed, naming the scan)
 //! ```
 //!
 //! The model is loaded once (memory-mapped) and its [`crate::synth::ModelContext`] built once
@@ -14,3 +15,5 @@
 pub mod batch;
 pub mod inputs;
 pub mod job;
+pub mod options;
+pub mod stages;

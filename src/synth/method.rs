@@ -22,7 +22,7 @@ use crate::synth::transfer::TransferSolver;
 use crate::synth::{SynthError, SynthSettings};
 
 /// A synthesis method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub enum Method {
     /// The paper's method: global fit → sparse samples → local expression models → dense samples →
     /// local identity models.
@@ -169,59 +169,85 @@ pub struct ExpressionResult {
 }
 
 impl<'c> TargetContext<'c> {
-    /// Aligns, fits and builds the per-target systems the `methods` need.
+    /// Aligns, fits and builds the per-target systems the `methods` need: [`Self::fit`], then
+    /// [`Self::prepare_expression`] and [`Self::prepare_identity`].
     pub fn new(ctx: &'c ModelContext<'_>, input: &[[f64; 3]], methods: &[Method], settings: &SynthSettings) -> Result<TargetContext<'c>, SynthError> {
+        let mut target = TargetContext::fit(ctx, input, settings)?;
+        target.prepare_expression(ctx, methods, settings)?;
+        target.prepare_identity(ctx, methods)?;
+        Ok(target)
+    }
+
+    /// Stage "global fit": the alignment into the model frame and Eq. 4–6 for the neutral.
+    pub fn fit(ctx: &'c ModelContext<'_>, input: &[[f64; 3]], settings: &SynthSettings) -> Result<TargetContext<'c>, SynthError> {
         let model = ctx.model;
-        let mut seconds = Vec::new();
         let mut clock = Instant::now();
-        let mut lap = |name: &str, seconds: &mut Vec<(String, f64)>| {
-            seconds.push((name.to_string(), clock.elapsed().as_secs_f64()));
-            clock = Instant::now();
-        };
+        let mut seconds = Vec::new();
         let alignment = align_to_model(model, input)?;
         let neutral: Vec<[f64; 3]> = input.iter().map(|&p| alignment.transform.apply(p)).collect();
-        lap("align", &mut seconds);
+        seconds.push(("align".to_string(), clock.elapsed().as_secs_f64()));
+        clock = Instant::now();
         let fit = fit_identity(model, &neutral, settings.global_prior)?;
         let global_neutral = pose_expression(model, &fit, model.info.neutral);
-        lap("global_fit", &mut seconds);
-        let wants = |m: Method| methods.contains(&m);
-        let (mut identity, mut identity_dense, mut identity_sparse) = (None, None, None);
-        let motion_form = settings.expression_form == ExpressionForm::Motion;
-        if wants(Method::GlobalLocal) || wants(Method::SparseIdentity) || (motion_form && wants(Method::SparseExpression)) {
-            let li = local_identity_models(model, &neutral, settings.identity_prior, settings.keep_identity_residual)?;
-            let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
-            if wants(Method::GlobalLocal) {
-                identity_dense = Some(LocalSystem::new(&ctx.cache, models.clone(), ctx.dense.clone())?);
-            }
-            if wants(Method::SparseIdentity) {
-                identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.markers_only.clone())?);
-            }
-            identity = Some(li);
-            lap("local_identity_models", &mut seconds);
-        }
-        let mut target = TargetContext {
+        seconds.push(("global_fit".to_string(), clock.elapsed().as_secs_f64()));
+        Ok(TargetContext {
             alignment,
             neutral,
             fit,
             global_neutral,
-            identity,
-            identity_dense,
-            identity_sparse,
+            identity: None,
+            identity_dense: None,
+            identity_sparse: None,
             expression_neutral: None,
             transfer: None,
-            seconds: Vec::new(),
-        };
-        if wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion && !motion_form {
-            let (pts, _) = target.local_expression_step(ctx, model.info.neutral, settings)?;
-            target.expression_neutral = Some(pts);
-            lap("local_expression_neutral", &mut seconds);
+            seconds,
+        })
+    }
+
+    /// Stage "local expression", per-target part: the target's local identity models (their
+    /// neutral patches are the rest shapes of the motion-form expression models), the sparse
+    /// identity system of the ablation, the neutral's expression solve and the transfer
+    /// factorisation, as far as `methods` need them.
+    pub fn prepare_expression(&mut self, ctx: &'c ModelContext<'_>, methods: &[Method], settings: &SynthSettings) -> Result<(), SynthError> {
+        let model = ctx.model;
+        let wants = |m: Method| methods.contains(&m);
+        let motion_form = settings.expression_form == ExpressionForm::Motion;
+        let mut clock = Instant::now();
+        if self.identity.is_none() && (wants(Method::GlobalLocal) || wants(Method::SparseIdentity) || (motion_form && wants(Method::SparseExpression))) {
+            let li = local_identity_models(model, &self.neutral, settings.identity_prior, settings.keep_identity_residual)?;
+            if wants(Method::SparseIdentity) {
+                let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
+                self.identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.markers_only.clone())?);
+            }
+            self.identity = Some(li);
+            self.seconds.push(("local_identity_models".to_string(), clock.elapsed().as_secs_f64()));
+            clock = Instant::now();
         }
-        if wants(Method::Transfer) {
-            target.transfer = Some(TransferSolver::new(&model.template, &target.neutral, &target.global_neutral)?);
-            lap("transfer_factor", &mut seconds);
+        if self.expression_neutral.is_none() && wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion && !motion_form {
+            let (pts, _) = self.local_expression_step(ctx, model.info.neutral, settings)?;
+            self.expression_neutral = Some(pts);
+            self.seconds.push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
+            clock = Instant::now();
         }
-        target.seconds = seconds;
-        Ok(target)
+        if self.transfer.is_none() && wants(Method::Transfer) {
+            self.transfer = Some(TransferSolver::new(&model.template, &self.neutral, &self.global_neutral)?);
+            self.seconds.push(("transfer_factor".to_string(), clock.elapsed().as_secs_f64()));
+        }
+        Ok(())
+    }
+
+    /// Stage "local identity", per-target part: the dense-constraint identity system (its
+    /// sparsity pattern and symbolic factorisation come from the model's [`LayoutCache`]).
+    pub fn prepare_identity(&mut self, ctx: &'c ModelContext<'_>, methods: &[Method]) -> Result<(), SynthError> {
+        if self.identity_dense.is_some() || !methods.contains(&Method::GlobalLocal) {
+            return Ok(());
+        }
+        let clock = Instant::now();
+        let li = self.identity.as_ref().ok_or(SynthError::NotPrepared("local identity models"))?;
+        let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
+        self.identity_dense = Some(LocalSystem::new(&ctx.cache, models, ctx.dense.clone())?);
+        self.seconds.push(("local_identity_system".to_string(), clock.elapsed().as_secs_f64()));
+        Ok(())
     }
 
     /// Maps model-frame points back into the input's frame and units.
@@ -305,8 +331,17 @@ fn initial_motions(model: &Model, patches: &[PatchModel], prior: &[f64], guide: 
         .collect()
 }
 
-/// Synthesizes expression `e` with `method` for a prepared target (model frame).
+/// Synthesizes expression `e` with `method` for a prepared target (model frame):
+/// [`start_expression`] then [`finish_expression`].
 pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, method: Method, settings: &SynthSettings) -> Result<ExpressionResult, SynthError> {
+    let partial = start_expression(ctx, target, e, method, settings)?;
+    finish_expression(ctx, target, e, method, settings, partial)
+}
+
+/// Expression `e` up to the end of the pipeline stage "local expression": the whole result
+/// for every method but `global-local`, whose result then still needs the local identity
+/// step ([`finish_expression`]).
+pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, method: Method, settings: &SynthSettings) -> Result<ExpressionResult, SynthError> {
     let model = ctx.model;
     let mut seconds = Vec::new();
     let mut solves = Vec::new();
@@ -329,7 +364,7 @@ pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>,
             // The identity models reproduce the neutral exactly: it is the input.
             target.neutral.clone()
         }
-        Method::SparseExpression => {
+        Method::SparseExpression | Method::GlobalLocal => {
             let (p, (en, it)) = target.local_expression_step(ctx, e, settings)?;
             solves.push(("local_expression".to_string(), en, it));
             seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
@@ -343,29 +378,38 @@ pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>,
             seconds.push(("local_identity".to_string(), t0.elapsed().as_secs_f64()));
             p
         }
-        Method::GlobalLocal => {
-            let (expr, (en, it)) = target.local_expression_step(ctx, e, settings)?;
-            solves.push(("local_expression".to_string(), en, it));
-            seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
-            let t1 = Instant::now();
-            let dense: Vec<[f64; 3]> = match settings.dense_constraints {
-                DenseConstraints::Positions => expr,
-                // In motion form the sparse result already is the target plus a motion.
-                DenseConstraints::Motion if settings.expression_form == ExpressionForm::Motion => expr,
-                DenseConstraints::Motion => {
-                    let n = target.expression_neutral.as_ref().ok_or(SynthError::NotPrepared("neutral expression solve"))?;
-                    target.neutral.iter().zip(&expr).zip(n).map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]]).collect()
-                }
-            };
-            let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
-            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.dense, e, &dense)?;
-            solves.push(("local_identity".to_string(), en, it));
-            seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
-            p
+    };
+    check_finite(model, e, ExpressionResult { points, solves, seconds })
+}
+
+/// The pipeline stage "local identity" of expression `e` (Eq. 11–12 and the dense solve) for
+/// `global-local`; `partial` (from [`start_expression`]) passes through for other methods.
+pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, method: Method, settings: &SynthSettings, partial: ExpressionResult) -> Result<ExpressionResult, SynthError> {
+    let model = ctx.model;
+    if method != Method::GlobalLocal || e == model.info.neutral {
+        return Ok(partial);
+    }
+    let ExpressionResult { points: expr, mut solves, mut seconds } = partial;
+    let t1 = Instant::now();
+    let dense: Vec<[f64; 3]> = match settings.dense_constraints {
+        DenseConstraints::Positions => expr,
+        // In motion form the sparse result already is the target plus a motion.
+        DenseConstraints::Motion if settings.expression_form == ExpressionForm::Motion => expr,
+        DenseConstraints::Motion => {
+            let n = target.expression_neutral.as_ref().ok_or(SynthError::NotPrepared("neutral expression solve"))?;
+            target.neutral.iter().zip(&expr).zip(n).map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]]).collect()
         }
     };
-    if points.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+    let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
+    let (points, (en, it)) = target.local_identity_step(ctx, system, &ctx.dense, e, &dense)?;
+    solves.push(("local_identity".to_string(), en, it));
+    seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
+    check_finite(model, e, ExpressionResult { points, solves, seconds })
+}
+
+fn check_finite(model: &Model, e: usize, r: ExpressionResult) -> Result<ExpressionResult, SynthError> {
+    if r.points.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(SynthError::NotFinite { expression: model.info.expressions[e].clone() });
     }
-    Ok(ExpressionResult { points, solves, seconds })
+    Ok(r)
 }

@@ -10,7 +10,7 @@ use crate::mesh::procrustes::Similarity;
 use crate::mesh::Mesh;
 use crate::model::Model;
 use crate::synth::local_solve::Energy;
-use crate::synth::method::{synthesize_expression, Method, ModelContext, TargetContext};
+use crate::synth::method::{finish_expression, start_expression, ExpressionResult, Method, ModelContext, TargetContext};
 use crate::synth::{SynthError, SynthSettings};
 
 /// One synthesized shape.
@@ -78,35 +78,95 @@ pub fn expression_indices(model: &Model, names: &[String]) -> Result<Vec<usize>,
     Ok(out)
 }
 
-/// Synthesizes the expressions `expressions` (model indices) of `neutral` with `method`.
-/// Expressions run in parallel; each is computed independently, so results do not depend on
-/// the thread count.
+/// Synthesizes the expressions `expressions` (model indices) of `neutral` with `method`:
+/// the stages of [`RigJob`] in a row. Expressions run in parallel; each is computed
+/// independently, so results do not depend on the thread count.
 pub fn synthesize(ctx: &ModelContext<'_>, neutral: &Mesh, expressions: &[usize], method: Method, settings: &SynthSettings) -> Result<Rig, SynthError> {
-    let model = ctx.model;
-    check_neutral(model, neutral)?;
-    let t0 = Instant::now();
-    let target = TargetContext::new(ctx, &neutral.points, &[method], settings)?;
-    let mut seconds: BTreeMap<String, f64> = target.seconds.iter().cloned().collect();
-    let results: Vec<_> = expressions.par_iter().map(|&e| synthesize_expression(ctx, &target, e, method, settings)).collect::<Result<_, _>>()?;
-    let shapes = expressions
-        .iter()
-        .zip(results)
-        .map(|(&e, r)| {
-            for (stage, s) in &r.seconds {
-                *seconds.entry(stage.clone()).or_default() += s;
-            }
-            RigShape { name: model.info.expressions[e].clone(), points: target.to_input_frame(&r.points), solves: r.solves }
-        })
-        .collect();
-    seconds.insert("total".to_string(), t0.elapsed().as_secs_f64());
-    let rigid: Vec<f64> = target.alignment.residuals.iter().zip(&target.alignment.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();
-    Ok(Rig {
-        method,
-        neutral: neutral.clone(),
-        shapes,
-        alignment: target.alignment.transform,
-        alignment_rms_mm: (rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt(),
-        global_fit_rms_mm: target.fit.rms_residual_mm,
-        seconds,
-    })
+    let mut job = RigJob::global_fit(ctx, neutral.clone(), expressions, method, settings)?;
+    job.local_expression(ctx, settings)?;
+    job.local_identity(ctx, settings)?;
+    Ok(job.finish())
+}
+
+/// A rig part-way through the synthesis stages of the pipeline (global fit → local
+/// expression → local identity), so that each stage can run on its own worker:
+/// [`RigJob::global_fit`], [`RigJob::local_expression`], [`RigJob::local_identity`],
+/// [`RigJob::finish`].
+pub struct RigJob<'c> {
+    method: Method,
+    neutral: Mesh,
+    expressions: Vec<usize>,
+    /// The model's expression names, by model index.
+    names: Vec<String>,
+    target: TargetContext<'c>,
+    /// Per expression, the result so far (after the local expression stage).
+    results: Vec<ExpressionResult>,
+    seconds: BTreeMap<String, f64>,
+}
+
+impl<'c> RigJob<'c> {
+    /// Checks `neutral` (template topology), aligns it and fits the global model (Eq. 4–6).
+    pub fn global_fit(ctx: &'c ModelContext<'_>, neutral: Mesh, expressions: &[usize], method: Method, settings: &SynthSettings) -> Result<RigJob<'c>, SynthError> {
+        check_neutral(ctx.model, &neutral)?;
+        let t0 = Instant::now();
+        let target = TargetContext::fit(ctx, &neutral.points, settings)?;
+        let mut seconds = BTreeMap::new();
+        seconds.insert("total".to_string(), t0.elapsed().as_secs_f64());
+        Ok(RigJob { method, neutral, expressions: expressions.to_vec(), names: ctx.model.info.expressions.clone(), target, results: Vec::new(), seconds })
+    }
+
+    /// The sparse samples and local expression models of every expression (Eq. 7, 10, 13–16),
+    /// or the whole result for the baselines.
+    pub fn local_expression(&mut self, ctx: &'c ModelContext<'_>, settings: &SynthSettings) -> Result<(), SynthError> {
+        let t0 = Instant::now();
+        self.target.prepare_expression(ctx, &[self.method], settings)?;
+        let target = &self.target;
+        let method = self.method;
+        self.results = self.expressions.par_iter().map(|&e| start_expression(ctx, target, e, method, settings)).collect::<Result<_, _>>()?;
+        *self.seconds.entry("total".to_string()).or_default() += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// The local identity models and the dense solve of every expression (Eq. 11–12).
+    pub fn local_identity(&mut self, ctx: &'c ModelContext<'_>, settings: &SynthSettings) -> Result<(), SynthError> {
+        let t0 = Instant::now();
+        if self.results.len() != self.expressions.len() {
+            return Err(SynthError::NotPrepared("local expression stage"));
+        }
+        self.target.prepare_identity(ctx, &[self.method])?;
+        let target = &self.target;
+        let method = self.method;
+        let partial = std::mem::take(&mut self.results);
+        self.results = self.expressions.par_iter().zip(partial).map(|(&e, p)| finish_expression(ctx, target, e, method, settings, p)).collect::<Result<_, _>>()?;
+        *self.seconds.entry("total".to_string()).or_default() += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// The finished rig, every shape back in the input's frame and units.
+    pub fn finish(self) -> Rig {
+        let RigJob { method, neutral, expressions, names, target, results, mut seconds } = self;
+        for (stage, s) in &target.seconds {
+            *seconds.entry(stage.clone()).or_default() += s;
+        }
+        let shapes = expressions
+            .iter()
+            .zip(results)
+            .map(|(&e, r)| {
+                for (stage, s) in &r.seconds {
+                    *seconds.entry(stage.clone()).or_default() += s;
+                }
+                RigShape { name: names[e].clone(), points: target.to_input_frame(&r.points), solves: r.solves }
+            })
+            .collect();
+        let rigid: Vec<f64> = target.alignment.residuals.iter().zip(&target.alignment.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();
+        Rig {
+            method,
+            neutral,
+            shapes,
+            alignment: target.alignment.transform,
+            alignment_rms_mm: (rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt(),
+            global_fit_rms_mm: target.fit.rms_residual_mm,
+            seconds,
+        }
+    }
 }

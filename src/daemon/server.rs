@@ -1,0 +1,138 @@
+//! The tokio side of the daemon, on its own thread: SIGINT/SIGTERM handling and the status
+//! endpoint (HTTP/1.1 on 127.0.0.1 by default):
+//!
+//! * `GET /healthz` — `ok` (200) while the daemon runs;
+//! * `GET /metrics` — Prometheus text ([`Status::metrics_text`]);
+//! * `GET /jobs` — JSON: the jobs in flight and the last finished ones.
+//!
+//! A signal sets the stop flag and wakes the daemon's loop; the loop then stops claiming, lets
+//! the in-flight scans finish and puts claimed, unstarted ones back.
+
+use std::convert::Infallible;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use crossbeam_channel::Sender;
+use http_body_util::Full;
+use hyper::body::{Bytes, Incoming};
+use hyper::{Request, Response};
+use hyper_util::rt::TokioIo;
+
+use super::status::Status;
+
+/// Errors starting the tokio side.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error("cannot listen on {addr}: {source} (another daemon on this port? pick another with --listen, or --listen off)")]
+    Bind { addr: String, #[source] source: std::io::Error },
+    #[error("invalid --listen address {0:?} (expected host:port, e.g. 127.0.0.1:9478, or off)")]
+    Address(String),
+    #[error("cannot start the async runtime: {0}")]
+    Runtime(#[source] std::io::Error),
+}
+
+/// The running tokio thread; dropping it (or [`Server::shutdown`]) stops the endpoint.
+pub struct Server {
+    /// The bound address (when listening).
+    pub addr: Option<SocketAddr>,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Server {
+    /// Binds `listen` ("off": no endpoint) and starts the thread: signals set `stop` and send
+    /// on `wake`.
+    pub fn start(listen: &str, status: Arc<Status>, stop: Arc<AtomicBool>, wake: Sender<()>) -> Result<Server, ServerError> {
+        let listener = if listen == "off" {
+            None
+        } else {
+            let addr: SocketAddr = listen.parse().map_err(|_| ServerError::Address(listen.to_string()))?;
+            let l = std::net::TcpListener::bind(addr).map_err(|source| ServerError::Bind { addr: listen.to_string(), source })?;
+            l.set_nonblocking(true).map_err(|source| ServerError::Bind { addr: listen.to_string(), source })?;
+            Some(l)
+        };
+        let addr = listener.as_ref().and_then(|l| l.local_addr().ok());
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(ServerError::Runtime)?;
+        // Install the signal handlers before returning, so no early signal kills the process.
+        let signals = rt.block_on(async {
+            use tokio::signal::unix::{signal, SignalKind};
+            Ok::<_, std::io::Error>((signal(SignalKind::terminate())?, signal(SignalKind::interrupt())?))
+        });
+        let (mut term, mut int) = signals.map_err(ServerError::Runtime)?;
+        let (tx, mut rx) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::Builder::new()
+            .name("rigsynth-status".into())
+            .spawn(move || {
+                rt.block_on(async move {
+                    let listener = listener.and_then(|l| tokio::net::TcpListener::from_std(l).ok());
+                    loop {
+                        tokio::select! {
+                            _ = term.recv() => { stop.store(true, Ordering::SeqCst); let _ = wake.try_send(()); }
+                            _ = int.recv() => { stop.store(true, Ordering::SeqCst); let _ = wake.try_send(()); }
+                            _ = &mut rx => break,
+                            conn = accept(listener.as_ref()) => {
+                                if let Some(stream) = conn {
+                                    let status = Arc::clone(&status);
+                                    tokio::spawn(async move {
+                                        let service = hyper::service::service_fn(move |req| respond(req, Arc::clone(&status)));
+                                        let _ = hyper::server::conn::http1::Builder::new().serve_connection(TokioIo::new(stream), service).await;
+                                    });
+                                }
+                            }
+                        }
+                    }
+                });
+            })
+            .map_err(ServerError::Runtime)?;
+        Ok(Server { addr, shutdown: Some(tx), thread: Some(thread) })
+    }
+
+    /// Stops the endpoint and joins the thread.
+    pub fn shutdown(mut self) {
+        self.stop();
+    }
+
+    fn stop(&mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// The next connection, or never when not listening.
+async fn accept(listener: Option<&tokio::net::TcpListener>) -> Option<tokio::net::TcpStream> {
+    match listener {
+        Some(l) => l.accept().await.ok().map(|(s, _)| s),
+        None => std::future::pending().await,
+    }
+}
+
+async fn respond(req: Request<Incoming>, status: Arc<Status>) -> Result<Response<Full<Bytes>>, Infallible> {
+    let reply = |code: u16, kind: &str, body: String| {
+        let mut r = Response::new(Full::new(Bytes::from(body)));
+        *r.status_mut() = hyper::StatusCode::from_u16(code).unwrap_or(hyper::StatusCode::OK);
+        if let Ok(v) = hyper::header::HeaderValue::from_str(kind) {
+            r.headers_mut().insert(hyper::header::CONTENT_TYPE, v);
+        }
+        r
+    };
+    if req.method() != hyper::Method::GET && req.method() != hyper::Method::HEAD {
+        return Ok(reply(405, "text/plain", "only GET\n".into()));
+    }
+    Ok(match req.uri().path() {
+        "/healthz" => reply(200, "text/plain", "ok\n".into()),
+        "/metrics" => reply(200, "application/openmetrics-text; version=1.0.0; charset=utf-8", status.metrics_text()),
+        "/jobs" => reply(200, "application/json", format!("{:#}\n", status.jobs_json())),
+        _ => reply(404, "text/plain", "not found: try /healthz, /metrics or /jobs\n".into()),
+    })
+}

@@ -1,0 +1,129 @@
+//! Sidecars: small files that travel with their scan from `ingest/` through `processing/` to
+//! `done/` or `failed/`.
+//!
+//! * `<stem>.landmarks.json` — landmarks for registration (`schemas/landmarks.schema.json`);
+//! * `<stem>.job.json` — per-job options (`schemas/job.schema.json`):
+//!   `{"format": "rigsynth.job/1", "method": "transfer", "expressions": ["jawOpen"], "formats": ["glb"]}`.
+//!
+//! `<stem>` is the scan's file name without its extension (`anna.obj` → `anna.job.json`), the
+//! same as its cache name. A sidecar must be a file inside the root: a symbolic link that
+//! resolves outside it is refused (the scan fails with the reason), so a dropped sidecar can
+//! never make the daemon read a file elsewhere.
+
+use std::path::{Path, PathBuf};
+
+use crate::pipeline::options::JobOptions;
+use crate::synth::Method;
+use crate::dataset::Units;
+
+/// The kinds of sidecar.
+pub const KINDS: [&str; 2] = ["landmarks", "job"];
+
+/// Format tag of a job sidecar.
+pub const JOB_FORMAT: &str = "rigsynth.job/1";
+
+/// Why a sidecar is unusable.
+#[derive(Debug, thiserror::Error)]
+pub enum SidecarError {
+    #[error("{file}: the sidecar resolves to {target}, outside the root {root}")]
+    OutsideRoot { file: PathBuf, target: PathBuf, root: PathBuf },
+    #[error("{file}: cannot read the sidecar: {source}")]
+    Read { file: PathBuf, #[source] source: std::io::Error },
+    #[error("{file}: not a valid job sidecar: {message}")]
+    Parse { file: PathBuf, message: String },
+}
+
+/// The sidecar of kind `kind` for the scan `scan` (any folder): `<dir>/<stem>.<kind>.json`.
+pub fn sidecar_path(scan: &Path, kind: &str) -> PathBuf {
+    let stem = scan.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    scan.with_file_name(format!("{stem}.{kind}.json"))
+}
+
+/// The sidecars of `scan` that exist, as (kind, path).
+pub fn sidecars_of(scan: &Path) -> Vec<(&'static str, PathBuf)> {
+    KINDS.iter().map(|&k| (k, sidecar_path(scan, k))).filter(|(_, p)| std::fs::symlink_metadata(p).is_ok()).collect()
+}
+
+/// Whether `file_name` is a sidecar name (`*.landmarks.json`, `*.job.json`).
+pub fn is_sidecar_name(file_name: &str) -> bool {
+    KINDS.iter().any(|k| file_name.ends_with(&format!(".{k}.json")))
+}
+
+/// Refuses `file` when it resolves (through symbolic links) outside `root`.
+pub fn check_inside(file: &Path, root: &Path) -> Result<(), SidecarError> {
+    let target = std::fs::canonicalize(file).map_err(|source| SidecarError::Read { file: file.to_path_buf(), source })?;
+    let root_c = std::fs::canonicalize(root).map_err(|source| SidecarError::Read { file: root.to_path_buf(), source })?;
+    if target.starts_with(&root_c) {
+        Ok(())
+    } else {
+        Err(SidecarError::OutsideRoot { file: file.to_path_buf(), target, root: root_c })
+    }
+}
+
+/// What a job sidecar holds.
+#[derive(Clone, Debug, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct JobSidecar {
+    /// Always `rigsynth.job/1`.
+    pub format: String,
+    /// Synthesis method.
+    #[serde(default)]
+    pub method: Option<Method>,
+    /// Only these expressions (model names).
+    #[serde(default)]
+    pub expressions: Option<Vec<String>>,
+    /// Cache formats: glb, gltf, usda, exr, obj, preview.
+    #[serde(default)]
+    pub formats: Option<Vec<String>>,
+    /// Units of the scan's coordinates.
+    #[serde(default)]
+    pub units: Option<Units>,
+}
+
+/// Reads the job sidecar `file` (checked to lie inside `root`).
+pub fn read_job(file: &Path, root: &Path) -> Result<JobOptions, SidecarError> {
+    check_inside(file, root)?;
+    let bytes = std::fs::read(file).map_err(|source| SidecarError::Read { file: file.to_path_buf(), source })?;
+    let parse = |message: String| SidecarError::Parse { file: file.to_path_buf(), message };
+    let j: JobSidecar = serde_json::from_slice(&bytes).map_err(|e| parse(e.to_string()))?;
+    if j.format != JOB_FORMAT {
+        return Err(parse(format!("format is {:?}, expected {JOB_FORMAT:?}", j.format)));
+    }
+    let options = JobOptions { method: j.method, expressions: j.expressions, formats: j.formats, units: j.units };
+    options.validate(file).map_err(|e| parse(e.to_string()))?;
+    Ok(options)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn job_sidecars_are_read_checked_and_kept_inside_the_root() {
+        let d = tempfile::tempdir().unwrap();
+        let root = d.path().join("root");
+        std::fs::create_dir_all(root.join("ingest")).unwrap();
+        let scan = root.join("ingest").join("anna.obj");
+        assert_eq!(sidecar_path(&scan, "job"), root.join("ingest").join("anna.job.json"));
+        assert!(is_sidecar_name("anna.landmarks.json") && !is_sidecar_name("anna.json"));
+        let job = sidecar_path(&scan, "job");
+        std::fs::write(&job, br#"{"format": "rigsynth.job/1", "method": "transfer", "formats": ["glb"]}"#).unwrap();
+        let o = read_job(&job, &root).unwrap();
+        assert_eq!(o.method, Some(Method::Transfer));
+        assert_eq!(sidecars_of(&scan), vec![("job", job.clone())]);
+        std::fs::write(&job, br#"{"format": "rigsynth.job/1", "formats": ["fbx"]}"#).unwrap();
+        assert!(read_job(&job, &root).unwrap_err().to_string().contains("fbx"));
+        std::fs::write(&job, br#"{"format": "rigsynth.job/1", "colour": 3}"#).unwrap();
+        assert!(read_job(&job, &root).unwrap_err().to_string().contains("colour"));
+        std::fs::write(&job, br#"{"method": "transfer"}"#).unwrap();
+        assert!(read_job(&job, &root).unwrap_err().to_string().contains("format"));
+        // A link to a file outside the root is refused.
+        let outside = d.path().join("secret.json");
+        std::fs::write(&outside, br#"{"format": "rigsynth.job/1"}"#).unwrap();
+        std::fs::remove_file(&job).unwrap();
+        std::os::unix::fs::symlink(&outside, &job).unwrap();
+        let e = read_job(&job, &root).unwrap_err();
+        assert!(matches!(e, SidecarError::OutsideRoot { .. }), "{e}");
+        assert!(e.to_string().contains("outside the root"), "{e}");
+    }
+}

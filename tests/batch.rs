@@ -147,3 +147,52 @@ fn bad_flags_and_missing_list_are_errors() {
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stderr).contains("list.txt"));
 }
+
+#[test]
+fn a_scan_that_appears_late_is_retried_and_one_that_never_appears_fails_after_the_retries() {
+    use rigsynth::pipeline::options::JobOptions;
+    use rigsynth::pipeline::stages::{run_pipeline, JobInput, Outcome, PipelineEvent, PipelineSettings, StageLoad};
+    use rigsynth::synth::{ModelContext, SynthSettings};
+    use std::time::Duration;
+    let d = tempfile::tempdir().unwrap();
+    let (model_path, good) = common::cli::model_and_scans(d.path(), 2);
+    let model = rigsynth::model::load_model(&model_path, false).unwrap();
+    let synth = SynthSettings::default();
+    let ctx = ModelContext::new(&model, &synth.solve, synth.coarse_weight);
+    let options = JobOptions { formats: Some(vec!["glb".into()]), ..JobOptions::default() };
+    let settings = options.settings(&model, &synth, std::path::Path::new("test")).unwrap();
+    let out = d.path().join("out");
+    let (late, never) = (d.path().join("late.obj"), d.path().join("never.obj"));
+    let writer = {
+        let (from, late) = (good[0].clone(), late.clone());
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            let tmp = late.with_extension("obj.part");
+            std::fs::copy(&from, &tmp).unwrap();
+            std::fs::rename(&tmp, &late).unwrap();
+        })
+    };
+    let pipeline = PipelineSettings { retries: 3, retry_delay: Duration::from_millis(200), ..PipelineSettings::default() };
+    let (job_tx, job_rx) = crossbeam_channel::bounded(1);
+    let (ev_tx, ev_rx) = crossbeam_channel::unbounded();
+    let load = StageLoad::default();
+    std::thread::scope(|s| {
+        s.spawn(|| run_pipeline(&ctx, &pipeline, job_rx, ev_tx, &load));
+        for (id, scan) in [&late, &never].into_iter().enumerate() {
+            job_tx.send(JobInput { id: id as u64, scan: scan.clone(), out: out.clone(), settings: settings.clone() }).unwrap();
+        }
+        drop(job_tx);
+    });
+    writer.join().unwrap();
+    let events: Vec<PipelineEvent> = ev_rx.try_iter().collect();
+    let retries = |want: u64| events.iter().filter(|e| matches!(e, PipelineEvent::Retrying { id, .. } if *id == want)).count();
+    let outcome = |want: u64| events.iter().find_map(|e| match e { PipelineEvent::Finished { id, outcome, .. } if *id == want => Some(outcome.clone()), _ => None }).unwrap();
+    assert!(matches!(outcome(0), Outcome::Done { skipped: false, .. }), "{:?}", outcome(0));
+    assert!((1..=3).contains(&retries(0)), "{events:?}");
+    rigsynth::cache::manifest::verify_cache(&out.join("late")).unwrap();
+    match outcome(1) {
+        Outcome::Failed { error, .. } => assert!(error.contains("never.obj"), "{error}"),
+        o => panic!("{o:?}"),
+    }
+    assert_eq!(retries(1), 3, "bounded: {events:?}");
+}

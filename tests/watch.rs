@@ -215,3 +215,206 @@ fn kill_9_then_restart_gives_every_scan_exactly_one_cache() {
     assert_eq!(names(&root.join("done")), done);
     assert!(names(&root.join("processing")).is_empty() && names(&root.join("ingest")).is_empty() && names(&root.join("failed")).is_empty());
 }
+
+/// `GET path` on the status endpoint: (status code, body).
+fn http_get(addr: &str, path: &str) -> (u16, String) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    let code = text.split_whitespace().nth(1).unwrap().parse().unwrap();
+    let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    (code, body)
+}
+
+/// Where the Python checks pick up the daemon's files (metrics, journal, reports).
+fn python_out(name: &str) -> Option<std::path::PathBuf> {
+    let d = std::path::PathBuf::from(std::env::var("RIGSYNTH_CACHE_TEST_OUT").ok()?).join("daemon").join(name);
+    std::fs::create_dir_all(&d).unwrap();
+    Some(d)
+}
+
+#[test]
+fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() {
+    use std::io::BufRead;
+    let d = tempfile::tempdir().unwrap();
+    let (model, good) = model_and_scans(d.path(), 4);
+    let root = d.path().join("root");
+    let config = d.path().join("watch.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "root = {:?}\nmodel = {:?}\nlisten = \"127.0.0.1:0\"\nnode = \"t20\"\npoll_ms = 50\nstable_ms = 300\n\n[workers]\nlocal_expression = 2\n\n[job]\nformats = [\"glb\"]\n\n[[ingest]]\npath = \"ingest\"\n\n[[ingest]]\npath = \"preview\"\nmethod = \"transfer\"\nformats = [\"glb\", \"usda\"]\n",
+            s(&root),
+            s(&model)
+        ),
+    )
+    .unwrap();
+    let ingest = root.join("ingest");
+    let preview = root.join("preview");
+    std::fs::create_dir_all(&ingest).unwrap();
+    std::fs::create_dir_all(&preview).unwrap();
+    // 16 good scans (12 in ingest/, 4 in preview/), 4 bad ones.
+    for i in 0..16 {
+        let dir = if i < 12 { &ingest } else { &preview };
+        std::fs::copy(&good[i % good.len()], dir.join(format!("scan{i:02}.obj"))).unwrap();
+    }
+    // A job sidecar: only jawOpen, as usda.
+    let expressions: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("faces").join("dataset.json")).unwrap()).unwrap();
+    let one = expressions["expressions"].as_array().unwrap().iter().map(|e| e.as_str().unwrap()).find(|e| *e != "neutral").unwrap().to_string();
+    std::fs::write(ingest.join("scan03.job.json"), format!(r#"{{"format": "rigsynth.job/1", "expressions": ["{one}"], "formats": ["usda"]}}"#)).unwrap();
+    junk(&ingest.join("bad-junk.obj"));
+    nan_copy(&good[0], &ingest.join("bad-nan.obj"));
+    std::fs::copy(&good[1], ingest.join("bad-sidecar.obj")).unwrap();
+    std::fs::write(ingest.join("bad-sidecar.job.json"), br#"{"format": "rigsynth.job/1", "formats": ["fbx"]}"#).unwrap();
+    std::fs::copy(&good[2], ingest.join("bad-escape.obj")).unwrap();
+    let secret = d.path().join("secret.json");
+    std::fs::write(&secret, br#"{"format": "rigsynth.job/1"}"#).unwrap();
+    std::os::unix::fs::symlink(&secret, ingest.join("bad-escape.job.json")).unwrap();
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+        .args(["--log-format", "json", "watch", "--config", s(&config)])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let reader = std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines() {
+            let _ = tx.send(line.unwrap());
+        }
+    });
+    let first: serde_json::Value = serde_json::from_str(&rx.recv_timeout(Duration::from_secs(30)).unwrap()).unwrap();
+    assert_eq!(first["state"], "watching", "{first}");
+    let addr = first["status"].as_str().unwrap().trim_start_matches("http://").to_string();
+    assert_eq!(http_get(&addr, "/healthz"), (200, "ok\n".to_string()));
+    assert_eq!(http_get(&addr, "/nope").0, 404);
+    // Backpressure: never more claimed than the pipeline holds (2 per worker and stage: 14).
+    let mut most_claimed = 0;
+    let t0 = Instant::now();
+    while names(&root.join("done")).iter().filter(|n| n.ends_with(".obj")).count() + names(&root.join("failed")).iter().filter(|n| n.ends_with(".obj")).count() < 20 {
+        assert!(t0.elapsed() < Duration::from_secs(240), "not finished: done {:?} failed {:?}", names(&root.join("done")), names(&root.join("failed")));
+        most_claimed = most_claimed.max(names(&root.join("processing")).iter().filter(|n| n.ends_with(".obj")).count());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(most_claimed <= 14, "{most_claimed} claimed at once");
+    // The status follows the file moves by a moment.
+    let t0 = Instant::now();
+    let metrics = loop {
+        let (code, metrics) = http_get(&addr, "/metrics");
+        assert_eq!(code, 200);
+        if metrics.contains("rigsynth_jobs_finished_total{state=\"done\"} 16") || t0.elapsed() > Duration::from_secs(10) {
+            break metrics;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let (code, jobs) = http_get(&addr, "/jobs");
+    assert_eq!(code, 200);
+    let jobs: serde_json::Value = serde_json::from_str(&jobs).unwrap();
+    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    reader.join().unwrap();
+    let lines: Vec<serde_json::Value> = rx.try_iter().map(|l| serde_json::from_str(&l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect();
+    let last = lines.last().unwrap();
+    assert_eq!(last["state"], "stopped");
+    assert_eq!((last["done"].as_u64(), last["failed"].as_u64()), (Some(16), Some(4)), "{last}");
+
+    // Every good scan: exactly one complete cache; every bad one: failed/ with a reason.
+    let want: Vec<String> = (0..16).map(|i| format!("scan{i:02}")).collect();
+    assert_eq!(names(&root.join("out")), want);
+    for c in &want {
+        verify_cache(&root.join("out").join(c)).unwrap();
+    }
+    assert!(names(&root.join("processing")).is_empty() && names(&ingest).is_empty() && names(&preview).is_empty());
+    for bad in ["bad-junk", "bad-nan", "bad-sidecar", "bad-escape"] {
+        let report: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("failed").join(format!("{bad}.obj.error.json"))).unwrap()).unwrap();
+        let error = report["error"].as_str().unwrap();
+        let why = match bad {
+            "bad-sidecar" => "fbx",
+            "bad-escape" => "outside the root",
+            "bad-nan" => "NaN",
+            _ => "not a valid OBJ",
+        };
+        assert!(error.contains(why), "{bad}: {report}");
+        assert!(lines.iter().any(|l| l["state"] == "failed" && l["scan"].as_str().unwrap().ends_with(&format!("{bad}.obj")) && l["error"].as_str().unwrap().contains(why)), "{bad}");
+    }
+    // The sidecars travelled with their scans.
+    assert!(root.join("done").join("scan03.job.json").exists());
+    assert!(root.join("failed").join("bad-sidecar.job.json").exists());
+    // Per-folder and per-scan options.
+    let manifest = |c: &str| -> serde_json::Value { serde_json::from_slice(&std::fs::read(root.join("out").join(c).join("manifest.json")).unwrap()).unwrap() };
+    let m3 = manifest("scan03");
+    assert_eq!(m3["expressions"].as_array().unwrap().len(), 1, "{m3}");
+    assert!(root.join("out/scan03/scan03.usda").exists() && !root.join("out/scan03/scan03.glb").exists());
+    assert!(root.join("out/scan00/scan00.glb").exists() && !root.join("out/scan00/scan00.usda").exists());
+    assert_eq!(manifest("scan13")["method"], "transfer");
+    assert!(root.join("out/scan13/scan13.usda").exists());
+    // One log line per state change, naming the scan.
+    for i in 0..16 {
+        let scan = format!("scan{i:02}.obj");
+        let states: Vec<&str> = lines.iter().filter(|l| l["scan"].as_str().is_some_and(|p| p.ends_with(&scan))).map(|l| l["state"].as_str().unwrap()).collect();
+        assert_eq!(states.first(), Some(&"claimed"), "{scan}: {states:?}");
+        assert_eq!(states.last(), Some(&"done"), "{scan}: {states:?}");
+        assert_eq!(states.iter().filter(|s| **s == "running").count(), 6, "{scan}: a line per stage: {states:?}");
+    }
+    // The status endpoint: every job, Prometheus text.
+    assert_eq!(jobs["jobs"].as_array().unwrap().len(), 20, "{jobs}");
+    for needle in ["rigsynth_jobs_finished_total{state=\"done\"} 16", "rigsynth_jobs_finished_total{state=\"failed\"} 4", "rigsynth_stage_seconds_bucket{", "rigsynth_stage_queue_depth{stage=\"export\"} 0", "# EOF"] {
+        assert!(metrics.contains(needle), "{needle} not in\n{metrics}");
+    }
+    for line in metrics.lines().filter(|l| !l.starts_with('#')) {
+        let (name, value) = line.rsplit_once(' ').unwrap_or_else(|| panic!("bad line {line:?}"));
+        assert!(value.parse::<f64>().is_ok(), "{line}");
+        assert!(name.starts_with("rigsynth_"), "{line}");
+    }
+    if let Some(py) = python_out("twenty") {
+        std::fs::write(py.join("metrics.txt"), &metrics).unwrap();
+        std::fs::write(py.join("jobs.json"), jobs.to_string()).unwrap();
+        std::fs::copy(&config, py.join("watch.toml")).unwrap();
+        std::fs::copy(root.join("journal").join("t20.json"), py.join("journal.json")).unwrap();
+        std::fs::copy(root.join("done").join("scan03.job.json"), py.join("scan03.job.json")).unwrap();
+        for bad in ["bad-junk", "bad-nan", "bad-sidecar", "bad-escape"] {
+            std::fs::copy(root.join("failed").join(format!("{bad}.obj.error.json")), py.join(format!("{bad}.obj.error.json"))).unwrap();
+        }
+    }
+}
+
+#[test]
+fn a_restart_leaves_a_live_peers_scans_alone_and_takes_over_a_dead_ones() {
+    let d = tempfile::tempdir().unwrap();
+    let (model, good) = model_and_scans(d.path(), 2);
+    let root = d.path().join("root");
+    for sub in ["processing", "journal", "ingest"] {
+        std::fs::create_dir_all(root.join(sub)).unwrap();
+    }
+    std::fs::copy(&good[0], root.join("processing").join("alive.obj")).unwrap();
+    std::fs::copy(&good[1], root.join("processing").join("dead.obj")).unwrap();
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs();
+    let journal = |node: &str, scan: &str, heartbeat: u64| {
+        let j = serde_json::json!({
+            "format": "rigsynth.journal/1", "node": node, "pid": 1, "rigsynth_version": "0.1.0", "heartbeat": heartbeat,
+            "jobs": {scan: {"state": "running", "stage": "local_expression", "origin": "ingest", "attempts": 1, "claimed": "2026-12-14T00:00:00Z", "updated": "2026-12-14T00:00:00Z"}}
+        });
+        std::fs::write(root.join("journal").join(format!("{node}.json")), j.to_string()).unwrap();
+    };
+    journal("peer-alive", "alive.obj", now + 3600);
+    journal("peer-dead", "dead.obj", now - 3600);
+    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--exit-when-idle", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off", "--node", "me"]);
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(run.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("takeover") && stdout.contains("peer-dead"), "{stdout}");
+    assert_eq!(names(&root.join("processing")), ["alive.obj"], "a live peer's scan is left alone:\n{stdout}");
+    assert_eq!(names(&root.join("done")), ["dead.obj"]);
+    assert_eq!(names(&root.join("out")), ["dead"]);
+    let mine: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("journal").join("me.json")).unwrap()).unwrap();
+    assert_eq!(mine["format"], "rigsynth.journal/1");
+    assert!(mine["jobs"].as_object().unwrap().is_empty(), "{mine}");
+    // A second daemon under the same node name is refused.
+    let lock = std::fs::File::options().write(true).open(root.join("journal").join("me.lock")).unwrap();
+    lock.lock().unwrap();
+    let twin = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--exit-when-idle", "--listen", "off", "--node", "me"]);
+    assert_eq!(twin.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&twin.stderr).contains("another daemon with node name \"me\""), "{}", String::from_utf8_lossy(&twin.stderr));
+}

@@ -129,15 +129,23 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     let server = Server::start(&config.listen, Arc::clone(&status), Arc::clone(&stop), wake.0.clone())?;
     if !quiet {
         let folders: Vec<String> = root.ingest_folders.iter().map(|(_, p)| p.display().to_string()).collect();
-        let listen = server.addr.map(|a| format!(", status on http://{a}")).unwrap_or_default();
-        println!("watching {} (node {node}, workers per stage {:?}{listen})", folders.join(", "), [config.workers.ingest, config.workers.register, config.workers.global_fit, config.workers.local_expression, config.workers.local_identity, config.workers.export]);
+        let w = config.workers;
+        let workers = [w.ingest, w.register, w.global_fit, w.local_expression, w.local_identity, w.export];
+        if json {
+            println!("{}", serde_json::json!({"state": "watching", "node": node, "ingest": folders, "workers": workers, "status": server.addr.map(|a| format!("http://{a}"))}));
+        } else {
+            let listen = server.addr.map(|a| format!(", status on http://{a}")).unwrap_or_default();
+            println!("watching {} (node {node}, workers per stage {workers:?}{listen})", folders.join(", "));
+        }
     }
     let summary = watch(&ctx, &root, &settings, &stop, wake, &status, &load, |e| log_event(e, &node, quiet, json));
     server.shutdown();
     if !quiet {
-        match &summary {
-            Ok(s) => println!("stopped: {} done, {} failed", s.done, s.failed),
-            Err(_) => println!("stopped on an error"),
+        match (&summary, json) {
+            (Ok(s), false) => println!("stopped: {} done, {} failed", s.done, s.failed),
+            (Ok(s), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "done": s.done, "failed": s.failed})),
+            (Err(_), false) => println!("stopped on an error"),
+            (Err(e), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "error": e.to_string()})),
         }
     }
     summary?;

@@ -191,8 +191,8 @@ pub fn watch(ctx: &ModelContext<'_>, root: &Root, settings: &WatchSettings, stop
                     if d.claims.len() >= capacity {
                         break;
                     }
-                    // Sidecars present must have settled too.
-                    let settling = sidecar::sidecars_of(scan).iter().any(|(_, side)| !ready.contains(side));
+                    // Sidecars being written must have settled too (links are checked later).
+                    let settling = sidecar::sidecars_of(scan).iter().any(|(_, side)| listing.iter().any(|f| &f.path == side) && !ready.contains(side));
                     if settling {
                         continue;
                     }

@@ -19,6 +19,35 @@ pub enum BenchCommand {
     Train(BenchArgs),
     /// Per-stage synthesis times of a full rig per vertex count and method.
     Synth(BenchArgs),
+    /// Daemon throughput (scans per minute) and peak memory with many scans queued at once.
+    Watch(WatchBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct WatchBenchArgs {
+    /// Scans dropped into ingest/ before the daemon starts.
+    #[arg(long, default_value_t = 100)]
+    pub scans: usize,
+    /// Vertices of the procedural template (11 248: the ICT-FaceKit face's size).
+    #[arg(long, default_value_t = 11248)]
+    pub vertices: usize,
+    /// Identities × expressions of the training data.
+    #[arg(long, default_value_t = 50)]
+    pub identities: usize,
+    #[arg(long, default_value_t = 24)]
+    pub expressions: usize,
+    /// Worker counts per stage to compare, e.g. `1,2` (each a separate daemon run).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub workers: Vec<usize>,
+    /// Cache formats written by the daemon.
+    #[arg(long, default_value = "glb,usda")]
+    pub formats: String,
+    /// Work folder (default: a temporary folder, removed afterwards).
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+    /// Write the results as JSON here too.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -59,6 +88,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
     let (kind, a) = match cmd {
         BenchCommand::Train(a) => ("train", a),
         BenchCommand::Synth(a) => ("synth", a),
+        BenchCommand::Watch(w) => return bench_watch(&w),
     };
     if a.child {
         let v = *a.vertices.first().context("no vertex count")?;
@@ -125,4 +155,102 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
         "vertices": ds.n_vertices(), "identities": ni - 1, "expressions": ne, "model_context_s": ctx_s,
         "methods": methods, "peak_rss_mib": peak_rss_mib(), "threads": rayon::current_num_threads(),
     }))?)
+}
+
+/// Peak resident memory (VmHWM, MiB) of process `pid`, while it runs.
+fn peak_rss_of(pid: u32) -> Option<f64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|k| k.parse::<f64>().ok()).map(|kib| kib / 1024.0)
+}
+
+/// Trains a procedural model, drops `scans` neutrals into a fresh root's ingest/ and times a
+/// `rigsynth watch --exit-when-idle` child per worker count, sampling its peak memory.
+fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
+    let tmp = tempfile_dir(a.dir.as_deref())?;
+    let work = tmp.path.clone();
+    eprintln!("bench watch: training a {}-vertex model ({} × {}) in {} ...", a.vertices, a.identities, a.expressions, work.display());
+    let ds = generate(&SynthConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: 1 })?;
+    let held: Vec<String> = ds.identities.iter().rev().take(10.min(a.identities - 1)).cloned().collect();
+    let mut model = train(&ds, &TrainSettings { exclude: held.clone(), ..Default::default() })?;
+    let model_path = work.join("bench.rsm");
+    rigsynth::model::save_model(&mut model, &model_path)?;
+    let exe = std::env::current_exe()?;
+    let mut rows = Vec::new();
+    for &w in &a.workers {
+        let root = work.join(format!("root-w{w}"));
+        let ingest = root.join("ingest");
+        std::fs::create_dir_all(&ingest)?;
+        for k in 0..a.scans {
+            // Held-out identities' neutrals, each scan a distinct file (and cache).
+            let i = ds.identities.len() - 1 - (k % held.len());
+            let mesh = ds.template.with_points(ds.shape_points(i, ds.neutral));
+            rigsynth::mesh::io::write_mesh(&ingest.join(format!("scan{k:04}.obj")), &mesh)?;
+        }
+        eprintln!("bench watch: {} scans queued, {w} worker(s) per stage ...", a.scans);
+        let t0 = Instant::now();
+        let mut child = Command::new(&exe)
+            .args(["-q", "watch", "--root"])
+            .arg(&root)
+            .arg("--model")
+            .arg(&model_path)
+            .args(["--exit-when-idle", "--listen", "off", "--poll-ms", "100", "--stable-ms", "0", "--workers", &w.to_string(), "--formats", &a.formats, "--node", "bench"])
+            .spawn()?;
+        let mut peak: f64 = 0.0;
+        let status = loop {
+            if let Some(st) = child.try_wait()? {
+                break st;
+            }
+            peak = peak.max(peak_rss_of(child.id()).unwrap_or(0.0));
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        };
+        let secs = t0.elapsed().as_secs_f64();
+        if !status.success() {
+            bail!("the daemon failed ({status})");
+        }
+        let done = std::fs::read_dir(root.join("done"))?.count();
+        let caches = std::fs::read_dir(root.join("out"))?.count();
+        if done != a.scans || caches != a.scans {
+            bail!("{done} scans done and {caches} caches, expected {}", a.scans);
+        }
+        let row = serde_json::json!({
+            "scans": a.scans, "vertices": ds.n_vertices(), "expressions": model.n_expressions(), "workers_per_stage": w,
+            "formats": a.formats, "seconds": secs, "scans_per_minute": a.scans as f64 * 60.0 / secs,
+            "peak_rss_mib": peak, "threads": rayon::current_num_threads(),
+        });
+        println!("{}", serde_json::to_string(&row)?);
+        rows.push(row);
+        std::fs::remove_dir_all(&root)?;
+    }
+    if let Some(p) = &a.json {
+        rigsynth::atomic::write_file(p, serde_json::to_string_pretty(&rows)?.as_bytes())?;
+    }
+    Ok(true)
+}
+
+/// A work folder: `dir` when given (kept), else a temporary one removed on drop.
+struct WorkDir {
+    path: PathBuf,
+    remove: bool,
+}
+
+impl Drop for WorkDir {
+    fn drop(&mut self) {
+        if self.remove {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
+fn tempfile_dir(dir: Option<&std::path::Path>) -> anyhow::Result<WorkDir> {
+    match dir {
+        Some(d) => {
+            std::fs::create_dir_all(d)?;
+            Ok(WorkDir { path: d.to_path_buf(), remove: false })
+        }
+        None => {
+            let p = std::env::temp_dir().join(format!("rigsynth-bench-watch-{}", std::process::id()));
+            std::fs::create_dir_all(&p)?;
+            Ok(WorkDir { path: p, remove: true })
+        }
+    }
 }

@@ -80,14 +80,15 @@ fn sigterm_stops_the_daemon_with_exit_0_and_a_growing_file_waits() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let slow = ingest.join("slow.obj");
-    let chunk = text.len().div_ceil(6);
+    // Eight pieces 450 ms apart: over three seconds of writing.
+    let chunk = text.len().div_ceil(8);
     for (i, part) in text.chunks(chunk).enumerate() {
         use std::io::Write;
         let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&slow).unwrap();
         f.write_all(part).unwrap();
         drop(f);
         assert!(i == 0 || slow.exists(), "claimed while being written");
-        std::thread::sleep(Duration::from_millis(300));
+        std::thread::sleep(Duration::from_millis(450));
     }
     let cache = root.join("out").join("slow");
     let t0 = Instant::now();
@@ -417,4 +418,35 @@ fn a_restart_leaves_a_live_peers_scans_alone_and_takes_over_a_dead_ones() {
     let twin = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--exit-when-idle", "--listen", "off", "--node", "me"]);
     assert_eq!(twin.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&twin.stderr).contains("another daemon with node name \"me\""), "{}", String::from_utf8_lossy(&twin.stderr));
+}
+
+#[test]
+fn file_system_events_pick_up_a_scan_long_before_the_next_poll() {
+    let d = tempfile::tempdir().unwrap();
+    let (model, good) = model_and_scans(d.path(), 2);
+    let root = d.path().join("root");
+    // A one-minute poll: only inotify events can make this quick.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+        .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--poll-ms", "60000", "--stable-ms", "300", "--listen", "off", "--node", "events"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !root.join("journal").join("events.json").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "daemon did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let tmp = root.join("ingest").join("fast.obj.part");
+    std::fs::copy(&good[0], &tmp).unwrap();
+    std::fs::rename(&tmp, root.join("ingest").join("fast.obj")).unwrap();
+    let t0 = Instant::now();
+    while !root.join("done").join("fast.obj").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "not picked up without a poll");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    verify_cache(&root.join("out").join("fast")).unwrap();
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    assert_eq!(child.wait().unwrap().code(), Some(0), "SIGINT exits 0 too");
 }

@@ -184,37 +184,40 @@ fn kill_9_then_restart_gives_every_scan_exactly_one_cache() {
     use std::io::BufRead;
     let d = tempfile::tempdir().unwrap();
     let (model, good) = model_and_scans(d.path(), 5);
-    let root = d.path().join("root");
-    let ingest = root.join("ingest");
-    std::fs::create_dir_all(&ingest).unwrap();
-    for g in &good {
-        std::fs::copy(g, ingest.join(g.file_name().unwrap())).unwrap();
-    }
-    let args = ["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb,usda", "--workers", "2", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off"];
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
-    // Kill as soon as the first scan is claimed: scans are in flight.
-    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
-    loop {
-        let line = lines.next().expect("daemon output").unwrap();
-        if line.starts_with("claimed") {
-            break;
+    // Kill at several moments: right after a claim, inside the solves, inside the export, right
+    // after a scan is done.
+    for (k, moment) in ["claimed", "stage    ", "local_identity", "export", "done"].into_iter().enumerate() {
+        let root = d.path().join(format!("root{k}"));
+        let ingest = root.join("ingest");
+        std::fs::create_dir_all(&ingest).unwrap();
+        for g in &good {
+            std::fs::copy(g, ingest.join(g.file_name().unwrap())).unwrap();
         }
+        let args = ["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb,usda", "--workers", "2", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off"];
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+        let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+        loop {
+            let line = lines.next().expect("daemon output").unwrap();
+            if line.starts_with(moment) || (moment != "claimed" && moment != "done" && line.starts_with("stage") && line.ends_with(moment)) {
+                break;
+            }
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let again = rigsynth(&[&args[..], &["--exit-when-idle"]].concat());
+        let stdout = String::from_utf8_lossy(&again.stdout).into_owned();
+        assert!(again.status.success(), "{moment}: {stdout}\n{}", String::from_utf8_lossy(&again.stderr));
+        let want: Vec<String> = (0..good.len()).map(|i| format!("id{i:03}")).collect();
+        // A write cut by the kill may leave a dotted temporary (`.id001.tmp-<pid>`), never a cache.
+        let out: Vec<String> = names(&root.join("out")).into_iter().filter(|n| !n.starts_with('.')).collect();
+        assert_eq!(out, want, "{moment}: one cache per scan:\n{stdout}");
+        for c in &out {
+            verify_cache(&root.join("out").join(c)).unwrap();
+        }
+        let done: Vec<String> = want.iter().map(|n| format!("{n}.obj")).collect();
+        assert_eq!(names(&root.join("done")), done, "{moment}");
+        assert!(names(&root.join("processing")).is_empty() && names(&root.join("ingest")).is_empty() && names(&root.join("failed")).is_empty(), "{moment}");
     }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let again = rigsynth(&[&args[..], &["--exit-when-idle"]].concat());
-    let stdout = String::from_utf8_lossy(&again.stdout).into_owned();
-    assert!(again.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&again.stderr));
-    let want: Vec<String> = (0..good.len()).map(|i| format!("id{i:03}")).collect();
-    // A write cut by the kill may leave a dotted temporary (`.id001.tmp-<pid>`), never a cache.
-    let out: Vec<String> = names(&root.join("out")).into_iter().filter(|n| !n.starts_with('.')).collect();
-    assert_eq!(out, want, "one cache per scan:\n{stdout}");
-    for c in &out {
-        verify_cache(&root.join("out").join(c)).unwrap();
-    }
-    let done: Vec<String> = want.iter().map(|n| format!("{n}.obj")).collect();
-    assert_eq!(names(&root.join("done")), done);
-    assert!(names(&root.join("processing")).is_empty() && names(&root.join("ingest")).is_empty() && names(&root.join("failed")).is_empty());
 }
 
 /// `GET path` on the status endpoint: (status code, body).

@@ -290,10 +290,21 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
     /// Start-up: this node's journalled claims, then scans nobody owns.
     fn recover(&mut self) -> Result<Vec<u64>, WatchError> {
         let mut ids = Vec::new();
+        // A claim this node journalled but lost to a live peer (both were `claiming`): the
+        // peer's journal lists it past that state.
+        let now = journal::unix_now();
+        let lease = self.settings.lease.as_secs().max(1);
+        let peers_own: BTreeSet<String> = journal::peers(&self.root.journal, &self.settings.node)
+            .into_iter()
+            .filter(|p| p.heartbeat + lease >= now)
+            .flat_map(|p| p.jobs.into_iter().filter(|(_, r)| r.state != JobState::Claiming).map(|(n, _)| n))
+            .collect();
         let listed: Vec<(String, PathBuf)> = self.journal.file.jobs.iter().map(|(n, r)| (n.clone(), r.origin.clone())).collect();
         for (name, origin) in listed {
             let path = self.root.processing.join(&name);
-            if std::fs::symlink_metadata(&path).is_ok() {
+            if peers_own.contains(&name) && self.journal.file.jobs.get(&name).is_some_and(|r| r.state == JobState::Claiming) {
+                self.journal.remove(&name)?;
+            } else if std::fs::symlink_metadata(&path).is_ok() {
                 ids.push(self.add(path, origin, true)?);
             } else {
                 // Never claimed (the claim lost a race) or already moved on.

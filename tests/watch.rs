@@ -10,6 +10,20 @@ use std::time::{Duration, Instant};
 use common::cli::{junk, model_and_scans, nan_copy, rigsynth, s};
 use rigsynth::cache::manifest::verify_cache;
 
+/// Starts `rigsynth ARGS` with its stdout lines forwarded to a channel as they come.
+fn spawn_daemon(args: &[&str]) -> (std::process::Child, std::sync::mpsc::Receiver<String>, std::thread::JoinHandle<()>) {
+    use std::io::BufRead;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let reader = std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines() {
+            let _ = tx.send(line.unwrap());
+        }
+    });
+    (child, rx, reader)
+}
+
 fn names(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     v.sort();
@@ -116,27 +130,10 @@ fn sigterm_stops_the_daemon_with_exit_0_and_a_growing_file_waits() {
 
 #[test]
 fn two_daemons_on_one_root_never_process_a_scan_twice() {
-    use std::io::BufRead;
     let d = tempfile::tempdir().unwrap();
     let (model, good) = model_and_scans(d.path(), 6);
     let root = d.path().join("root");
-    let spawn = |node: &str| {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
-            .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--workers", "1", "--poll-ms", "20", "--stable-ms", "100", "--listen", "off", "--node", node])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let (tx, rx) = std::sync::mpsc::channel::<String>();
-        let reader = std::thread::spawn(move || {
-            for line in std::io::BufReader::new(stdout).lines() {
-                let line = line.unwrap();
-                let _ = tx.send(line.clone());
-            }
-        });
-        (child, rx, reader)
-    };
+    let spawn = |node: &str| spawn_daemon(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--workers", "1", "--poll-ms", "20", "--stable-ms", "100", "--listen", "off", "--node", node]);
     let (mut a, a_rx, a_reader) = spawn("node-a");
     let (mut b, b_rx, b_reader) = spawn("node-b");
     let mut lines: [Vec<String>; 2] = [Vec::new(), Vec::new()];
@@ -241,7 +238,6 @@ fn python_out(name: &str) -> Option<std::path::PathBuf> {
 
 #[test]
 fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() {
-    use std::io::BufRead;
     let d = tempfile::tempdir().unwrap();
     let (model, good) = model_and_scans(d.path(), 4);
     let root = d.path().join("root");
@@ -277,19 +273,7 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
     std::fs::write(&secret, br#"{"format": "rigsynth.job/1"}"#).unwrap();
     std::os::unix::fs::symlink(&secret, ingest.join("bad-escape.job.json")).unwrap();
 
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
-        .args(["--log-format", "json", "watch", "--config", s(&config)])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel::<String>();
-    let reader = std::thread::spawn(move || {
-        for line in std::io::BufReader::new(stdout).lines() {
-            let _ = tx.send(line.unwrap());
-        }
-    });
+    let (mut child, rx, reader) = spawn_daemon(&["--log-format", "json", "watch", "--config", s(&config)]);
     let first: serde_json::Value = serde_json::from_str(&rx.recv_timeout(Duration::from_secs(30)).unwrap()).unwrap();
     assert_eq!(first["state"], "watching", "{first}");
     let addr = first["status"].as_str().unwrap().trim_start_matches("http://").to_string();

@@ -263,15 +263,15 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
     // A job sidecar: only jawOpen, as usda.
     let expressions: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("faces").join("dataset.json")).unwrap()).unwrap();
     let one = expressions["expressions"].as_array().unwrap().iter().map(|e| e.as_str().unwrap()).find(|e| *e != "neutral").unwrap().to_string();
-    std::fs::write(ingest.join("scan03.job.json"), format!(r#"{{"format": "rigsynth.job/1", "expressions": ["{one}"], "formats": ["usda"]}}"#)).unwrap();
+    std::fs::write(ingest.join("scan03.obj.job.json"), format!(r#"{{"format": "rigsynth.job/1", "expressions": ["{one}"], "formats": ["usda"]}}"#)).unwrap();
     junk(&ingest.join("bad-junk.obj"));
     nan_copy(&good[0], &ingest.join("bad-nan.obj"));
     std::fs::copy(&good[1], ingest.join("bad-sidecar.obj")).unwrap();
-    std::fs::write(ingest.join("bad-sidecar.job.json"), br#"{"format": "rigsynth.job/1", "formats": ["fbx"]}"#).unwrap();
+    std::fs::write(ingest.join("bad-sidecar.obj.job.json"), br#"{"format": "rigsynth.job/1", "formats": ["fbx"]}"#).unwrap();
     std::fs::copy(&good[2], ingest.join("bad-escape.obj")).unwrap();
     let secret = d.path().join("secret.json");
     std::fs::write(&secret, br#"{"format": "rigsynth.job/1"}"#).unwrap();
-    std::os::unix::fs::symlink(&secret, ingest.join("bad-escape.job.json")).unwrap();
+    std::os::unix::fs::symlink(&secret, ingest.join("bad-escape.obj.job.json")).unwrap();
 
     let (mut child, rx, reader) = spawn_daemon(&["--log-format", "json", "watch", "--config", s(&config)]);
     let first: serde_json::Value = serde_json::from_str(&rx.recv_timeout(Duration::from_secs(30)).unwrap()).unwrap();
@@ -329,8 +329,8 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
         assert!(lines.iter().any(|l| l["state"] == "failed" && l["scan"].as_str().unwrap().ends_with(&format!("{bad}.obj")) && l["error"].as_str().unwrap().contains(why)), "{bad}");
     }
     // The sidecars travelled with their scans.
-    assert!(root.join("done").join("scan03.job.json").exists());
-    assert!(root.join("failed").join("bad-sidecar.job.json").exists());
+    assert!(root.join("done").join("scan03.obj.job.json").exists());
+    assert!(root.join("failed").join("bad-sidecar.obj.job.json").exists());
     // Per-folder and per-scan options.
     let manifest = |c: &str| -> serde_json::Value { serde_json::from_slice(&std::fs::read(root.join("out").join(c).join("manifest.json")).unwrap()).unwrap() };
     let m3 = manifest("scan03");
@@ -362,7 +362,7 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
         std::fs::write(py.join("jobs.json"), jobs.to_string()).unwrap();
         std::fs::copy(&config, py.join("watch.toml")).unwrap();
         std::fs::copy(root.join("journal").join("t20.json"), py.join("journal.json")).unwrap();
-        std::fs::copy(root.join("done").join("scan03.job.json"), py.join("scan03.job.json")).unwrap();
+        std::fs::copy(root.join("done").join("scan03.obj.job.json"), py.join("scan03.job.json")).unwrap();
         for bad in ["bad-junk", "bad-nan", "bad-sidecar", "bad-escape"] {
             std::fs::copy(root.join("failed").join(format!("{bad}.obj.error.json")), py.join(format!("{bad}.obj.error.json"))).unwrap();
         }

@@ -209,7 +209,7 @@ pub fn schema() -> serde_json::Value {
 pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
     vec![
         ("watch-config.schema.json", schema()),
-        ("job.schema.json", schema_of(schemars::schema_for!(super::sidecar::JobSidecar), "job.schema.json", "A scan's job sidecar `<stem>.job.json` (format rigsynth.job/1): per-job options for the daemon.")),
+        ("job.schema.json", schema_of(schemars::schema_for!(super::sidecar::JobSidecar), "job.schema.json", "A scan's job sidecar `<scan>.job.json` (format rigsynth.job/1): per-job options for the daemon.")),
         ("journal.schema.json", schema_of(schemars::schema_for!(super::journal::JournalFile), "journal.schema.json", "A daemon's journal `ROOT/journal/<node>.json` (format rigsynth.journal/1): the scans it owns in processing/ and their states.")),
     ]
 }

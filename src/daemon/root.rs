@@ -92,8 +92,8 @@ impl Root {
         Ok(out)
     }
 
-    /// Moves the sidecars of the scan `from` (`<stem>.job.json`, `<stem>.landmarks.json`)
-    /// beside `to`, named after `to`'s stem. Missing sidecars are skipped.
+    /// Moves the sidecars of the scan `from` (`<scan>.job.json`, `<scan>.landmarks.json`)
+    /// beside `to`, named after `to`. Missing sidecars are skipped.
     pub fn move_sidecars(from: &Path, to: &Path) -> Result<(), RootError> {
         for (kind, side) in super::sidecar::sidecars_of(from) {
             let dest = super::sidecar::sidecar_path(to, kind);

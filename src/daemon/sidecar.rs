@@ -1,12 +1,12 @@
 //! Sidecars: small files that travel with their scan from `ingest/` through `processing/` to
 //! `done/` or `failed/`.
 //!
-//! * `<stem>.landmarks.json` — landmarks for registration (`schemas/landmarks.schema.json`);
-//! * `<stem>.job.json` — per-job options (`schemas/job.schema.json`):
+//! * `<scan>.landmarks.json` — landmarks for registration (`schemas/landmarks.schema.json`);
+//! * `<scan>.job.json` — per-job options (`schemas/job.schema.json`):
 //!   `{"format": "rigsynth.job/1", "method": "transfer", "expressions": ["jawOpen"], "formats": ["glb"]}`.
 //!
-//! `<stem>` is the scan's file name without its extension (`anna.obj` → `anna.job.json`), the
-//! same as its cache name. A sidecar must be a file inside the root: a symbolic link that
+//! `<scan>` is the scan's whole file name (`anna.obj` → `anna.obj.job.json`,
+//! `anna.obj.landmarks.json`), so `anna.obj` and `anna.ply` never share one. A sidecar must be a file inside the root: a symbolic link that
 //! resolves outside it is refused (the scan fails with the reason), so a dropped sidecar can
 //! never make the daemon read a file elsewhere.
 
@@ -33,10 +33,10 @@ pub enum SidecarError {
     Parse { file: PathBuf, message: String },
 }
 
-/// The sidecar of kind `kind` for the scan `scan` (any folder): `<dir>/<stem>.<kind>.json`.
+/// The sidecar of kind `kind` for the scan `scan` (any folder): `<dir>/<scan file name>.<kind>.json`.
 pub fn sidecar_path(scan: &Path, kind: &str) -> PathBuf {
-    let stem = scan.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    scan.with_file_name(format!("{stem}.{kind}.json"))
+    let name = scan.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    scan.with_file_name(format!("{name}.{kind}.json"))
 }
 
 /// The sidecars of `scan` that exist, as (kind, path).
@@ -104,8 +104,8 @@ mod tests {
         let root = d.path().join("root");
         std::fs::create_dir_all(root.join("ingest")).unwrap();
         let scan = root.join("ingest").join("anna.obj");
-        assert_eq!(sidecar_path(&scan, "job"), root.join("ingest").join("anna.job.json"));
-        assert!(is_sidecar_name("anna.landmarks.json") && !is_sidecar_name("anna.json"));
+        assert_eq!(sidecar_path(&scan, "job"), root.join("ingest").join("anna.obj.job.json"));
+        assert!(is_sidecar_name("anna.obj.landmarks.json") && !is_sidecar_name("anna.json"));
         let job = sidecar_path(&scan, "job");
         std::fs::write(&job, br#"{"format": "rigsynth.job/1", "method": "transfer", "formats": ["glb"]}"#).unwrap();
         let o = read_job(&job, &root).unwrap();

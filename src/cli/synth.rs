@@ -12,7 +12,7 @@ use rigsynth::dataset::Units;
 use rigsynth::model::load_model;
 use rigsynth::pipeline::job::{cache_name, run_job, JobSettings};
 use rigsynth::synth::rig::expression_indices;
-use rigsynth::synth::{ExpressionForm, Method, ModelContext, SynthSettings};
+use rigsynth::synth::{ExpressionForm, IdentityForm, Method, ModelContext, SynthSettings};
 
 #[derive(Debug, Args)]
 pub struct SynthArgs {
@@ -94,6 +94,15 @@ pub struct SynthFlags {
     /// as in the paper ("absolute").
     #[arg(long, default_value = "motion", value_parser = ["motion", "absolute"])]
     pub expression_form: String,
+    /// Local identity models (Eq. 12) as the fitted identity's motions from the target's own
+    /// neutral ("motion") or as its absolute shapes as in the paper ("absolute").
+    #[arg(long, default_value = "motion", value_parser = ["motion", "absolute"])]
+    pub identity_form: String,
+    /// Reconstruction from the patches: anchor weight μ of the gradient-domain blend (patch edge
+    /// vectors blended and integrated, tied to the position blend by μ per vertex); 0 = the
+    /// paper's position blend.
+    #[arg(long, default_value_t = SynthSettings::default().solve.blend_anchor, value_parser = non_negative)]
+    pub blend_anchor: f64,
     /// Iteration cap of the local solves.
     #[arg(long, default_value_t = SynthSettings::default().solve.max_iterations, value_parser = at_least_one)]
     pub max_iterations: usize,
@@ -109,6 +118,7 @@ impl SynthFlags {
             ("--global-prior", self.global_prior),
             ("--identity-prior", self.identity_prior),
             ("--coarse-weight", self.coarse_weight),
+            ("--blend-anchor", self.blend_anchor),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 anyhow::bail!("{name} must be a finite number ≥ 0, got {v}");
@@ -120,10 +130,12 @@ impl SynthFlags {
         s.solve.lambda_overlap = self.lambda_overlap;
         s.solve.lambda_consistency = self.lambda_consistency;
         s.solve.max_iterations = self.max_iterations;
+        s.solve.blend_anchor = self.blend_anchor;
         s.global_prior = self.global_prior;
         s.identity_prior = self.identity_prior;
         s.coarse_weight = self.coarse_weight;
         s.expression_form = if self.expression_form == "absolute" { ExpressionForm::Absolute } else { ExpressionForm::Motion };
+        s.identity_form = if self.identity_form == "absolute" { IdentityForm::Absolute } else { IdentityForm::Motion };
         Ok(s)
     }
 }

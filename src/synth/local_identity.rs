@@ -19,7 +19,8 @@ pub const DEFAULT_IDENTITY_PRIOR: f64 = 3.0;
 pub struct LocalIdentity {
     /// `#I` identity coefficients `u_id_i^t` (Eq. 11).
     pub u: Vec<f64>,
-    /// The model for the solve: `mean = m_i + r_i`, `basis[:, e] = P_i[e] u` (Eq. 12).
+    /// The model for the solve: `mean = m_i + r_i`, `basis[:, e] = P_i[e] u` (Eq. 12); in motion
+    /// form `mean = m_i + r_i + P_i[neutral] u`, `basis[:, e] = (P_i[e] − P_i[neutral]) u`.
     pub model: PatchModel,
     /// The rigid motion taking the model frame of this patch onto the target's neutral patch.
     pub frame: Similarity,
@@ -33,7 +34,13 @@ pub struct LocalIdentity {
 /// model frame). With `keep_residual`, the part of the target's neutral patch that no training
 /// identity explains (`r_i`) is kept in the patch's rest shape, so the target's own detail is
 /// carried into every expression and the neutral is reproduced exactly.
-pub fn local_identity_models(model: &Model, target: &[[f64; 3]], prior: f64, keep_residual: bool) -> Result<Vec<LocalIdentity>, ProcrustesError> {
+///
+/// `motion_form`: the basis holds the fitted identity's *motions* `(P_i[e] − P_i[neutral]) u`
+/// (the neutral column is zero) and the rest shape is the target's own neutral patch, so the
+/// coefficients mean "how much of expression e's motion" and the basis has no direction that
+/// rescales the patch's identity shape (`Σ_e α_e ≠ 1` in the paper's form). Without it: the
+/// paper's Eq. 12, basis `P_i[e] u`, rest `m_i` (+ `r_i`).
+pub fn local_identity_models(model: &Model, target: &[[f64; 3]], prior: f64, keep_residual: bool, motion_form: bool) -> Result<Vec<LocalIdentity>, ProcrustesError> {
     let ni = model.n_identities();
     let ne = model.n_expressions();
     let neutral = model.info.neutral;
@@ -91,6 +98,17 @@ pub fn local_identity_models(model: &Model, target: &[[f64; 3]], prior: f64, kee
                 acc += r * r;
                 if keep_residual {
                     rest[k] += r;
+                }
+            }
+            if motion_form {
+                let fitted: Vec<f64> = basis.col_as_slice(neutral).to_vec();
+                for e in 0..ne {
+                    for (o, x) in basis.col_as_slice_mut(e).iter_mut().zip(&fitted) {
+                        *o -= *x;
+                    }
+                }
+                for (o, x) in rest.iter_mut().zip(&fitted) {
+                    *o += *x;
                 }
             }
             Ok(LocalIdentity {

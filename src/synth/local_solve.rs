@@ -52,6 +52,10 @@ pub struct SolveSettings {
     /// shape), relative to the position term's scale; keeps patches far from every constraint
     /// well-posed.
     pub prior_weight: f64,
+    /// Reconstruction (§6.3.4): `> 0` selects the gradient-domain reconstruction
+    /// ([`crate::synth::reconstruct::GradientBlend`]) with this anchor weight `μ` (per vertex,
+    /// relative to one edge term); `0` the plain position blend of [WBGB16].
+    pub blend_anchor: f64,
 }
 
 impl Default for SolveSettings {
@@ -64,6 +68,7 @@ impl Default for SolveSettings {
             overlap_samples: 48,
             reference_vertices: None,
             prior_weight: 1e-4,
+            blend_anchor: 0.1,
         }
     }
 }

@@ -17,7 +17,7 @@ use crate::synth::align::align_to_model;
 use crate::synth::global_fit::{fit_identity, pose_expression, GlobalFit};
 use crate::synth::local_identity::{local_expression_models, local_expression_motion_models, local_identity_models, LocalIdentity};
 use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstraints, PatchModel, SolveSettings};
-use crate::synth::reconstruct::blend_patches;
+use crate::synth::reconstruct::{blend_patches, GradientBlend};
 use crate::synth::transfer::TransferSolver;
 use crate::synth::{SynthError, SynthSettings};
 
@@ -85,6 +85,18 @@ pub enum ExpressionForm {
     Motion,
 }
 
+/// How the local identity models (Eq. 12) are parametrised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IdentityForm {
+    /// As in the paper: rest `m_i` (+ the identity residual), basis column `e` the fitted
+    /// identity's shape in expression `e`, `P_i[e] u`.
+    Absolute,
+    /// Rest the target's own neutral patch, basis column `e` the fitted identity's motion into
+    /// `e`, `(P_i[e] − P_i[neutral]) u` (see [`local_identity_models`]).
+    Motion,
+}
+
 /// What the solves need from the model alone.
 pub struct ModelContext<'m> {
     pub model: &'m Model,
@@ -97,12 +109,17 @@ pub struct ModelContext<'m> {
     /// Per patch: every vertex (dense constraints).
     pub dense: Vec<PatchConstraints>,
     pub solve: SolveSettings,
+    /// The factored gradient-domain reconstruction, when `solve.blend_anchor > 0`.
+    pub gradient_blend: Option<GradientBlend>,
 }
 
 impl<'m> ModelContext<'m> {
     /// Precomputes the per-model parts of every solve.
     /// `coarse_weight`: weight of the global model's coarse shape at non-marker vertices in the
     /// sparse step ([`SynthSettings::coarse_weight`]).
+    ///
+    /// The gradient-domain reconstruction's matrix is factored here; should that fail (it cannot
+    /// for `μ > 0`, the matrix is `L + μI`), the position blend is used.
     pub fn new(model: &'m Model, solve: &SolveSettings, coarse_weight: f64) -> ModelContext<'m> {
         let cache = LayoutCache::new(&model.layout, &model.template.points, solve, &[model.n_identities(), model.n_expressions()]);
         let mut is_marker = vec![false; model.n_vertices()];
@@ -130,7 +147,23 @@ impl<'m> ModelContext<'m> {
             })
             .collect();
         let dense = model.layout.patches.iter().map(|p| PatchConstraints::uniform((0..p.vertices.len() as u32).collect())).collect();
-        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone() }
+        let gradient_blend = if solve.blend_anchor > 0.0 {
+            GradientBlend::new(&model.layout, &model.template, solve.blend_anchor)
+                .map_err(|e| tracing::warn!("gradient-domain reconstruction unavailable ({e}): using the position blend"))
+                .ok()
+        } else {
+            None
+        };
+        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone(), gradient_blend }
+    }
+
+    /// One mesh from the posed patches (§6.3.4): the gradient-domain reconstruction when
+    /// prepared, else the position blend of [WBGB16].
+    pub fn reconstruct(&self, posed: &[Vec<[f64; 3]>]) -> Vec<[f64; 3]> {
+        match &self.gradient_blend {
+            Some(g) => g.blend(&self.model.layout, posed),
+            None => blend_patches(&self.model.layout, posed, self.model.n_vertices()),
+        }
     }
 }
 
@@ -188,7 +221,7 @@ impl<'c> TargetContext<'c> {
         let (mut identity, mut identity_dense, mut identity_sparse) = (None, None, None);
         let motion_form = settings.expression_form == ExpressionForm::Motion;
         if wants(Method::GlobalLocal) || wants(Method::SparseIdentity) || (motion_form && wants(Method::SparseExpression)) {
-            let li = local_identity_models(model, &neutral, settings.identity_prior, settings.keep_identity_residual)?;
+            let li = local_identity_models(model, &neutral, settings.identity_prior, settings.keep_identity_residual, settings.identity_form == IdentityForm::Motion)?;
             let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
             if wants(Method::GlobalLocal) {
                 identity_dense = Some(LocalSystem::new(&ctx.cache, models.clone(), ctx.dense.clone())?);
@@ -261,7 +294,7 @@ impl<'c> TargetContext<'c> {
         let priors = vec![prior; model.layout.n_patches()];
         let sol = system.solve(&targets, &init, &priors, &ctx.solve)?;
         let posed = system.pose_patches(&sol);
-        Ok((blend_patches(&model.layout, &posed, model.n_vertices()), (sol.energy, sol.iterations)))
+        Ok((ctx.reconstruct(&posed), (sol.energy, sol.iterations)))
     }
 
     /// Step 4: a local identity solve on `system` with constraint positions `source` (`#V`),
@@ -276,7 +309,7 @@ impl<'c> TargetContext<'c> {
         let priors = vec![prior; model.layout.n_patches()];
         let sol = system.solve(&targets, &init, &priors, &ctx.solve)?;
         let posed = system.pose_patches(&sol);
-        Ok((blend_patches(&model.layout, &posed, model.n_vertices()), (sol.energy, sol.iterations)))
+        Ok((ctx.reconstruct(&posed), (sol.energy, sol.iterations)))
     }
 }
 

@@ -16,7 +16,7 @@ pub mod reconstruct;
 pub mod rig;
 pub mod transfer;
 
-pub use method::{DenseConstraints, ExpressionForm, Method, ModelContext, TargetContext};
+pub use method::{DenseConstraints, ExpressionForm, IdentityForm, Method, ModelContext, TargetContext};
 pub use rig::{synthesize, Rig, RigShape};
 
 use crate::mesh::procrustes::ProcrustesError;
@@ -34,6 +34,8 @@ pub struct SynthSettings {
     pub dense_constraints: DenseConstraints,
     /// How the sparse step uses the local expression models.
     pub expression_form: ExpressionForm,
+    /// How the local identity models (Eq. 12) are parametrised.
+    pub identity_form: IdentityForm,
     /// Weight, relative to a marker, of the global model's coarse shape at every other vertex in
     /// the sparse step (0 = markers only, as in the paper).
     pub coarse_weight: f64,
@@ -49,6 +51,7 @@ impl Default for SynthSettings {
             keep_identity_residual: true,
             dense_constraints: DenseConstraints::Motion,
             expression_form: ExpressionForm::Motion,
+            identity_form: IdentityForm::Motion,
             coarse_weight: 1.0,
             solve: local_solve::SolveSettings::default(),
         }

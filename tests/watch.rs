@@ -434,6 +434,10 @@ fn file_system_events_pick_up_a_scan_long_before_the_next_poll() {
         std::thread::sleep(Duration::from_millis(20));
     }
     verify_cache(&root.join("out").join("fast")).unwrap();
+    // An ingest folder that vanishes (an unmounted share) does not stop the daemon.
+    std::fs::remove_dir_all(root.join("ingest")).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(child.try_wait().unwrap().is_none(), "the daemon stopped when ingest/ vanished");
     assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
     assert_eq!(child.wait().unwrap().code(), Some(0), "SIGINT exits 0 too");
 }

@@ -155,6 +155,7 @@ pub fn watch(ctx: &ModelContext<'_>, root: &Root, settings: &WatchSettings, stop
     let mut in_flight: BTreeSet<u64> = BTreeSet::new();
     let mut last_orphan_check = Instant::now();
     let mut last_heartbeat = Instant::now();
+    let mut unlisted: BTreeSet<PathBuf> = BTreeSet::new();
     let result = std::thread::scope(|s| -> Result<(), WatchError> {
         let load = &**load;
         let pipeline = &settings.pipeline;
@@ -181,7 +182,19 @@ pub fn watch(ctx: &ModelContext<'_>, root: &Root, settings: &WatchSettings, stop
                 // List the ingest folders; claim stable scans while there is room.
                 let mut listing = Vec::new();
                 for (_, dir) in &root.ingest_folders {
-                    listing.extend(Root::files_in(dir)?);
+                    // A folder that went away (an unmounted share) is reported, and recreated
+                    // when possible; the other folders go on.
+                    match Root::files_in(dir) {
+                        Ok(files) => listing.extend(files),
+                        Err(e) => {
+                            if unlisted.insert(dir.clone()) {
+                                tracing::warn!("{e}; retrying every poll");
+                            }
+                            let _ = std::fs::create_dir_all(dir);
+                            continue;
+                        }
+                    }
+                    unlisted.remove(dir);
                 }
                 let now = Instant::now();
                 let ready = tracker.observe(&listing, now);

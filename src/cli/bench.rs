@@ -189,12 +189,16 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
         eprintln!("bench watch: {} scans queued, {w} worker(s) per stage ...", a.scans);
         let t0 = Instant::now();
         let mut child = Command::new(&exe)
-            .args(["-q", "watch", "--root"])
+            .args(["--log-format", "json", "watch", "--root"])
             .arg(&root)
             .arg("--model")
             .arg(&model_path)
             .args(["--exit-when-idle", "--listen", "off", "--poll-ms", "100", "--stable-ms", "0", "--workers", &w.to_string(), "--formats", &a.formats, "--node", "bench"])
+            .stdout(std::process::Stdio::piped())
             .spawn()?;
+        // The JSON log lines; the last one ("stopped") holds the mean seconds per stage.
+        let stdout = child.stdout.take().context("no stdout")?;
+        let lines = std::thread::spawn(move || std::io::read_to_string(stdout).unwrap_or_default());
         let mut peak: f64 = 0.0;
         let status = loop {
             if let Some(st) = child.try_wait()? {
@@ -207,6 +211,8 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
         if !status.success() {
             bail!("the daemon failed ({status})");
         }
+        let log = lines.join().unwrap_or_default();
+        let stopped: serde_json::Value = log.lines().rev().find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok().filter(|v| v["state"] == "stopped")).unwrap_or_default();
         let done = std::fs::read_dir(root.join("done"))?.count();
         let caches = std::fs::read_dir(root.join("out"))?.count();
         if done != a.scans || caches != a.scans {
@@ -216,6 +222,7 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
             "scans": a.scans, "vertices": ds.n_vertices(), "expressions": model.n_expressions(), "workers_per_stage": w,
             "formats": a.formats, "seconds": secs, "scans_per_minute": a.scans as f64 * 60.0 / secs,
             "peak_rss_mib": peak, "threads": rayon::current_num_threads(),
+            "stage_seconds_mean": stopped["stage_seconds_mean"].clone(),
         });
         println!("{}", serde_json::to_string(&row)?);
         rows.push(row);

@@ -143,7 +143,7 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     if !quiet {
         match (&summary, json) {
             (Ok(s), false) => println!("stopped: {} done, {} failed", s.done, s.failed),
-            (Ok(s), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "done": s.done, "failed": s.failed})),
+            (Ok(s), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "done": s.done, "failed": s.failed, "stage_seconds_mean": status.stage_means()})),
             (Err(_), false) => println!("stopped on an error"),
             (Err(e), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "error": e.to_string()})),
         }

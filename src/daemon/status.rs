@@ -66,6 +66,8 @@ pub struct Status {
     retries: Counter<u64, AtomicU64>,
     load: Arc<StageLoad>,
     jobs: Mutex<BTreeMap<u64, JobView>>,
+    /// Per stage: total seconds and jobs, over every finished job.
+    stage_totals: Mutex<BTreeMap<String, (f64, u64)>>,
     /// Node name and root, for `/healthz` and `/jobs`.
     pub node: String,
     pub root: String,
@@ -101,7 +103,7 @@ impl Status {
         for stage in Stage::PIPELINE {
             let _ = stage_seconds.get_or_create(&StageLabel { stage: stage.name().into() });
         }
-        Status { registry, finished, current, stage_seconds, queued, busy, waiting, heartbeat, retries, load, jobs: Mutex::new(BTreeMap::new()), node: node.into(), root: root.into() }
+        Status { registry, finished, current, stage_seconds, queued, busy, waiting, heartbeat, retries, load, jobs: Mutex::new(BTreeMap::new()), stage_totals: Mutex::new(BTreeMap::new()), node: node.into(), root: root.into() }
     }
 
     fn jobs(&self) -> std::sync::MutexGuard<'_, BTreeMap<u64, JobView>> {
@@ -114,8 +116,12 @@ impl Status {
         let finished = matches!(view.state.as_str(), "done" | "skipped" | "failed" | "returned");
         if finished {
             self.finished.get_or_create(&StateLabel { state: view.state.clone() }).inc();
+            let mut totals = self.stage_totals.lock().unwrap_or_else(PoisonError::into_inner);
             for (stage, s) in &view.seconds {
                 self.stage_seconds.get_or_create(&StageLabel { stage: stage.clone() }).observe(*s);
+                let t = totals.entry(stage.clone()).or_default();
+                t.0 += s;
+                t.1 += 1;
             }
         }
         jobs.insert(view.id, view);
@@ -177,6 +183,11 @@ impl Status {
             out.clear();
         }
         out
+    }
+
+    /// Mean seconds per stage over the finished jobs that went through it.
+    pub fn stage_means(&self) -> BTreeMap<String, f64> {
+        self.stage_totals.lock().unwrap_or_else(PoisonError::into_inner).iter().map(|(k, &(s, n))| (k.clone(), s / n.max(1) as f64)).collect()
     }
 
     /// Counts for the summary: (done + skipped, failed).

@@ -13,5 +13,6 @@ pub mod eval;
 pub mod mesh;
 pub mod model;
 pub mod pipeline;
+pub mod register;
 pub mod sparse;
 pub mod synth;

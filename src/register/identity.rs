@@ -1,0 +1,184 @@
+//! The global model's identity space at the neutral expression, for registration: the mean
+//! face, and weighted ridge fits of an identity to a partial set of template vertices (holes,
+//! rejected correspondences get weight 0).
+//!
+//! Shape of identity `u` (`r_id` coefficients): `S(u) = A u + μ`, `A = W ×₃ u_exp^neutral`
+//! (`3#V × r_id`), `μ` the model mean; model frame, mm. The fit is Eq. 4 with per-vertex
+//! weights: `u = argmin Σ_v w_v ‖S_v(u) − t_v‖² + λ s_w² ‖u − ū‖²`, `s_w² = tr(AᵀWA)/r_id`.
+
+use faer::linalg::solvers::Solve;
+use faer::{Mat, Side};
+
+use crate::model::Model;
+
+/// The identity space of a model (built once per registration).
+pub struct IdentitySpace {
+    /// `3#V × r_id`.
+    a: Mat<f64>,
+    /// `3#V` model mean.
+    mean: Vec<f64>,
+    /// Mean training identity (`r_id`).
+    u_bar: Vec<f64>,
+}
+
+impl IdentitySpace {
+    /// The neutral-expression identity basis of `model`.
+    pub fn new(model: &Model) -> IdentitySpace {
+        let t = &model.global.tucker;
+        let a = t.contract_expression(&t.expression_row(model.info.neutral));
+        let r = t.rank_identity();
+        let ni = t.u_identity.nrows().max(1);
+        let u_bar = (0..r).map(|c| (0..t.u_identity.nrows()).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64).collect();
+        IdentitySpace { a, mean: model.global.mean.clone(), u_bar }
+    }
+
+    /// `#V` points of `S(u)`.
+    pub fn shape(&self, u: &[f64]) -> Vec<[f64; 3]> {
+        let mut s = self.mean.clone();
+        for (c, &w) in u.iter().enumerate() {
+            for (o, x) in s.iter_mut().zip(self.a.col_as_slice(c)) {
+                *o += w * x;
+            }
+        }
+        s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    }
+
+    /// The mean training identity's neutral face (`S(ū)`).
+    pub fn mean_face(&self) -> Vec<[f64; 3]> {
+        self.shape(&self.u_bar)
+    }
+
+    /// The mean identity coefficients `ū`.
+    pub fn mean_identity(&self) -> &[f64] {
+        &self.u_bar
+    }
+
+    /// Weighted ridge fit of the identity to `target` (`#V` points, model frame) with per-vertex
+    /// weights `weights` (`#V`, ≥ 0) and prior weight `prior` (dimensionless, as
+    /// `synth::global_fit`). Returns `ū` when no vertex has weight or the system is singular.
+    pub fn fit(&self, target: &[[f64; 3]], weights: &[f64], prior: f64) -> Vec<f64> {
+        let r = self.a.ncols();
+        let f = self.a.nrows();
+        if target.len() * 3 != f || weights.len() * 3 != f || r == 0 {
+            return self.u_bar.clone();
+        }
+        let wa = Mat::<f64>::from_fn(f, r, |i, c| weights[i / 3].max(0.0) * self.a[(i, c)]);
+        let mut rhs = Mat::<f64>::zeros(f, 1);
+        for (v, t) in target.iter().enumerate() {
+            for k in 0..3 {
+                rhs[(3 * v + k, 0)] = weights[v].max(0.0) * (t[k] - self.mean[3 * v + k]);
+            }
+        }
+        let mut ata = self.a.transpose() * &wa;
+        let mut atb = self.a.transpose() * &rhs;
+        let s2 = (0..r).map(|c| ata[(c, c)]).sum::<f64>() / r as f64;
+        if !(s2 > 0.0 && s2.is_finite()) {
+            return self.u_bar.clone();
+        }
+        let lambda = prior.max(1e-9) * s2;
+        for c in 0..r {
+            ata[(c, c)] += lambda;
+            atb[(c, 0)] += lambda * self.u_bar[c];
+        }
+        match ata.llt(Side::Lower) {
+            Ok(llt) => {
+                let u = llt.solve(&atb);
+                let u: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
+                if u.iter().all(|x| x.is_finite()) {
+                    u
+                } else {
+                    self.u_bar.clone()
+                }
+            }
+            Err(_) => self.u_bar.clone(),
+        }
+    }
+}
+
+/// The result of [`fit_to_scan`].
+pub struct ScanFit {
+    /// `#V` points of the fitted identity, placed by `placement` (model frame).
+    pub points: Vec<[f64; 3]>,
+    /// Identity coefficients.
+    pub u: Vec<f64>,
+    /// Similarity placing `S(u)` onto the scan (model frame → model frame).
+    pub placement: crate::mesh::procrustes::Similarity,
+    pub iterations: usize,
+}
+
+/// Fits the identity space to the scan (model-based ICP): alternately closest points of the
+/// current shape, a similarity placing the shape onto them, and a weighted identity fit.
+/// `landmarks`: `(template vertex, model-frame point)`; `landmark_weight`: weight of all
+/// landmarks together relative to all accepted correspondences.
+pub fn fit_to_scan(
+    space: &IdentitySpace,
+    template: &crate::mesh::Mesh,
+    target: &crate::register::surface::Target<'_>,
+    landmarks: &[(u32, [f64; 3])],
+    rule: &crate::register::surface::Rejection,
+    prior: f64,
+    landmark_weight: f64,
+    iterations: usize,
+) -> ScanFit {
+    use crate::mesh::procrustes::{procrustes, Motion, Similarity};
+    let mut u = space.mean_identity().to_vec();
+    let mut placement = Similarity::identity();
+    let n = template.n_vertices();
+    let mut done = 0;
+    for it in 0..iterations {
+        // Wide acceptance first (the initial alignment may be a few mm off), then the rule's.
+        let rule = &crate::register::surface::Rejection { min_distance_mm: rule.min_distance_mm.max(8.0 * 0.6f64.powi(it as i32)), ..*rule };
+        let placed: Vec<[f64; 3]> = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();
+        let normals = crate::mesh::normals::vertex_normals_for(template, &placed);
+        let corr = target.correspond(&placed, &normals, rule);
+        let n_valid = corr.valid.iter().filter(|&&v| v).count();
+        let wl = if landmarks.is_empty() { 0.0 } else { landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64 };
+        // Per-vertex targets (scan points), landmarks merged into their vertex's target.
+        let mut w: Vec<f64> = corr.valid.iter().map(|&v| if v { 1.0 } else { 0.0 }).collect();
+        let mut y: Vec<[f64; 3]> = corr.hits.iter().map(|h| h.point).collect();
+        for &(l, p) in landmarks {
+            let l = l as usize;
+            if l >= n {
+                continue;
+            }
+            let total = w[l] + wl;
+            for k in 0..3 {
+                y[l][k] = (w[l] * y[l][k] + wl * p[k]) / total;
+            }
+            w[l] = total;
+        }
+        // Identity first (in the current placement's frame), then the placement of the new
+        // shape: the identity space has size and position modes of its own, and fitting the
+        // placement first would let it absorb them.
+        let inv = placement.inverse();
+        let local: Vec<[f64; 3]> = y.iter().map(|&p| inv.apply(p)).collect();
+        u = space.fit(&local, &w, prior);
+        match procrustes(&space.shape(&u), &y, Some(&w), Motion::Similarity) {
+            Ok(t) => placement = t,
+            Err(_) => break,
+        }
+        done += 1;
+    }
+    let points = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();
+    ScanFit { points, u, placement, iterations: done }
+}
+
+/// The identity fit of a registered shape `points` (`#V`, model frame) over the vertices with
+/// positive `weights`: similarity placement and identity, alternated `rounds` times.
+pub fn fit_to_points(space: &IdentitySpace, points: &[[f64; 3]], weights: &[f64], prior: f64, rounds: usize) -> Vec<[f64; 3]> {
+    use crate::mesh::procrustes::{procrustes, Motion, Similarity};
+    // The identity first, in the frame the points are in (the identity space has its own size
+    // and position modes), then the placement, alternated.
+    let mut placement = Similarity::identity();
+    let mut u = space.fit(points, weights, prior);
+    for _ in 1..rounds.max(1) {
+        let shape = space.shape(&u);
+        if let Ok(t) = procrustes(&shape, points, Some(weights), Motion::Similarity) {
+            placement = t;
+        }
+        let inv = placement.inverse();
+        let local: Vec<[f64; 3]> = points.iter().map(|&p| inv.apply(p)).collect();
+        u = space.fit(&local, weights, prior);
+    }
+    space.shape(&u).into_iter().map(|p| placement.apply(p)).collect()
+}

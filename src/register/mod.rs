@@ -1,0 +1,339 @@
+//! Registration: a neutral scan in any pose, scale, units and topology → the same face as a mesh
+//! in the model template's topology, in the scan's own frame and units.
+//!
+//! * Same topology as the template: the robust similarity of [`crate::synth::align`] is all
+//!   that is needed (synthesis does it itself); [`to_template`] only reports it.
+//! * Another topology ([`register`]):
+//!   1. [`init`]: the initial similarity model → scan, from landmarks ([`landmarks`], the
+//!      `<scan>.landmarks.json` sidecar) or automatically (principal axes, the mean face, ICP over
+//!      the 24 axis orientations, with a confidence score);
+//!   2. [`identity::fit_to_scan`]: the global model's identity space fitted to the scan
+//!      (model-based ICP) — the rest shape of the next step;
+//!   3. [`nicp`]: optimal-step non-rigid ICP from that rest shape;
+//!   4. [`fill`]: vertices without a trustworthy correspondence (holes, rejected) replaced by
+//!      the identity-space fit of the rest, joined smoothly;
+//!   5. [`quality`]: residuals, coverage, landmark error, distance to the identity space; a
+//!      registration beyond the thresholds is refused with the numbers.
+//!
+//! Internally everything runs in the *model frame* (the template's millimetres): the scan's
+//! closest points are mapped there by the inverse of the current similarity; every reported
+//! length is in model-frame mm. Shapes: `#V` = template vertices, `#S` = scan vertices.
+
+pub mod fill;
+pub mod identity;
+pub mod init;
+pub mod landmarks;
+pub mod nicp;
+pub mod quality;
+pub mod surface;
+
+use std::path::Path;
+use std::time::Instant;
+
+use crate::dataset::Units;
+use crate::mesh::adjacency::boundary_vertices;
+use crate::mesh::procrustes::{ProcrustesError, Similarity};
+use crate::mesh::Mesh;
+use crate::model::Model;
+use crate::sparse::SparseError;
+
+pub use init::{InitError, InitReport, InitSettings};
+pub use landmarks::{read_landmarks, sidecar_path, LandmarkError, Landmarks, LANDMARKS_FORMAT, MIN_LANDMARKS};
+pub use nicp::{LevelReport, NicpSettings};
+pub use quality::{Quality, QualityThresholds};
+
+/// The format tag of a registration report.
+pub const REPORT_FORMAT: &str = "rigsynth.registration/1";
+
+/// Settings of a registration (defaults documented in `docs/method.md`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RegisterSettings {
+    /// Units of the scan's coordinates (landmarks are converted to them; the automatic
+    /// initialisation starts at the face size these units imply).
+    pub scan_units: Units,
+    pub init: InitSettings,
+    /// Rounds of the identity-space fit to the scan (0: start the non-rigid ICP from the mean
+    /// face).
+    pub model_fit_iterations: usize,
+    /// Ridge weight of the identity fits (as `synth::global_fit`; dimensionless).
+    pub model_prior: f64,
+    /// Weight of all landmarks together in the identity-space fit, relative to all accepted
+    /// correspondences.
+    pub model_landmark_weight: f64,
+    pub nicp: NicpSettings,
+    /// Rings by which the trusted region is shrunk around untrusted vertices before filling.
+    pub trust_erosion_rings: usize,
+    pub quality: QualityThresholds,
+}
+
+impl Default for RegisterSettings {
+    fn default() -> Self {
+        RegisterSettings {
+            scan_units: Units::Mm,
+            init: InitSettings::default(),
+            model_fit_iterations: 8,
+            model_prior: 0.01,
+            model_landmark_weight: 1.0,
+            nicp: NicpSettings::default(),
+            trust_erosion_rings: 1,
+            quality: QualityThresholds::default(),
+        }
+    }
+}
+
+/// A similarity as stored in reports.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TransformReport {
+    pub scale: f64,
+    /// Row-major 3 × 3.
+    pub rotation: [[f64; 3]; 3],
+    pub translation: [f64; 3],
+}
+
+impl From<&Similarity> for TransformReport {
+    fn from(t: &Similarity) -> Self {
+        TransformReport { scale: t.scale, rotation: t.rotation, translation: t.translation }
+    }
+}
+
+/// Seconds of one stage.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageTime {
+    pub stage: String,
+    pub seconds: f64,
+}
+
+/// What a registration did and how good it is (`<out>.report.json`, manifest
+/// `diagnostics.registration`). Lengths in model-frame mm.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RegistrationReport {
+    /// Always [`REPORT_FORMAT`].
+    pub format: String,
+    /// "similarity" (the scan already has the template's topology) or "nicp".
+    pub method: String,
+    /// Passed every quality gate.
+    pub accepted: bool,
+    pub scan_vertices: usize,
+    pub scan_faces: usize,
+    /// Scan vertices on a border (never used as targets).
+    pub scan_border_vertices: usize,
+    pub template_vertices: usize,
+    pub init: Option<InitReport>,
+    /// Model frame → scan frame.
+    pub transform: TransformReport,
+    /// Scan millimetres (in `settings.scan_units`) per model-frame millimetre.
+    pub scan_mm_per_model_mm: f64,
+    /// Same topology: RMS of the similarity over the rigid vertices (model mm).
+    pub similarity_rms_mm: Option<f64>,
+    /// Rounds of the identity-space fit.
+    pub model_fit_iterations: usize,
+    /// Per stiffness level of the non-rigid ICP.
+    pub nicp_levels: Vec<LevelReport>,
+    /// Non-rigid ICP iterations over all levels.
+    pub iterations: usize,
+    pub quality: Option<Quality>,
+    /// The quality gates that failed (empty when accepted).
+    pub failures: Vec<String>,
+    /// Seconds per stage, in order.
+    pub stages: Vec<StageTime>,
+    pub seconds_total: f64,
+    pub settings: RegisterSettings,
+}
+
+/// A registered scan.
+#[derive(Clone, Debug)]
+pub struct Registration {
+    /// The scan in the template's topology (and UVs), in the scan's frame and units.
+    pub mesh: Mesh,
+    pub report: RegistrationReport,
+}
+
+/// Why a scan could not be registered.
+#[derive(Debug, thiserror::Error)]
+pub enum RegisterError {
+    #[error("the scan is empty (no vertices or no faces)")]
+    Empty,
+    #[error("the scan has a NaN or infinite coordinate at vertex {0}")]
+    NonFinite(usize),
+    #[error("the scan has a face with an index out of range (face {0})")]
+    BadFace(usize),
+    #[error("{0}")]
+    Landmarks(#[from] LandmarkError),
+    #[error("initial alignment: {0}")]
+    Init(#[from] InitError),
+    #[error("cannot align the scan to the model: {0}")]
+    Align(#[from] ProcrustesError),
+    #[error("the non-rigid registration failed: {0}")]
+    Sparse(#[from] SparseError),
+    #[error("registration refused: {}", .failures.join("; "))]
+    Quality { failures: Vec<String>, report: Box<RegistrationReport> },
+}
+
+impl RegisterError {
+    /// The report of a registration refused by a quality gate.
+    pub fn report(&self) -> Option<&RegistrationReport> {
+        match self {
+            RegisterError::Quality { report, .. } => Some(report),
+            _ => None,
+        }
+    }
+}
+
+fn check_scan(scan: &Mesh) -> Result<(), RegisterError> {
+    if scan.points.is_empty() || scan.n_faces() == 0 {
+        return Err(RegisterError::Empty);
+    }
+    if let Some(v) = scan.points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(RegisterError::NonFinite(v));
+    }
+    let nv = scan.points.len() as u32;
+    if let Some(f) = (0..scan.n_faces()).find(|&f| scan.face(f).len() < 3 || scan.face(f).iter().any(|&i| i >= nv)) {
+        return Err(RegisterError::BadFace(f));
+    }
+    Ok(())
+}
+
+fn face_region(model: &Model) -> Vec<u32> {
+    if model.eval_vertices.is_empty() {
+        (0..model.n_vertices() as u32).collect()
+    } else {
+        model.eval_vertices.iter().copied().filter(|&v| (v as usize) < model.n_vertices()).collect()
+    }
+}
+
+/// Registers `scan` (any topology, pose, scale) onto the template of `model`, guided by
+/// `landmarks` if given. Returns the mesh in template topology in the scan's frame and units.
+pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, settings: &RegisterSettings) -> Result<Registration, RegisterError> {
+    check_scan(scan)?;
+    let t_all = Instant::now();
+    let mut stages = Vec::new();
+    let mut stage = |name: &str, t: Instant| stages.push(StageTime { stage: name.to_string(), seconds: t.elapsed().as_secs_f64() });
+    let template = &model.template;
+
+    let t = Instant::now();
+    let resolved = match landmarks {
+        Some(l) => l.resolve(model, settings.scan_units)?,
+        None => Vec::new(),
+    };
+    let surface = surface::Surface::new(scan, &Similarity::identity()).ok_or(RegisterError::Empty)?;
+    let space = identity::IdentitySpace::new(model);
+    let mean_face = space.mean_face();
+    stage("prepare", t);
+
+    let t = Instant::now();
+    let (mut to_scan, init_report) = if resolved.is_empty() {
+        init::automatic(template, &mean_face, scan, &surface, settings.scan_units.to_mm(), &settings.init)?
+    } else {
+        init::from_landmarks(&mean_face, &resolved, &surface, &settings.init)?
+    };
+    stage("init", t);
+
+    // Landmarks in the model frame of the initial alignment.
+    let t = Instant::now();
+    let to_model = to_scan.inverse();
+    let lm_model: Vec<(u32, [f64; 3])> = resolved.iter().map(|(_, v, p)| (*v, to_model.apply(*p))).collect();
+    let target = surface::Target::new(&surface, to_scan);
+    let fit = identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, settings.model_prior, settings.model_landmark_weight, settings.model_fit_iterations);
+    // Absorb the fit's placement into the model → scan similarity, so the model frame stays the
+    // identity space's frame.
+    let placement_inv = fit.placement.inverse();
+    let rest: Vec<[f64; 3]> = fit.points.iter().map(|&p| placement_inv.apply(p)).collect();
+    to_scan = to_scan.compose(&fit.placement);
+    let to_model = to_scan.inverse();
+    let lm_model: Vec<(u32, [f64; 3])> = resolved.iter().map(|(_, v, p)| (*v, to_model.apply(*p))).collect();
+    let target = surface::Target::new(&surface, to_scan);
+    stage("model_fit", t);
+
+    let t = Instant::now();
+    let result = nicp::nicp(template, &rest, &target, &lm_model, &[], &settings.nicp)?;
+    stage("nicp", t);
+
+    let t = Instant::now();
+    let n = model.n_vertices();
+    let trusted0: Vec<bool> = (0..n).map(|v| result.final_correspondences.valid[v]).collect();
+    let trusted = fill::erode(template, &trusted0, settings.trust_erosion_rings);
+    let w: Vec<f64> = trusted.iter().map(|&t| if t { 1.0 } else { 0.0 }).collect();
+    let model_fit = identity::fit_to_points(&space, &result.points, &w, settings.model_prior, 3);
+    let points = fill::fill_untrusted(template, &result.points, &model_fit, &trusted)?;
+    stage("fill", t);
+
+    let t = Instant::now();
+    let face = face_region(model);
+    let q = quality::measure(&quality::Measure { template, result: &points, trusted: &trusted, face: &face, model_fit: &model_fit, landmarks: &lm_model, target: &target });
+    let failures = settings.quality.failures(&q);
+    stage("quality", t);
+
+    let mesh = template.with_points(points.iter().map(|&p| to_scan.apply(p)).collect());
+    let report = RegistrationReport {
+        format: REPORT_FORMAT.into(),
+        method: "nicp".into(),
+        accepted: failures.is_empty(),
+        scan_vertices: scan.n_vertices(),
+        scan_faces: scan.n_faces(),
+        scan_border_vertices: surface.border.iter().filter(|&&b| b).count(),
+        template_vertices: n,
+        init: Some(init_report),
+        transform: (&to_scan).into(),
+        scan_mm_per_model_mm: to_scan.scale * settings.scan_units.to_mm(),
+        similarity_rms_mm: None,
+        model_fit_iterations: fit.iterations,
+        iterations: result.levels.iter().map(|l| l.iterations).sum(),
+        nicp_levels: result.levels,
+        quality: Some(q),
+        failures: failures.clone(),
+        stages,
+        seconds_total: t_all.elapsed().as_secs_f64(),
+        settings: settings.clone(),
+    };
+    if !failures.is_empty() {
+        return Err(RegisterError::Quality { failures, report: Box::new(report) });
+    }
+    Ok(Registration { mesh, report })
+}
+
+/// The report of a scan already in the template's topology: the robust similarity synthesis
+/// uses (`synth::align::align_to_model`), model → scan.
+pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings) -> Result<RegistrationReport, RegisterError> {
+    check_scan(scan)?;
+    let t = Instant::now();
+    let a = crate::synth::align::align_to_model(model, &scan.points)?;
+    let rigid: Vec<f64> = a.residuals.iter().zip(&a.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();
+    let to_scan = a.transform.inverse();
+    let seconds = t.elapsed().as_secs_f64();
+    Ok(RegistrationReport {
+        format: REPORT_FORMAT.into(),
+        method: "similarity".into(),
+        accepted: true,
+        scan_vertices: scan.n_vertices(),
+        scan_faces: scan.n_faces(),
+        scan_border_vertices: boundary_vertices(scan).len(),
+        template_vertices: model.n_vertices(),
+        init: None,
+        transform: (&to_scan).into(),
+        scan_mm_per_model_mm: to_scan.scale * settings.scan_units.to_mm(),
+        similarity_rms_mm: Some((rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt()),
+        model_fit_iterations: 0,
+        nicp_levels: Vec::new(),
+        iterations: 0,
+        quality: None,
+        failures: Vec::new(),
+        stages: vec![StageTime { stage: "similarity".into(), seconds }],
+        seconds_total: seconds,
+        settings: settings.clone(),
+    })
+}
+
+/// What synthesis calls on every scan: a scan in the template's topology is returned as it is
+/// (with the similarity's report); any other is registered, with the landmarks of its sidecar
+/// `<scan>.landmarks.json` (beside `scan_path`) when there is one. A broken sidecar is an error,
+/// not ignored.
+pub fn to_template(model: &Model, mesh: &Mesh, scan_path: &Path, settings: &RegisterSettings) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
+    if mesh.same_topology(&model.template) {
+        let report = similarity_report(model, mesh, settings)?;
+        return Ok((mesh.clone(), Some(report)));
+    }
+    let sidecar = sidecar_path(scan_path);
+    let lm = if sidecar.is_file() { Some(read_landmarks(&sidecar)?) } else { None };
+    let reg = register(model, mesh, lm.as_ref(), settings)?;
+    Ok((reg.mesh, Some(reg.report)))
+}

@@ -1,0 +1,268 @@
+//! Optimal-step non-rigid ICP (Amberg, Romdhani, Vetter 2007): the template (in its own topology)
+//! deformed onto the scan by one affine 3 × 4 transform per vertex.
+//!
+//! Unknowns: `X` (`4#V × 3`), vertex `i`'s transform `X_i` (`4 × 3`), so that its new position is
+//! `X_iᵀ v_i` with `v_i = [x̂_i, 1]`, `x̂_i` the rest position in normalised coordinates (centred
+//! on the rest shape's centroid, divided by its RMS radius `R`). Energy per stiffness level `α`:
+//!
+//! `E(X) = α² Σ_{(i,j) ∈ edges} ‖G (X_i − X_j)‖²_F + Σ_i w_i ‖X_iᵀ v_i − u_i‖²
+//!        + β² Σ_l ‖X_lᵀ v_l − p_l‖² + ε ‖X − X_prev‖²`
+//!
+//! with `G = diag(1, 1, 1, γ)`, `u_i` the closest scan point (weight `w_i` 1, or 0 where the
+//! correspondence is rejected), `p_l` the landmarks, `ε` a tiny damping that keeps parts without
+//! any correspondence well-posed. For fixed correspondences `E` is quadratic: the normal
+//! equations `(α² L ⊗ G² + Dᵀ W D + β² D_Lᵀ D_L + ε I) X = Dᵀ W U + β² D_Lᵀ P + ε X_prev`
+//! (`L` the graph Laplacian of the template's edges) have one sparsity pattern for the whole
+//! run — a full `4 × 4` block per vertex, the diagonal of a `4 × 4` block per edge — so the
+//! symbolic Cholesky factorisation is computed once ([`crate::sparse::SpdPattern`]) and every
+//! iteration only refactors numerically.
+//!
+//! Stiffness is given *per unit of resolution*: level `s` uses `α = s / h`, `h` the median
+//! template edge length in normalised units, so a schedule means the same at every vertex count.
+
+use std::time::Instant;
+
+use faer::Mat;
+
+use crate::mesh::adjacency::edges;
+use crate::mesh::normals::vertex_normals_for;
+use crate::mesh::{norm, sub, Mesh};
+use crate::register::surface::{Correspondences, Rejection, Target};
+use crate::sparse::{SpdPattern, SparseError};
+
+/// Settings of the non-rigid ICP (defaults in `docs/method.md`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NicpSettings {
+    /// Decreasing stiffness schedule (dimensionless, per unit of resolution).
+    pub stiffness: Vec<f64>,
+    /// Most iterations (correspondences + solve) per stiffness level.
+    pub iterations_per_level: usize,
+    /// A level stops early when no vertex moved more than this fraction of `R` (the rest shape's
+    /// RMS radius).
+    pub tolerance: f64,
+    /// Weight of all landmarks together relative to all data vertices at the first level.
+    pub landmark_weight: f64,
+    /// The landmark weight at level `s` is `landmark_weight · (s / s₀)^landmark_falloff`
+    /// (0: constant).
+    pub landmark_falloff: f64,
+    /// Weight `γ` of the translation part in the stiffness term (normalised units).
+    pub gamma: f64,
+    /// Correspondence rejection.
+    pub rejection: Rejection,
+}
+
+impl Default for NicpSettings {
+    fn default() -> Self {
+        NicpSettings {
+            stiffness: vec![2.0, 1.0, 0.5, 0.25, 0.12, 0.06],
+            iterations_per_level: 3,
+            tolerance: 1e-4,
+            landmark_weight: 1.0,
+            landmark_falloff: 0.0,
+            gamma: 1.0,
+            rejection: Rejection::default(),
+        }
+    }
+}
+
+/// What one stiffness level did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LevelReport {
+    pub stiffness: f64,
+    pub iterations: usize,
+    /// Fraction of template vertices with an accepted correspondence at the last iteration.
+    pub valid_fraction: f64,
+    /// Mean distance of the accepted correspondences at the last iteration (model mm).
+    pub mean_distance_mm: f64,
+    /// Rejection threshold at the last iteration (model mm).
+    pub threshold_mm: f64,
+    pub seconds: f64,
+}
+
+/// The result of [`nicp`].
+pub struct NicpResult {
+    /// `#V` registered points (model frame).
+    pub points: Vec<[f64; 3]>,
+    /// Correspondences of the final points.
+    pub final_correspondences: Correspondences,
+    pub levels: Vec<LevelReport>,
+    /// Seconds spent in the sparse factorisations and solves.
+    pub solve_seconds: f64,
+    /// Seconds spent in closest-point queries.
+    pub query_seconds: f64,
+}
+
+/// The fixed sparse pattern of the normal equations and its symbolic factorisation.
+struct System {
+    n: usize,
+    edges: Vec<[u32; 2]>,
+    degree: Vec<f64>,
+    pattern: SpdPattern,
+}
+
+impl System {
+    fn new(template: &Mesh) -> Result<System, SparseError> {
+        let n = template.n_vertices();
+        let edges = edges(template);
+        let mut degree = vec![0.0; n];
+        let mut entries = Vec::with_capacity(10 * n + 4 * edges.len());
+        for i in 0..n {
+            for a in 0..4 {
+                for b in 0..=a {
+                    entries.push((4 * i + a, 4 * i + b));
+                }
+            }
+        }
+        for &[i, j] in &edges {
+            let (i, j) = (i as usize, j as usize);
+            degree[i] += 1.0;
+            degree[j] += 1.0;
+            for a in 0..4 {
+                entries.push((4 * j.max(i) + a, 4 * j.min(i) + a));
+            }
+        }
+        let pattern = SpdPattern::new(4 * n, &entries)?;
+        Ok(System { n, edges, degree, pattern })
+    }
+}
+
+/// Normalised coordinates of the rest shape: centroid and RMS radius.
+fn normalisation(rest: &[[f64; 3]]) -> ([f64; 3], f64) {
+    let n = rest.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for p in rest {
+        for k in 0..3 {
+            c[k] += p[k] / n;
+        }
+    }
+    let r = (rest.iter().map(|p| crate::mesh::dot(sub(*p, c), sub(*p, c))).sum::<f64>() / n).sqrt();
+    (c, r.max(f64::MIN_POSITIVE))
+}
+
+/// Deforms `rest` (`#V` points in the topology of `template`, model frame) onto `target`,
+/// pulled by `landmarks` (`(template vertex, model-frame point)`). `exclude`: `#V` flags of
+/// template vertices that never get a data term (or empty).
+pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: &[(u32, [f64; 3])], exclude: &[bool], settings: &NicpSettings) -> Result<NicpResult, SparseError> {
+    let system = System::new(template)?;
+    let n = system.n;
+    let (c, r) = normalisation(rest);
+    let v: Vec<[f64; 4]> = rest.iter().map(|p| [(p[0] - c[0]) / r, (p[1] - c[1]) / r, (p[2] - c[2]) / r, 1.0]).collect();
+    let mut lengths: Vec<f64> = system.edges.iter().map(|&[i, j]| norm(sub(rest[i as usize], rest[j as usize])) / r).collect();
+    let h = if lengths.is_empty() {
+        1.0
+    } else {
+        let mid = lengths.len() / 2;
+        lengths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1.max(1e-9)
+    };
+    let g2 = [1.0, 1.0, 1.0, settings.gamma * settings.gamma];
+    let eps = 1e-6;
+    // X = identity transforms.
+    let mut x = Mat::<f64>::zeros(4 * n, 3);
+    for i in 0..n {
+        for k in 0..3 {
+            x[(4 * i + k, k)] = 1.0;
+        }
+    }
+    let apply = |x: &Mat<f64>| -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|i| {
+                let mut q = [0.0; 3];
+                for (k, qk) in q.iter_mut().enumerate() {
+                    *qk = (0..4).map(|a| v[i][a] * x[(4 * i + a, k)]).sum::<f64>() * r + c[k];
+                }
+                q
+            })
+            .collect()
+    };
+    let lm_norm: Vec<(usize, [f64; 3])> = landmarks.iter().filter(|(l, _)| (*l as usize) < n).map(|&(l, p)| (l as usize, [(p[0] - c[0]) / r, (p[1] - c[1]) / r, (p[2] - c[2]) / r])).collect();
+    let s0 = settings.stiffness.first().copied().unwrap_or(1.0).max(1e-12);
+    let mut levels = Vec::new();
+    let (mut solve_s, mut query_s) = (0.0, 0.0);
+    let mut points = rest.to_vec();
+    let mut values = vec![0.0; 10 * n + 4 * system.edges.len()];
+    for (level, &s) in settings.stiffness.iter().enumerate() {
+        let t_level = Instant::now();
+        // Accept farther correspondences at the stiff levels, the rule's own at the soft ones.
+        let rule = Rejection { min_distance_mm: settings.rejection.min_distance_mm.max(4.0 * 0.5f64.powi(level as i32)), ..settings.rejection };
+        let alpha2 = (s / h).powi(2);
+        let beta2 = if lm_norm.is_empty() { 0.0 } else { settings.landmark_weight * n as f64 / lm_norm.len() as f64 * (s / s0).powf(settings.landmark_falloff) };
+        let mut report = LevelReport { stiffness: s, iterations: 0, valid_fraction: 0.0, mean_distance_mm: 0.0, threshold_mm: 0.0, seconds: 0.0 };
+        for _ in 0..settings.iterations_per_level.max(1) {
+            let tq = Instant::now();
+            let normals = vertex_normals_for(template, &points);
+            let corr = target.correspond(&points, &normals, &rule);
+            query_s += tq.elapsed().as_secs_f64();
+            report.valid_fraction = corr.valid_fraction();
+            report.mean_distance_mm = corr.mean_valid_distance();
+            report.threshold_mm = corr.threshold;
+            let ts = Instant::now();
+            // Assemble the values (same order as the pattern entries) and the right-hand side.
+            let mut rhs = Mat::<f64>::zeros(4 * n, 3);
+            let mut o = 0;
+            for i in 0..n {
+                let w = if corr.valid[i] && !exclude.get(i).copied().unwrap_or(false) { 1.0 } else { 0.0 };
+                let vi = v[i];
+                for a in 0..4 {
+                    for b in 0..=a {
+                        let mut val = w * vi[a] * vi[b];
+                        if a == b {
+                            val += alpha2 * system.degree[i] * g2[a] + eps;
+                        }
+                        values[o] = val;
+                        o += 1;
+                    }
+                }
+                let u = corr.hits[i].point;
+                let un = [(u[0] - c[0]) / r, (u[1] - c[1]) / r, (u[2] - c[2]) / r];
+                for a in 0..4 {
+                    for k in 0..3 {
+                        rhs[(4 * i + a, k)] = w * vi[a] * un[k] + eps * x[(4 * i + a, k)];
+                    }
+                }
+            }
+            for _ in &system.edges {
+                for g in g2 {
+                    values[o] = -alpha2 * g;
+                    o += 1;
+                }
+            }
+            // Landmarks add to their vertex's diagonal block (entries at 10·l ..).
+            for &(l, p) in &lm_norm {
+                let vl = v[l];
+                let mut k0 = 10 * l;
+                for a in 0..4 {
+                    for b in 0..=a {
+                        values[k0] += beta2 * vl[a] * vl[b];
+                        k0 += 1;
+                    }
+                }
+                for a in 0..4 {
+                    for k in 0..3 {
+                        rhs[(4 * l + a, k)] += beta2 * vl[a] * p[k];
+                    }
+                }
+            }
+            let factor = system.pattern.factor(&values)?;
+            factor.solve_in_place(&mut rhs);
+            solve_s += ts.elapsed().as_secs_f64();
+            if !(0..4 * n).all(|i| (0..3).all(|k| rhs[(i, k)].is_finite())) {
+                return Err(SparseError::NotPositiveDefinite);
+            }
+            x = rhs;
+            let new_points = apply(&x);
+            let moved = new_points.iter().zip(&points).map(|(a, b)| norm(sub(*a, *b))).fold(0.0, f64::max);
+            points = new_points;
+            report.iterations += 1;
+            if moved < settings.tolerance * r {
+                break;
+            }
+        }
+        report.seconds = t_level.elapsed().as_secs_f64();
+        levels.push(report);
+    }
+    let tq = Instant::now();
+    let normals = vertex_normals_for(template, &points);
+    let final_correspondences = target.correspond(&points, &normals, &settings.rejection);
+    query_s += tq.elapsed().as_secs_f64();
+    Ok(NicpResult { points, final_correspondences, levels, solve_seconds: solve_s, query_seconds: query_s })
+}

@@ -1,0 +1,427 @@
+//! Registration (issue 6): scans in any pose, scale, units and topology onto the template.
+//!
+//! The model is trained on procedural faces at ~2 500 vertices with one identity held out; the
+//! "scans" are that identity generated at another resolution (a genuinely different grid: the
+//! generator evaluates the same surface function of design space at every vertex count), then
+//! triangulated, shuffled, jittered, holed and surrounded by extra geometry.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::sync::OnceLock;
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use rigsynth::dataset::synth::{generate, SynthConfig};
+use rigsynth::dataset::{Dataset, Units};
+use rigsynth::mesh::procrustes::{axis_angle, Similarity};
+use rigsynth::mesh::{norm, sub, Mesh};
+use rigsynth::model::{train, Model, TrainSettings};
+use rigsynth::register::surface::Surface;
+use rigsynth::register::{register, to_template, InitError, LandmarkError, Landmarks, RegisterError, RegisterSettings};
+
+const HELD: usize = 29;
+
+struct Fixture {
+    ds: Dataset,
+    model: Model,
+    /// The held-out identity at another resolution.
+    fine: Dataset,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let ds = generate(&SynthConfig { identities: 30, expressions: 4, vertices: 2500, seed: 3 }).unwrap();
+        let model = train(&ds, &TrainSettings { patches: 12, exclude: vec![ds.identities[HELD].clone()], ..Default::default() }).unwrap();
+        let fine = generate(&SynthConfig { identities: HELD + 1, expressions: 2, vertices: 9000, seed: 3 }).unwrap();
+        Fixture { ds, model, fine }
+    })
+}
+
+/// Quads split into triangles along alternating diagonals.
+fn triangulate(mesh: &Mesh) -> Vec<Vec<u32>> {
+    let mut out = Vec::new();
+    for (f, face) in mesh.faces().enumerate() {
+        if face.len() == 4 && f % 2 == 0 {
+            out.push(vec![face[0], face[1], face[2]]);
+            out.push(vec![face[0], face[2], face[3]]);
+        } else if face.len() == 4 {
+            out.push(vec![face[0], face[1], face[3]]);
+            out.push(vec![face[1], face[2], face[3]]);
+        } else {
+            out.push(face.to_vec());
+        }
+    }
+    out
+}
+
+/// What to do to the fine identity to make a "raw scan".
+#[derive(Clone, Copy)]
+struct Damage {
+    noise_mm: f64,
+    hole_mm: f64,
+    extra: bool,
+}
+
+/// A raw scan of the held-out identity (scan frame = dataset frame, mm) and its landmarks.
+fn raw_scan(fine: &Dataset, id: usize, damage: Damage, seed: u64) -> (Mesh, BTreeMap<String, [f64; 3]>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut points = fine.shape_points(id, 0);
+    let noise = Normal::new(0.0, damage.noise_mm.max(1e-12)).unwrap();
+    for p in points.iter_mut() {
+        for c in p.iter_mut() {
+            *c += noise.sample(&mut rng);
+        }
+    }
+    let landmarks: BTreeMap<String, [f64; 3]> = fine.landmarks.iter().map(|(k, &v)| (k.clone(), points[v as usize])).collect();
+    let mut faces = triangulate(&fine.template);
+    // A hole in the left cheek.
+    if damage.hole_mm > 0.0 {
+        let c = points[fine.landmarks["cheek_L"] as usize];
+        let c = [c[0] + 12.0, c[1] - 18.0, c[2]];
+        faces.retain(|f| f.iter().all(|&v| norm(sub(points[v as usize], c)) > damage.hole_mm));
+    }
+    // Extra geometry: a neck (open cylinder) below the face and a plate behind the head.
+    if damage.extra {
+        let base = points.len() as u32;
+        let (rings, seg) = (12, 40);
+        for j in 0..rings {
+            for i in 0..seg {
+                let a = i as f64 / seg as f64 * std::f64::consts::TAU;
+                points.push([55.0 * a.cos(), -130.0 - 8.0 * j as f64, -60.0 + 45.0 * a.sin()]);
+            }
+        }
+        for j in 0..rings - 1 {
+            for i in 0..seg {
+                let (a, b) = (base + (j * seg + i) as u32, base + (j * seg + (i + 1) % seg) as u32);
+                faces.push(vec![a, b, b + seg as u32, a + seg as u32]);
+            }
+        }
+        let base = points.len() as u32;
+        for j in 0..10 {
+            for i in 0..10 {
+                points.push([-120.0 + 24.0 * i as f64, -120.0 + 24.0 * j as f64, -160.0]);
+            }
+        }
+        for j in 0..9u32 {
+            for i in 0..9u32 {
+                let v = base + j * 10 + i;
+                faces.push(vec![v, v + 1, v + 11, v + 10]);
+            }
+        }
+    }
+    // Shuffle the vertex order (and the face order), drop unused vertices.
+    let mut order: Vec<u32> = (0..points.len() as u32).collect();
+    order.shuffle(&mut rng);
+    let mut used = vec![false; points.len()];
+    for f in &faces {
+        for &v in f {
+            used[v as usize] = true;
+        }
+    }
+    let kept: Vec<u32> = order.into_iter().filter(|&v| used[v as usize]).collect();
+    let mut new_id = vec![u32::MAX; points.len()];
+    for (k, &v) in kept.iter().enumerate() {
+        new_id[v as usize] = k as u32;
+    }
+    faces.shuffle(&mut rng);
+    let faces: Vec<Vec<u32>> = faces.iter().map(|f| f.iter().map(|&v| new_id[v as usize]).collect()).collect();
+    let mesh = Mesh::from_polygons(kept.iter().map(|&v| points[v as usize]).collect(), &faces);
+    let _ = rng.random::<u8>();
+    (mesh, landmarks)
+}
+
+/// The model's landmarks on the held-out identity as a user would click them: the true
+/// anatomical points (the template landmark vertices on the identity's true surface) plus
+/// `sigma_mm` of clicking noise.
+fn clicked_landmarks(f: &Fixture, id: usize, sigma_mm: f64, seed: u64) -> BTreeMap<String, [f64; 3]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, sigma_mm.max(1e-12)).unwrap();
+    let truth = f.ds.shape_points(id, 0);
+    f.model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + noise.sample(&mut rng)))).collect()
+}
+
+fn moved(mesh: &Mesh, t: &Similarity) -> Mesh {
+    mesh.with_points(mesh.points.iter().map(|&p| t.apply(p)).collect())
+}
+
+/// A sidecar of `points` (mm, dataset frame) for a scan moved by `to_scan` (dataset mm →
+/// scan units `scan_units`), written in `units`.
+fn sidecar(points: &BTreeMap<String, [f64; 3]>, to_scan: &Similarity, scan_units: Units, units: Units) -> Landmarks {
+    let f = scan_units.to_mm() / units.to_mm();
+    Landmarks { file: None, units, points: points.iter().map(|(k, &p)| (k.clone(), to_scan.apply(p).map(|c| c * f))).collect() }
+}
+
+/// Errors (mm) over the model's face region of `result` (scan frame, mapped back into the
+/// dataset frame by `back`) against identity `id`'s true template-topology mesh: mean vertex
+/// distance (correspondence error), worst vertex distance, and mean distance to the true
+/// mesh's surface.
+fn face_error(f: &Fixture, id: usize, result: &Mesh, back: &Similarity) -> (f64, f64, f64) {
+    let truth = f.ds.shape_points(id, 0);
+    let truth_mesh = f.ds.template.with_points(truth.clone());
+    let surface = Surface::new(&truth_mesh, &Similarity::identity()).unwrap();
+    let face = &f.model.eval_vertices;
+    let p: Vec<[f64; 3]> = face.iter().map(|&v| back.apply(result.points[v as usize])).collect();
+    let d: Vec<f64> = face.iter().zip(&p).map(|(&v, q)| norm(sub(*q, truth[v as usize]))).collect();
+    let on: f64 = p.iter().map(|&q| surface.closest(q).distance).sum::<f64>() / p.len() as f64;
+    (d.iter().sum::<f64>() / d.len() as f64, d.iter().cloned().fold(0.0, f64::max), on)
+}
+
+fn registered(model: &Model, scan: &Mesh, lm: Option<&Landmarks>, s: &RegisterSettings) -> rigsynth::register::Registration {
+    match register(model, scan, lm, s) {
+        Ok(r) => r,
+        Err(e) => panic!("{e}\n{}", e.report().map(|r| serde_json::to_string_pretty(r).unwrap()).unwrap_or_default()),
+    }
+}
+
+#[test]
+fn a_known_identity_in_any_pose_is_recovered_within_five_hundredths_of_a_millimetre() {
+    // Through the path synthesis uses (`to_template` on a template-topology mesh): the report's
+    // similarity, model → scan, is the one of the unmoved scan composed with the motion.
+    let f = fixture();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let neutral = f.ds.template.with_points(f.ds.shape_points(3, 0));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("id003.obj");
+    let s = RegisterSettings::default();
+    let (_, base) = to_template(&f.model, &neutral, &path, &s).unwrap();
+    let base = base.unwrap();
+    assert_eq!(base.method, "similarity");
+    let to_base = similarity(&base.transform).inverse();
+    for _ in 0..5 {
+        let axis = [rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5];
+        let motion = Similarity { scale: rng.random_range(0.005..20.0), rotation: axis_angle(axis, rng.random_range(-3.1..3.1)), translation: [rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3)] };
+        let scan = moved(&neutral, &motion);
+        let (mesh, report) = to_template(&f.model, &scan, &path, &s).unwrap();
+        assert_eq!(mesh, scan, "a template-topology scan is used as it is");
+        let report = report.unwrap();
+        assert_eq!(report.method, "similarity");
+        // Into the model frame through the recovered pose: the same points as without motion.
+        let to_model = similarity(&report.transform).inverse();
+        let worst = scan.points.iter().zip(&neutral.points).map(|(p, q)| norm(sub(to_model.apply(*p), to_base.apply(*q)))).fold(0.0, f64::max);
+        assert!(worst < 0.05, "worst {worst} mm (scale {})", motion.scale);
+    }
+}
+
+fn similarity(t: &rigsynth::register::TransformReport) -> Similarity {
+    Similarity { scale: t.scale, rotation: t.rotation, translation: t.translation }
+}
+
+/// Registers a damaged, remeshed scan of identity `id` (in cm, moved; a sidecar in mm) and
+/// returns (mean vertex error, worst, mean surface error), in mm.
+fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
+    let f = fixture();
+    let (scan_mm, _) = raw_scan(&f.fine, id, Damage { noise_mm: 0.05, hole_mm: 14.0, extra: true }, seed);
+    let to_scan = Similarity { scale: 0.1, rotation: axis_angle([0.2, 1.0, 0.3], 0.9), translation: [3.0, -7.0, 12.0] };
+    let scan = moved(&scan_mm, &to_scan);
+    let lm = sidecar(&clicked_landmarks(f, id, 0.3, seed + 1), &to_scan, Units::Cm, Units::Mm);
+    let reg = registered(&f.model, &scan, Some(&lm), &RegisterSettings { scan_units: Units::Cm, ..Default::default() });
+    assert!(reg.mesh.same_topology(&f.model.template));
+    assert!(reg.mesh.uvs.is_some() == f.model.template.uvs.is_some());
+    let q = reg.report.quality.as_ref().unwrap();
+    let (mean, worst, surface) = face_error(f, id, &reg.mesh, &to_scan.inverse());
+    eprintln!(
+        "identity {id}, {} scan vertices → {}: vertex error mean {mean:.3} mm, worst {worst:.3} mm; distance to the true surface {surface:.3} mm; \
+         result→scan {:.3}/{:.3} mm (mean/p95), landmarks {:.3} mm, coverage {:.3}, {:.2} s",
+        scan.n_vertices(), reg.mesh.n_vertices(), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), q.coverage, reg.report.seconds_total
+    );
+    (mean, worst, surface)
+}
+
+#[test]
+fn a_training_identity_in_another_topology_is_recovered() {
+    let (mean, _, surface) = remeshed_case(5, 1);
+    assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
+    assert!(mean < 1.0, "mean vertex error {mean} mm");
+}
+
+#[test]
+fn a_held_out_identity_in_another_topology_is_recovered() {
+    let (mean, _, surface) = remeshed_case(HELD, 2);
+    assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
+    // Correspondence between landmarks is only as good as the model's identity space: with the
+    // true correspondences given, the best identity fit of this face is 1.2 mm off.
+    assert!(mean < 1.5, "mean vertex error {mean} mm");
+}
+
+#[test]
+fn bad_sidecars_are_errors_naming_the_file() {
+    let f = fixture();
+    let (scan, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.0, hole_mm: 0.0, extra: false }, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("anna.obj");
+    let side = rigsynth::register::sidecar_path(&path);
+    assert_eq!(side, dir.path().join("anna.obj.landmarks.json"));
+    let good = clicked_landmarks(f, 5, 0.0, 1);
+    let write = |points: &BTreeMap<String, [f64; 3]>| rigsynth::register::landmarks::write_landmarks(&side, &Landmarks { file: None, units: Units::Mm, points: points.clone() }).unwrap();
+    let s = RegisterSettings::default();
+    let mut unknown = good.clone();
+    unknown.insert("earlobe_L".into(), [1.0, 2.0, 3.0]);
+    write(&unknown);
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::Unknown { .. })), "{e}");
+    assert!(e.to_string().contains("anna.obj.landmarks.json") && e.to_string().contains("earlobe_L"), "{e}");
+    let few: BTreeMap<String, [f64; 3]> = good.iter().take(3).map(|(k, v)| (k.clone(), *v)).collect();
+    write(&few);
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::TooFew { got: 3, .. })) && e.to_string().contains("anna.obj.landmarks.json"), "{e}");
+    std::fs::write(&side, r#"{"format": "rigsynth.landmarks/1", "units": "mm", "points": {"noseTip": ["NaN", 0, 0], "chin": [0, 1, 0], "nasion": [1, 0, 0], "menton": [0, 0, 1], "glabella": [1, 1, 1]}}"#).unwrap();
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::NonFinite { ref name, .. }) if name == "noseTip") && e.to_string().contains("anna.obj.landmarks.json"), "{e}");
+    std::fs::write(&side, "not json").unwrap();
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::Parse { .. })), "{e}");
+    // A good sidecar registers.
+    write(&good);
+    let (mesh, report) = to_template(&f.model, &scan, &path, &s).unwrap();
+    assert!(mesh.same_topology(&f.model.template));
+    assert_eq!(report.unwrap().init.unwrap().method, "landmarks");
+}
+
+/// A closed UV sphere (quads and triangle fans at the poles) of radius `r` mm.
+fn sphere(r: f64, rings: usize, seg: usize) -> Mesh {
+    let mut pts = vec![[0.0, r, 0.0]];
+    for j in 1..rings {
+        let th = std::f64::consts::PI * j as f64 / rings as f64;
+        for i in 0..seg {
+            let ph = std::f64::consts::TAU * i as f64 / seg as f64;
+            pts.push([r * th.sin() * ph.cos(), r * th.cos(), r * th.sin() * ph.sin()]);
+        }
+    }
+    pts.push([0.0, -r, 0.0]);
+    let last = pts.len() as u32 - 1;
+    let idx = |j: usize, i: usize| (1 + (j - 1) * seg + i % seg) as u32;
+    let mut faces: Vec<Vec<u32>> = Vec::new();
+    for i in 0..seg {
+        faces.push(vec![0, idx(1, i + 1), idx(1, i)]);
+        faces.push(vec![last, idx(rings - 1, i), idx(rings - 1, i + 1)]);
+    }
+    for j in 1..rings - 1 {
+        for i in 0..seg {
+            faces.push(vec![idx(j, i), idx(j, i + 1), idx(j + 1, i + 1), idx(j + 1, i)]);
+        }
+    }
+    Mesh::from_polygons(pts, &faces)
+}
+
+/// A closed box `w × h × d` mm, each side a `k × k` quad grid.
+fn box_mesh(w: f64, h: f64, d: f64, k: usize) -> Mesh {
+    let mut pts: Vec<[f64; 3]> = Vec::new();
+    let mut faces: Vec<Vec<u32>> = Vec::new();
+    let mut key = BTreeMap::new();
+    let mut vid = |p: [i64; 3], pts: &mut Vec<[f64; 3]>| -> u32 {
+        *key.entry(p).or_insert_with(|| {
+            pts.push([w * (p[0] as f64 / k as f64 - 0.5), h * (p[1] as f64 / k as f64 - 0.5), d * (p[2] as f64 / k as f64 - 0.5)]);
+            pts.len() as u32 - 1
+        })
+    };
+    let k = k as i64;
+    // Six faces: axis a fixed at 0 or k, the other two run over the grid.
+    for a in 0..3 {
+        for side in [0, k] {
+            let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+            for i in 0..k {
+                for j in 0..k {
+                    let mut q = Vec::new();
+                    for (di, dj) in [(0, 0), (1, 0), (1, 1), (0, 1)] {
+                        let mut p = [0i64; 3];
+                        p[a] = side;
+                        p[b] = i + di;
+                        p[c] = j + dj;
+                        q.push(vid(p, &mut pts));
+                    }
+                    if side == 0 {
+                        q.reverse();
+                    }
+                    faces.push(q);
+                }
+            }
+        }
+    }
+    Mesh::from_polygons(pts, &faces)
+}
+
+#[test]
+fn a_sphere_and_a_box_are_refused() {
+    let f = fixture();
+    let s = RegisterSettings::default();
+    for (name, mesh) in [("sphere", sphere(95.0, 40, 80)), ("box", box_mesh(160.0, 220.0, 170.0, 30))] {
+        match register(&f.model, &mesh, None, &s) {
+            Ok(r) => panic!("{name} was registered: {}", serde_json::to_string_pretty(&r.report).unwrap()),
+            Err(e) => eprintln!("{name} refused: {e}"),
+        }
+        // With face landmarks placed on it, it is refused too.
+        let lms: BTreeMap<String, [f64; 3]> = clicked_landmarks(f, 5, 0.0, 1);
+        let on: BTreeMap<String, [f64; 3]> = {
+            let surf = Surface::new(&mesh, &Similarity::identity()).unwrap();
+            lms.iter().map(|(k, &p)| (k.clone(), surf.closest([p[0], p[1] + 30.0, p[2] + 40.0]).point)).collect()
+        };
+        let lm = Landmarks { file: None, units: Units::Mm, points: on };
+        match register(&f.model, &mesh, Some(&lm), &s) {
+            Ok(r) => panic!("{name} with landmarks was registered: {}", serde_json::to_string_pretty(&r.report).unwrap()),
+            Err(e) => eprintln!("{name} with landmarks refused: {e}"),
+        }
+    }
+}
+
+#[test]
+fn landmarks_that_contradict_the_surface_are_refused() {
+    let f = fixture();
+    let (scan, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra: false }, 3);
+    let good = clicked_landmarks(f, 5, 0.3, 4);
+    let s = RegisterSettings::default();
+    assert!(register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: good.clone() }), &s).is_ok());
+    // Names shuffled among the points.
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut pts: Vec<[f64; 3]> = good.values().copied().collect();
+    pts.shuffle(&mut rng);
+    let shuffled = good.keys().cloned().zip(pts).collect();
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: shuffled }), &s).unwrap_err();
+    eprintln!("shuffled: {e}");
+    // Left and right swapped.
+    let swapped = good.iter().map(|(k, &p)| {
+        let other = if k.ends_with("_L") { k.replace("_L", "_R") } else if k.ends_with("_R") { k.replace("_R", "_L") } else { k.clone() };
+        (other, p)
+    }).collect();
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: swapped }), &s).unwrap_err();
+    eprintln!("swapped: {e}");
+    // Consistent with a face, but floating 20 mm in front of the surface.
+    let floating = good.iter().map(|(k, &p)| (k.clone(), [p[0], p[1], p[2] + 20.0])).collect();
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: floating }), &s).unwrap_err();
+    eprintln!("floating: {e}");
+    // One landmark moved 25 mm along the surface (the nose tip onto the cheek).
+    let mut moved_one = good.clone();
+    moved_one.insert("noseTip".into(), good["cheek_L"]);
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: moved_one }), &s).unwrap_err();
+    eprintln!("nose tip on the cheek: {e}");
+}
+
+#[test]
+fn without_landmarks_the_automatic_initialisation_finds_the_face() {
+    let f = fixture();
+    for (extra, seed) in [(false, 5), (true, 6)] {
+        let (scan_mm, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra }, seed);
+        let to_scan = Similarity { scale: 1.0, rotation: axis_angle([1.0, -0.4, 0.7], 2.4), translation: [250.0, 40.0, -900.0] };
+        let scan = moved(&scan_mm, &to_scan);
+        match register(&f.model, &scan, None, &RegisterSettings::default()) {
+            Ok(reg) => {
+                let (mean, worst, surface) = face_error(f, 5, &reg.mesh, &to_scan.inverse());
+                let init = reg.report.init.as_ref().unwrap();
+
+                eprintln!("automatic (extra geometry: {extra}): confidence {:?}, margin {:?}, vertex error mean {mean:.3} mm, worst {worst:.3} mm, distance to the true surface {surface:.3} mm", init.confidence, init.margin);
+                // On the surface; the correspondence without landmarks is the identity space's
+                // (several mm off: see docs/method.md).
+                assert!(surface < 1.0, "{surface}");
+                assert!(mean < 10.0, "{mean}");
+            }
+            // With a neck and a plate around it, refusing for low confidence is the right answer
+            // too; anything else is not.
+            Err(RegisterError::Init(InitError::LowConfidence { confidence, .. })) if extra => eprintln!("automatic with extra geometry refused: confidence {confidence:.2}"),
+            Err(e) => panic!("extra {extra}: {e}\n{}", e.report().map(|r| serde_json::to_string_pretty(&(&r.init, &r.quality, &r.nicp_levels)).unwrap()).unwrap_or_default()),
+        }
+    }
+}

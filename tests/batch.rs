@@ -74,7 +74,7 @@ fn good_scans_get_one_complete_cache_bad_ones_are_reported() {
     for bad in ["junk.obj", "nan.obj", "tetra.obj"] {
         assert!(failed.iter().any(|l| l.contains(bad)), "{bad} not reported:\n{stderr}");
     }
-    assert!(failed.iter().any(|l| l.contains("tetra.obj") && l.contains("[synth]") && l.contains("vertices")), "{stderr}");
+    assert!(failed.iter().any(|l| l.contains("tetra.obj") && l.contains("[register]") && l.contains("vertices")), "{stderr}");
 
     let want: BTreeSet<String> = (0..GOOD).map(|i| format!("id{i:03}")).collect();
     assert_eq!(caches(&out), want);

@@ -425,3 +425,55 @@ fn without_landmarks_the_automatic_initialisation_finds_the_face() {
         }
     }
 }
+
+#[test]
+fn the_register_command_and_synth_take_a_raw_scan() {
+    use common::cli::{ok, rigsynth, s};
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let model_path = dir.path().join("faces.rsm");
+    rigsynth::model::save_model(&mut f.model.clone(), &model_path).unwrap();
+    let (scan, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 10.0, extra: true }, 21);
+    let scan_path = dir.path().join("anna.obj");
+    rigsynth::mesh::io::obj::write_obj(&scan_path, &scan).unwrap();
+    let lm = sidecar(&clicked_landmarks(f, 5, 0.3, 22), &Similarity::identity(), Units::Mm, Units::Mm);
+    rigsynth::register::landmarks::write_landmarks(&rigsynth::register::sidecar_path(&scan_path), &lm).unwrap();
+
+    // register: the sidecar is found beside the scan; mesh and report are written.
+    let out = dir.path().join("anna.registered.obj");
+    let stdout = ok(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--out", s(&out)]);
+    assert!(stdout.contains("init landmarks"), "{stdout}");
+    let mesh = rigsynth::mesh::io::read_mesh(&out).unwrap();
+    assert_eq!(mesh.n_vertices(), f.model.n_vertices());
+    assert_eq!(mesh.face_indices, f.model.template.face_indices);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("anna.registered.obj.report.json")).unwrap()).unwrap();
+    assert_eq!(report["format"], "rigsynth.registration/1");
+    assert_eq!(report["method"], "nicp");
+    assert_eq!(report["accepted"], true);
+    assert!(report["quality"]["result_to_scan_mean_mm"].as_f64().unwrap() < 0.5, "{report}");
+    let (mean, _, _) = face_error(f, 5, &mesh, &Similarity::identity());
+    assert!(mean < 1.5, "{mean}");
+
+    // synth registers the raw scan itself and records the report in the manifest.
+    let caches = dir.path().join("out");
+    ok(&["-q", "synth", "--model", s(&model_path), "--neutral", s(&scan_path), "--out", s(&caches), "--formats", "obj", "--expressions", "jawOpen"]);
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(caches.join("anna").join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["registration"]["method"], "nicp", "{}", manifest["registration"]);
+    assert_eq!(manifest["vertices"].as_u64(), Some(f.model.n_vertices() as u64));
+
+    // A sphere is refused (exit 1, the reason on stderr); a bad output name is a usage error.
+    let ball = dir.path().join("ball.obj");
+    rigsynth::mesh::io::obj::write_obj(&ball, &sphere(95.0, 30, 60)).unwrap();
+    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&ball), "--out", s(&dir.path().join("ball.reg.obj"))]);
+    assert_eq!(e.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("ball.obj"), "{}", String::from_utf8_lossy(&e.stderr));
+    assert!(!dir.path().join("ball.reg.obj").exists());
+    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--out", s(&dir.path().join("x.glb"))]);
+    assert_eq!(e.status.code(), Some(2));
+    // An explicit landmarks file that is broken is an error naming it.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"format": "rigsynth.landmarks/1", "units": "mm", "points": {"noseTip": [0, 0, 0]}}"#).unwrap();
+    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--landmarks", s(&bad), "--out", s(&out)]);
+    assert_eq!(e.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("bad.json"), "{}", String::from_utf8_lossy(&e.stderr));
+}

@@ -8,6 +8,7 @@ pub mod demo;
 pub mod eval;
 pub mod model;
 pub mod progress;
+pub mod register;
 pub mod synth;
 pub mod train;
 pub mod watch;
@@ -53,6 +54,8 @@ pub enum Command {
     Dataset(dataset::DatasetCommand),
     /// Train the global-local model from a dataset.
     Train(train::TrainArgs),
+    /// Register a neutral scan (any topology, pose, scale) onto the model's template.
+    Register(register::RegisterArgs),
     /// Synthesize an identity-specific expression rig from one neutral face.
     Synth(synth::SynthArgs),
     /// Synthesize the rigs of many scans (farm jobs): sharded, idempotent, errors per scan.
@@ -77,6 +80,7 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Demo(a) => demo::run(a, quiet),
         Command::Dataset(c) => dataset::run(c, quiet),
         Command::Train(a) => train::run(a, quiet),
+        Command::Register(a) => register::run(a, quiet),
         Command::Synth(a) => synth::run(a, quiet),
         Command::Batch(a) => batch::run(a, quiet),
         Command::Watch(a) => watch::run(a, quiet),

@@ -13,6 +13,7 @@ use crate::cache::{write_cache, CacheError, CacheFormat, CacheOutput, CacheReque
 use crate::dataset::Units;
 use crate::mesh::io::read_mesh;
 use crate::mesh::MeshError;
+use crate::register::{to_template, RegisterError, RegisterSettings, RegistrationReport};
 use crate::synth::rig::Rig;
 use crate::synth::{synthesize, Method, ModelContext, SynthError, SynthSettings};
 
@@ -36,6 +37,8 @@ pub enum Stage {
     Ingest,
     /// Reading the mesh.
     Read,
+    /// Registering a scan in another topology onto the template (`crate::register`).
+    Register,
     /// Alignment, global fit, local solves.
     Synth,
     /// Writing the cache.
@@ -47,6 +50,7 @@ impl Stage {
         match self {
             Stage::Ingest => "ingest",
             Stage::Read => "read",
+            Stage::Register => "register",
             Stage::Synth => "synth",
             Stage::Export => "export",
         }
@@ -62,6 +66,8 @@ pub enum JobError {
     Hash { file: PathBuf, #[source] source: ManifestError },
     #[error("{file}: cannot read the mesh: {source}")]
     Read { file: PathBuf, #[source] source: MeshError },
+    #[error("{file}: registration onto the template failed: {source}")]
+    Register { file: PathBuf, #[source] source: RegisterError },
     #[error("{file}: cannot synthesize: {source}")]
     Synth { file: PathBuf, #[source] source: SynthError },
     #[error("{file}: cannot write the cache: {source}")]
@@ -74,6 +80,7 @@ impl JobError {
         match self {
             JobError::Name { .. } | JobError::Hash { .. } => Stage::Ingest,
             JobError::Read { .. } => Stage::Read,
+            JobError::Register { .. } => Stage::Register,
             JobError::Synth { .. } => Stage::Synth,
             JobError::Export { .. } => Stage::Export,
         }
@@ -106,6 +113,8 @@ pub fn input_sha256(scan: &Path) -> Result<String, JobError> {
 pub fn run_job(ctx: &ModelContext<'_>, scan: &Path, name: &str, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
     let file = || scan.to_path_buf();
     let neutral = read_mesh(scan).map_err(|source| JobError::Read { file: file(), source })?;
+    let register = RegisterSettings { scan_units: settings.units, ..Default::default() };
+    let (neutral, registration) = to_template(ctx.model, &neutral, scan, &register).map_err(|source| JobError::Register { file: file(), source })?;
     let rig = synthesize(ctx, &neutral, &settings.expressions, settings.method, &settings.synth)
         .map_err(|source| JobError::Synth { file: file(), source })?;
     let model = ctx.model;
@@ -115,10 +124,19 @@ pub fn run_job(ctx: &ModelContext<'_>, scan: &Path, name: &str, out: &Path, sett
         input_file: Some(scan.to_path_buf()),
         model_id: Some(model.info.id()),
         model_hash: Some(model.info.content_hash.clone()),
-        extra: diagnostics(&rig),
+        extra: with_registration(diagnostics(&rig), registration.as_ref()),
         ..CacheRequest::new(name)
     };
     write_cache(out, &rig, &request).map_err(|source| JobError::Export { file: file(), source })
+}
+
+/// `diagnostics` with the registration report as its `registration` member (the cache copies it
+/// to the manifest's top-level `registration`).
+pub fn with_registration(mut diagnostics: serde_json::Value, report: Option<&RegistrationReport>) -> serde_json::Value {
+    if let (Some(r), Some(obj)) = (report, diagnostics.as_object_mut()) {
+        obj.insert("registration".into(), serde_json::to_value(r).unwrap_or(serde_json::Value::Null));
+    }
+    diagnostics
 }
 
 /// The solver diagnostics and alignment of a rig, as recorded in the cache manifest.

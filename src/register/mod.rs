@@ -153,6 +153,8 @@ pub struct Registration {
 pub enum RegisterError {
     #[error("the scan is empty (no vertices or no faces)")]
     Empty,
+    #[error("the scan has {0} vertices: too few for a face scan (at least {MIN_SCAN_VERTICES})")]
+    TooFewVertices(usize),
     #[error("the scan has a NaN or infinite coordinate at vertex {0}")]
     NonFinite(usize),
     #[error("the scan has a face with an index out of range (face {0})")]
@@ -179,9 +181,15 @@ impl RegisterError {
     }
 }
 
-fn check_scan(scan: &Mesh) -> Result<(), RegisterError> {
+/// Fewest vertices a scan in another topology may have.
+pub const MIN_SCAN_VERTICES: usize = 100;
+
+fn check_scan(scan: &Mesh, min_vertices: usize) -> Result<(), RegisterError> {
     if scan.points.is_empty() || scan.n_faces() == 0 {
         return Err(RegisterError::Empty);
+    }
+    if scan.n_vertices() < min_vertices {
+        return Err(RegisterError::TooFewVertices(scan.n_vertices()));
     }
     if let Some(v) = scan.points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(RegisterError::NonFinite(v));
@@ -204,7 +212,7 @@ fn face_region(model: &Model) -> Vec<u32> {
 /// Registers `scan` (any topology, pose, scale) onto the template of `model`, guided by
 /// `landmarks` if given. Returns the mesh in template topology in the scan's frame and units.
 pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, settings: &RegisterSettings) -> Result<Registration, RegisterError> {
-    check_scan(scan)?;
+    check_scan(scan, MIN_SCAN_VERTICES)?;
     let t_all = Instant::now();
     let mut stages = Vec::new();
     let mut stage = |name: &str, t: Instant| stages.push(StageTime { stage: name.to_string(), seconds: t.elapsed().as_secs_f64() });
@@ -294,7 +302,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
 /// The report of a scan already in the template's topology: the robust similarity synthesis
 /// uses (`synth::align::align_to_model`), model → scan.
 pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings) -> Result<RegistrationReport, RegisterError> {
-    check_scan(scan)?;
+    check_scan(scan, 3)?;
     let t = Instant::now();
     let a = crate::synth::align::align_to_model(model, &scan.points)?;
     let rigid: Vec<f64> = a.residuals.iter().zip(&a.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();

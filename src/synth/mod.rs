@@ -58,9 +58,9 @@ impl Default for SynthSettings {
 /// Errors of the synthesis.
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
-    #[error("the neutral has {got} vertices but the model's template has {want}: a scan in another topology needs registration first (`rigsynth register`, not available yet)")]
+    #[error("the neutral has {got} vertices but the model's template has {want}: a scan in another topology needs registration first (`rigsynth::register::to_template`, `rigsynth register`; `synth` and `batch` do it themselves)")]
     VertexCount { got: usize, want: usize },
-    #[error("the neutral's faces differ from the model template's: a scan in another topology needs registration first")]
+    #[error("the neutral's faces differ from the model template's: a scan in another topology needs registration first (`rigsynth::register::to_template`, `rigsynth register`)")]
     Topology,
     #[error("the neutral has a NaN or infinite coordinate at vertex {0}")]
     NonFinite(usize),

@@ -20,6 +20,7 @@ use rigsynth::dataset::{Dataset, Units};
 use rigsynth::mesh::procrustes::{axis_angle, Similarity};
 use rigsynth::mesh::{norm, sub, Mesh};
 use rigsynth::model::{train, Model, TrainSettings};
+use rigsynth::register::simulate;
 use rigsynth::register::surface::Surface;
 use rigsynth::register::{register, to_template, InitError, LandmarkError, Landmarks, RegisterError, RegisterSettings};
 
@@ -42,23 +43,6 @@ fn fixture() -> &'static Fixture {
     })
 }
 
-/// Quads split into triangles along alternating diagonals.
-fn triangulate(mesh: &Mesh) -> Vec<Vec<u32>> {
-    let mut out = Vec::new();
-    for (f, face) in mesh.faces().enumerate() {
-        if face.len() == 4 && f % 2 == 0 {
-            out.push(vec![face[0], face[1], face[2]]);
-            out.push(vec![face[0], face[2], face[3]]);
-        } else if face.len() == 4 {
-            out.push(vec![face[0], face[1], face[3]]);
-            out.push(vec![face[1], face[2], face[3]]);
-        } else {
-            out.push(face.to_vec());
-        }
-    }
-    out
-}
-
 /// What to do to the fine identity to make a "raw scan".
 #[derive(Clone, Copy)]
 struct Damage {
@@ -67,72 +51,13 @@ struct Damage {
     extra: bool,
 }
 
-/// A raw scan of the held-out identity (scan frame = dataset frame, mm) and its landmarks.
-fn raw_scan(fine: &Dataset, id: usize, damage: Damage, seed: u64) -> (Mesh, BTreeMap<String, [f64; 3]>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut points = fine.shape_points(id, 0);
-    let noise = Normal::new(0.0, damage.noise_mm.max(1e-12)).unwrap();
-    for p in points.iter_mut() {
-        for c in p.iter_mut() {
-            *c += noise.sample(&mut rng);
-        }
-    }
-    let landmarks: BTreeMap<String, [f64; 3]> = fine.landmarks.iter().map(|(k, &v)| (k.clone(), points[v as usize])).collect();
-    let mut faces = triangulate(&fine.template);
-    // A hole in the left cheek.
-    if damage.hole_mm > 0.0 {
-        let c = points[fine.landmarks["cheek_L"] as usize];
-        let c = [c[0] + 12.0, c[1] - 18.0, c[2]];
-        faces.retain(|f| f.iter().all(|&v| norm(sub(points[v as usize], c)) > damage.hole_mm));
-    }
-    // Extra geometry: a neck (open cylinder) below the face and a plate behind the head.
-    if damage.extra {
-        let base = points.len() as u32;
-        let (rings, seg) = (12, 40);
-        for j in 0..rings {
-            for i in 0..seg {
-                let a = i as f64 / seg as f64 * std::f64::consts::TAU;
-                points.push([55.0 * a.cos(), -130.0 - 8.0 * j as f64, -60.0 + 45.0 * a.sin()]);
-            }
-        }
-        for j in 0..rings - 1 {
-            for i in 0..seg {
-                let (a, b) = (base + (j * seg + i) as u32, base + (j * seg + (i + 1) % seg) as u32);
-                faces.push(vec![a, b, b + seg as u32, a + seg as u32]);
-            }
-        }
-        let base = points.len() as u32;
-        for j in 0..10 {
-            for i in 0..10 {
-                points.push([-120.0 + 24.0 * i as f64, -120.0 + 24.0 * j as f64, -160.0]);
-            }
-        }
-        for j in 0..9u32 {
-            for i in 0..9u32 {
-                let v = base + j * 10 + i;
-                faces.push(vec![v, v + 1, v + 11, v + 10]);
-            }
-        }
-    }
-    // Shuffle the vertex order (and the face order), drop unused vertices.
-    let mut order: Vec<u32> = (0..points.len() as u32).collect();
-    order.shuffle(&mut rng);
-    let mut used = vec![false; points.len()];
-    for f in &faces {
-        for &v in f {
-            used[v as usize] = true;
-        }
-    }
-    let kept: Vec<u32> = order.into_iter().filter(|&v| used[v as usize]).collect();
-    let mut new_id = vec![u32::MAX; points.len()];
-    for (k, &v) in kept.iter().enumerate() {
-        new_id[v as usize] = k as u32;
-    }
-    faces.shuffle(&mut rng);
-    let faces: Vec<Vec<u32>> = faces.iter().map(|f| f.iter().map(|&v| new_id[v as usize]).collect()).collect();
-    let mesh = Mesh::from_polygons(kept.iter().map(|&v| points[v as usize]).collect(), &faces);
-    let _ = rng.random::<u8>();
-    (mesh, landmarks)
+/// A raw scan of identity `id` at the fine resolution (scan frame = dataset frame, mm):
+/// triangulated, shuffled, noisy, a hole in the left cheek, optionally a neck and a plate.
+fn raw_scan(fine: &Dataset, id: usize, damage: Damage, seed: u64) -> Mesh {
+    let mesh = fine.template.with_points(fine.shape_points(id, 0));
+    let c = mesh.points[fine.landmarks["cheek_L"] as usize];
+    let hole = (damage.hole_mm > 0.0).then_some(([c[0] + 12.0, c[1] - 18.0, c[2]], damage.hole_mm));
+    simulate::raw_scan(&mesh, &simulate::RawScan { noise: damage.noise_mm, hole, extra_geometry: damage.extra, shuffle: true, seed })
 }
 
 /// The model's landmarks on the held-out identity as a user would click them: the true
@@ -215,7 +140,7 @@ fn similarity(t: &rigsynth::register::TransformReport) -> Similarity {
 /// returns (mean vertex error, worst, mean surface error), in mm.
 fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
     let f = fixture();
-    let (scan_mm, _) = raw_scan(&f.fine, id, Damage { noise_mm: 0.05, hole_mm: 14.0, extra: true }, seed);
+    let scan_mm = raw_scan(&f.fine, id, Damage { noise_mm: 0.05, hole_mm: 14.0, extra: true }, seed);
     let to_scan = Similarity { scale: 0.1, rotation: axis_angle([0.2, 1.0, 0.3], 0.9), translation: [3.0, -7.0, 12.0] };
     let scan = moved(&scan_mm, &to_scan);
     let lm = sidecar(&clicked_landmarks(f, id, 0.3, seed + 1), &to_scan, Units::Cm, Units::Mm);
@@ -251,7 +176,7 @@ fn a_held_out_identity_in_another_topology_is_recovered() {
 #[test]
 fn bad_sidecars_are_errors_naming_the_file() {
     let f = fixture();
-    let (scan, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.0, hole_mm: 0.0, extra: false }, 7);
+    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.0, hole_mm: 0.0, extra: false }, 7);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("anna.obj");
     let side = rigsynth::register::sidecar_path(&path);
@@ -371,7 +296,7 @@ fn a_sphere_and_a_box_are_refused() {
 #[test]
 fn landmarks_that_contradict_the_surface_are_refused() {
     let f = fixture();
-    let (scan, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra: false }, 3);
+    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra: false }, 3);
     let good = clicked_landmarks(f, 5, 0.3, 4);
     let s = RegisterSettings::default();
     assert!(register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: good.clone() }), &s).is_ok());
@@ -404,7 +329,7 @@ fn landmarks_that_contradict_the_surface_are_refused() {
 fn without_landmarks_the_automatic_initialisation_finds_the_face() {
     let f = fixture();
     for (extra, seed) in [(false, 5), (true, 6)] {
-        let (scan_mm, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra }, seed);
+        let scan_mm = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra }, seed);
         let to_scan = Similarity { scale: 1.0, rotation: axis_angle([1.0, -0.4, 0.7], 2.4), translation: [250.0, 40.0, -900.0] };
         let scan = moved(&scan_mm, &to_scan);
         match register(&f.model, &scan, None, &RegisterSettings::default()) {
@@ -433,7 +358,7 @@ fn the_register_command_and_synth_take_a_raw_scan() {
     let dir = tempfile::tempdir().unwrap();
     let model_path = dir.path().join("faces.rsm");
     rigsynth::model::save_model(&mut f.model.clone(), &model_path).unwrap();
-    let (scan, _) = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 10.0, extra: true }, 21);
+    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 10.0, extra: true }, 21);
     let scan_path = dir.path().join("anna.obj");
     rigsynth::mesh::io::obj::write_obj(&scan_path, &scan).unwrap();
     let lm = sidecar(&clicked_landmarks(f, 5, 0.3, 22), &Similarity::identity(), Units::Mm, Units::Mm);
@@ -476,4 +401,88 @@ fn the_register_command_and_synth_take_a_raw_scan() {
     let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--landmarks", s(&bad), "--out", s(&out)]);
     assert_eq!(e.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&e.stderr).contains("bad.json"), "{}", String::from_utf8_lossy(&e.stderr));
+}
+
+/// Linear subdivision: every polygon split into quads at its edge midpoints and centroid (the
+/// surface is unchanged, the topology is new), then triangulated.
+fn subdivide(mesh: &Mesh) -> Mesh {
+    let mut points = mesh.points.clone();
+    let mut mid = BTreeMap::new();
+    let mut faces: Vec<Vec<u32>> = Vec::new();
+    for f in mesh.faces() {
+        let n = f.len();
+        let c = points.len() as u32;
+        let mut centre = [0.0; 3];
+        for &v in f {
+            for k in 0..3 {
+                centre[k] += mesh.points[v as usize][k] / n as f64;
+            }
+        }
+        points.push(centre);
+        let mut m = |a: u32, b: u32, points: &mut Vec<[f64; 3]>| -> u32 {
+            *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                let (p, q) = (mesh.points[a as usize], mesh.points[b as usize]);
+                points.push([(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, (p[2] + q[2]) / 2.0]);
+                points.len() as u32 - 1
+            })
+        };
+        for i in 0..n {
+            let (prev, v, next) = (f[(i + n - 1) % n], f[i], f[(i + 1) % n]);
+            let a = m(prev, v, &mut points);
+            let b = m(v, next, &mut points);
+            faces.push(vec![v, b, c]);
+            faces.push(vec![v, c, a]);
+        }
+    }
+    Mesh::from_polygons(points, &faces)
+}
+
+#[test]
+fn ict_face_in_another_topology_with_landmarks() {
+    use rigsynth::dataset::ict;
+    let dir = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/ict-facekit"));
+    if !ict::available(&dir) {
+        eprintln!("skipping: ICT-FaceKit data not found at {}", dir.display());
+        return;
+    }
+    let ds = ict::assemble(&dir, 17, &ict::DEFAULT_EXPRESSIONS[..3], 7).unwrap();
+    let held = 16;
+    let model = train(&ds, &TrainSettings { patches: 12, exclude: vec![ds.identities[held].clone()], ..Default::default() }).unwrap();
+    let truth = ds.shape_points(held, 0);
+    let truth_mesh = ds.template.with_points(truth.clone());
+    // Subdivided, shuffled, jittered (0.05 mm), and holed (12 mm around the left cheek).
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let fine = subdivide(&truth_mesh);
+    let noise = Normal::new(0.0, 0.05).unwrap();
+    let pts: Vec<[f64; 3]> = fine.points.iter().map(|p| p.map(|c| c + noise.sample(&mut rng))).collect();
+    let hole = truth[ds.landmarks["multipie02"] as usize];
+    let hole = [hole[0] * 0.8, hole[1], hole[2] + 10.0];
+    let mut faces: Vec<Vec<u32>> = fine.faces().filter(|f| f.iter().all(|&v| norm(sub(pts[v as usize], hole)) > 12.0)).map(|f| f.to_vec()).collect();
+    let mut order: Vec<u32> = (0..pts.len() as u32).collect();
+    order.shuffle(&mut rng);
+    let mut inv = vec![0u32; pts.len()];
+    for (k, &v) in order.iter().enumerate() {
+        inv[v as usize] = k as u32;
+    }
+    faces.shuffle(&mut rng);
+    let faces: Vec<Vec<u32>> = faces.iter().map(|f| f.iter().map(|&v| inv[v as usize]).collect()).collect();
+    let scan = Mesh::from_polygons(order.iter().map(|&v| pts[v as usize]).collect(), &faces);
+    let landmarks = Landmarks {
+        file: None,
+        units: Units::Mm,
+        points: model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + Normal::new(0.0, 0.3).unwrap().sample(&mut rng)))).collect(),
+    };
+    let reg = registered(&model, &scan, Some(&landmarks), &RegisterSettings::default());
+    let surface = Surface::new(&truth_mesh, &Similarity::identity()).unwrap();
+    let face = &model.eval_vertices;
+    let mean = face.iter().map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize]))).sum::<f64>() / face.len() as f64;
+    let on = face.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / face.len() as f64;
+    let q = reg.report.quality.as_ref().unwrap();
+    eprintln!(
+        "ICT: {} scan vertices → {}: vertex error mean {mean:.3} mm, distance to the true surface {on:.3} mm, result→scan {:.3}/{:.3} mm, landmarks {:.3} mm, coverage {:.3}, {:.2} s",
+        scan.n_vertices(), reg.mesh.n_vertices(), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), q.coverage, reg.report.seconds_total
+    );
+    eprintln!("{}\n{}", serde_json::to_string(&reg.report.stages).unwrap(), serde_json::to_string(&reg.report.nicp_levels).unwrap());
+    assert!(on < 0.5, "distance to the true surface {on} mm");
+    assert!(mean < 2.0, "vertex error {mean} mm");
 }

@@ -19,6 +19,30 @@ pub enum BenchCommand {
     Train(BenchArgs),
     /// Per-stage synthesis times of a full rig per vertex count and method.
     Synth(BenchArgs),
+    /// Registration of a dense raw scan onto the template: time per stage and accuracy.
+    Register(RegisterBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RegisterBenchArgs {
+    /// Approximate template vertex count of the model.
+    #[arg(long, default_value_t = 11_000)]
+    pub template_vertices: usize,
+    /// Approximate vertex count of the scan (before triangulation, hole and extra geometry).
+    #[arg(long, default_value_t = 200_000)]
+    pub scan_vertices: usize,
+    /// Identities of the generated training data (the first one is held out and scanned).
+    #[arg(long, default_value_t = 20)]
+    pub identities: usize,
+    /// Expressions of the generated training data (neutral included).
+    #[arg(long, default_value_t = 4)]
+    pub expressions: usize,
+    /// Registrations to time (the figures are of the fastest).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    /// Write the result as JSON here too.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -59,6 +83,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
     let (kind, a) = match cmd {
         BenchCommand::Train(a) => ("train", a),
         BenchCommand::Synth(a) => ("synth", a),
+        BenchCommand::Register(a) => return bench_register(&a),
     };
     if a.child {
         let v = *a.vertices.first().context("no vertex count")?;
@@ -125,4 +150,66 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
         "vertices": ds.n_vertices(), "identities": ni - 1, "expressions": ne, "model_context_s": ctx_s,
         "methods": methods, "peak_rss_mib": peak_rss_mib(), "threads": rayon::current_num_threads(),
     }))?)
+}
+
+/// A held-out procedural identity generated at `scan_vertices` (another grid: another
+/// topology), made into a raw scan (triangulated, shuffled, 0.05 mm noise, a 12 mm hole, a neck
+/// and a plate), with the model's landmarks clicked with 0.3 mm noise, registered onto a model
+/// trained at `template_vertices` on the other identities.
+fn bench_register(a: &RegisterBenchArgs) -> anyhow::Result<bool> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    use rigsynth::mesh::procrustes::Similarity;
+    use rigsynth::mesh::{norm, sub};
+    use rigsynth::register::simulate::{raw_scan, RawScan};
+    use rigsynth::register::surface::Surface;
+    use rigsynth::register::{register, Landmarks, RegisterSettings};
+    if a.identities < 3 {
+        bail!("--identities must be at least 3");
+    }
+    let t = Instant::now();
+    let ds = generate(&SynthConfig { identities: a.identities, expressions: a.expressions, vertices: a.template_vertices, seed: 1 })?;
+    let model = train(&ds, &TrainSettings { exclude: vec![ds.identities[0].clone()], ..Default::default() })?;
+    let fine = generate(&SynthConfig { identities: 1, expressions: 2, vertices: a.scan_vertices, seed: 1 })?;
+    let clean = fine.template.with_points(fine.shape_points(0, 0));
+    let c = clean.points[fine.landmarks["cheek_L"] as usize];
+    let scan = raw_scan(&clean, &RawScan { noise: 0.05, hole: Some(([c[0] + 12.0, c[1] - 18.0, c[2]], 12.0)), extra_geometry: true, shuffle: true, seed: 2 });
+    let truth = ds.shape_points(0, 0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let click = Normal::new(0.0, 0.3)?;
+    let landmarks = Landmarks {
+        file: None,
+        units: rigsynth::dataset::Units::Mm,
+        points: model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|x| x + click.sample(&mut rng)))).collect(),
+    };
+    let setup_s = t.elapsed().as_secs_f64();
+    eprintln!("bench register: {} scan vertices onto a {}-vertex template (setup {setup_s:.1} s) ...", scan.n_vertices(), model.n_vertices());
+    let settings = RegisterSettings::default();
+    let mut best: Option<rigsynth::register::Registration> = None;
+    let mut totals = Vec::new();
+    for _ in 0..a.repeat.max(1) {
+        let t = Instant::now();
+        let r = register(&model, &scan, Some(&landmarks), &settings)?;
+        let s = t.elapsed().as_secs_f64();
+        totals.push(s);
+        if best.as_ref().is_none_or(|b| s < b.report.seconds_total) {
+            best = Some(r);
+        }
+    }
+    let reg = best.context("no registration")?;
+    let face = &model.eval_vertices;
+    let surface = Surface::new(&ds.template.with_points(truth.clone()), &Similarity::identity()).context("empty truth")?;
+    let vertex_err = face.iter().map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize]))).sum::<f64>() / face.len() as f64;
+    let surface_err = face.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / face.len() as f64;
+    let row = serde_json::json!({
+        "scan_vertices": scan.n_vertices(), "scan_faces": scan.n_faces(), "template_vertices": model.n_vertices(),
+        "total_s": totals, "stages_s": reg.report.stages, "levels": reg.report.nicp_levels,
+        "vertex_error_mm": vertex_err, "surface_error_mm": surface_err, "quality": reg.report.quality,
+        "threads": rayon::current_num_threads(), "peak_rss_mib": peak_rss_mib(),
+    });
+    println!("{}", serde_json::to_string(&row)?);
+    if let Some(p) = &a.json {
+        rigsynth::atomic::write_file(p, serde_json::to_string_pretty(&row)?.as_bytes())?;
+    }
+    Ok(true)
 }

@@ -25,6 +25,7 @@ pub mod init;
 pub mod landmarks;
 pub mod nicp;
 pub mod quality;
+pub mod simulate;
 pub mod surface;
 
 use std::path::Path;
@@ -215,7 +216,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     check_scan(scan, MIN_SCAN_VERTICES)?;
     let t_all = Instant::now();
     let mut stages = Vec::new();
-    let mut stage = |name: &str, t: Instant| stages.push(StageTime { stage: name.to_string(), seconds: t.elapsed().as_secs_f64() });
+    let stage = |stages: &mut Vec<StageTime>, name: &str, seconds: f64| stages.push(StageTime { stage: name.to_string(), seconds });
     let template = &model.template;
 
     let t = Instant::now();
@@ -226,7 +227,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     let surface = surface::Surface::new(scan, &Similarity::identity()).ok_or(RegisterError::Empty)?;
     let space = identity::IdentitySpace::new(model);
     let mean_face = space.mean_face();
-    stage("prepare", t);
+    stage(&mut stages, "prepare", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
     let (mut to_scan, init_report) = if resolved.is_empty() {
@@ -234,7 +235,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     } else {
         init::from_landmarks(&mean_face, &resolved, &surface, &settings.init)?
     };
-    stage("init", t);
+    stage(&mut stages, "init", t.elapsed().as_secs_f64());
 
     // Landmarks in the model frame of the initial alignment.
     let t = Instant::now();
@@ -250,11 +251,13 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     let to_model = to_scan.inverse();
     let lm_model: Vec<(u32, [f64; 3])> = resolved.iter().map(|(_, v, p)| (*v, to_model.apply(*p))).collect();
     let target = surface::Target::new(&surface, to_scan);
-    stage("model_fit", t);
+    stage(&mut stages, "model_fit", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
     let result = nicp::nicp(template, &rest, &target, &lm_model, &[], &settings.nicp)?;
-    stage("nicp", t);
+    stage(&mut stages, "nicp", t.elapsed().as_secs_f64());
+    stage(&mut stages, "nicp.factor_solve", result.solve_seconds);
+    stage(&mut stages, "nicp.correspond", result.query_seconds);
 
     let t = Instant::now();
     let n = model.n_vertices();
@@ -263,13 +266,13 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     let w: Vec<f64> = trusted.iter().map(|&t| if t { 1.0 } else { 0.0 }).collect();
     let model_fit = identity::fit_to_points(&space, &result.points, &w, settings.model_prior, 3);
     let points = fill::fill_untrusted(template, &result.points, &model_fit, &trusted)?;
-    stage("fill", t);
+    stage(&mut stages, "fill", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
     let face = face_region(model);
     let q = quality::measure(&quality::Measure { template, result: &points, trusted: &trusted, face: &face, model_fit: &model_fit, landmarks: &lm_model, target: &target });
     let failures = settings.quality.failures(&q);
-    stage("quality", t);
+    stage(&mut stages, "quality", t.elapsed().as_secs_f64());
 
     let mesh = template.with_points(points.iter().map(|&p| to_scan.apply(p)).collect());
     let report = RegistrationReport {

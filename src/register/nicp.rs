@@ -76,6 +76,10 @@ pub struct LevelReport {
     pub mean_distance_mm: f64,
     /// Rejection threshold at the last iteration (model mm).
     pub threshold_mm: f64,
+    /// Numeric Cholesky factorisations (one per level).
+    pub factorizations: usize,
+    /// Preconditioned conjugate-gradient iterations of the level's other solves.
+    pub pcg_iterations: usize,
     pub seconds: f64,
 }
 
@@ -97,6 +101,8 @@ struct System {
     n: usize,
     edges: Vec<[u32; 2]>,
     degree: Vec<f64>,
+    /// Lower-triangle entries, parallel to the values.
+    entries: Vec<(usize, usize)>,
     pattern: SpdPattern,
 }
 
@@ -122,8 +128,81 @@ impl System {
             }
         }
         let pattern = SpdPattern::new(4 * n, &entries)?;
-        Ok(System { n, edges, degree, pattern })
+        Ok(System { n, edges, degree, entries, pattern })
     }
+}
+
+/// `A x` for the symmetric matrix with lower-triangle `entries`/`values`, `x` with 3 columns.
+fn matvec(entries: &[(usize, usize)], values: &[f64], x: &Mat<f64>) -> Mat<f64> {
+    let mut y = Mat::<f64>::zeros(x.nrows(), x.ncols());
+    for (&(r, c), &v) in entries.iter().zip(values) {
+        for k in 0..x.ncols() {
+            y[(r, k)] += v * x[(c, k)];
+            if r != c {
+                y[(c, k)] += v * x[(r, k)];
+            }
+        }
+    }
+    y
+}
+
+/// Solves `A x = b` by conjugate gradients preconditioned with the factorisation of a nearby
+/// matrix (the same stiffness level with a slightly different set of accepted
+/// correspondences), from `x` (warm start). Every column separately; stops at a relative
+/// residual of `1e-10` or after 100 iterations. Returns the iterations of the slowest column.
+fn pcg(entries: &[(usize, usize)], values: &[f64], b: &Mat<f64>, pre: &crate::sparse::SpdFactor, x: &mut Mat<f64>) -> usize {
+    let (n, m) = (b.nrows(), b.ncols());
+    let ax = matvec(entries, values, x);
+    let mut r = Mat::<f64>::from_fn(n, m, |i, k| b[(i, k)] - ax[(i, k)]);
+    let mut z = r.clone();
+    pre.solve_in_place(&mut z);
+    let mut p = z.clone();
+    let dotc = |a: &Mat<f64>, c: &Mat<f64>, k: usize| (0..n).map(|i| a[(i, k)] * c[(i, k)]).sum::<f64>();
+    let mut rz: Vec<f64> = (0..m).map(|k| dotc(&r, &z, k)).collect();
+    let bnorm: Vec<f64> = (0..m).map(|k| dotc(b, b, k).sqrt().max(f64::MIN_POSITIVE)).collect();
+    let mut done = vec![false; m];
+    let mut iterations = 0;
+    for it in 0..100 {
+        for k in 0..m {
+            if !done[k] && dotc(&r, &r, k).sqrt() <= 1e-10 * bnorm[k] {
+                done[k] = true;
+            }
+        }
+        if done.iter().all(|&d| d) {
+            break;
+        }
+        iterations = it + 1;
+        let ap = matvec(entries, values, &p);
+        for k in 0..m {
+            if done[k] {
+                continue;
+            }
+            let pap = dotc(&p, &ap, k);
+            if !(pap > 0.0) {
+                done[k] = true;
+                continue;
+            }
+            let alpha = rz[k] / pap;
+            for i in 0..n {
+                x[(i, k)] += alpha * p[(i, k)];
+                r[(i, k)] -= alpha * ap[(i, k)];
+            }
+        }
+        z.copy_from(&r);
+        pre.solve_in_place(&mut z);
+        for k in 0..m {
+            if done[k] {
+                continue;
+            }
+            let rz_new = dotc(&r, &z, k);
+            let beta = rz_new / rz[k].max(f64::MIN_POSITIVE);
+            rz[k] = rz_new;
+            for i in 0..n {
+                p[(i, k)] = z[(i, k)] + beta * p[(i, k)];
+            }
+        }
+    }
+    iterations
 }
 
 /// Normalised coordinates of the rest shape: centroid and RMS radius.
@@ -186,8 +265,12 @@ pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: 
         let rule = Rejection { min_distance_mm: settings.rejection.min_distance_mm.max(4.0 * 0.5f64.powi(level as i32)), ..settings.rejection };
         let alpha2 = (s / h).powi(2);
         let beta2 = if lm_norm.is_empty() { 0.0 } else { settings.landmark_weight * n as f64 / lm_norm.len() as f64 * (s / s0).powf(settings.landmark_falloff) };
-        let mut report = LevelReport { stiffness: s, iterations: 0, valid_fraction: 0.0, mean_distance_mm: 0.0, threshold_mm: 0.0, seconds: 0.0 };
+        let mut report = LevelReport { stiffness: s, iterations: 0, valid_fraction: 0.0, mean_distance_mm: 0.0, threshold_mm: 0.0, factorizations: 0, pcg_iterations: 0, seconds: 0.0 };
+        // One numeric factorisation per level; later iterations of the level, whose accepted
+        // correspondences differ a little, are solved by PCG preconditioned with it.
+        let mut level_factor: Option<(crate::sparse::SpdFactor, Vec<bool>)> = None;
         for _ in 0..settings.iterations_per_level.max(1) {
+            let mut weights = vec![false; n];
             let tq = Instant::now();
             let normals = vertex_normals_for(template, &points);
             let corr = target.correspond(&points, &normals, &rule);
@@ -200,7 +283,8 @@ pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: 
             let mut rhs = Mat::<f64>::zeros(4 * n, 3);
             let mut o = 0;
             for i in 0..n {
-                let w = if corr.valid[i] && !exclude.get(i).copied().unwrap_or(false) { 1.0 } else { 0.0 };
+                weights[i] = corr.valid[i] && !exclude.get(i).copied().unwrap_or(false);
+                let w = if weights[i] { 1.0 } else { 0.0 };
                 let vi = v[i];
                 for a in 0..4 {
                     for b in 0..=a {
@@ -242,8 +326,20 @@ pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: 
                     }
                 }
             }
-            let factor = system.pattern.factor(&values)?;
-            factor.solve_in_place(&mut rhs);
+            match &level_factor {
+                Some((f, w)) if *w == weights => f.solve_in_place(&mut rhs),
+                Some((f, _)) => {
+                    let mut xs = x.clone();
+                    report.pcg_iterations += pcg(&system.entries, &values, &rhs, f, &mut xs);
+                    rhs = xs;
+                }
+                None => {
+                    let f = system.pattern.factor(&values)?;
+                    f.solve_in_place(&mut rhs);
+                    report.factorizations += 1;
+                    level_factor = Some((f, weights));
+                }
+            }
             solve_s += ts.elapsed().as_secs_f64();
             if !(0..4 * n).all(|i| (0..3).all(|k| rhs[(i, k)].is_finite())) {
                 return Err(SparseError::NotPositiveDefinite);

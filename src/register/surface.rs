@@ -140,7 +140,7 @@ pub struct Rejection {
 
 impl Default for Rejection {
     fn default() -> Self {
-        Rejection { max_distance_mm: 20.0, min_distance_mm: 1.0, median_factor: 3.0, max_normal_angle_deg: 60.0 }
+        Rejection { max_distance_mm: 20.0, min_distance_mm: 3.0, median_factor: 3.0, max_normal_angle_deg: 60.0 }
     }
 }
 

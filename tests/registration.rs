@@ -1,9 +1,10 @@
 //! Registration (issue 6): scans in any pose, scale, units and topology onto the template.
 //!
-//! The model is trained on procedural faces at ~2 500 vertices with one identity held out; the
-//! "scans" are that identity generated at another resolution (a genuinely different grid: the
+//! The model is trained on procedural faces at ~4 000 vertices with one identity held out; the
+//! "scans" are identities generated at ~12 000 vertices (a genuinely different grid: the
 //! generator evaluates the same surface function of design space at every vertex count), then
-//! triangulated, shuffled, jittered, holed and surrounded by extra geometry.
+//! triangulated, shuffled, jittered, holed and surrounded by extra geometry, and compared with
+//! the same identity's true template-topology mesh.
 
 mod common;
 
@@ -24,7 +25,7 @@ use rigsynth::register::simulate;
 use rigsynth::register::surface::Surface;
 use rigsynth::register::{register, to_template, InitError, LandmarkError, Landmarks, RegisterError, RegisterSettings};
 
-const HELD: usize = 29;
+const HELD: usize = 19;
 
 struct Fixture {
     ds: Dataset,
@@ -36,9 +37,9 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let ds = generate(&SynthConfig { identities: 30, expressions: 4, vertices: 2500, seed: 3 }).unwrap();
+        let ds = generate(&SynthConfig { identities: 20, expressions: 4, vertices: 4000, seed: 3 }).unwrap();
         let model = train(&ds, &TrainSettings { patches: 12, exclude: vec![ds.identities[HELD].clone()], ..Default::default() }).unwrap();
-        let fine = generate(&SynthConfig { identities: HELD + 1, expressions: 2, vertices: 9000, seed: 3 }).unwrap();
+        let fine = generate(&SynthConfig { identities: HELD + 1, expressions: 2, vertices: 12000, seed: 3 }).unwrap();
         Fixture { ds, model, fine }
     })
 }
@@ -161,16 +162,17 @@ fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
 fn a_training_identity_in_another_topology_is_recovered() {
     let (mean, _, surface) = remeshed_case(5, 1);
     assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
-    assert!(mean < 1.0, "mean vertex error {mean} mm");
+    // Vertex by vertex (correspondence included): 0.57 mm at the time of writing.
+    assert!(mean < 0.8, "mean vertex error {mean} mm");
 }
 
 #[test]
 fn a_held_out_identity_in_another_topology_is_recovered() {
     let (mean, _, surface) = remeshed_case(HELD, 2);
     assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
-    // Correspondence between landmarks is only as good as the model's identity space: with the
-    // true correspondences given, the best identity fit of this face is 1.2 mm off.
-    assert!(mean < 1.5, "mean vertex error {mean} mm");
+    // Correspondence between landmarks is only as good as the model's identity space and the
+    // stiffness interpolation (docs/method.md): 0.69 mm at the time of writing.
+    assert!(mean < 1.0, "mean vertex error {mean} mm");
 }
 
 #[test]
@@ -482,7 +484,7 @@ fn ict_face_in_another_topology_with_landmarks() {
         "ICT: {} scan vertices → {}: vertex error mean {mean:.3} mm, distance to the true surface {on:.3} mm, result→scan {:.3}/{:.3} mm, landmarks {:.3} mm, coverage {:.3}, {:.2} s",
         scan.n_vertices(), reg.mesh.n_vertices(), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), q.coverage, reg.report.seconds_total
     );
-    eprintln!("{}\n{}", serde_json::to_string(&reg.report.stages).unwrap(), serde_json::to_string(&reg.report.nicp_levels).unwrap());
     assert!(on < 0.5, "distance to the true surface {on} mm");
-    assert!(mean < 2.0, "vertex error {mean} mm");
+    // 1.09 mm at the time of writing (16 training identities).
+    assert!(mean < 1.5, "vertex error {mean} mm");
 }

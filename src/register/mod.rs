@@ -72,7 +72,7 @@ impl Default for RegisterSettings {
         RegisterSettings {
             scan_units: Units::Mm,
             init: InitSettings::default(),
-            model_fit_iterations: 8,
+            model_fit_iterations: 12,
             model_prior: 0.01,
             model_landmark_weight: 1.0,
             nicp: NicpSettings::default(),

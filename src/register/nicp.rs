@@ -57,7 +57,7 @@ impl Default for NicpSettings {
             stiffness: vec![2.0, 1.0, 0.5, 0.25, 0.12, 0.06],
             iterations_per_level: 3,
             tolerance: 1e-4,
-            landmark_weight: 1.0,
+            landmark_weight: 5.0,
             landmark_falloff: 0.0,
             gamma: 1.0,
             rejection: Rejection::default(),

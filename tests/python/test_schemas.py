@@ -1,0 +1,47 @@
+"""The landmarks sidecar and registration report schemas accept what rigsynth writes and refuse
+malformed files. A report written by `rigsynth register` is validated when
+$RIGSYNTH_REGISTRATION_REPORT names one."""
+
+import json
+import os
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+LANDMARKS = json.loads((ROOT / "schemas" / "landmarks.schema.json").read_text(encoding="utf-8"))
+REPORT = json.loads((ROOT / "schemas" / "registration-report.schema.json").read_text(encoding="utf-8"))
+
+GOOD = {
+    "format": "rigsynth.landmarks/1",
+    "units": "mm",
+    "points": {"noseTip": [0, -8, 31], "nasion": [0, 36, 12], "chin": [0, -63, 20], "eyeInner_L": [20, 33, 8], "eyeInner_R": [-20, 33, 8]},
+}
+
+
+def test_a_good_sidecar_validates():
+    jsonschema.validate(GOOD, LANDMARKS)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {**GOOD, "format": "rigsynth.landmarks/2"},
+        {**GOOD, "units": "inch"},
+        {**GOOD, "points": {"noseTip": [0, 0, 0]}},
+        {**GOOD, "points": {**GOOD["points"], "chin": [0, 1]}},
+        {**GOOD, "points": {**GOOD["points"], "chin": [0, "x", 1]}},
+        {k: v for k, v in GOOD.items() if k != "units"},
+        {**GOOD, "extra": 1},
+    ],
+)
+def test_malformed_sidecars_are_refused(bad):
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, LANDMARKS)
+
+
+@pytest.mark.skipif(not os.environ.get("RIGSYNTH_REGISTRATION_REPORT"), reason="RIGSYNTH_REGISTRATION_REPORT is not set")
+def test_a_written_report_validates():
+    report = json.loads(Path(os.environ["RIGSYNTH_REGISTRATION_REPORT"]).read_text(encoding="utf-8"))
+    jsonschema.validate(report, REPORT)

@@ -150,6 +150,8 @@ fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
     assert!(reg.mesh.uvs.is_some() == f.model.template.uvs.is_some());
     let q = reg.report.quality.as_ref().unwrap();
     let (mean, worst, surface) = face_error(f, id, &reg.mesh, &to_scan.inverse());
+    let oracle = oracle_fit_error(&f.model, &f.ds.shape_points(id, 0));
+    eprintln!("identity {id}: the identity space's own best fit, with the true correspondences, is {oracle:.3} mm off");
     eprintln!(
         "identity {id}, {} scan vertices → {}: vertex error mean {mean:.3} mm, worst {worst:.3} mm; distance to the true surface {surface:.3} mm; \
          result→scan {:.3}/{:.3} mm (mean/p95), landmarks {:.3} mm, coverage {:.3}, {:.2} s",
@@ -158,21 +160,30 @@ fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
     (mean, worst, surface)
 }
 
+/// Mean face-region error of the identity space's fit to `truth` with the true
+/// correspondences (what the model alone could do at best).
+fn oracle_fit_error(model: &Model, truth: &[[f64; 3]]) -> f64 {
+    let space = rigsynth::register::identity::IdentitySpace::new(model);
+    let fit = rigsynth::register::identity::fit_to_points(&space, truth, &vec![1.0; truth.len()], RegisterSettings::default().model_prior, 3);
+    model.eval_vertices.iter().map(|&v| norm(sub(fit[v as usize], truth[v as usize]))).sum::<f64>() / model.eval_vertices.len() as f64
+}
+
 #[test]
 fn a_training_identity_in_another_topology_is_recovered() {
     let (mean, _, surface) = remeshed_case(5, 1);
     assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
-    // Vertex by vertex (correspondence included): 0.57 mm at the time of writing.
-    assert!(mean < 0.8, "mean vertex error {mean} mm");
+    // Vertex by vertex, correspondence included: 0.34 mm at the time of writing.
+    assert!(mean < 0.5, "mean vertex error {mean} mm");
 }
 
 #[test]
 fn a_held_out_identity_in_another_topology_is_recovered() {
     let (mean, _, surface) = remeshed_case(HELD, 2);
     assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
-    // Correspondence between landmarks is only as good as the model's identity space and the
-    // stiffness interpolation (docs/method.md): 0.69 mm at the time of writing.
-    assert!(mean < 1.0, "mean vertex error {mean} mm");
+    // Vertex by vertex: 0.60 mm at the time of writing. Between the landmarks the
+    // correspondence is the identity space's and the stiffness's (docs/method.md): the
+    // identity space alone, given the true correspondences, is 0.77 mm off for this face.
+    assert!(mean < 0.8, "mean vertex error {mean} mm");
 }
 
 #[test]
@@ -480,11 +491,13 @@ fn ict_face_in_another_topology_with_landmarks() {
     let mean = face.iter().map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize]))).sum::<f64>() / face.len() as f64;
     let on = face.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / face.len() as f64;
     let q = reg.report.quality.as_ref().unwrap();
+    eprintln!("ICT: the identity space's own best fit, with the true correspondences, is {:.3} mm off", oracle_fit_error(&model, &truth));
     eprintln!(
         "ICT: {} scan vertices → {}: vertex error mean {mean:.3} mm, distance to the true surface {on:.3} mm, result→scan {:.3}/{:.3} mm, landmarks {:.3} mm, coverage {:.3}, {:.2} s",
         scan.n_vertices(), reg.mesh.n_vertices(), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), q.coverage, reg.report.seconds_total
     );
     assert!(on < 0.5, "distance to the true surface {on} mm");
-    // 1.09 mm at the time of writing (16 training identities).
+    // 1.13 mm at the time of writing; the identity space of 16 training identities alone,
+    // given the true correspondences, is 2.3 mm off for this face.
     assert!(mean < 1.5, "vertex error {mean} mm");
 }

@@ -95,6 +95,79 @@ impl IdentitySpace {
     }
 }
 
+/// One constraint of [`IdentitySpace::fit_constraints`] on template vertex `vertex`:
+/// `weight · (nᵀ (S_v(u) − target))²` with a normal (point-to-plane), else
+/// `weight · ‖S_v(u) − target‖²` (point-to-point).
+#[derive(Clone, Copy, Debug)]
+pub struct Constraint {
+    pub vertex: u32,
+    pub target: [f64; 3],
+    pub normal: Option<[f64; 3]>,
+    pub weight: f64,
+}
+
+impl IdentitySpace {
+    /// The ridge fit of the identity under `constraints`: `argmin Σ constraints + λ s² ‖u − ū‖²`,
+    /// `s² = tr(normal matrix)/r_id`. `ū` when there are none or the system is singular.
+    pub fn fit_constraints(&self, constraints: &[Constraint], prior: f64) -> Vec<f64> {
+        let r = self.a.ncols();
+        let nv = self.a.nrows() / 3;
+        let mut rows: Vec<f64> = Vec::new();
+        let mut rhs: Vec<f64> = Vec::new();
+        let mut w: Vec<f64> = Vec::new();
+        for c in constraints {
+            let v = c.vertex as usize;
+            if v >= nv || !(c.weight > 0.0) {
+                continue;
+            }
+            match c.normal {
+                Some(n) => {
+                    rows.extend((0..r).map(|j| (0..3).map(|k| n[k] * self.a[(3 * v + k, j)]).sum::<f64>()));
+                    rhs.push((0..3).map(|k| n[k] * (c.target[k] - self.mean[3 * v + k])).sum());
+                    w.push(c.weight);
+                }
+                None => {
+                    for k in 0..3 {
+                        rows.extend((0..r).map(|j| self.a[(3 * v + k, j)]));
+                        rhs.push(c.target[k] - self.mean[3 * v + k]);
+                        w.push(c.weight);
+                    }
+                }
+            }
+        }
+        let m = w.len();
+        if m == 0 || r == 0 {
+            return self.u_bar.clone();
+        }
+        let a = Mat::<f64>::from_fn(m, r, |i, j| rows[i * r + j]);
+        let wa = Mat::<f64>::from_fn(m, r, |i, j| w[i] * rows[i * r + j]);
+        let b = Mat::<f64>::from_fn(m, 1, |i, _| w[i] * rhs[i]);
+        let mut ata = a.transpose() * &wa;
+        let mut atb = a.transpose() * &b;
+        let s2 = (0..r).map(|c| ata[(c, c)]).sum::<f64>() / r as f64;
+        if !(s2 > 0.0 && s2.is_finite()) {
+            return self.u_bar.clone();
+        }
+        let lambda = prior.max(1e-9) * s2;
+        for c in 0..r {
+            ata[(c, c)] += lambda;
+            atb[(c, 0)] += lambda * self.u_bar[c];
+        }
+        match ata.llt(Side::Lower) {
+            Ok(llt) => {
+                let u = llt.solve(&atb);
+                let u: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
+                if u.iter().all(|x| x.is_finite()) {
+                    u
+                } else {
+                    self.u_bar.clone()
+                }
+            }
+            Err(_) => self.u_bar.clone(),
+        }
+    }
+}
+
 /// The result of [`fit_to_scan`].
 pub struct ScanFit {
     /// `#V` points of the fitted identity, placed by `placement` (model frame).
@@ -109,7 +182,8 @@ pub struct ScanFit {
 /// Fits the identity space to the scan (model-based ICP): alternately closest points of the
 /// current shape, a similarity placing the shape onto them, and a weighted identity fit.
 /// `landmarks`: `(template vertex, model-frame point)`; `landmark_weight`: weight of all
-/// landmarks together relative to all accepted correspondences.
+/// landmarks together relative to all accepted correspondences; `point_weight`: weight of the
+/// surface's point-to-point pull relative to its point-to-plane term.
 pub fn fit_to_scan(
     space: &IdentitySpace,
     template: &crate::mesh::Mesh,
@@ -118,6 +192,7 @@ pub fn fit_to_scan(
     rule: &crate::register::surface::Rejection,
     prior: f64,
     landmark_weight: f64,
+    point_weight: f64,
     iterations: usize,
 ) -> ScanFit {
     use crate::mesh::procrustes::{procrustes, Motion, Similarity};
@@ -133,27 +208,35 @@ pub fn fit_to_scan(
         let corr = target.correspond(&placed, &normals, rule);
         let n_valid = corr.valid.iter().filter(|&&v| v).count();
         let wl = if landmarks.is_empty() { 0.0 } else { landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64 };
-        // Per-vertex targets (scan points), landmarks merged into their vertex's target.
-        let mut w: Vec<f64> = corr.valid.iter().map(|&v| if v { 1.0 } else { 0.0 }).collect();
-        let mut y: Vec<[f64; 3]> = corr.hits.iter().map(|h| h.point).collect();
-        for &(l, p) in landmarks {
-            let l = l as usize;
-            if l >= n {
+        // In the placement's frame: point-to-plane rows for the surface (tangential motion is
+        // free, so the landmarks and the prior can move the face along the surface in one
+        // step), a weak point-to-point pull, and the landmarks point-to-point.
+        let inv = placement.inverse();
+        let mut cs = Vec::with_capacity(2 * n_valid + landmarks.len());
+        for (v, h) in corr.hits.iter().enumerate() {
+            if !corr.valid[v] {
                 continue;
             }
-            let total = w[l] + wl;
-            for k in 0..3 {
-                y[l][k] = (w[l] * y[l][k] + wl * p[k]) / total;
-            }
-            w[l] = total;
+            let t = inv.apply(h.point);
+            let normal = (h.normal != [0.0; 3]).then(|| inv.rotate(h.normal));
+            cs.push(Constraint { vertex: v as u32, target: t, normal, weight: 1.0 });
+            cs.push(Constraint { vertex: v as u32, target: t, normal: None, weight: point_weight });
         }
-        // Identity first (in the current placement's frame), then the placement of the new
-        // shape: the identity space has size and position modes of its own, and fitting the
-        // placement first would let it absorb them.
-        let inv = placement.inverse();
-        let local: Vec<[f64; 3]> = y.iter().map(|&p| inv.apply(p)).collect();
-        u = space.fit(&local, &w, prior);
-        match procrustes(&space.shape(&u), &y, Some(&w), Motion::Similarity) {
+        for &(l, p) in landmarks {
+            cs.push(Constraint { vertex: l, target: inv.apply(p), normal: None, weight: wl });
+        }
+        u = space.fit_constraints(&cs, prior);
+        // The placement of the new shape (point-to-point: landmarks and the weak surface pull).
+        let shape = space.shape(&u);
+        let (mut src, mut dst, mut w) = (Vec::new(), Vec::new(), Vec::new());
+        for c in &cs {
+            if c.normal.is_none() && (c.vertex as usize) < n {
+                src.push(shape[c.vertex as usize]);
+                dst.push(placement.apply(c.target));
+                w.push(c.weight);
+            }
+        }
+        match procrustes(&src, &dst, Some(&w), Motion::Similarity) {
             Ok(t) => placement = t,
             Err(_) => break,
         }

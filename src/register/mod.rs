@@ -61,6 +61,9 @@ pub struct RegisterSettings {
     /// Weight of all landmarks together in the identity-space fit, relative to all accepted
     /// correspondences.
     pub model_landmark_weight: f64,
+    /// Weight of the scan's point-to-point pull in the identity-space fit, relative to its
+    /// point-to-plane term.
+    pub model_point_weight: f64,
     pub nicp: NicpSettings,
     /// Rings by which the trusted region is shrunk around untrusted vertices before filling.
     pub trust_erosion_rings: usize,
@@ -75,6 +78,7 @@ impl Default for RegisterSettings {
             model_fit_iterations: 12,
             model_prior: 0.01,
             model_landmark_weight: 1.0,
+            model_point_weight: 0.2,
             nicp: NicpSettings::default(),
             trust_erosion_rings: 1,
             quality: QualityThresholds::default(),
@@ -242,7 +246,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     let to_model = to_scan.inverse();
     let lm_model: Vec<(u32, [f64; 3])> = resolved.iter().map(|(_, v, p)| (*v, to_model.apply(*p))).collect();
     let target = surface::Target::new(&surface, to_scan);
-    let fit = identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, settings.model_prior, settings.model_landmark_weight, settings.model_fit_iterations);
+    let fit = identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, settings.model_prior, settings.model_landmark_weight, settings.model_point_weight, settings.model_fit_iterations);
     // Absorb the fit's placement into the model → scan similarity, so the model frame stays the
     // identity space's frame.
     let placement_inv = fit.placement.inverse();

@@ -54,8 +54,8 @@ pub struct NicpSettings {
 impl Default for NicpSettings {
     fn default() -> Self {
         NicpSettings {
-            stiffness: vec![2.0, 1.0, 0.5, 0.25, 0.12, 0.06],
-            iterations_per_level: 3,
+            stiffness: vec![1.0, 0.5, 0.25, 0.12, 0.06, 0.03, 0.015],
+            iterations_per_level: 2,
             tolerance: 1e-4,
             landmark_weight: 5.0,
             landmark_falloff: 0.0,
@@ -76,7 +76,8 @@ pub struct LevelReport {
     pub mean_distance_mm: f64,
     /// Rejection threshold at the last iteration (model mm).
     pub threshold_mm: f64,
-    /// Numeric Cholesky factorisations (one per level).
+    /// Numeric Cholesky factorisations (one per level, more when PCG with it does not converge
+    /// within 4 iterations).
     pub factorizations: usize,
     /// Preconditioned conjugate-gradient iterations of the level's other solves.
     pub pcg_iterations: usize,
@@ -149,8 +150,9 @@ fn matvec(entries: &[(usize, usize)], values: &[f64], x: &Mat<f64>) -> Mat<f64> 
 /// Solves `A x = b` by conjugate gradients preconditioned with the factorisation of a nearby
 /// matrix (the same stiffness level with a slightly different set of accepted
 /// correspondences), from `x` (warm start). Every column separately; stops at a relative
-/// residual of `1e-10` or after 100 iterations. Returns the iterations of the slowest column.
-fn pcg(entries: &[(usize, usize)], values: &[f64], b: &Mat<f64>, pre: &crate::sparse::SpdFactor, x: &mut Mat<f64>) -> usize {
+/// residual of `1e-10` or after `max_iterations`. Returns the iterations of the slowest column
+/// and whether every column converged.
+fn pcg(entries: &[(usize, usize)], values: &[f64], b: &Mat<f64>, pre: &crate::sparse::SpdFactor, x: &mut Mat<f64>, max_iterations: usize) -> (usize, bool) {
     let (n, m) = (b.nrows(), b.ncols());
     let ax = matvec(entries, values, x);
     let mut r = Mat::<f64>::from_fn(n, m, |i, k| b[(i, k)] - ax[(i, k)]);
@@ -162,13 +164,13 @@ fn pcg(entries: &[(usize, usize)], values: &[f64], b: &Mat<f64>, pre: &crate::sp
     let bnorm: Vec<f64> = (0..m).map(|k| dotc(b, b, k).sqrt().max(f64::MIN_POSITIVE)).collect();
     let mut done = vec![false; m];
     let mut iterations = 0;
-    for it in 0..100 {
+    for it in 0..=max_iterations {
         for k in 0..m {
             if !done[k] && dotc(&r, &r, k).sqrt() <= 1e-10 * bnorm[k] {
                 done[k] = true;
             }
         }
-        if done.iter().all(|&d| d) {
+        if done.iter().all(|&d| d) || it == max_iterations {
             break;
         }
         iterations = it + 1;
@@ -202,7 +204,7 @@ fn pcg(entries: &[(usize, usize)], values: &[f64], b: &Mat<f64>, pre: &crate::sp
             }
         }
     }
-    iterations
+    (iterations, done.iter().all(|&d| d))
 }
 
 /// Normalised coordinates of the rest shape: centroid and RMS radius.
@@ -326,19 +328,29 @@ pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: 
                     }
                 }
             }
-            match &level_factor {
-                Some((f, w)) if *w == weights => f.solve_in_place(&mut rhs),
-                Some((f, _)) => {
-                    let mut xs = x.clone();
-                    report.pcg_iterations += pcg(&system.entries, &values, &rhs, f, &mut xs);
-                    rhs = xs;
-                }
-                None => {
-                    let f = system.pattern.factor(&values)?;
+            // PCG while it is cheaper than a factorisation (measured: a PCG iteration costs about
+            // a sixth of a factorisation and solve); otherwise factor afresh and keep that factor
+            // for the level.
+            let mut solved = false;
+            if let Some((f, w)) = &level_factor {
+                if *w == weights {
                     f.solve_in_place(&mut rhs);
-                    report.factorizations += 1;
-                    level_factor = Some((f, weights));
+                    solved = true;
+                } else {
+                    let mut xs = x.clone();
+                    let (it, converged) = pcg(&system.entries, &values, &rhs, f, &mut xs, 4);
+                    report.pcg_iterations += it;
+                    if converged {
+                        rhs = xs;
+                        solved = true;
+                    }
                 }
+            }
+            if !solved {
+                let f = system.pattern.factor(&values)?;
+                f.solve_in_place(&mut rhs);
+                report.factorizations += 1;
+                level_factor = Some((f, weights));
             }
             solve_s += ts.elapsed().as_secs_f64();
             if !(0..4 * n).all(|i| (0..3).all(|k| rhs[(i, k)].is_finite())) {

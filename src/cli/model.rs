@@ -42,6 +42,8 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
         println!("  held out: {}", model.info.excluded_identities.join(", "));
     }
     println!("  expressions: {}", model.info.expressions.join(", "));
+    let landmarks: Vec<&str> = model.info.landmarks.keys().map(|k| k.as_str()).collect();
+    println!("  landmarks ({}, the names a <scan>.landmarks.json may use): {}", landmarks.len(), if landmarks.is_empty() { "none".to_string() } else { landmarks.join(", ") });
     if a.verify {
         println!("  content hash verified: {}", model.info.content_hash);
     }

@@ -213,6 +213,15 @@ fn bad_sidecars_are_errors_naming_the_file() {
     std::fs::write(&side, "not json").unwrap();
     let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
     assert!(matches!(e, RegisterError::Landmarks(LandmarkError::Parse { .. })), "{e}");
+    // A link in the sidecar's place is refused (it could point anywhere).
+    std::fs::remove_file(&side).unwrap();
+    let elsewhere = tempfile::tempdir().unwrap();
+    let target = elsewhere.path().join("x.json");
+    rigsynth::register::landmarks::write_landmarks(&target, &Landmarks { file: None, units: Units::Mm, points: good.clone() }).unwrap();
+    std::os::unix::fs::symlink(&target, &side).unwrap();
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::NotRegular { .. })), "{e}");
+    std::fs::remove_file(&side).unwrap();
     // A good sidecar registers.
     write(&good);
     let (mesh, report) = to_template(&f.model, &scan, &path, &s).unwrap();

@@ -13,7 +13,7 @@ use rigsynth::dataset::Units;
 use rigsynth::mesh::io::ply::write_ply;
 use rigsynth::mesh::io::{read_mesh, write_mesh, MeshFormat};
 use rigsynth::model::load_model;
-use rigsynth::register::{read_landmarks, register, sidecar_path, similarity_report, RegisterError, RegisterSettings, RegistrationReport};
+use rigsynth::register::{read_landmarks, register, sidecar_landmarks, similarity_report, RegisterError, RegisterSettings, RegistrationReport};
 
 #[derive(Debug, Args)]
 pub struct RegisterArgs {
@@ -60,10 +60,9 @@ pub fn run(a: RegisterArgs, quiet: bool) -> anyhow::Result<bool> {
     let bar = spinner("loading the model", quiet);
     let model = load_model(&a.model, false)?;
     let scan = read_mesh(&a.scan)?;
-    let landmarks_file = a.landmarks.clone().or_else(|| Some(sidecar_path(&a.scan)).filter(|p| p.is_file()));
-    let landmarks = match &landmarks_file {
+    let landmarks = match &a.landmarks {
         Some(p) => Some(read_landmarks(p)?),
-        None => None,
+        None => sidecar_landmarks(&a.scan)?,
     };
     let settings = RegisterSettings { scan_units: a.units, ..Default::default() };
     let report_file = report_path(&a.out);

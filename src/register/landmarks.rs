@@ -39,6 +39,8 @@ pub struct Landmarks {
 pub enum LandmarkError {
     #[error("{file}: cannot read the landmarks: {source}")]
     Io { file: PathBuf, #[source] source: std::io::Error },
+    #[error("{file}: a landmarks sidecar must be a regular file beside the scan (not a link, folder or device)")]
+    NotRegular { file: PathBuf },
     #[error("{file}: not a landmarks file: {detail}")]
     Parse { file: PathBuf, detail: String },
     #[error("{file}: format is {found:?}, expected \"{LANDMARKS_FORMAT}\"")]

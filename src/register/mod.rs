@@ -338,6 +338,18 @@ pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings
     })
 }
 
+/// The landmarks of the sidecar `<scan>.landmarks.json` beside `scan_path`: `None` when there
+/// is none, an error when it is broken or is not a regular file (a link could lead anywhere).
+pub fn sidecar_landmarks(scan_path: &Path) -> Result<Option<Landmarks>, LandmarkError> {
+    let sidecar = sidecar_path(scan_path);
+    match std::fs::symlink_metadata(&sidecar) {
+        Ok(m) if m.file_type().is_symlink() => Err(LandmarkError::NotRegular { file: sidecar }),
+        Ok(m) if m.is_file() => read_landmarks(&sidecar).map(Some),
+        Ok(_) => Err(LandmarkError::NotRegular { file: sidecar }),
+        Err(_) => Ok(None),
+    }
+}
+
 /// What synthesis calls on every scan: a scan in the template's topology is returned as it is
 /// (with the similarity's report); any other is registered, with the landmarks of its sidecar
 /// `<scan>.landmarks.json` (beside `scan_path`) when there is one. A broken sidecar is an error,
@@ -347,8 +359,7 @@ pub fn to_template(model: &Model, mesh: &Mesh, scan_path: &Path, settings: &Regi
         let report = similarity_report(model, mesh, settings)?;
         return Ok((mesh.clone(), Some(report)));
     }
-    let sidecar = sidecar_path(scan_path);
-    let lm = if sidecar.is_file() { Some(read_landmarks(&sidecar)?) } else { None };
+    let lm = sidecar_landmarks(scan_path)?;
     let reg = register(model, mesh, lm.as_ref(), settings)?;
     Ok((reg.mesh, Some(reg.report)))
 }

@@ -194,14 +194,17 @@ struct Candidate {
 }
 
 /// Automatic initialisation (no landmarks). `face`: the mean face in the template topology
-/// (model frame, mm); `mm_per_unit`: millimetres per scan unit (the scan's declared units).
-pub fn automatic(template: &Mesh, face: &[[f64; 3]], scan: &Mesh, surface: &Surface, mm_per_unit: f64, s: &InitSettings) -> Result<(Similarity, InitReport), InitError> {
+/// (model frame, mm); `region`: the template vertices to match (the face region; empty: all);
+/// `mm_per_unit`: millimetres per scan unit (the scan's declared units).
+pub fn automatic(template: &Mesh, face: &[[f64; 3]], region: &[u32], scan: &Mesh, surface: &Surface, mm_per_unit: f64, s: &InitSettings) -> Result<(Similarity, InitReport), InitError> {
     let (cf, af, vf) = principal_frame(template, face);
     let (cs, as_, vs) = principal_frame(scan, &scan.points);
     let normals = vertex_normals_for(template, face);
-    // A sample of mean-face vertices with a defined normal.
-    let stride = (face.len() / s.auto_samples.max(1)).max(1);
-    let sample: Vec<usize> = (0..face.len()).step_by(stride).filter(|&v| normals[v] != [0.0; 3]).collect();
+    // A sample of the mean face's face-region vertices with a defined normal (the border band —
+    // neck, sides, top of the head — is large, smooth and varies most between heads).
+    let region: Vec<usize> = if region.is_empty() { (0..face.len()).collect() } else { region.iter().map(|&v| v as usize).filter(|&v| v < face.len()).collect() };
+    let stride = (region.len() / s.auto_samples.max(1)).max(1);
+    let sample: Vec<usize> = region.iter().copied().step_by(stride).filter(|&v| normals[v] != [0.0; 3]).collect();
     let src: Vec<[f64; 3]> = sample.iter().map(|&v| face[v]).collect();
     let src_n: Vec<[f64; 3]> = sample.iter().map(|&v| normals[v]).collect();
     let unit_scale = 1.0 / mm_per_unit.max(f64::MIN_POSITIVE);

@@ -235,7 +235,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
 
     let t = Instant::now();
     let (mut to_scan, init_report) = if resolved.is_empty() {
-        init::automatic(template, &mean_face, scan, &surface, settings.scan_units.to_mm(), &settings.init)?
+        init::automatic(template, &mean_face, &face_region(model), scan, &surface, settings.scan_units.to_mm(), &settings.init)?
     } else {
         init::from_landmarks(&mean_face, &resolved, &surface, &settings.init)?
     };

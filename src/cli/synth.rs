@@ -19,8 +19,9 @@ pub struct SynthArgs {
     /// The trained model file.
     #[arg(long)]
     pub model: PathBuf,
-    /// The neutral face: a mesh in the model template's topology (.obj, .ply, .gltf, .glb), in any
-    /// rigid pose, scale and units.
+    /// The neutral face (.obj, .ply, .gltf, .glb), in any rigid pose, scale and units: a mesh in
+    /// the model template's topology, or any other mesh (a raw scan), which is registered onto the
+    /// template first, guided by <neutral>.landmarks.json beside it when present.
     #[arg(long)]
     pub neutral: PathBuf,
     /// Output folder; the rig goes to OUT/<name of the neutral file>/.

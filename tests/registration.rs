@@ -373,6 +373,10 @@ fn without_landmarks_the_automatic_initialisation_finds_the_face() {
     }
 }
 
+fn dir_report(out: &std::path::Path) -> std::path::PathBuf {
+    out.with_file_name(format!("{}.report.json", out.file_name().unwrap().to_string_lossy()))
+}
+
 #[test]
 fn the_register_command_and_synth_take_a_raw_scan() {
     use common::cli::{ok, rigsynth, s};
@@ -398,6 +402,12 @@ fn the_register_command_and_synth_take_a_raw_scan() {
     assert_eq!(report["method"], "nicp");
     assert_eq!(report["accepted"], true);
     assert!(report["quality"]["result_to_scan_mean_mm"].as_f64().unwrap() < 0.5, "{report}");
+    // For the schema check of the Python suite (tests/python/test_schemas.py).
+    if let Ok(dir) = std::env::var("RIGSYNTH_CACHE_TEST_OUT") {
+        if std::path::Path::new(&dir).is_dir() {
+            std::fs::copy(dir_report(&out), std::path::Path::new(&dir).join("registration.report.json")).unwrap();
+        }
+    }
     let (mean, _, _) = face_error(f, 5, &mesh, &Similarity::identity());
     assert!(mean < 1.5, "{mean}");
 

@@ -1,6 +1,7 @@
 """The landmarks sidecar and registration report schemas accept what rigsynth writes and refuse
-malformed files. A report written by `rigsynth register` is validated when
-$RIGSYNTH_REGISTRATION_REPORT names one."""
+malformed files. The report `rigsynth register` wrote in `cargo test --release --test
+registration` is validated when that run had $RIGSYNTH_CACHE_TEST_OUT set (tests/run.sh does),
+or the one $RIGSYNTH_REGISTRATION_REPORT names."""
 
 import json
 import os
@@ -41,7 +42,16 @@ def test_malformed_sidecars_are_refused(bad):
         jsonschema.validate(bad, LANDMARKS)
 
 
-@pytest.mark.skipif(not os.environ.get("RIGSYNTH_REGISTRATION_REPORT"), reason="RIGSYNTH_REGISTRATION_REPORT is not set")
+def _written_report():
+    if os.environ.get("RIGSYNTH_REGISTRATION_REPORT"):
+        return Path(os.environ["RIGSYNTH_REGISTRATION_REPORT"])
+    out = os.environ.get("RIGSYNTH_CACHE_TEST_OUT", "")
+    p = Path(out) / "registration.report.json" if out else None
+    return p if p is not None and p.is_file() else None
+
+
+@pytest.mark.skipif(_written_report() is None, reason="no registration report written (run cargo test --release --test registration with RIGSYNTH_CACHE_TEST_OUT set)")
 def test_a_written_report_validates():
-    report = json.loads(Path(os.environ["RIGSYNTH_REGISTRATION_REPORT"]).read_text(encoding="utf-8"))
+    report = json.loads(_written_report().read_text(encoding="utf-8"))
     jsonschema.validate(report, REPORT)
+    assert report["method"] == "nicp" and report["accepted"] is True

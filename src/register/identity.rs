@@ -117,7 +117,7 @@ impl IdentitySpace {
         let mut w: Vec<f64> = Vec::new();
         for c in constraints {
             let v = c.vertex as usize;
-            if v >= nv || !(c.weight > 0.0) {
+            if v >= nv || c.weight.is_nan() || c.weight <= 0.0 {
                 continue;
             }
             match c.normal {
@@ -168,6 +168,18 @@ impl IdentitySpace {
     }
 }
 
+/// Weights and rounds of [`fit_to_scan`].
+#[derive(Clone, Copy, Debug)]
+pub struct ScanFitWeights {
+    /// Ridge weight of the identity (dimensionless, as `synth::global_fit`).
+    pub prior: f64,
+    /// All landmarks together, relative to all accepted correspondences.
+    pub landmark_weight: f64,
+    /// The surface's point-to-point pull relative to its point-to-plane term.
+    pub point_weight: f64,
+    pub iterations: usize,
+}
+
 /// The result of [`fit_to_scan`].
 pub struct ScanFit {
     /// `#V` points of the fitted identity, placed by `placement` (model frame).
@@ -181,20 +193,16 @@ pub struct ScanFit {
 
 /// Fits the identity space to the scan (model-based ICP): alternately closest points of the
 /// current shape, a similarity placing the shape onto them, and a weighted identity fit.
-/// `landmarks`: `(template vertex, model-frame point)`; `landmark_weight`: weight of all
-/// landmarks together relative to all accepted correspondences; `point_weight`: weight of the
-/// surface's point-to-point pull relative to its point-to-plane term.
+/// `landmarks`: `(template vertex, model-frame point)`.
 pub fn fit_to_scan(
     space: &IdentitySpace,
     template: &crate::mesh::Mesh,
     target: &crate::register::surface::Target<'_>,
     landmarks: &[(u32, [f64; 3])],
     rule: &crate::register::surface::Rejection,
-    prior: f64,
-    landmark_weight: f64,
-    point_weight: f64,
-    iterations: usize,
+    weights: &ScanFitWeights,
 ) -> ScanFit {
+    let ScanFitWeights { prior, landmark_weight, point_weight, iterations } = *weights;
     use crate::mesh::procrustes::{procrustes, Motion, Similarity};
     let mut u = space.mean_identity().to_vec();
     let mut placement = Similarity::identity();

@@ -246,7 +246,13 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     let to_model = to_scan.inverse();
     let lm_model: Vec<(u32, [f64; 3])> = resolved.iter().map(|(_, v, p)| (*v, to_model.apply(*p))).collect();
     let target = surface::Target::new(&surface, to_scan);
-    let fit = identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, settings.model_prior, settings.model_landmark_weight, settings.model_point_weight, settings.model_fit_iterations);
+    let weights = identity::ScanFitWeights {
+        prior: settings.model_prior,
+        landmark_weight: settings.model_landmark_weight,
+        point_weight: settings.model_point_weight,
+        iterations: settings.model_fit_iterations,
+    };
+    let fit = identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, &weights);
     // Absorb the fit's placement into the model → scan similarity, so the model frame stays the
     // identity space's frame.
     let placement_inv = fit.placement.inverse();

@@ -180,7 +180,7 @@ fn pcg(entries: &[(usize, usize)], values: &[f64], b: &Mat<f64>, pre: &crate::sp
                 continue;
             }
             let pap = dotc(&p, &ap, k);
-            if !(pap > 0.0) {
+            if pap.is_nan() || pap <= 0.0 {
                 done[k] = true;
                 continue;
             }

@@ -68,7 +68,8 @@ impl QualityThresholds {
     pub fn failures(&self, q: &Quality) -> Vec<String> {
         let mut f = Vec::new();
         let mut over = |what: &str, v: f64, max: f64| {
-            if !(v <= max) {
+            // NaN (nothing to measure) fails too.
+            if v.is_nan() || v > max {
                 f.push(format!("{what} {v:.3} mm > {max} mm"));
             }
         };
@@ -83,7 +84,7 @@ impl QualityThresholds {
             over("largest landmark error", l, self.max_landmark_max_mm);
         }
         over("distance to the model's identity space", q.model_residual_mm, self.max_model_residual_mm);
-        if !(q.coverage >= self.min_coverage) {
+        if q.coverage.is_nan() || q.coverage < self.min_coverage {
             f.push(format!("coverage {:.3} of the face < {}", q.coverage, self.min_coverage));
         }
         f

@@ -13,6 +13,7 @@ use crate::cache::{write_cache, CacheError, CacheFormat, CacheOutput, CacheReque
 use crate::dataset::Units;
 use crate::mesh::io::read_mesh;
 use crate::mesh::{Mesh, MeshError};
+use crate::register::{to_template, RegisterError, RegisterSettings, RegistrationReport};
 use crate::synth::rig::{check_neutral, Rig, RigJob};
 use crate::synth::{Method, ModelContext, SynthError, SynthSettings};
 
@@ -77,6 +78,8 @@ pub enum JobError {
     Read { file: PathBuf, #[source] source: MeshError },
     #[error("{file}: {what}")]
     Options { file: PathBuf, what: String },
+    #[error("{file}: registration onto the template failed: {source}")]
+    Register { file: PathBuf, #[source] source: RegisterError },
     #[error("{file}: cannot synthesize: {source}")]
     Synth { file: PathBuf, stage: Stage, #[source] source: SynthError },
     #[error("{file}: cannot write the cache: {source}")]
@@ -89,6 +92,7 @@ impl JobError {
         match self {
             JobError::Name { .. } | JobError::Hash { .. } | JobError::Options { .. } => Stage::Ingest,
             JobError::Read { .. } => Stage::Read,
+            JobError::Register { .. } => Stage::Register,
             JobError::Synth { stage, .. } => *stage,
             JobError::Export { .. } => Stage::Export,
         }
@@ -118,7 +122,10 @@ pub struct Loaded {
     pub name: String,
     /// SHA-256 of the file (lowercase hex).
     pub sha256: String,
+    /// The scan; after the register stage, in the template's topology.
     pub mesh: Mesh,
+    /// What the register stage did (absent before it).
+    pub registration: Option<RegistrationReport>,
 }
 
 /// Stage "ingest" (with reading): names, hashes and reads `scan`.
@@ -126,14 +133,19 @@ pub fn load(scan: &Path) -> Result<Loaded, JobError> {
     let name = cache_name(scan)?;
     let sha256 = input_sha256(scan)?;
     let mesh = read_mesh(scan).map_err(|source| JobError::Read { file: scan.to_path_buf(), source })?;
-    Ok(Loaded { scan: scan.to_path_buf(), name, sha256, mesh })
+    Ok(Loaded { scan: scan.to_path_buf(), name, sha256, mesh, registration: None })
 }
 
 /// Stage "register": the scan as a neutral in the model template's topology. A scan already in
-/// that topology is checked (vertex count, faces, finite coordinates, no degenerate faces).
-pub fn register(ctx: &ModelContext<'_>, loaded: Loaded) -> Result<Loaded, JobError> {
-    check_neutral(ctx.model, &loaded.mesh).map_err(|source| JobError::Synth { file: loaded.scan.clone(), stage: Stage::Register, source })?;
-    Ok(loaded)
+/// that topology keeps its points (its similarity alignment is reported); another topology is
+/// registered onto the template ([`crate::register::to_template`], with the scan's
+/// `<scan>.landmarks.json` sidecar when present). The result is checked (vertex count, faces,
+/// finite coordinates, no degenerate faces).
+pub fn register(ctx: &ModelContext<'_>, loaded: Loaded, units: Units) -> Result<Loaded, JobError> {
+    let settings = RegisterSettings { scan_units: units, ..Default::default() };
+    let (mesh, registration) = to_template(ctx.model, &loaded.mesh, &loaded.scan, &settings).map_err(|source| JobError::Register { file: loaded.scan.clone(), source })?;
+    check_neutral(ctx.model, &mesh).map_err(|source| JobError::Synth { file: loaded.scan.clone(), stage: Stage::Register, source })?;
+    Ok(Loaded { mesh, registration, ..loaded })
 }
 
 /// Stage "global fit": starts the rig of a registered scan.
@@ -161,7 +173,7 @@ pub fn export(ctx: &ModelContext<'_>, loaded: &Loaded, rig: &Rig, out: &Path, se
         input_file: Some(loaded.scan.clone()),
         model_id: Some(model.info.id()),
         model_hash: Some(model.info.content_hash.clone()),
-        extra: diagnostics(rig),
+        extra: with_registration(diagnostics(rig), loaded.registration.as_ref()),
         ..CacheRequest::new(&loaded.name)
     };
     write_cache(out, rig, &request).map_err(|source| JobError::Export { file: loaded.scan.clone(), source })
@@ -191,11 +203,20 @@ pub fn input_sha256(scan: &Path) -> Result<String, JobError> {
 
 /// Reads `scan`, synthesizes its rig and writes the cache `out/<name>`: every stage in a row.
 pub fn run_job(ctx: &ModelContext<'_>, scan: &Path, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
-    let loaded = register(ctx, load(scan)?)?;
+    let loaded = register(ctx, load(scan)?, settings.units)?;
     let mut rig = global_fit(ctx, &loaded, settings)?;
     local_expression(ctx, scan, &mut rig, settings)?;
     local_identity(ctx, scan, &mut rig, settings)?;
     export(ctx, &loaded, &rig.finish(), out, settings)
+}
+
+/// `diagnostics` with the registration report as its `registration` member (the cache copies it
+/// to the manifest's top-level `registration`).
+pub fn with_registration(mut diagnostics: serde_json::Value, report: Option<&RegistrationReport>) -> serde_json::Value {
+    if let (Some(r), Some(obj)) = (report, diagnostics.as_object_mut()) {
+        obj.insert("registration".into(), serde_json::to_value(r).unwrap_or(serde_json::Value::Null));
+    }
+    diagnostics
 }
 
 /// The solver diagnostics and alignment of a rig, as recorded in the cache manifest.

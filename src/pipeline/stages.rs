@@ -276,7 +276,7 @@ fn run_stage<'s>(ctx: &'s ModelContext<'_>, settings: &PipelineSettings, locks: 
         }
         Stage::Register => {
             let loaded = work.loaded.take().ok_or_else(|| missing("the mesh"))?;
-            work.loaded = Some(job::register(ctx, loaded)?);
+            work.loaded = Some(job::register(ctx, loaded, work.input.settings.units)?);
             Ok(Step::Next)
         }
         Stage::GlobalFit => {

@@ -1,0 +1,522 @@
+//! Registration (issue 6): scans in any pose, scale, units and topology onto the template.
+//!
+//! The model is trained on procedural faces at ~4 000 vertices with one identity held out; the
+//! "scans" are identities generated at ~12 000 vertices (a genuinely different grid: the
+//! generator evaluates the same surface function of design space at every vertex count), then
+//! triangulated, shuffled, jittered, holed and surrounded by extra geometry, and compared with
+//! the same identity's true template-topology mesh.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::sync::OnceLock;
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use rigsynth::dataset::synth::{generate, SynthConfig};
+use rigsynth::dataset::{Dataset, Units};
+use rigsynth::mesh::procrustes::{axis_angle, Similarity};
+use rigsynth::mesh::{norm, sub, Mesh};
+use rigsynth::model::{train, Model, TrainSettings};
+use rigsynth::register::simulate;
+use rigsynth::register::surface::Surface;
+use rigsynth::register::{register, to_template, InitError, LandmarkError, Landmarks, RegisterError, RegisterSettings};
+
+const HELD: usize = 19;
+
+struct Fixture {
+    ds: Dataset,
+    model: Model,
+    /// The held-out identity at another resolution.
+    fine: Dataset,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let ds = generate(&SynthConfig { identities: 20, expressions: 4, vertices: 4000, seed: 3 }).unwrap();
+        let model = train(&ds, &TrainSettings { patches: 12, exclude: vec![ds.identities[HELD].clone()], ..Default::default() }).unwrap();
+        let fine = generate(&SynthConfig { identities: HELD + 1, expressions: 2, vertices: 12000, seed: 3 }).unwrap();
+        Fixture { ds, model, fine }
+    })
+}
+
+/// What to do to the fine identity to make a "raw scan".
+#[derive(Clone, Copy)]
+struct Damage {
+    noise_mm: f64,
+    hole_mm: f64,
+    extra: bool,
+}
+
+/// A raw scan of identity `id` at the fine resolution (scan frame = dataset frame, mm):
+/// triangulated, shuffled, noisy, a hole in the left cheek, optionally a neck and a plate.
+fn raw_scan(fine: &Dataset, id: usize, damage: Damage, seed: u64) -> Mesh {
+    let mesh = fine.template.with_points(fine.shape_points(id, 0));
+    let c = mesh.points[fine.landmarks["cheek_L"] as usize];
+    let hole = (damage.hole_mm > 0.0).then_some(([c[0] + 12.0, c[1] - 18.0, c[2]], damage.hole_mm));
+    simulate::raw_scan(&mesh, &simulate::RawScan { noise: damage.noise_mm, hole, extra_geometry: damage.extra, shuffle: true, seed })
+}
+
+/// The model's landmarks on the held-out identity as a user would click them: the true
+/// anatomical points (the template landmark vertices on the identity's true surface) plus
+/// `sigma_mm` of clicking noise.
+fn clicked_landmarks(f: &Fixture, id: usize, sigma_mm: f64, seed: u64) -> BTreeMap<String, [f64; 3]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, sigma_mm.max(1e-12)).unwrap();
+    let truth = f.ds.shape_points(id, 0);
+    f.model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + noise.sample(&mut rng)))).collect()
+}
+
+fn moved(mesh: &Mesh, t: &Similarity) -> Mesh {
+    mesh.with_points(mesh.points.iter().map(|&p| t.apply(p)).collect())
+}
+
+/// A sidecar of `points` (mm, dataset frame) for a scan moved by `to_scan` (dataset mm →
+/// scan units `scan_units`), written in `units`.
+fn sidecar(points: &BTreeMap<String, [f64; 3]>, to_scan: &Similarity, scan_units: Units, units: Units) -> Landmarks {
+    let f = scan_units.to_mm() / units.to_mm();
+    Landmarks { file: None, units, points: points.iter().map(|(k, &p)| (k.clone(), to_scan.apply(p).map(|c| c * f))).collect() }
+}
+
+/// Errors (mm) over the model's face region of `result` (scan frame, mapped back into the
+/// dataset frame by `back`) against identity `id`'s true template-topology mesh: mean vertex
+/// distance (correspondence error), worst vertex distance, and mean distance to the true
+/// mesh's surface.
+fn face_error(f: &Fixture, id: usize, result: &Mesh, back: &Similarity) -> (f64, f64, f64) {
+    let truth = f.ds.shape_points(id, 0);
+    let truth_mesh = f.ds.template.with_points(truth.clone());
+    let surface = Surface::new(&truth_mesh, &Similarity::identity()).unwrap();
+    let face = &f.model.eval_vertices;
+    let p: Vec<[f64; 3]> = face.iter().map(|&v| back.apply(result.points[v as usize])).collect();
+    let d: Vec<f64> = face.iter().zip(&p).map(|(&v, q)| norm(sub(*q, truth[v as usize]))).collect();
+    let on: f64 = p.iter().map(|&q| surface.closest(q).distance).sum::<f64>() / p.len() as f64;
+    (d.iter().sum::<f64>() / d.len() as f64, d.iter().cloned().fold(0.0, f64::max), on)
+}
+
+fn registered(model: &Model, scan: &Mesh, lm: Option<&Landmarks>, s: &RegisterSettings) -> rigsynth::register::Registration {
+    match register(model, scan, lm, s) {
+        Ok(r) => r,
+        Err(e) => panic!("{e}\n{}", e.report().map(|r| serde_json::to_string_pretty(r).unwrap()).unwrap_or_default()),
+    }
+}
+
+#[test]
+fn a_known_identity_in_any_pose_is_recovered_within_five_hundredths_of_a_millimetre() {
+    // Through the path synthesis uses (`to_template` on a template-topology mesh): the report's
+    // similarity, model → scan, is the one of the unmoved scan composed with the motion.
+    let f = fixture();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let neutral = f.ds.template.with_points(f.ds.shape_points(3, 0));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("id003.obj");
+    let s = RegisterSettings::default();
+    let (_, base) = to_template(&f.model, &neutral, &path, &s).unwrap();
+    let base = base.unwrap();
+    assert_eq!(base.method, "similarity");
+    let to_base = similarity(&base.transform).inverse();
+    for _ in 0..5 {
+        let axis = [rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5];
+        let motion = Similarity { scale: rng.random_range(0.005..20.0), rotation: axis_angle(axis, rng.random_range(-3.1..3.1)), translation: [rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3)] };
+        let scan = moved(&neutral, &motion);
+        let (mesh, report) = to_template(&f.model, &scan, &path, &s).unwrap();
+        assert_eq!(mesh, scan, "a template-topology scan is used as it is");
+        let report = report.unwrap();
+        assert_eq!(report.method, "similarity");
+        // Into the model frame through the recovered pose: the same points as without motion.
+        let to_model = similarity(&report.transform).inverse();
+        let worst = scan.points.iter().zip(&neutral.points).map(|(p, q)| norm(sub(to_model.apply(*p), to_base.apply(*q)))).fold(0.0, f64::max);
+        assert!(worst < 0.05, "worst {worst} mm (scale {})", motion.scale);
+    }
+}
+
+fn similarity(t: &rigsynth::register::TransformReport) -> Similarity {
+    Similarity { scale: t.scale, rotation: t.rotation, translation: t.translation }
+}
+
+/// Registers a damaged, remeshed scan of identity `id` (in cm, moved; a sidecar in mm) and
+/// returns (mean vertex error, worst, mean surface error), in mm.
+fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
+    let f = fixture();
+    let scan_mm = raw_scan(&f.fine, id, Damage { noise_mm: 0.05, hole_mm: 14.0, extra: true }, seed);
+    let to_scan = Similarity { scale: 0.1, rotation: axis_angle([0.2, 1.0, 0.3], 0.9), translation: [3.0, -7.0, 12.0] };
+    let scan = moved(&scan_mm, &to_scan);
+    let lm = sidecar(&clicked_landmarks(f, id, 0.3, seed + 1), &to_scan, Units::Cm, Units::Mm);
+    let reg = registered(&f.model, &scan, Some(&lm), &RegisterSettings { scan_units: Units::Cm, ..Default::default() });
+    assert!(reg.mesh.same_topology(&f.model.template));
+    assert!(reg.mesh.uvs.is_some() == f.model.template.uvs.is_some());
+    let q = reg.report.quality.as_ref().unwrap();
+    let (mean, worst, surface) = face_error(f, id, &reg.mesh, &to_scan.inverse());
+    let oracle = oracle_fit_error(&f.model, &f.ds.shape_points(id, 0));
+    eprintln!("identity {id}: the identity space's own best fit, with the true correspondences, is {oracle:.3} mm off");
+    eprintln!(
+        "identity {id}, {} scan vertices → {}: vertex error mean {mean:.3} mm, worst {worst:.3} mm; distance to the true surface {surface:.3} mm; \
+         result→scan {:.3}/{:.3} mm (mean/p95), landmarks {:.3} mm, coverage {:.3}, {:.2} s",
+        scan.n_vertices(), reg.mesh.n_vertices(), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), q.coverage, reg.report.seconds_total
+    );
+    (mean, worst, surface)
+}
+
+/// Mean face-region error of the identity space's fit to `truth` with the true
+/// correspondences (what the model alone could do at best).
+fn oracle_fit_error(model: &Model, truth: &[[f64; 3]]) -> f64 {
+    let space = rigsynth::register::identity::IdentitySpace::new(model);
+    let fit = rigsynth::register::identity::fit_to_points(&space, truth, &vec![1.0; truth.len()], RegisterSettings::default().model_prior, 3);
+    model.eval_vertices.iter().map(|&v| norm(sub(fit[v as usize], truth[v as usize]))).sum::<f64>() / model.eval_vertices.len() as f64
+}
+
+#[test]
+fn a_training_identity_in_another_topology_is_recovered() {
+    let (mean, _, surface) = remeshed_case(5, 1);
+    assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
+    // Vertex by vertex, correspondence included: 0.34 mm at the time of writing.
+    assert!(mean < 0.5, "mean vertex error {mean} mm");
+}
+
+#[test]
+fn a_held_out_identity_in_another_topology_is_recovered() {
+    let (mean, _, surface) = remeshed_case(HELD, 2);
+    assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
+    // Vertex by vertex: 0.60 mm at the time of writing. Between the landmarks the
+    // correspondence is the identity space's and the stiffness's (docs/method.md): the
+    // identity space alone, given the true correspondences, is 0.77 mm off for this face.
+    assert!(mean < 0.8, "mean vertex error {mean} mm");
+}
+
+#[test]
+fn bad_sidecars_are_errors_naming_the_file() {
+    let f = fixture();
+    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.0, hole_mm: 0.0, extra: false }, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("anna.obj");
+    let side = rigsynth::register::sidecar_path(&path);
+    assert_eq!(side, dir.path().join("anna.obj.landmarks.json"));
+    let good = clicked_landmarks(f, 5, 0.0, 1);
+    let write = |points: &BTreeMap<String, [f64; 3]>| rigsynth::register::landmarks::write_landmarks(&side, &Landmarks { file: None, units: Units::Mm, points: points.clone() }).unwrap();
+    let s = RegisterSettings::default();
+    let mut unknown = good.clone();
+    unknown.insert("earlobe_L".into(), [1.0, 2.0, 3.0]);
+    write(&unknown);
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::Unknown { .. })), "{e}");
+    assert!(e.to_string().contains("anna.obj.landmarks.json") && e.to_string().contains("earlobe_L"), "{e}");
+    let few: BTreeMap<String, [f64; 3]> = good.iter().take(3).map(|(k, v)| (k.clone(), *v)).collect();
+    write(&few);
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::TooFew { got: 3, .. })) && e.to_string().contains("anna.obj.landmarks.json"), "{e}");
+    std::fs::write(&side, r#"{"format": "rigsynth.landmarks/1", "units": "mm", "points": {"noseTip": ["NaN", 0, 0], "chin": [0, 1, 0], "nasion": [1, 0, 0], "menton": [0, 0, 1], "glabella": [1, 1, 1]}}"#).unwrap();
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::NonFinite { ref name, .. }) if name == "noseTip") && e.to_string().contains("anna.obj.landmarks.json"), "{e}");
+    std::fs::write(&side, "not json").unwrap();
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::Parse { .. })), "{e}");
+    // A link in the sidecar's place is refused (it could point anywhere).
+    std::fs::remove_file(&side).unwrap();
+    let elsewhere = tempfile::tempdir().unwrap();
+    let target = elsewhere.path().join("x.json");
+    rigsynth::register::landmarks::write_landmarks(&target, &Landmarks { file: None, units: Units::Mm, points: good.clone() }).unwrap();
+    std::os::unix::fs::symlink(&target, &side).unwrap();
+    let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
+    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::NotRegular { .. })), "{e}");
+    std::fs::remove_file(&side).unwrap();
+    // A good sidecar registers.
+    write(&good);
+    let (mesh, report) = to_template(&f.model, &scan, &path, &s).unwrap();
+    assert!(mesh.same_topology(&f.model.template));
+    assert_eq!(report.unwrap().init.unwrap().method, "landmarks");
+}
+
+/// A closed UV sphere (quads and triangle fans at the poles) of radius `r` mm.
+fn sphere(r: f64, rings: usize, seg: usize) -> Mesh {
+    let mut pts = vec![[0.0, r, 0.0]];
+    for j in 1..rings {
+        let th = std::f64::consts::PI * j as f64 / rings as f64;
+        for i in 0..seg {
+            let ph = std::f64::consts::TAU * i as f64 / seg as f64;
+            pts.push([r * th.sin() * ph.cos(), r * th.cos(), r * th.sin() * ph.sin()]);
+        }
+    }
+    pts.push([0.0, -r, 0.0]);
+    let last = pts.len() as u32 - 1;
+    let idx = |j: usize, i: usize| (1 + (j - 1) * seg + i % seg) as u32;
+    let mut faces: Vec<Vec<u32>> = Vec::new();
+    for i in 0..seg {
+        faces.push(vec![0, idx(1, i + 1), idx(1, i)]);
+        faces.push(vec![last, idx(rings - 1, i), idx(rings - 1, i + 1)]);
+    }
+    for j in 1..rings - 1 {
+        for i in 0..seg {
+            faces.push(vec![idx(j, i), idx(j, i + 1), idx(j + 1, i + 1), idx(j + 1, i)]);
+        }
+    }
+    Mesh::from_polygons(pts, &faces)
+}
+
+/// A closed box `w × h × d` mm, each side a `k × k` quad grid.
+fn box_mesh(w: f64, h: f64, d: f64, k: usize) -> Mesh {
+    let mut pts: Vec<[f64; 3]> = Vec::new();
+    let mut faces: Vec<Vec<u32>> = Vec::new();
+    let mut key = BTreeMap::new();
+    let mut vid = |p: [i64; 3], pts: &mut Vec<[f64; 3]>| -> u32 {
+        *key.entry(p).or_insert_with(|| {
+            pts.push([w * (p[0] as f64 / k as f64 - 0.5), h * (p[1] as f64 / k as f64 - 0.5), d * (p[2] as f64 / k as f64 - 0.5)]);
+            pts.len() as u32 - 1
+        })
+    };
+    let k = k as i64;
+    // Six faces: axis a fixed at 0 or k, the other two run over the grid.
+    for a in 0..3 {
+        for side in [0, k] {
+            let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+            for i in 0..k {
+                for j in 0..k {
+                    let mut q = Vec::new();
+                    for (di, dj) in [(0, 0), (1, 0), (1, 1), (0, 1)] {
+                        let mut p = [0i64; 3];
+                        p[a] = side;
+                        p[b] = i + di;
+                        p[c] = j + dj;
+                        q.push(vid(p, &mut pts));
+                    }
+                    if side == 0 {
+                        q.reverse();
+                    }
+                    faces.push(q);
+                }
+            }
+        }
+    }
+    Mesh::from_polygons(pts, &faces)
+}
+
+#[test]
+fn a_sphere_and_a_box_are_refused() {
+    let f = fixture();
+    let s = RegisterSettings::default();
+    for (name, mesh) in [("sphere", sphere(95.0, 40, 80)), ("box", box_mesh(160.0, 220.0, 170.0, 30))] {
+        match register(&f.model, &mesh, None, &s) {
+            Ok(r) => panic!("{name} was registered: {}", serde_json::to_string_pretty(&r.report).unwrap()),
+            Err(e) => eprintln!("{name} refused: {e}"),
+        }
+        // With face landmarks placed on it, it is refused too.
+        let lms: BTreeMap<String, [f64; 3]> = clicked_landmarks(f, 5, 0.0, 1);
+        let on: BTreeMap<String, [f64; 3]> = {
+            let surf = Surface::new(&mesh, &Similarity::identity()).unwrap();
+            lms.iter().map(|(k, &p)| (k.clone(), surf.closest([p[0], p[1] + 30.0, p[2] + 40.0]).point)).collect()
+        };
+        let lm = Landmarks { file: None, units: Units::Mm, points: on };
+        match register(&f.model, &mesh, Some(&lm), &s) {
+            Ok(r) => panic!("{name} with landmarks was registered: {}", serde_json::to_string_pretty(&r.report).unwrap()),
+            Err(e) => eprintln!("{name} with landmarks refused: {e}"),
+        }
+    }
+}
+
+#[test]
+fn landmarks_that_contradict_the_surface_are_refused() {
+    let f = fixture();
+    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra: false }, 3);
+    let good = clicked_landmarks(f, 5, 0.3, 4);
+    let s = RegisterSettings::default();
+    assert!(register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: good.clone() }), &s).is_ok());
+    // Names shuffled among the points.
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut pts: Vec<[f64; 3]> = good.values().copied().collect();
+    pts.shuffle(&mut rng);
+    let shuffled = good.keys().cloned().zip(pts).collect();
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: shuffled }), &s).unwrap_err();
+    eprintln!("shuffled: {e}");
+    // Left and right swapped.
+    let swapped = good.iter().map(|(k, &p)| {
+        let other = if k.ends_with("_L") { k.replace("_L", "_R") } else if k.ends_with("_R") { k.replace("_R", "_L") } else { k.clone() };
+        (other, p)
+    }).collect();
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: swapped }), &s).unwrap_err();
+    eprintln!("swapped: {e}");
+    // Consistent with a face, but floating 20 mm in front of the surface.
+    let floating = good.iter().map(|(k, &p)| (k.clone(), [p[0], p[1], p[2] + 20.0])).collect();
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: floating }), &s).unwrap_err();
+    eprintln!("floating: {e}");
+    // One landmark moved 25 mm along the surface (the nose tip onto the cheek).
+    let mut moved_one = good.clone();
+    moved_one.insert("noseTip".into(), good["cheek_L"]);
+    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: moved_one }), &s).unwrap_err();
+    eprintln!("nose tip on the cheek: {e}");
+}
+
+#[test]
+fn without_landmarks_the_automatic_initialisation_finds_the_face() {
+    let f = fixture();
+    for (extra, seed) in [(false, 5), (true, 6)] {
+        let scan_mm = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra }, seed);
+        let to_scan = Similarity { scale: 1.0, rotation: axis_angle([1.0, -0.4, 0.7], 2.4), translation: [250.0, 40.0, -900.0] };
+        let scan = moved(&scan_mm, &to_scan);
+        match register(&f.model, &scan, None, &RegisterSettings::default()) {
+            Ok(reg) => {
+                let (mean, worst, surface) = face_error(f, 5, &reg.mesh, &to_scan.inverse());
+                let init = reg.report.init.as_ref().unwrap();
+
+                eprintln!("automatic (extra geometry: {extra}): confidence {:?}, margin {:?}, vertex error mean {mean:.3} mm, worst {worst:.3} mm, distance to the true surface {surface:.3} mm", init.confidence, init.margin);
+                // On the surface; the correspondence without landmarks is the identity space's
+                // (several mm off: see docs/method.md).
+                assert!(surface < 1.0, "{surface}");
+                assert!(mean < 10.0, "{mean}");
+            }
+            // With a neck and a plate around it, refusing for low confidence is the right answer
+            // too; anything else is not.
+            Err(RegisterError::Init(InitError::LowConfidence { confidence, .. })) if extra => eprintln!("automatic with extra geometry refused: confidence {confidence:.2}"),
+            Err(e) => panic!("extra {extra}: {e}\n{}", e.report().map(|r| serde_json::to_string_pretty(&(&r.init, &r.quality, &r.nicp_levels)).unwrap()).unwrap_or_default()),
+        }
+    }
+}
+
+fn dir_report(out: &std::path::Path) -> std::path::PathBuf {
+    out.with_file_name(format!("{}.report.json", out.file_name().unwrap().to_string_lossy()))
+}
+
+#[test]
+fn the_register_command_and_synth_take_a_raw_scan() {
+    use common::cli::{ok, rigsynth, s};
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let model_path = dir.path().join("faces.rsm");
+    rigsynth::model::save_model(&mut f.model.clone(), &model_path).unwrap();
+    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 10.0, extra: true }, 21);
+    let scan_path = dir.path().join("anna.obj");
+    rigsynth::mesh::io::obj::write_obj(&scan_path, &scan).unwrap();
+    let lm = sidecar(&clicked_landmarks(f, 5, 0.3, 22), &Similarity::identity(), Units::Mm, Units::Mm);
+    rigsynth::register::landmarks::write_landmarks(&rigsynth::register::sidecar_path(&scan_path), &lm).unwrap();
+
+    // register: the sidecar is found beside the scan; mesh and report are written.
+    let out = dir.path().join("anna.registered.obj");
+    let stdout = ok(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--out", s(&out)]);
+    assert!(stdout.contains("init landmarks"), "{stdout}");
+    let mesh = rigsynth::mesh::io::read_mesh(&out).unwrap();
+    assert_eq!(mesh.n_vertices(), f.model.n_vertices());
+    assert_eq!(mesh.face_indices, f.model.template.face_indices);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("anna.registered.obj.report.json")).unwrap()).unwrap();
+    assert_eq!(report["format"], "rigsynth.registration/1");
+    assert_eq!(report["method"], "nicp");
+    assert_eq!(report["accepted"], true);
+    assert!(report["quality"]["result_to_scan_mean_mm"].as_f64().unwrap() < 0.5, "{report}");
+    // For the schema check of the Python suite (tests/python/test_schemas.py).
+    if let Ok(dir) = std::env::var("RIGSYNTH_CACHE_TEST_OUT") {
+        if std::path::Path::new(&dir).is_dir() {
+            std::fs::copy(dir_report(&out), std::path::Path::new(&dir).join("registration.report.json")).unwrap();
+        }
+    }
+    let (mean, _, _) = face_error(f, 5, &mesh, &Similarity::identity());
+    assert!(mean < 1.5, "{mean}");
+
+    // synth registers the raw scan itself and records the report in the manifest.
+    let caches = dir.path().join("out");
+    ok(&["-q", "synth", "--model", s(&model_path), "--neutral", s(&scan_path), "--out", s(&caches), "--formats", "obj", "--expressions", "jawOpen"]);
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(caches.join("anna").join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["registration"]["method"], "nicp", "{}", manifest["registration"]);
+    assert_eq!(manifest["vertices"].as_u64(), Some(f.model.n_vertices() as u64));
+
+    // A sphere is refused (exit 1, the reason on stderr); a bad output name is a usage error.
+    let ball = dir.path().join("ball.obj");
+    rigsynth::mesh::io::obj::write_obj(&ball, &sphere(95.0, 30, 60)).unwrap();
+    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&ball), "--out", s(&dir.path().join("ball.reg.obj"))]);
+    assert_eq!(e.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("ball.obj"), "{}", String::from_utf8_lossy(&e.stderr));
+    assert!(!dir.path().join("ball.reg.obj").exists());
+    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--out", s(&dir.path().join("x.glb"))]);
+    assert_eq!(e.status.code(), Some(2));
+    // An explicit landmarks file that is broken is an error naming it.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"format": "rigsynth.landmarks/1", "units": "mm", "points": {"noseTip": [0, 0, 0]}}"#).unwrap();
+    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--landmarks", s(&bad), "--out", s(&out)]);
+    assert_eq!(e.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("bad.json"), "{}", String::from_utf8_lossy(&e.stderr));
+}
+
+/// Linear subdivision: every polygon split into quads at its edge midpoints and centroid (the
+/// surface is unchanged, the topology is new), then triangulated.
+fn subdivide(mesh: &Mesh) -> Mesh {
+    let mut points = mesh.points.clone();
+    let mut mid = BTreeMap::new();
+    let mut faces: Vec<Vec<u32>> = Vec::new();
+    for f in mesh.faces() {
+        let n = f.len();
+        let c = points.len() as u32;
+        let mut centre = [0.0; 3];
+        for &v in f {
+            for k in 0..3 {
+                centre[k] += mesh.points[v as usize][k] / n as f64;
+            }
+        }
+        points.push(centre);
+        let mut m = |a: u32, b: u32, points: &mut Vec<[f64; 3]>| -> u32 {
+            *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                let (p, q) = (mesh.points[a as usize], mesh.points[b as usize]);
+                points.push([(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, (p[2] + q[2]) / 2.0]);
+                points.len() as u32 - 1
+            })
+        };
+        for i in 0..n {
+            let (prev, v, next) = (f[(i + n - 1) % n], f[i], f[(i + 1) % n]);
+            let a = m(prev, v, &mut points);
+            let b = m(v, next, &mut points);
+            faces.push(vec![v, b, c]);
+            faces.push(vec![v, c, a]);
+        }
+    }
+    Mesh::from_polygons(points, &faces)
+}
+
+#[test]
+fn ict_face_in_another_topology_with_landmarks() {
+    use rigsynth::dataset::ict;
+    let dir = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/ict-facekit"));
+    if !ict::available(&dir) {
+        eprintln!("skipping: ICT-FaceKit data not found at {}", dir.display());
+        return;
+    }
+    let ds = ict::assemble(&dir, 17, &ict::DEFAULT_EXPRESSIONS[..3], 7).unwrap();
+    let held = 16;
+    let model = train(&ds, &TrainSettings { patches: 12, exclude: vec![ds.identities[held].clone()], ..Default::default() }).unwrap();
+    let truth = ds.shape_points(held, 0);
+    let truth_mesh = ds.template.with_points(truth.clone());
+    // Subdivided, shuffled, jittered (0.05 mm), and holed (12 mm around the left cheek).
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let fine = subdivide(&truth_mesh);
+    let noise = Normal::new(0.0, 0.05).unwrap();
+    let pts: Vec<[f64; 3]> = fine.points.iter().map(|p| p.map(|c| c + noise.sample(&mut rng))).collect();
+    let hole = truth[ds.landmarks["multipie02"] as usize];
+    let hole = [hole[0] * 0.8, hole[1], hole[2] + 10.0];
+    let mut faces: Vec<Vec<u32>> = fine.faces().filter(|f| f.iter().all(|&v| norm(sub(pts[v as usize], hole)) > 12.0)).map(|f| f.to_vec()).collect();
+    let mut order: Vec<u32> = (0..pts.len() as u32).collect();
+    order.shuffle(&mut rng);
+    let mut inv = vec![0u32; pts.len()];
+    for (k, &v) in order.iter().enumerate() {
+        inv[v as usize] = k as u32;
+    }
+    faces.shuffle(&mut rng);
+    let faces: Vec<Vec<u32>> = faces.iter().map(|f| f.iter().map(|&v| inv[v as usize]).collect()).collect();
+    let scan = Mesh::from_polygons(order.iter().map(|&v| pts[v as usize]).collect(), &faces);
+    let landmarks = Landmarks {
+        file: None,
+        units: Units::Mm,
+        points: model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + Normal::new(0.0, 0.3).unwrap().sample(&mut rng)))).collect(),
+    };
+    let reg = registered(&model, &scan, Some(&landmarks), &RegisterSettings::default());
+    let surface = Surface::new(&truth_mesh, &Similarity::identity()).unwrap();
+    let face = &model.eval_vertices;
+    let mean = face.iter().map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize]))).sum::<f64>() / face.len() as f64;
+    let on = face.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / face.len() as f64;
+    let q = reg.report.quality.as_ref().unwrap();
+    eprintln!("ICT: the identity space's own best fit, with the true correspondences, is {:.3} mm off", oracle_fit_error(&model, &truth));
+    eprintln!(
+        "ICT: {} scan vertices → {}: vertex error mean {mean:.3} mm, distance to the true surface {on:.3} mm, result→scan {:.3}/{:.3} mm, landmarks {:.3} mm, coverage {:.3}, {:.2} s",
+        scan.n_vertices(), reg.mesh.n_vertices(), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), q.coverage, reg.report.seconds_total
+    );
+    assert!(on < 0.5, "distance to the true surface {on} mm");
+    // 1.13 mm at the time of writing; the identity space of 16 training identities alone,
+    // given the true correspondences, is 2.3 mm off for this face.
+    assert!(mean < 1.5, "vertex error {mean} mm");
+}

@@ -79,11 +79,16 @@ impl Default for InitSettings {
 
 /// The similarity of the landmark fit: mean-face points `face[v]` → scan points `p`.
 /// `landmarks`: `(name, template vertex, scan-frame point)`.
-pub fn from_landmarks(face: &[[f64; 3]], landmarks: &[(String, u32, [f64; 3])], surface: &Surface, s: &InitSettings) -> Result<(Similarity, InitReport), InitError> {
+///
+/// Residuals are in model mm: scan distances divided by the fitted scale — but by no less than
+/// half the scale the scan's units imply (`mm_per_unit`), so landmarks that fit no face (and make
+/// the fitted similarity shrink) are reported in sensible millimetres.
+pub fn from_landmarks(face: &[[f64; 3]], landmarks: &[(String, u32, [f64; 3])], surface: &Surface, mm_per_unit: f64, s: &InitSettings) -> Result<(Similarity, InitReport), InitError> {
     let src: Vec<[f64; 3]> = landmarks.iter().map(|(_, v, _)| face[*v as usize]).collect();
     let dst: Vec<[f64; 3]> = landmarks.iter().map(|(_, _, p)| *p).collect();
     let t = procrustes(&src, &dst, None, Motion::Similarity)?;
-    let res: Vec<f64> = src.iter().zip(&dst).map(|(a, b)| norm(sub(t.apply(*a), *b)) / t.scale).collect();
+    let per_model_mm = t.scale.max(0.5 / mm_per_unit.max(f64::MIN_POSITIVE));
+    let res: Vec<f64> = src.iter().zip(&dst).map(|(a, b)| norm(sub(t.apply(*a), *b)) / per_model_mm).collect();
     let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len().max(1) as f64).sqrt();
     let (wi, wr) = res.iter().enumerate().fold((0, 0.0), |acc, (i, &r)| if r > acc.1 { (i, r) } else { acc });
     if rms > s.max_landmark_fit_mm || wr > s.max_landmark_outlier_mm {
@@ -91,7 +96,7 @@ pub fn from_landmarks(face: &[[f64; 3]], landmarks: &[(String, u32, [f64; 3])], 
     }
     let mut worst = (String::new(), 0.0);
     for (name, _, p) in landmarks {
-        let d = surface.closest(*p).distance / t.scale;
+        let d = surface.closest(*p).distance / per_model_mm;
         if d > worst.1 {
             worst = (name.clone(), d);
         }

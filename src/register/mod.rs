@@ -237,7 +237,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     let (mut to_scan, init_report) = if resolved.is_empty() {
         init::automatic(template, &mean_face, &face_region(model), scan, &surface, settings.scan_units.to_mm(), &settings.init)?
     } else {
-        init::from_landmarks(&mean_face, &resolved, &surface, &settings.init)?
+        init::from_landmarks(&mean_face, &resolved, &surface, settings.scan_units.to_mm(), &settings.init)?
     };
     stage(&mut stages, "init", t.elapsed().as_secs_f64());
 

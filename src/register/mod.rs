@@ -362,10 +362,19 @@ pub fn sidecar_landmarks(scan_path: &Path) -> Result<Option<Landmarks>, Landmark
 /// not ignored.
 pub fn to_template(model: &Model, mesh: &Mesh, scan_path: &Path, settings: &RegisterSettings) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
     if mesh.same_topology(&model.template) {
+        return to_template_with(model, mesh, None, settings);
+    }
+    let lm = sidecar_landmarks(scan_path)?;
+    to_template_with(model, mesh, lm.as_ref(), settings)
+}
+
+/// [`to_template`] with the landmarks already read (e.g. by a daemon's ingest stage, with
+/// [`sidecar_landmarks`]); they are not used for a scan in the template's topology.
+pub fn to_template_with(model: &Model, mesh: &Mesh, landmarks: Option<&Landmarks>, settings: &RegisterSettings) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
+    if mesh.same_topology(&model.template) {
         let report = similarity_report(model, mesh, settings)?;
         return Ok((mesh.clone(), Some(report)));
     }
-    let lm = sidecar_landmarks(scan_path)?;
-    let reg = register(model, mesh, lm.as_ref(), settings)?;
+    let reg = register(model, mesh, landmarks, settings)?;
     Ok((reg.mesh, Some(reg.report)))
 }

@@ -237,7 +237,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
     let (mut to_scan, init_report) = if resolved.is_empty() {
         init::automatic(template, &mean_face, &face_region(model), scan, &surface, settings.scan_units.to_mm(), &settings.init)?
     } else {
-        init::from_landmarks(&mean_face, &resolved, &surface, &settings.init)?
+        init::from_landmarks(&mean_face, &resolved, &surface, settings.scan_units.to_mm(), &settings.init)?
     };
     stage(&mut stages, "init", t.elapsed().as_secs_f64());
 
@@ -362,10 +362,19 @@ pub fn sidecar_landmarks(scan_path: &Path) -> Result<Option<Landmarks>, Landmark
 /// not ignored.
 pub fn to_template(model: &Model, mesh: &Mesh, scan_path: &Path, settings: &RegisterSettings) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
     if mesh.same_topology(&model.template) {
+        return to_template_with(model, mesh, None, settings);
+    }
+    let lm = sidecar_landmarks(scan_path)?;
+    to_template_with(model, mesh, lm.as_ref(), settings)
+}
+
+/// [`to_template`] with the landmarks already read (e.g. by a daemon's ingest stage, with
+/// [`sidecar_landmarks`]); they are not used for a scan in the template's topology.
+pub fn to_template_with(model: &Model, mesh: &Mesh, landmarks: Option<&Landmarks>, settings: &RegisterSettings) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
+    if mesh.same_topology(&model.template) {
         let report = similarity_report(model, mesh, settings)?;
         return Ok((mesh.clone(), Some(report)));
     }
-    let lm = sidecar_landmarks(scan_path)?;
-    let reg = register(model, mesh, lm.as_ref(), settings)?;
+    let reg = register(model, mesh, landmarks, settings)?;
     Ok((reg.mesh, Some(reg.report)))
 }

@@ -441,3 +441,39 @@ fn file_system_events_pick_up_a_scan_long_before_the_next_poll() {
     assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
     assert_eq!(child.wait().unwrap().code(), Some(0), "SIGINT exits 0 too");
 }
+
+#[test]
+fn a_raw_scan_with_its_landmarks_sidecar_is_registered_in_the_register_stage() {
+    let d = tempfile::tempdir().unwrap();
+    let (model, _) = model_and_scans(d.path(), 4);
+    // The same procedural people at another resolution: another topology.
+    let fine = d.path().join("fine");
+    common::cli::ok(&["-q", "dataset", "synth", "--out", s(&fine), "--identities", "4", "--expressions", "2", "--vertices", "2600", "--seed", "5"]);
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(fine.join("dataset.json")).unwrap()).unwrap();
+    let text = std::fs::read_to_string(fine.join("id002").join("neutral.obj")).unwrap();
+    let points: Vec<[f64; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let root = d.path().join("root");
+    let ingest = root.join("ingest");
+    std::fs::create_dir_all(&ingest).unwrap();
+    let lms: serde_json::Map<String, serde_json::Value> = meta["landmarks"].as_object().unwrap().iter().map(|(k, v)| (k.clone(), serde_json::json!(points[v.as_u64().unwrap() as usize]))).collect();
+    std::fs::write(ingest.join("raw.obj.landmarks.json"), serde_json::json!({"format": "rigsynth.landmarks/1", "units": "mm", "points": lms}).to_string()).unwrap();
+    std::fs::copy(fine.join("id002").join("neutral.obj"), ingest.join("raw.obj")).unwrap();
+    std::fs::write(ingest.join("tetra.obj"), "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n").unwrap();
+    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--exit-when-idle", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off", "--node", "reg"]);
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert!(run.status.success(), "{stdout}\n{stderr}");
+    assert_eq!(names(&root.join("done")), ["raw.obj", "raw.obj.landmarks.json"], "{stdout}\n{stderr}");
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("out/raw/manifest.json")).unwrap()).unwrap();
+    assert!(manifest["registration"].is_object(), "{manifest}");
+    verify_cache(&root.join("out/raw")).unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("failed/tetra.obj.error.json")).unwrap()).unwrap();
+    assert_eq!(report["stage"], "register", "{report}");
+}

@@ -22,6 +22,34 @@ pub struct IdentitySpace {
 }
 
 impl IdentitySpace {
+    /// Solves the normal equations `(AᵀWA + λI) u = AᵀWb + λ ū` with `λ = prior · mean diag(AᵀWA)`
+    /// (`ata`, `atb`: `r × r`, `r × 1`); the mean identity `ū` when the system is degenerate or
+    /// the solution not finite.
+    fn ridge_solve(&self, mut ata: Mat<f64>, mut atb: Mat<f64>, prior: f64) -> Vec<f64> {
+        let r = ata.nrows();
+        let s2 = (0..r).map(|c| ata[(c, c)]).sum::<f64>() / r.max(1) as f64;
+        if !(s2 > 0.0 && s2.is_finite()) {
+            return self.u_bar.clone();
+        }
+        let lambda = prior.max(1e-9) * s2;
+        for c in 0..r {
+            ata[(c, c)] += lambda;
+            atb[(c, 0)] += lambda * self.u_bar[c];
+        }
+        match ata.llt(Side::Lower) {
+            Ok(llt) => {
+                let u = llt.solve(&atb);
+                let u: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
+                if u.iter().all(|x| x.is_finite()) {
+                    u
+                } else {
+                    self.u_bar.clone()
+                }
+            }
+            Err(_) => self.u_bar.clone(),
+        }
+    }
+
     /// The neutral-expression identity basis of `model`.
     pub fn new(model: &Model) -> IdentitySpace {
         let t = &model.global.tucker;
@@ -69,29 +97,9 @@ impl IdentitySpace {
                 rhs[(3 * v + k, 0)] = weights[v].max(0.0) * (t[k] - self.mean[3 * v + k]);
             }
         }
-        let mut ata = self.a.transpose() * &wa;
-        let mut atb = self.a.transpose() * &rhs;
-        let s2 = (0..r).map(|c| ata[(c, c)]).sum::<f64>() / r as f64;
-        if !(s2 > 0.0 && s2.is_finite()) {
-            return self.u_bar.clone();
-        }
-        let lambda = prior.max(1e-9) * s2;
-        for c in 0..r {
-            ata[(c, c)] += lambda;
-            atb[(c, 0)] += lambda * self.u_bar[c];
-        }
-        match ata.llt(Side::Lower) {
-            Ok(llt) => {
-                let u = llt.solve(&atb);
-                let u: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
-                if u.iter().all(|x| x.is_finite()) {
-                    u
-                } else {
-                    self.u_bar.clone()
-                }
-            }
-            Err(_) => self.u_bar.clone(),
-        }
+        let ata = self.a.transpose() * &wa;
+        let atb = self.a.transpose() * &rhs;
+        self.ridge_solve(ata, atb, prior)
     }
 }
 
@@ -142,29 +150,9 @@ impl IdentitySpace {
         let a = Mat::<f64>::from_fn(m, r, |i, j| rows[i * r + j]);
         let wa = Mat::<f64>::from_fn(m, r, |i, j| w[i] * rows[i * r + j]);
         let b = Mat::<f64>::from_fn(m, 1, |i, _| w[i] * rhs[i]);
-        let mut ata = a.transpose() * &wa;
-        let mut atb = a.transpose() * &b;
-        let s2 = (0..r).map(|c| ata[(c, c)]).sum::<f64>() / r as f64;
-        if !(s2 > 0.0 && s2.is_finite()) {
-            return self.u_bar.clone();
-        }
-        let lambda = prior.max(1e-9) * s2;
-        for c in 0..r {
-            ata[(c, c)] += lambda;
-            atb[(c, 0)] += lambda * self.u_bar[c];
-        }
-        match ata.llt(Side::Lower) {
-            Ok(llt) => {
-                let u = llt.solve(&atb);
-                let u: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
-                if u.iter().all(|x| x.is_finite()) {
-                    u
-                } else {
-                    self.u_bar.clone()
-                }
-            }
-            Err(_) => self.u_bar.clone(),
-        }
+        let ata = a.transpose() * &wa;
+        let atb = a.transpose() * &b;
+        self.ridge_solve(ata, atb, prior)
     }
 }
 

@@ -70,8 +70,7 @@ struct FileRepr {
 /// The sidecar path of `scan`: `<scan file name>.landmarks.json` in the scan's folder. It never
 /// leaves that folder (only the file name is extended).
 pub fn sidecar_path(scan: &Path) -> PathBuf {
-    let name = scan.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    scan.with_file_name(format!("{name}.landmarks.json"))
+    crate::daemon::sidecar::sidecar_path(scan, "landmarks")
 }
 
 impl Landmarks {

@@ -138,11 +138,6 @@ impl Journal {
         Ok(j)
     }
 
-    /// The journal's path.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     /// Writes the journal durably (also the heartbeat).
     pub fn save(&mut self) -> Result<(), JournalError> {
         self.file.heartbeat = unix_now();

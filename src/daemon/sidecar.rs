@@ -44,11 +44,6 @@ pub fn sidecars_of(scan: &Path) -> Vec<(&'static str, PathBuf)> {
     KINDS.iter().map(|&k| (k, sidecar_path(scan, k))).filter(|(_, p)| std::fs::symlink_metadata(p).is_ok()).collect()
 }
 
-/// Whether `file_name` is a sidecar name (`*.landmarks.json`, `*.job.json`).
-pub fn is_sidecar_name(file_name: &str) -> bool {
-    KINDS.iter().any(|k| file_name.ends_with(&format!(".{k}.json")))
-}
-
 /// Refuses `file` when it resolves (through symbolic links) outside `root`.
 pub fn check_inside(file: &Path, root: &Path) -> Result<(), SidecarError> {
     let target = std::fs::canonicalize(file).map_err(|source| SidecarError::Read { file: file.to_path_buf(), source })?;
@@ -105,7 +100,6 @@ mod tests {
         std::fs::create_dir_all(root.join("ingest")).unwrap();
         let scan = root.join("ingest").join("anna.obj");
         assert_eq!(sidecar_path(&scan, "job"), root.join("ingest").join("anna.obj.job.json"));
-        assert!(is_sidecar_name("anna.obj.landmarks.json") && !is_sidecar_name("anna.json"));
         let job = sidecar_path(&scan, "job");
         std::fs::write(&job, br#"{"format": "rigsynth.job/1", "method": "transfer", "formats": ["glb"]}"#).unwrap();
         let o = read_job(&job, &root).unwrap();

@@ -189,10 +189,4 @@ impl Status {
     pub fn stage_means(&self) -> BTreeMap<String, f64> {
         self.stage_totals.lock().unwrap_or_else(PoisonError::into_inner).iter().map(|(k, &(s, n))| (k.clone(), s / n.max(1) as f64)).collect()
     }
-
-    /// Counts for the summary: (done + skipped, failed).
-    pub fn counts(&self) -> (u64, u64) {
-        let get = |s: &str| self.finished.get_or_create(&StateLabel { state: s.into() }).get();
-        (get("done") + get("skipped"), get("failed"))
-    }
 }

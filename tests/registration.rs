@@ -1,7 +1,8 @@
 //! Registration (issue 6): scans in any pose, scale, units and topology onto the template.
 //!
-//! The model is trained on procedural faces at ~4 000 vertices with one identity held out; the
-//! "scans" are identities generated at ~12 000 vertices (a genuinely different grid: the
+//! The model is trained on procedural faces at ~4 000 vertices, 40 identities, five more held
+//! out (the size of model the synthesis is evaluated with); the "scans" are identities generated
+//! at ~12 000 vertices (a genuinely different grid: the
 //! generator evaluates the same surface function of design space at every vertex count), then
 //! triangulated, shuffled, jittered, holed and surrounded by extra geometry, and compared with
 //! the same identity's true template-topology mesh.
@@ -25,21 +26,26 @@ use rigsynth::register::simulate;
 use rigsynth::register::surface::Surface;
 use rigsynth::register::{register, to_template, InitError, LandmarkError, Landmarks, RegisterError, RegisterSettings};
 
-const HELD: usize = 19;
+/// Identities generated; the last [`N_HELD`] are left out of training.
+const N_IDENTITIES: usize = 45;
+const N_HELD: usize = 5;
+/// A held-out identity (for the tests that need one).
+const HELD: usize = N_IDENTITIES - N_HELD;
 
 struct Fixture {
     ds: Dataset,
     model: Model,
-    /// The held-out identity at another resolution.
+    /// Every identity at another resolution.
     fine: Dataset,
 }
 
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let ds = generate(&SynthConfig { identities: 20, expressions: 4, vertices: 4000, seed: 3 }).unwrap();
-        let model = train(&ds, &TrainSettings { patches: 12, exclude: vec![ds.identities[HELD].clone()], ..Default::default() }).unwrap();
-        let fine = generate(&SynthConfig { identities: HELD + 1, expressions: 2, vertices: 12000, seed: 3 }).unwrap();
+        let ds = generate(&SynthConfig { identities: N_IDENTITIES, expressions: 4, vertices: 4000, seed: 3 }).unwrap();
+        let exclude = (HELD..N_IDENTITIES).map(|i| ds.identities[i].clone()).collect();
+        let model = train(&ds, &TrainSettings { patches: 12, exclude, ..Default::default() }).unwrap();
+        let fine = generate(&SynthConfig { identities: N_IDENTITIES, expressions: 2, vertices: 12000, seed: 3 }).unwrap();
         Fixture { ds, model, fine }
     })
 }
@@ -151,7 +157,7 @@ fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
     let q = reg.report.quality.as_ref().unwrap();
     let (mean, worst, surface) = face_error(f, id, &reg.mesh, &to_scan.inverse());
     let oracle = oracle_fit_error(&f.model, &f.ds.shape_points(id, 0));
-    eprintln!("identity {id}: the identity space's own best fit, with the true correspondences, is {oracle:.3} mm off");
+    eprintln!("identity {id}: the identity space's own best fit, with the true correspondences, is {oracle:.3} mm off; prior {:?}, identity z {:?}", reg.report.model_prior, reg.report.quality.as_ref().unwrap().identity_z);
     eprintln!(
         "identity {id}, {} scan vertices → {}: vertex error mean {mean:.3} mm, worst {worst:.3} mm; distance to the true surface {surface:.3} mm; \
          result→scan {:.3}/{:.3} mm (mean/p95), landmarks {:.3} mm, coverage {:.3}, {:.2} s",
@@ -169,21 +175,33 @@ fn oracle_fit_error(model: &Model, truth: &[[f64; 3]]) -> f64 {
 }
 
 #[test]
-fn a_training_identity_in_another_topology_is_recovered() {
-    let (mean, _, surface) = remeshed_case(5, 1);
-    assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
-    // Vertex by vertex, correspondence included: 0.34 mm at the time of writing.
-    assert!(mean < 0.5, "mean vertex error {mean} mm");
+fn training_identities_in_another_topology_are_recovered() {
+    let cases = [remeshed_case(2, 1), remeshed_case(5, 2)];
+    for (mean, _, surface) in cases {
+        assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
+        assert!(mean < 0.5, "mean vertex error {mean} mm");
+    }
+    // Vertex by vertex, correspondence included: 0.21 mm at the time of writing.
+    let mean = cases.iter().map(|c| c.0).sum::<f64>() / cases.len() as f64;
+    eprintln!("training identities: mean vertex error {mean:.3} mm");
+    assert!(mean < 0.3, "mean vertex error {mean} mm");
 }
 
 #[test]
-fn a_held_out_identity_in_another_topology_is_recovered() {
-    let (mean, _, surface) = remeshed_case(HELD, 2);
-    assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
-    // Vertex by vertex: 0.60 mm at the time of writing. Between the landmarks the
-    // correspondence is the identity space's and the stiffness's (docs/method.md): the
-    // identity space alone, given the true correspondences, is 0.77 mm off for this face.
-    assert!(mean < 0.8, "mean vertex error {mean} mm");
+fn held_out_identities_in_another_topology_are_recovered() {
+    // Five faces the model has never seen, each its own scan.
+    let cases: Vec<(f64, f64, f64)> = (HELD..N_IDENTITIES).map(|id| remeshed_case(id, 10 + id as u64)).collect();
+    for &(mean, _, surface) in &cases {
+        assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
+        assert!(mean < 0.8, "mean vertex error {mean} mm");
+    }
+    // 0.50 mm at the time of writing (0.42–0.66 per face; 0.46 with other noise draws); the
+    // identity space alone, given the true correspondences, is 0.45 mm off on average for
+    // these faces. Between the landmarks the correspondence is the identity space's guess
+    // (docs/method.md).
+    let mean = cases.iter().map(|c| c.0).sum::<f64>() / cases.len() as f64;
+    eprintln!("held-out identities: mean vertex error {mean:.3} mm");
+    assert!(mean < 0.55, "mean vertex error over the held-out faces {mean} mm");
 }
 
 #[test]
@@ -477,13 +495,54 @@ fn ict_face_in_another_topology_with_landmarks() {
         eprintln!("skipping: ICT-FaceKit data not found at {}", dir.display());
         return;
     }
-    let ds = ict::assemble(&dir, 17, &ict::DEFAULT_EXPRESSIONS[..3], 7).unwrap();
-    let held = 16;
-    let model = train(&ds, &TrainSettings { patches: 12, exclude: vec![ds.identities[held].clone()], ..Default::default() }).unwrap();
-    let truth = ds.shape_points(held, 0);
+    // 40 training identities (the model size of the synthesis evaluation), 3 held out.
+    let (n, n_held) = (43, 3);
+    let ds = ict::assemble(&dir, n, &ict::DEFAULT_EXPRESSIONS[..3], 7).unwrap();
+    let model = train(&ds, &TrainSettings { patches: 12, exclude: (n - n_held..n).map(|i| ds.identities[i].clone()).collect(), ..Default::default() }).unwrap();
+    // ICT's own face mask (`narrow_face_vertices`, the face without the sides of the head, the
+    // ears and the neck, which the model's evaluation region [face_region_vertices] includes).
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("meta.json")).unwrap()).unwrap();
+    let narrow_end = meta["narrow_face_vertices"][1].as_u64().unwrap() as usize;
+    let (mut faces, mut regions) = (Vec::new(), Vec::new());
+    for id in n - n_held..n {
+        let truth = ds.shape_points(id, 0);
+        let truth_mesh = ds.template.with_points(truth.clone());
+        let (scan, landmarks) = ict_scan(&ds, &model, id, id as u64);
+        let reg = registered(&model, &scan, Some(&landmarks), &RegisterSettings::default());
+        let surface = Surface::new(&truth_mesh, &Similarity::identity()).unwrap();
+        let error = |vs: &mut dyn Iterator<Item = usize>| {
+            let d: Vec<f64> = vs.map(|v| norm(sub(reg.mesh.points[v], truth[v]))).collect();
+            d.iter().sum::<f64>() / d.len() as f64
+        };
+        let region = error(&mut model.eval_vertices.iter().map(|&v| v as usize));
+        let face = error(&mut (0..=narrow_end.min(truth.len() - 1)));
+        let on = model.eval_vertices.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / model.eval_vertices.len() as f64;
+        let q = reg.report.quality.as_ref().unwrap();
+        eprintln!(
+            "ICT {}: {} scan vertices → {}: vertex error over the face {face:.3} mm, over the evaluation region {region:.3} mm (the identity space alone, with the true correspondences: {:.3}), \
+             distance to the true surface {on:.3} mm, result→scan {:.3}/{:.3} mm, landmarks {:.3} mm, prior {:?}, identity z {:?}, {:.2} s",
+            ds.identities[id], scan.n_vertices(), reg.mesh.n_vertices(), oracle_fit_error(&model, &truth), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), reg.report.model_prior, q.identity_z, reg.report.seconds_total
+        );
+        assert!(on < 0.5, "distance to the true surface {on} mm");
+        assert!(face < 0.8, "vertex error over the face {face} mm");
+        faces.push(face);
+        regions.push(region);
+    }
+    let face = faces.iter().sum::<f64>() / faces.len() as f64;
+    let region = regions.iter().sum::<f64>() / regions.len() as f64;
+    eprintln!("ICT held-out faces: vertex error {face:.3} mm over the face, {region:.3} mm over the evaluation region");
+    // 0.40 / 0.60 mm at the time of writing.
+    assert!(face < 0.5, "vertex error over the face {face} mm");
+    assert!(region < 0.8, "vertex error over the evaluation region {region} mm");
+}
+
+/// An ICT identity's raw scan: its template-topology mesh subdivided, jittered (0.05 mm), holed
+/// (12 mm around the left cheek) and shuffled, with the model's landmarks clicked with 0.3 mm
+/// of noise.
+fn ict_scan(ds: &Dataset, model: &Model, id: usize, seed: u64) -> (Mesh, Landmarks) {
+    let truth = ds.shape_points(id, 0);
     let truth_mesh = ds.template.with_points(truth.clone());
-    // Subdivided, shuffled, jittered (0.05 mm), and holed (12 mm around the left cheek).
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let fine = subdivide(&truth_mesh);
     let noise = Normal::new(0.0, 0.05).unwrap();
     let pts: Vec<[f64; 3]> = fine.points.iter().map(|p| p.map(|c| c + noise.sample(&mut rng))).collect();
@@ -504,19 +563,5 @@ fn ict_face_in_another_topology_with_landmarks() {
         units: Units::Mm,
         points: model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + Normal::new(0.0, 0.3).unwrap().sample(&mut rng)))).collect(),
     };
-    let reg = registered(&model, &scan, Some(&landmarks), &RegisterSettings::default());
-    let surface = Surface::new(&truth_mesh, &Similarity::identity()).unwrap();
-    let face = &model.eval_vertices;
-    let mean = face.iter().map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize]))).sum::<f64>() / face.len() as f64;
-    let on = face.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / face.len() as f64;
-    let q = reg.report.quality.as_ref().unwrap();
-    eprintln!("ICT: the identity space's own best fit, with the true correspondences, is {:.3} mm off", oracle_fit_error(&model, &truth));
-    eprintln!(
-        "ICT: {} scan vertices → {}: vertex error mean {mean:.3} mm, distance to the true surface {on:.3} mm, result→scan {:.3}/{:.3} mm, landmarks {:.3} mm, coverage {:.3}, {:.2} s",
-        scan.n_vertices(), reg.mesh.n_vertices(), q.result_to_scan_mean_mm, q.result_to_scan_p95_mm, q.landmark_mean_mm.unwrap(), q.coverage, reg.report.seconds_total
-    );
-    assert!(on < 0.5, "distance to the true surface {on} mm");
-    // 1.13 mm at the time of writing; the identity space of 16 training identities alone,
-    // given the true correspondences, is 2.3 mm off for this face.
-    assert!(mean < 1.5, "vertex error {mean} mm");
+    (scan, landmarks)
 }

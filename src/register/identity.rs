@@ -19,6 +19,8 @@ pub struct IdentitySpace {
     mean: Vec<f64>,
     /// Mean training identity (`r_id`).
     u_bar: Vec<f64>,
+    /// Standard deviation of each coefficient over the training identities (`r_id`).
+    u_spread: Vec<f64>,
 }
 
 impl IdentitySpace {
@@ -56,8 +58,9 @@ impl IdentitySpace {
         let a = t.contract_expression(&t.expression_row(model.info.neutral));
         let r = t.rank_identity();
         let ni = t.u_identity.nrows().max(1);
-        let u_bar = (0..r).map(|c| (0..t.u_identity.nrows()).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64).collect();
-        IdentitySpace { a, mean: model.global.mean.clone(), u_bar }
+        let u_bar: Vec<f64> = (0..r).map(|c| (0..t.u_identity.nrows()).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64).collect();
+        let u_spread = (0..r).map(|c| ((0..t.u_identity.nrows()).map(|i| (t.u_identity[(i, c)] - u_bar[c]).powi(2)).sum::<f64>() / ni as f64).sqrt()).collect();
+        IdentitySpace { a, mean: model.global.mean.clone(), u_bar, u_spread }
     }
 
     /// `#V` points of `S(u)`.
@@ -74,6 +77,20 @@ impl IdentitySpace {
     /// The mean training identity's neutral face (`S(ū)`).
     pub fn mean_face(&self) -> Vec<[f64; 3]> {
         self.shape(&self.u_bar)
+    }
+
+    /// How far identity `u` lies from the training identities: the RMS over coefficients of
+    /// `(u_c − ū_c) / σ_c`, `σ_c` the spread of the training identities' coefficient `c` (a
+    /// training identity is ≈ 1 on average). `None` without spread (one training identity).
+    pub fn plausibility(&self, u: &[f64]) -> Option<f64> {
+        let (mut acc, mut count) = (0.0, 0usize);
+        for (c, (&x, &s)) in u.iter().zip(&self.u_spread).enumerate() {
+            if s > 1e-12 {
+                acc += ((x - self.u_bar[c]) / s).powi(2);
+                count += 1;
+            }
+        }
+        (count > 0).then(|| (acc / count as f64).sqrt())
     }
 
     /// The mean identity coefficients `ū`.
@@ -103,7 +120,7 @@ impl IdentitySpace {
     }
 }
 
-/// One constraint of [`IdentitySpace::fit_constraints`] on template vertex `vertex`:
+/// One constraint of [`IdentitySpace::fit_constraints_posed`] on template vertex `vertex`:
 /// `weight · (nᵀ (S_v(u) − target))²` with a normal (point-to-plane), else
 /// `weight · ‖S_v(u) − target‖²` (point-to-point).
 #[derive(Clone, Copy, Debug)]
@@ -114,58 +131,216 @@ pub struct Constraint {
     pub weight: f64,
 }
 
+/// The linearised system of [`IdentitySpace::fit_constraints_posed`]: unknowns `[u (r_id),
+/// σ, ω (3), τ (3)]`, normal matrix and right-hand side, and the centre `c` of the rotation.
+#[derive(Clone)]
+pub struct PosedSystem {
+    pub ata: Mat<f64>,
+    pub atb: Mat<f64>,
+    pub centre: [f64; 3],
+    pub rows: usize,
+}
+
 impl IdentitySpace {
-    /// The ridge fit of the identity under `constraints`: `argmin Σ constraints + λ s² ‖u − ū‖²`,
-    /// `s² = tr(normal matrix)/r_id`. `ū` when there are none or the system is singular.
-    pub fn fit_constraints(&self, constraints: &[Constraint], prior: f64) -> Vec<f64> {
+    /// The coefficients of the linearised rows of one constraint (`1` row point-to-plane, `3`
+    /// point-to-point) at the current shape `s0` around `c`: `(row, rhs)` pairs.
+    fn posed_rows(&self, con: &Constraint, s0: &[[f64; 3]], c: [f64; 3], mut each: impl FnMut(&[f64], f64)) {
         let r = self.a.ncols();
-        let nv = self.a.nrows() / 3;
-        let mut rows: Vec<f64> = Vec::new();
-        let mut rhs: Vec<f64> = Vec::new();
-        let mut w: Vec<f64> = Vec::new();
-        for c in constraints {
-            let v = c.vertex as usize;
-            if v >= nv || c.weight.is_nan() || c.weight <= 0.0 {
-                continue;
+        let v = con.vertex as usize;
+        let d = [s0[v][0] - c[0], s0[v][1] - c[1], s0[v][2] - c[2]];
+        let mut row = vec![0.0f64; r + 7];
+        // A row `nᵀ (A_v u + σ d + ω × d + τ) = nᵀ (target − μ_v)` for direction `n`.
+        let mut push = |n: [f64; 3]| {
+            for (j, o) in row.iter_mut().enumerate().take(r) {
+                *o = (0..3).map(|k| n[k] * self.a[(3 * v + k, j)]).sum();
             }
-            match c.normal {
-                Some(n) => {
-                    rows.extend((0..r).map(|j| (0..3).map(|k| n[k] * self.a[(3 * v + k, j)]).sum::<f64>()));
-                    rhs.push((0..3).map(|k| n[k] * (c.target[k] - self.mean[3 * v + k])).sum());
-                    w.push(c.weight);
-                }
-                None => {
-                    for k in 0..3 {
-                        rows.extend((0..r).map(|j| self.a[(3 * v + k, j)]));
-                        rhs.push(c.target[k] - self.mean[3 * v + k]);
-                        w.push(c.weight);
+            row[r] = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+            // nᵀ (ω × d) = ω · (d × n).
+            row[r + 1] = d[1] * n[2] - d[2] * n[1];
+            row[r + 2] = d[2] * n[0] - d[0] * n[2];
+            row[r + 3] = d[0] * n[1] - d[1] * n[0];
+            row[r + 4..r + 7].copy_from_slice(&n);
+            let rhs: f64 = (0..3).map(|k| n[k] * (con.target[k] - self.mean[3 * v + k])).sum();
+            each(&row, rhs);
+        };
+        match con.normal {
+            Some(n) => push(n),
+            None => {
+                push([1.0, 0.0, 0.0]);
+                push([0.0, 1.0, 0.0]);
+                push([0.0, 0.0, 1.0]);
+            }
+        }
+    }
+
+    fn usable(&self, con: &Constraint) -> bool {
+        (con.vertex as usize) < self.a.nrows() / 3 && con.weight > 0.0 && con.weight.is_finite()
+    }
+
+    /// The normal equations of the Gauss–Newton step of identity and pose under `constraints`,
+    /// linearised at `S(u_now)` (see [`IdentitySpace::fit_constraints_posed`]).
+    pub fn posed_system(&self, constraints: &[Constraint], u_now: &[f64]) -> PosedSystem {
+        let cols = self.a.ncols() + 7;
+        let s0 = self.shape(u_now);
+        let nv = s0.len().max(1) as f64;
+        let mut c = [0.0f64; 3];
+        for p in &s0 {
+            for k in 0..3 {
+                c[k] += p[k] / nv;
+            }
+        }
+        // Rows gathered as √w-scaled matrices (a row per direction), then `AᵀA`, `Aᵀb` by
+        // matrix products.
+        let (mut data, mut rhs) = (Vec::<f64>::new(), Vec::<f64>::new());
+        let mut count = 0;
+        for con in constraints.iter().filter(|c| self.usable(c)) {
+            let sw = con.weight.sqrt();
+            self.posed_rows(con, &s0, c, |row, b| {
+                data.extend(row.iter().map(|x| sw * x));
+                rhs.push(sw * b);
+            });
+            count += 1;
+        }
+        let m = rhs.len();
+        let a = Mat::<f64>::from_fn(m, cols, |i, j| data[i * cols + j]);
+        let b = Mat::<f64>::from_fn(m, 1, |i, _| rhs[i]);
+        let sys = PosedSystem { ata: a.transpose() * &a, atb: a.transpose() * &b, centre: c, rows: count };
+        sys
+    }
+
+    /// Solves a [`PosedSystem`] with the ridge `λ s² ‖u − ū‖²` on the identity only (`s²` the
+    /// mean identity diagonal; the pose is free up to a 1e-9 relative damping). Returns the
+    /// unknowns `[u, σ, ω, τ]`; `None` when singular.
+    pub fn solve_posed(&self, sys: &PosedSystem, prior: f64) -> Option<Vec<f64>> {
+        let r = self.a.ncols();
+        let cols = r + 7;
+        if sys.rows == 0 || r == 0 {
+            return None;
+        }
+        let s2 = (0..r).map(|j| sys.ata[(j, j)]).sum::<f64>() / r as f64;
+        if !(s2 > 0.0 && s2.is_finite()) {
+            return None;
+        }
+        let (mut ata, mut atb) = (sys.ata.clone(), sys.atb.clone());
+        let lambda = prior.max(1e-9) * s2;
+        for j in 0..r {
+            ata[(j, j)] += lambda;
+            atb[(j, 0)] += lambda * self.u_bar[j];
+        }
+        for j in r..cols {
+            ata[(j, j)] += 1e-9 * ata[(j, j)].max(1e-12);
+        }
+        let x = ata.llt(Side::Lower).ok()?.solve(&atb);
+        let x: Vec<f64> = (0..cols).map(|j| x[(j, 0)]).collect();
+        x.iter().all(|v| v.is_finite()).then_some(x)
+    }
+
+    /// The similarity `δ(x) = c + (1 + σ) R(ω) (x − c) + τ` of a solution of [`solve_posed`].
+    fn posed_delta(&self, x: &[f64], c: [f64; 3]) -> crate::mesh::procrustes::Similarity {
+        use crate::mesh::procrustes::{axis_angle, Similarity};
+        let r = self.a.ncols();
+        let w = [x[r + 1], x[r + 2], x[r + 3]];
+        let angle = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+        let rotation = if angle > 1e-15 { axis_angle(w, angle) } else { Similarity::identity().rotation };
+        let scale = (1.0 + x[r]).clamp(0.5, 2.0);
+        let rc = Similarity { scale, rotation, translation: [0.0; 3] }.apply(c);
+        Similarity { scale, rotation, translation: [c[0] - rc[0] + x[r + 4], c[1] - rc[1] + x[r + 5], c[2] - rc[2] + x[r + 6]] }
+    }
+
+    /// One Gauss–Newton step of the identity *and* a small similarity together under
+    /// `constraints` (in the current placement's frame): the placed shape is `δ(S(u))`,
+    /// `δ(x) = c + (1 + σ) R(ω) (x − c) + τ`, linearised at `δ = id` around the current shape
+    /// `S(u_now)` (`c` its centroid). Returns `(u, δ)`; `None` when there are no constraints or
+    /// the system is singular.
+    pub fn fit_constraints_posed(&self, constraints: &[Constraint], u_now: &[f64], prior: f64) -> Option<(Vec<f64>, crate::mesh::procrustes::Similarity)> {
+        let sys = self.posed_system(constraints, u_now);
+        let x = self.solve_posed(&sys, prior)?;
+        Some((x[..self.a.ncols()].to_vec(), self.posed_delta(&x, sys.centre)))
+    }
+
+    /// Cross-validation of the identity prior over the landmarks: the surface rows `surface`
+    /// and landmark rows `landmarks` linearised at `S(u_now)`; per fold (landmark `i` in fold
+    /// `i mod folds`) the step is solved without the fold's landmarks and the distance of each
+    /// withheld landmark from its target measured. Returns the mean withheld distance per
+    /// candidate prior (model mm).
+    pub fn landmark_cv(&self, surface: &[Constraint], landmarks: &[Constraint], u_now: &[f64], candidates: &[f64], folds: usize) -> Vec<f64> {
+        let base = self.posed_system(surface, u_now);
+        let s0 = self.shape(u_now);
+        let c = base.centre;
+        let cols = self.a.ncols() + 7;
+        // Each landmark's own contribution to the normal equations, and its rows.
+        let per: Vec<(Mat<f64>, Mat<f64>, Vec<(Vec<f64>, f64)>)> = landmarks
+            .iter()
+            .filter(|l| self.usable(l))
+            .map(|l| {
+                let (mut ata, mut atb, mut rows) = (Mat::<f64>::zeros(cols, cols), Mat::<f64>::zeros(cols, 1), Vec::new());
+                self.posed_rows(l, &s0, c, |row, rhs| {
+                    for i in 0..cols {
+                        for j in 0..cols {
+                            ata[(i, j)] += l.weight * row[i] * row[j];
+                        }
+                        atb[(i, 0)] += l.weight * row[i] * rhs;
+                    }
+                    rows.push((row.to_vec(), rhs));
+                });
+                (ata, atb, rows)
+            })
+            .collect();
+        let folds = folds.clamp(2, per.len().max(2));
+        candidates
+            .iter()
+            .map(|&prior| {
+                let (mut sum, mut count) = (0.0, 0usize);
+                for f in 0..folds {
+                    let mut sys = PosedSystem { rows: base.rows + 1, ..base.clone() };
+                    for (i, (ata, atb, _)) in per.iter().enumerate() {
+                        if i % folds != f {
+                            sys.ata += ata;
+                            sys.atb += atb;
+                        }
+                    }
+                    let Some(x) = self.solve_posed(&sys, prior) else { return f64::INFINITY };
+                    for (_, _, rows) in per.iter().enumerate().filter(|(i, _)| i % folds == f).map(|(_, p)| p) {
+                        let d2: f64 = rows.iter().map(|(row, rhs)| (row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>() - rhs).powi(2)).sum();
+                        sum += d2.sqrt();
+                        count += 1;
                     }
                 }
-            }
-        }
-        let m = w.len();
-        if m == 0 || r == 0 {
-            return self.u_bar.clone();
-        }
-        let a = Mat::<f64>::from_fn(m, r, |i, j| rows[i * r + j]);
-        let wa = Mat::<f64>::from_fn(m, r, |i, j| w[i] * rows[i * r + j]);
-        let b = Mat::<f64>::from_fn(m, 1, |i, _| w[i] * rhs[i]);
-        let ata = a.transpose() * &wa;
-        let atb = a.transpose() * &b;
-        self.ridge_solve(ata, atb, prior)
+                sum / count.max(1) as f64
+            })
+            .collect()
     }
 }
 
 /// Weights and rounds of [`fit_to_scan`].
 #[derive(Clone, Copy, Debug)]
-pub struct ScanFitWeights {
-    /// Ridge weight of the identity (dimensionless, as `synth::global_fit`).
+pub struct ScanFitWeights<'a> {
+    /// Ridge weight of the identity (dimensionless, as `synth::global_fit`) for the first
+    /// `iterations` rounds.
     pub prior: f64,
     /// All landmarks together, relative to all accepted correspondences.
     pub landmark_weight: f64,
     /// The surface's point-to-point pull relative to its point-to-plane term.
     pub point_weight: f64,
     pub iterations: usize,
+    /// Candidate priors for the landmark cross-validation after those rounds (empty: none).
+    pub prior_candidates: &'a [f64],
+    /// Rounds at the chosen prior.
+    pub prior_rounds: usize,
+}
+
+/// Fewest landmarks for which the prior is cross-validated.
+pub const MIN_CV_LANDMARKS: usize = 10;
+
+/// Folds of the landmark cross-validation.
+const CV_FOLDS: usize = 5;
+
+/// One candidate of the prior's cross-validation.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PriorScore {
+    pub prior: f64,
+    /// Mean distance of the withheld landmarks from their targets (model mm).
+    pub withheld_mm: f64,
 }
 
 /// The result of [`fit_to_scan`].
@@ -177,10 +352,24 @@ pub struct ScanFit {
     /// Similarity placing `S(u)` onto the scan (model frame → model frame).
     pub placement: crate::mesh::procrustes::Similarity,
     pub iterations: usize,
+    /// The prior of the last rounds.
+    pub prior: f64,
+    /// The cross-validation (empty when not run).
+    pub prior_cv: Vec<PriorScore>,
 }
 
-/// Fits the identity space to the scan (model-based ICP): alternately closest points of the
-/// current shape, a similarity placing the shape onto them, and a weighted identity fit.
+/// Fits the identity space to the scan (model-based ICP). Per round: closest points of the
+/// current shape, then one Gauss–Newton step of the identity and a small similarity together
+/// ([`IdentitySpace::fit_constraints_posed`]) under point-to-plane rows for every accepted
+/// correspondence, a weak point-to-point pull and the landmarks point-to-point.
+///
+/// The ridge weight matters most for a face the model has not seen: too weak and the few
+/// training identities are bent to wrong correspondences, too strong and the face stays near
+/// the mean — and where the balance lies depends on the model (how many identities, how far
+/// the face). So after `iterations` rounds at `prior`, the prior is chosen for *this* scan by
+/// cross-validation over the landmarks (the only true correspondences there are): the last
+/// round's system is re-solved without each fold of landmarks, for every candidate, and the
+/// candidate placing the withheld landmarks best wins; `prior_rounds` more rounds follow at it.
 /// `landmarks`: `(template vertex, model-frame point)`.
 pub fn fit_to_scan(
     space: &IdentitySpace,
@@ -188,58 +377,60 @@ pub fn fit_to_scan(
     target: &crate::register::surface::Target<'_>,
     landmarks: &[(u32, [f64; 3])],
     rule: &crate::register::surface::Rejection,
-    weights: &ScanFitWeights,
+    weights: &ScanFitWeights<'_>,
 ) -> ScanFit {
-    let ScanFitWeights { prior, landmark_weight, point_weight, iterations } = *weights;
-    use crate::mesh::procrustes::{procrustes, Motion, Similarity};
+    use crate::mesh::procrustes::Similarity;
+    let n = template.n_vertices();
     let mut u = space.mean_identity().to_vec();
     let mut placement = Similarity::identity();
-    let n = template.n_vertices();
+    let mut prior = weights.prior;
+    let mut prior_cv = Vec::new();
     let mut done = 0;
-    for it in 0..iterations {
+    let cross_validate = !weights.prior_candidates.is_empty() && landmarks.len() >= MIN_CV_LANDMARKS;
+    let total = weights.iterations + if cross_validate { weights.prior_rounds } else { 0 };
+    for it in 0..total {
         // Wide acceptance first (the initial alignment may be a few mm off), then the rule's.
         let rule = &crate::register::surface::Rejection { min_distance_mm: rule.min_distance_mm.max(8.0 * 0.6f64.powi(it as i32)), ..*rule };
         let placed: Vec<[f64; 3]> = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();
         let normals = crate::mesh::normals::vertex_normals_for(template, &placed);
         let corr = target.correspond(&placed, &normals, rule);
         let n_valid = corr.valid.iter().filter(|&&v| v).count();
-        let wl = if landmarks.is_empty() { 0.0 } else { landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64 };
+        let wl = if landmarks.is_empty() { 0.0 } else { weights.landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64 };
         // In the placement's frame: point-to-plane rows for the surface (tangential motion is
         // free, so the landmarks and the prior can move the face along the surface in one
         // step), a weak point-to-point pull, and the landmarks point-to-point.
         let inv = placement.inverse();
-        let mut cs = Vec::with_capacity(2 * n_valid + landmarks.len());
+        let mut surface = Vec::with_capacity(2 * n_valid);
         for (v, h) in corr.hits.iter().enumerate() {
             if !corr.valid[v] {
                 continue;
             }
             let t = inv.apply(h.point);
             let normal = (h.normal != [0.0; 3]).then(|| inv.rotate(h.normal));
-            cs.push(Constraint { vertex: v as u32, target: t, normal, weight: 1.0 });
-            cs.push(Constraint { vertex: v as u32, target: t, normal: None, weight: point_weight });
+            surface.push(Constraint { vertex: v as u32, target: t, normal, weight: 1.0 });
+            surface.push(Constraint { vertex: v as u32, target: t, normal: None, weight: weights.point_weight });
         }
-        for &(l, p) in landmarks {
-            cs.push(Constraint { vertex: l, target: inv.apply(p), normal: None, weight: wl });
-        }
-        u = space.fit_constraints(&cs, prior);
-        // The placement of the new shape (point-to-point: landmarks and the weak surface pull).
-        let shape = space.shape(&u);
-        let (mut src, mut dst, mut w) = (Vec::new(), Vec::new(), Vec::new());
-        for c in &cs {
-            if c.normal.is_none() && (c.vertex as usize) < n {
-                src.push(shape[c.vertex as usize]);
-                dst.push(placement.apply(c.target));
-                w.push(c.weight);
+        let marks: Vec<Constraint> = landmarks.iter().map(|&(l, p)| Constraint { vertex: l, target: inv.apply(p), normal: None, weight: wl }).collect();
+        if cross_validate && it == weights.iterations {
+            let cv = space.landmark_cv(&surface, &marks, &u, weights.prior_candidates, CV_FOLDS);
+            prior_cv = weights.prior_candidates.iter().zip(&cv).map(|(&prior, &withheld_mm)| PriorScore { prior, withheld_mm }).collect();
+            if let Some(best) = prior_cv.iter().filter(|s| s.withheld_mm.is_finite()).min_by(|a, b| a.withheld_mm.total_cmp(&b.withheld_mm)) {
+                prior = best.prior;
             }
         }
-        match procrustes(&src, &dst, Some(&w), Motion::Similarity) {
-            Ok(t) => placement = t,
-            Err(_) => break,
+        let mut cs = surface;
+        cs.extend(marks);
+        match space.fit_constraints_posed(&cs, &u, prior) {
+            Some((nu, delta)) => {
+                u = nu;
+                placement = placement.compose(&delta);
+            }
+            None => break,
         }
         done += 1;
     }
     let points = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();
-    ScanFit { points, u, placement, iterations: done }
+    ScanFit { points, u, placement, iterations: done, prior, prior_cv }
 }
 
 /// The identity fit of a registered shape `points` (`#V`, model frame) over the vertices with
@@ -260,4 +451,65 @@ pub fn fit_to_points(space: &IdentitySpace, points: &[[f64; 3]], weights: &[f64]
         u = space.fit(&local, weights, prior);
     }
     space.shape(&u).into_iter().map(|p| placement.apply(p)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::synth::{generate, SynthConfig};
+    use crate::mesh::procrustes::{axis_angle, Similarity};
+    use crate::model::{train, TrainSettings};
+
+    fn space() -> (Model, IdentitySpace) {
+        let ds = generate(&SynthConfig { identities: 8, expressions: 2, vertices: 1000, seed: 5 }).unwrap();
+        let model = train(&ds, &TrainSettings { patches: 4, ..Default::default() }).unwrap();
+        let space = IdentitySpace::new(&model);
+        (model, space)
+    }
+
+    fn training_u(model: &Model, j: usize) -> Vec<f64> {
+        let t = &model.global.tucker;
+        (0..t.rank_identity()).map(|c| t.u_identity[(j, c)]).collect()
+    }
+
+    #[test]
+    fn gauss_newton_recovers_identity_and_pose() {
+        let (model, space) = space();
+        let u_true = training_u(&model, 3);
+        let delta = Similarity { scale: 1.02, rotation: axis_angle([0.3, 1.0, -0.2], 0.03), translation: [1.5, -0.7, 2.0] };
+        let target: Vec<[f64; 3]> = space.shape(&u_true).into_iter().map(|p| delta.apply(p)).collect();
+        let cs: Vec<Constraint> = target.iter().enumerate().map(|(v, &t)| Constraint { vertex: v as u32, target: t, normal: None, weight: 1.0 }).collect();
+        let (mut u, mut placement) = (space.mean_identity().to_vec(), Similarity::identity());
+        for _ in 0..8 {
+            let inv = placement.inverse();
+            let local: Vec<Constraint> = cs.iter().map(|c| Constraint { target: inv.apply(c.target), ..*c }).collect();
+            let (nu, d) = space.fit_constraints_posed(&local, &u, 1e-9).unwrap();
+            u = nu;
+            placement = placement.compose(&d);
+        }
+        let worst = space.shape(&u).into_iter().zip(&target).map(|(p, t)| crate::mesh::norm(crate::mesh::sub(placement.apply(p), *t))).fold(0.0, f64::max);
+        assert!(worst < 1e-3, "worst {worst} mm");
+    }
+
+    #[test]
+    fn plausibility_is_one_over_the_training_identities_and_grows_outside() {
+        let (model, space) = space();
+        let z2: f64 = (0..model.n_identities()).map(|j| space.plausibility(&training_u(&model, j)).unwrap().powi(2)).sum::<f64>() / model.n_identities() as f64;
+        assert!((z2 - 1.0).abs() < 1e-9, "{z2}");
+        let far: Vec<f64> = space.mean_identity().iter().zip(&space.u_spread).map(|(m, s)| m + 10.0 * s).collect();
+        assert!((space.plausibility(&far).unwrap() - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn landmark_cross_validation_prefers_a_weak_prior_for_a_face_the_space_holds() {
+        // A training identity, exact landmarks and surface: nothing to regularise against.
+        let (model, space) = space();
+        let u_true = training_u(&model, 5);
+        let truth = space.shape(&u_true);
+        let surface: Vec<Constraint> = truth.iter().enumerate().step_by(3).map(|(v, &t)| Constraint { vertex: v as u32, target: t, normal: None, weight: 1.0 }).collect();
+        let marks: Vec<Constraint> = model.info.landmarks.values().map(|&v| Constraint { vertex: v, target: truth[v as usize], normal: None, weight: 10.0 }).collect();
+        let cv = space.landmark_cv(&surface, &marks, space.mean_identity(), &[1e-4, 1e-2, 1.0], 5);
+        assert!(cv[0] < cv[1] && cv[1] < cv[2], "{cv:?}");
+        assert!(cv[0] < 0.05, "{cv:?}");
+    }
 }

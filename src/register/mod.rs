@@ -64,6 +64,14 @@ pub struct RegisterSettings {
     /// Weight of the scan's point-to-point pull in the identity-space fit, relative to its
     /// point-to-plane term.
     pub model_point_weight: f64,
+    /// Candidate ridge weights of the identity-space fit, chosen per scan by cross-validation
+    /// over the landmarks (empty, or fewer than [`identity::MIN_CV_LANDMARKS`] landmarks:
+    /// `model_prior` throughout).
+    #[serde(default = "default_model_prior_candidates")]
+    pub model_prior_candidates: Vec<f64>,
+    /// Rounds of the identity-space fit after the cross-validated prior was chosen.
+    #[serde(default = "default_model_prior_rounds")]
+    pub model_prior_rounds: usize,
     pub nicp: NicpSettings,
     /// Rings by which the trusted region is shrunk around untrusted vertices before filling.
     pub trust_erosion_rings: usize,
@@ -79,11 +87,21 @@ impl Default for RegisterSettings {
             model_prior: 0.01,
             model_landmark_weight: 1.0,
             model_point_weight: 0.2,
+            model_prior_candidates: default_model_prior_candidates(),
+            model_prior_rounds: default_model_prior_rounds(),
             nicp: NicpSettings::default(),
             trust_erosion_rings: 1,
             quality: QualityThresholds::default(),
         }
     }
+}
+
+fn default_model_prior_candidates() -> Vec<f64> {
+    vec![1e-4, 1e-3, 1e-2, 1e-1]
+}
+
+fn default_model_prior_rounds() -> usize {
+    6
 }
 
 /// A similarity as stored in reports.
@@ -132,6 +150,13 @@ pub struct RegistrationReport {
     pub similarity_rms_mm: Option<f64>,
     /// Rounds of the identity-space fit.
     pub model_fit_iterations: usize,
+    /// The identity prior the fit ended with (chosen by cross-validation when there were
+    /// candidates and enough landmarks).
+    #[serde(default)]
+    pub model_prior: Option<f64>,
+    /// The cross-validation: mean distance (model mm) of withheld landmarks per candidate prior.
+    #[serde(default)]
+    pub model_prior_cv: Vec<identity::PriorScore>,
     /// Per stiffness level of the non-rigid ICP.
     pub nicp_levels: Vec<LevelReport>,
     /// Non-rigid ICP iterations over all levels.
@@ -251,6 +276,8 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
         landmark_weight: settings.model_landmark_weight,
         point_weight: settings.model_point_weight,
         iterations: settings.model_fit_iterations,
+        prior_candidates: &settings.model_prior_candidates,
+        prior_rounds: settings.model_prior_rounds,
     };
     let fit = identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, &weights);
     // Absorb the fit's placement into the model → scan similarity, so the model frame stays the
@@ -280,7 +307,7 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
 
     let t = Instant::now();
     let face = face_region(model);
-    let q = quality::measure(&quality::Measure { template, result: &points, trusted: &trusted, face: &face, model_fit: &model_fit, landmarks: &lm_model, target: &target });
+    let q = quality::measure(&quality::Measure { template, result: &points, trusted: &trusted, face: &face, model_fit: &model_fit, landmarks: &lm_model, target: &target, identity_z: space.plausibility(&fit.u) });
     let failures = settings.quality.failures(&q);
     stage(&mut stages, "quality", t.elapsed().as_secs_f64());
 
@@ -298,6 +325,8 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
         scan_mm_per_model_mm: to_scan.scale * settings.scan_units.to_mm(),
         similarity_rms_mm: None,
         model_fit_iterations: fit.iterations,
+        model_prior: Some(fit.prior),
+        model_prior_cv: fit.prior_cv.clone(),
         iterations: result.levels.iter().map(|l| l.iterations).sum(),
         nicp_levels: result.levels,
         quality: Some(q),
@@ -334,6 +363,8 @@ pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings
         scan_mm_per_model_mm: to_scan.scale * settings.scan_units.to_mm(),
         similarity_rms_mm: Some((rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt()),
         model_fit_iterations: 0,
+        model_prior: None,
+        model_prior_cv: Vec::new(),
         nicp_levels: Vec::new(),
         iterations: 0,
         quality: None,

@@ -33,6 +33,10 @@ pub struct Quality {
     /// Mean distance between the face region of the result and the global model's identity fit
     /// of it: how far the result is from any face the model knows.
     pub model_residual_mm: f64,
+    /// How unusual the identity fitted to the scan is among the training identities (RMS of
+    /// its coefficients in units of the training spread; a training identity ≈ 1).
+    #[serde(default)]
+    pub identity_z: Option<f64>,
 }
 
 /// Refusal thresholds (model mm; documented defaults).
@@ -46,6 +50,12 @@ pub struct QualityThresholds {
     pub max_landmark_max_mm: f64,
     pub min_coverage: f64,
     pub max_model_residual_mm: f64,
+    #[serde(default = "default_max_identity_z")]
+    pub max_identity_z: f64,
+}
+
+fn default_max_identity_z() -> f64 {
+    4.0
 }
 
 impl Default for QualityThresholds {
@@ -59,6 +69,7 @@ impl Default for QualityThresholds {
             max_landmark_max_mm: 8.0,
             min_coverage: 0.5,
             max_model_residual_mm: 4.0,
+            max_identity_z: default_max_identity_z(),
         }
     }
 }
@@ -84,6 +95,11 @@ impl QualityThresholds {
             over("largest landmark error", l, self.max_landmark_max_mm);
         }
         over("distance to the model's identity space", q.model_residual_mm, self.max_model_residual_mm);
+        if let Some(z) = q.identity_z {
+            if z.is_nan() || z > self.max_identity_z {
+                f.push(format!("identity {z:.2} training spreads from the mean identity > {}", self.max_identity_z));
+            }
+        }
         if q.coverage.is_nan() || q.coverage < self.min_coverage {
             f.push(format!("coverage {:.3} of the face < {}", q.coverage, self.min_coverage));
         }
@@ -116,6 +132,8 @@ pub struct Measure<'a> {
     /// `(template vertex, model-frame point)`.
     pub landmarks: &'a [(u32, [f64; 3])],
     pub target: &'a Target<'a>,
+    /// [`crate::register::identity::IdentitySpace::plausibility`] of the scan's identity fit.
+    pub identity_z: Option<f64>,
 }
 
 /// Measures the registration.
@@ -175,5 +193,6 @@ pub fn measure(m: &Measure<'_>) -> Quality {
         coverage: trusted_face as f64 / m.face.len().max(1) as f64,
         filled_vertices: m.trusted.iter().filter(|&&t| !t).count(),
         model_residual_mm,
+        identity_z: m.identity_z,
     }
 }

@@ -84,10 +84,10 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     for w in &report.warnings {
         eprintln!("WARNING: {w}");
     }
-    println!("{:<28} {:>12} {:>12} {:>8}", "method", "position mm", "normal deg", "flipped");
+    println!("{:<28} {:>12} {:>12} {:>8} {:>11}", "method", "position mm", "normal deg", "flipped", "introduced");
     for m in &methods {
         if let Some(r) = report.methods.get(m.name()) {
-            println!("{:<28} {:>12.3} {:>12.2} {:>8}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles);
+            println!("{:<28} {:>12.3} {:>12.2} {:>8} {:>11}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles, r.introduced_flips);
         }
     }
     if let Some((n, dir)) = plot_files {

@@ -5,15 +5,21 @@
 //! ICT-FaceKit's expression deltas are the same for every identity, so they alone carry no
 //! identity-specific expression. Identity `i`'s version of expression `e` is built as
 //!
-//! `δ_{i,e}(v) = s_i(v) · J_i(v) · δ_e(v) + κ_i · (‖δ_e(v)‖² / 10 mm) · n_i(v)`
+//! `δ_{i,e}(v) = s_i(v) · J_i(v) · δ_e(v) + κ_i · b(‖δ_e(v)‖) · n_i(v)`,
+//! `b(m) = 10 mm · (m/10 mm)² / (1 + (m/10 mm)²)`
 //!
 //! * `J_i(v)`: the local deformation gradient from the generic neutral to identity `i`'s neutral
-//!   (least squares over the vertex's one-ring) — the expression follows the person's anatomy;
+//!   (least squares over the vertex's two-ring), its stretches clamped to [1/1.5, 1.5] — the
+//!   expression follows the person's anatomy. (A one-ring gradient with free stretch, as first
+//!   written, amplified the motion of the thin inner lips up to 5×: jawOpen moved a lip vertex
+//!   82 mm for one identity and 4 mm for another.);
 //! * `s_i(v) = 1 + Σ_r a_{i,r} φ_r(v)`: regional expressiveness (mouth, eyes, brows; smooth
 //!   masks around the Multi-PIE landmarks) whose amplitudes `a_{i,r} = 0.3 tanh(w_{i,r})` are tied
 //!   to the identity's own shape coefficients, so they are predictable from the neutral;
-//! * a bulge along the identity's normal `n_i` growing with the square of the motion, with
-//!   `κ_i = 0.15 tanh(w_{i,3})` — non-linear in the motion, and identity-dependent.
+//! * a bulge along the identity's normal `n_i` growing with the square of the motion and
+//!   saturating at 10 mm · κ_i (≤ 1.5 mm; unbounded, as first written, a 40 mm jaw motion
+//!   bulged 24 mm), with `κ_i = 0.15 tanh(w_{i,3})` — non-linear in the motion, and
+//!   identity-dependent.
 //!
 //! Units: the files are in cm; the dataset is in mm.
 
@@ -90,6 +96,14 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
     }
     let generic: Vec<[f64; 3]> = template.points.clone();
     let adj = vertex_adjacency(&template);
+    let two_rings: Vec<Vec<u32>> = (0..nv)
+        .map(|v| {
+            let mut ring: Vec<u32> = adj.neighbors(v).iter().flat_map(|&w| std::iter::once(w).chain(adj.neighbors(w as usize).iter().copied())).filter(|&w| w as usize != v).collect();
+            ring.sort_unstable();
+            ring.dedup();
+            ring
+        })
+        .collect();
     // Regional masks around landmark groups: mouth 48–67, eyes 36–47, brows 17–26.
     let region = |ids: std::ops::Range<usize>, radius: f64| -> Vec<f64> {
         let pts: Vec<[f64; 3]> = ids.map(|k| generic[lms[k] as usize]).collect();
@@ -119,7 +133,7 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
         let normals = vertex_normals_for(&template, &neutral);
         let amp: Vec<f64> = (0..nv).map(|v| 1.0 + (0..3).map(|r| 0.3 * w[r].tanh() * masks[r][v]).sum::<f64>()).collect();
         let kappa = 0.15 * w[3].tanh();
-        let jac: Vec<[[f64; 3]; 3]> = (0..nv).map(|v| local_gradient(&generic, &neutral, adj.neighbors(v), v)).collect();
+        let jac: Vec<[[f64; 3]; 3]> = (0..nv).map(|v| clamp_stretch(local_gradient(&generic, &neutral, &two_rings[v], v), MAX_STRETCH)).collect();
         let base = (i * ne) * 3 * nv;
         for v in 0..nv {
             for k in 0..3 {
@@ -135,7 +149,7 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
                 let mag2 = de[0] * de[0] + de[1] * de[1] + de[2] * de[2];
                 for k in 0..3 {
                     let jd = j[k][0] * de[0] + j[k][1] * de[1] + j[k][2] * de[2];
-                    let x = neutral[v][k] + amp[v] * jd + kappa * mag2 / 10.0 * normals[v][k];
+                    let x = neutral[v][k] + amp[v] * jd + kappa * bulge_mm(mag2) * normals[v][k];
                     shapes[o + 3 * v + k] = x as f32;
                 }
             }
@@ -162,7 +176,44 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
     })
 }
 
-/// The 3 × 3 map `J` minimising `Σ_w ‖J (p_w − p_v) − (q_w − q_v)‖² + ‖J − I‖²·ε` over the one-ring.
+/// Largest stretch (and inverse of the smallest) of the anatomy's deformation gradient.
+const MAX_STRETCH: f64 = 1.5;
+
+/// The bulge `b(m)` for a motion of squared length `m2` (mm²): `m²/10` for small motions,
+/// saturating at 10 mm.
+fn bulge_mm(m2: f64) -> f64 {
+    let x = m2 / 100.0;
+    10.0 * x / (1.0 + x)
+}
+
+/// `J` with the stretches of its polar decomposition `J = R S` clamped to `[1/max, max]`:
+/// `J V diag(clamp(σ)/σ) Vᵀ`, `JᵀJ = V diag(σ²) Vᵀ`. `J` itself when the decomposition fails.
+fn clamp_stretch(j: [[f64; 3]; 3], max: f64) -> [[f64; 3]; 3] {
+    let jtj = faer::Mat::<f64>::from_fn(3, 3, |r, c| (0..3).map(|k| j[k][r] * j[k][c]).sum());
+    let Ok(evd) = jtj.self_adjoint_eigen(faer::Side::Lower) else { return j };
+    let (s, v) = (evd.S().column_vector(), evd.U());
+    let f: Vec<f64> = (0..3)
+        .map(|k| {
+            let sigma = s[k].max(0.0).sqrt();
+            if sigma > 1e-12 {
+                sigma.clamp(1.0 / max, max) / sigma
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    // M = V diag(f) Vᵀ; result J M.
+    let m = |r: usize, c: usize| (0..3).map(|k| v[(r, k)] * f[k] * v[(c, k)]).sum::<f64>();
+    let mut out = [[0.0; 3]; 3];
+    for (r, row) in out.iter_mut().enumerate() {
+        for (c, o) in row.iter_mut().enumerate() {
+            *o = (0..3).map(|k| j[r][k] * m(k, c)).sum();
+        }
+    }
+    out
+}
+
+/// The 3 × 3 map `J` minimising `Σ_w ‖J (p_w − p_v) − (q_w − q_v)‖² + ‖J − I‖²·ε` over `ring`.
 fn local_gradient(p: &[[f64; 3]], q: &[[f64; 3]], ring: &[u32], v: usize) -> [[f64; 3]; 3] {
     // Normal equations: J (Σ a aᵀ + εI) = Σ b aᵀ + εI.
     let mut aa = [[0.0; 3]; 3];
@@ -199,4 +250,27 @@ fn local_gradient(p: &[[f64; 3]], q: &[[f64; 3]], ring: &[u32], v: usize) -> [[f
         }
     }
     j
+}
+
+#[cfg(test)]
+mod stretch_tests {
+    use super::*;
+    use crate::mesh::procrustes::axis_angle;
+
+    #[test]
+    fn stretches_are_clamped_and_the_rotation_kept() {
+        let r = axis_angle([0.2, 1.0, -0.4], 0.7);
+        // J = R · diag(3, 1.2, 0.2) (a stretch along x, a squash along z).
+        let d = [3.0, 1.2, 0.2];
+        let j: [[f64; 3]; 3] = std::array::from_fn(|a| std::array::from_fn(|b| r[a][b] * d[b]));
+        let c = clamp_stretch(j, 1.5);
+        let want = [1.5, 1.2, 1.0 / 1.5];
+        for a in 0..3 {
+            for b in 0..3 {
+                assert!((c[a][b] - r[a][b] * want[b]).abs() < 1e-9, "{c:?}");
+            }
+        }
+        assert!((bulge_mm(4.0) - 0.04 / 1.04 * 10.0).abs() < 1e-12);
+        assert!(bulge_mm(1e6) < 10.0);
+    }
 }

@@ -27,6 +27,10 @@ pub struct MethodReport {
     /// Extension: number of shapes evaluated.
     #[serde(default)]
     pub shapes: usize,
+    /// Extension: of `flipped_triangles`, those also turned more than 90° from the input
+    /// neutral's — folds the method introduced, not folds of the ground truth it left out.
+    #[serde(default)]
+    pub introduced_flips: usize,
 }
 
 /// The whole report.
@@ -51,12 +55,14 @@ pub struct EvalReport {
 pub struct Accumulator {
     pos: Vec<(String, String, f64, f64)>,
     flipped: usize,
+    introduced: usize,
 }
 
 impl Accumulator {
     pub fn add(&mut self, identity: &str, expression: &str, e: &crate::eval::metrics::ShapeErrors) {
         self.pos.push((identity.to_string(), expression.to_string(), e.position_error_mm, e.normal_error_deg));
         self.flipped += e.flipped_triangles;
+        self.introduced += e.introduced_flips;
     }
 
     pub fn finish(&self) -> MethodReport {
@@ -85,6 +91,7 @@ impl Accumulator {
             per_identity,
             worst_position_error_mm: self.pos.iter().map(|x| x.2).fold(0.0, f64::max),
             shapes: self.pos.len(),
+            introduced_flips: self.introduced,
         }
     }
 }

@@ -102,7 +102,7 @@ pub fn evaluate_keeping(model: &Model, ds: &Dataset, identities: &[String], meth
                 let r = synthesize_expression(&ctx, &target, *me, *m, settings)?;
                 let out = target.to_input_frame(&r.points);
                 let truth = ds.shape_points(i, *de);
-                let e = evaluator.errors(&out, &truth);
+                let e = evaluator.errors_with_neutral(&out, &truth, &neutral);
                 let keep_it = keep.iter().any(|(ki, ke)| ki == id && ke == name);
                 Ok((*m, name.clone(), e, r.seconds, keep_it.then_some(out)))
             })

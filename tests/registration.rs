@@ -181,7 +181,7 @@ fn training_identities_in_another_topology_are_recovered() {
         assert!(surface < 0.5, "mean distance to the true surface {surface} mm");
         assert!(mean < 0.5, "mean vertex error {mean} mm");
     }
-    // Vertex by vertex, correspondence included: 0.21 mm at the time of writing.
+    // Vertex by vertex, correspondence included: 0.28 mm at the time of writing (0.33, 0.23).
     let mean = cases.iter().map(|c| c.0).sum::<f64>() / cases.len() as f64;
     eprintln!("training identities: mean vertex error {mean:.3} mm");
     assert!(mean < 0.3, "mean vertex error {mean} mm");

@@ -131,6 +131,14 @@ pub struct Constraint {
     pub weight: f64,
 }
 
+/// One landmark's part of a [`PosedSystem`] (for the cross-validation): its normal-equation
+/// terms and its rows `(coefficients, rhs)`, weight included in the terms only.
+struct LandmarkTerm {
+    ata: Mat<f64>,
+    atb: Mat<f64>,
+    rows: Vec<(Vec<f64>, f64)>,
+}
+
 /// The linearised system of [`IdentitySpace::fit_constraints_posed`]: unknowns `[u (r_id),
 /// σ, ω (3), τ (3)]`, normal matrix and right-hand side, and the centre `c` of the rotation.
 #[derive(Clone)]
@@ -269,7 +277,7 @@ impl IdentitySpace {
         let c = base.centre;
         let cols = self.a.ncols() + 7;
         // Each landmark's own contribution to the normal equations, and its rows.
-        let per: Vec<(Mat<f64>, Mat<f64>, Vec<(Vec<f64>, f64)>)> = landmarks
+        let per: Vec<LandmarkTerm> = landmarks
             .iter()
             .filter(|l| self.usable(l))
             .map(|l| {
@@ -283,7 +291,7 @@ impl IdentitySpace {
                     }
                     rows.push((row.to_vec(), rhs));
                 });
-                (ata, atb, rows)
+                LandmarkTerm { ata, atb, rows }
             })
             .collect();
         let folds = folds.clamp(2, per.len().max(2));
@@ -293,15 +301,15 @@ impl IdentitySpace {
                 let (mut sum, mut count) = (0.0, 0usize);
                 for f in 0..folds {
                     let mut sys = PosedSystem { rows: base.rows + 1, ..base.clone() };
-                    for (i, (ata, atb, _)) in per.iter().enumerate() {
+                    for (i, t) in per.iter().enumerate() {
                         if i % folds != f {
-                            sys.ata += ata;
-                            sys.atb += atb;
+                            sys.ata += &t.ata;
+                            sys.atb += &t.atb;
                         }
                     }
                     let Some(x) = self.solve_posed(&sys, prior) else { return f64::INFINITY };
-                    for (_, _, rows) in per.iter().enumerate().filter(|(i, _)| i % folds == f).map(|(_, p)| p) {
-                        let d2: f64 = rows.iter().map(|(row, rhs)| (row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>() - rhs).powi(2)).sum();
+                    for t in per.iter().enumerate().filter(|(i, _)| i % folds == f).map(|(_, t)| t) {
+                        let d2: f64 = t.rows.iter().map(|(row, rhs)| (row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>() - rhs).powi(2)).sum();
                         sum += d2.sqrt();
                         count += 1;
                     }

@@ -12,7 +12,7 @@ use crate::model::Model;
 use crate::synth::local_solve::PatchModel;
 
 /// Default weight of the pull of per-patch identity coefficients towards the mean identity.
-pub const DEFAULT_IDENTITY_PRIOR: f64 = 3.0;
+pub const DEFAULT_IDENTITY_PRIOR: f64 = 1.0;
 
 /// The target's local identity model of one patch.
 #[derive(Clone, Debug)]

@@ -19,6 +19,15 @@ fn full_rank_global_model_reproduces_every_training_mesh_after_a_round_trip() {
     assert_eq!(hash.len(), 64);
     let loaded = load_model(&path, true).unwrap();
     assert_eq!(loaded.info, model.info);
+    // The global prior chosen by leave-one-identity-out travels with the model.
+    let candidates = &model.info.settings.global_prior_candidates;
+    assert_eq!(model.info.global_prior_scores.len(), candidates.len());
+    assert!(model.info.global_prior_scores.iter().all(|c| c.held_out_mm.is_finite() && c.held_out_mm > 0.0));
+    let chosen = model.info.global_prior.unwrap();
+    let best = model.info.global_prior_scores.iter().min_by(|a, b| a.held_out_mm.total_cmp(&b.held_out_mm)).unwrap();
+    assert_eq!(chosen, best.prior);
+    let without = train(&ds, &TrainSettings { global_prior_folds: 0, ..settings() }).unwrap();
+    assert_eq!(without.info.global_prior, None);
     assert_eq!(loaded.template, model.template);
     assert_eq!(loaded.layout, model.layout);
     assert_eq!(loaded.markers, model.markers);

@@ -88,8 +88,8 @@ pub struct SynthFlags {
     #[arg(long, default_value_t = SynthSettings::default().solve.lambda_consistency, value_parser = non_negative)]
     pub lambda_consistency: f64,
     /// Weight of the identity prior of the global fit (Eq. 4).
-    #[arg(long, default_value_t = SynthSettings::default().global_prior, value_parser = non_negative)]
-    pub global_prior: f64,
+    #[arg(long, value_parser = non_negative)]
+    pub global_prior: Option<f64>,
     /// Weight of the identity prior of the per-patch identity fits (Eq. 11).
     #[arg(long, default_value_t = SynthSettings::default().identity_prior, value_parser = non_negative)]
     pub identity_prior: f64,
@@ -122,7 +122,7 @@ impl SynthFlags {
         for (name, v) in [
             ("--lambda-overlap", self.lambda_overlap),
             ("--lambda-consistency", self.lambda_consistency),
-            ("--global-prior", self.global_prior),
+            ("--global-prior", self.global_prior.unwrap_or(0.0)),
             ("--identity-prior", self.identity_prior),
             ("--coarse-weight", self.coarse_weight),
             ("--blend-anchor", self.blend_anchor),

@@ -36,6 +36,10 @@ pub struct TrainArgs {
     /// Energy kept by every local model's identity and expression modes (1 = full rank).
     #[arg(long, default_value_t = 1.0, value_parser = energy_fraction)]
     pub local_energy: f64,
+    /// Identities left out in turn to choose the global fit's prior (0: no choice; synthesis
+    /// then uses its default).
+    #[arg(long, default_value_t = TrainSettings::default().global_prior_folds)]
+    pub prior_folds: usize,
 }
 
 /// A fraction in (0, 1].
@@ -66,6 +70,8 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
         global_truncation: Truncation { identity_energy: a.global_energy, expression_energy: a.global_energy },
         local_truncation: Truncation { identity_energy: a.local_energy, expression_energy: a.local_energy },
         exclude: a.exclude.clone(),
+        global_prior_folds: a.prior_folds,
+        ..TrainSettings::default()
     };
     bar.set_message("training");
     let mut model = train(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
@@ -88,6 +94,10 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     );
     if !a.exclude.is_empty() {
         println!("held out: {}", a.exclude.join(", "));
+    }
+    if let Some(p) = model.info.global_prior {
+        let scores: Vec<String> = model.info.global_prior_scores.iter().map(|c| format!("{}: {:.3} mm", c.prior, c.held_out_mm)).collect();
+        println!("global prior {p} (leave-one-identity-out coarse-motion error: {})", scores.join(", "));
     }
     Ok(true)
 }

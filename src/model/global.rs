@@ -16,17 +16,23 @@ pub struct GlobalModel {
 impl GlobalModel {
     /// Eq. 3: HOSVD of the dataset's full tensor after removing the grand mean.
     pub fn train(ds: &Dataset, truncation: Truncation) -> Result<GlobalModel, TuckerError> {
-        let f = 3 * ds.n_vertices();
-        let count = ds.n_identities() * ds.n_expressions();
+        GlobalModel::from_shapes(&ds.shapes, ds.n_vertices(), ds.n_identities(), ds.n_expressions(), truncation)
+    }
+
+    /// [`GlobalModel::train`] on a raw tensor: `shapes` holds `n_identities × n_expressions`
+    /// shapes of `3 · n_vertices` values (identity-major, as [`Dataset::shapes`]).
+    pub fn from_shapes(shapes: &[f32], n_vertices: usize, n_identities: usize, n_expressions: usize, truncation: Truncation) -> Result<GlobalModel, TuckerError> {
+        let f = 3 * n_vertices;
+        let count = n_identities * n_expressions;
         let mut mean = vec![0.0f64; f];
-        for c in 0..count {
-            for (m, x) in mean.iter_mut().zip(&ds.shapes[c * f..(c + 1) * f]) {
+        for c in 0..count.min(shapes.len() / f.max(1)) {
+            for (m, x) in mean.iter_mut().zip(&shapes[c * f..(c + 1) * f]) {
                 *m += *x as f64;
             }
         }
         let inv = 1.0 / count.max(1) as f64;
         mean.iter_mut().for_each(|m| *m *= inv);
-        let tucker = hosvd(&ds.shapes, f, ds.n_identities(), ds.n_expressions(), Some(&mean), truncation)?;
+        let tucker = hosvd(shapes, f, n_identities, n_expressions, Some(&mean), truncation)?;
         Ok(GlobalModel { mean, tucker })
     }
 

@@ -10,6 +10,7 @@
 pub mod buffer;
 pub mod file;
 pub mod global;
+pub mod prior;
 pub mod local;
 pub mod markers;
 pub mod patches;
@@ -51,6 +52,14 @@ pub struct ModelInfo {
     pub local_ranks: Vec<(usize, usize)>,
     /// Seconds per training stage.
     pub seconds: BTreeMap<String, f64>,
+    /// The global fit's prior weight chosen by leave-one-identity-out at training
+    /// ([`prior`]); `None` for models trained without the selection (synthesis then uses
+    /// `synth::global_fit::DEFAULT_GLOBAL_PRIOR`).
+    #[serde(default)]
+    pub global_prior: Option<f64>,
+    /// The selection's scores.
+    #[serde(default)]
+    pub global_prior_scores: Vec<prior::PriorCandidate>,
     /// sha256 (hex) of the model content; filled in when saved or loaded.
     #[serde(default)]
     pub content_hash: String,

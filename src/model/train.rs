@@ -27,6 +27,21 @@ pub struct TrainSettings {
     pub local_truncation: Truncation,
     /// Identities left out of training.
     pub exclude: Vec<String>,
+    /// Candidate weights of the global fit's prior, scored by leave-one-identity-out
+    /// ([`crate::model::prior`]); empty: no selection.
+    #[serde(default = "default_prior_candidates")]
+    pub global_prior_candidates: Vec<f64>,
+    /// Identities left out in turn for that selection (0: no selection).
+    #[serde(default = "default_prior_folds")]
+    pub global_prior_folds: usize,
+}
+
+fn default_prior_candidates() -> Vec<f64> {
+    vec![1.0, 3.0, 10.0, 30.0, 100.0]
+}
+
+fn default_prior_folds() -> usize {
+    5
 }
 
 impl Default for TrainSettings {
@@ -38,6 +53,8 @@ impl Default for TrainSettings {
             global_truncation: Truncation::default(),
             local_truncation: Truncation::default(),
             exclude: Vec::new(),
+            global_prior_candidates: default_prior_candidates(),
+            global_prior_folds: default_prior_folds(),
         }
     }
 }
@@ -142,6 +159,11 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     let local = train_local_models(ds, &layout, settings.local_truncation)?;
     lap("local", &mut seconds);
 
+    tracing::info!(folds = settings.global_prior_folds, "choosing the global prior (leave one identity out)");
+    let global_prior_scores = crate::model::prior::score_priors(ds, settings.global_truncation, &eval_vertices, &settings.global_prior_candidates, settings.global_prior_folds)?;
+    let global_prior = crate::model::prior::best_prior(&global_prior_scores);
+    lap("global_prior", &mut seconds);
+
     let info = ModelInfo {
         format: MODEL_FORMAT.to_string(),
         rigsynth_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -156,6 +178,8 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         marker_source: marker_source.to_string(),
         local_ranks: local.iter().map(|l| (l.rank_identity, l.rank_expression)).collect(),
         seconds,
+        global_prior,
+        global_prior_scores,
         content_hash: String::new(),
     };
     Ok(Model {

@@ -3,11 +3,12 @@
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
 
+use crate::model::global::GlobalModel;
 use crate::model::Model;
 
 /// Default weight of the identity prior in the global fit (chosen by held-out error, see
 /// `docs/results.md`).
-pub const DEFAULT_GLOBAL_PRIOR: f64 = 10.0;
+pub const DEFAULT_GLOBAL_PRIOR: f64 = 30.0;
 
 /// The target's identity in the global model.
 #[derive(Clone, Debug)]
@@ -38,19 +39,24 @@ pub enum GlobalFitError {
 /// A new person lies outside the training span; the prior keeps the fit from chasing the part
 /// of the neutral no training identity explains (which would distort every posed expression).
 pub fn fit_identity(model: &Model, target: &[[f64; 3]], prior: f64) -> Result<GlobalFit, GlobalFitError> {
-    let nv = model.n_vertices();
+    fit_identity_in(&model.global, model.info.neutral, target, prior)
+}
+
+/// [`fit_identity`] in a global model alone (`neutral`: the index of the neutral expression).
+pub fn fit_identity_in(global: &GlobalModel, neutral: usize, target: &[[f64; 3]], prior: f64) -> Result<GlobalFit, GlobalFitError> {
+    let nv = global.mean.len() / 3;
     if target.len() != nv {
         return Err(GlobalFitError::VertexCount { got: target.len(), want: nv });
     }
-    let t = &model.global.tucker;
-    let a = t.contract_expression(&t.expression_row(model.info.neutral));
+    let t = &global.tucker;
+    let a = t.contract_expression(&t.expression_row(neutral));
     let r = t.rank_identity();
     let ni = t.u_identity.nrows();
     let u_bar: Vec<f64> = (0..r).map(|c| (0..ni).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64).collect();
     let mut rhs = Mat::<f64>::zeros(3 * nv, 1);
     for v in 0..nv {
         for k in 0..3 {
-            rhs[(3 * v + k, 0)] = target[v][k] - model.global.mean[3 * v + k];
+            rhs[(3 * v + k, 0)] = target[v][k] - global.mean[3 * v + k];
         }
     }
     let mut ata = a.transpose() * &a;
@@ -63,8 +69,8 @@ pub fn fit_identity(model: &Model, target: &[[f64; 3]], prior: f64) -> Result<Gl
     let llt = ata.llt(Side::Lower).map_err(|_| GlobalFitError::Singular)?;
     let u = llt.solve(&atb);
     let u_identity: Vec<f64> = (0..r).map(|c| u[(c, 0)]).collect();
-    let identity_core = identity_core(model, &u_identity);
-    let fitted = pose_with(model, &identity_core, model.info.neutral);
+    let identity_core = identity_core(global, &u_identity);
+    let fitted = pose_with(global, &identity_core, neutral);
     let mut acc = 0.0;
     for v in 0..nv {
         for k in 0..3 {
@@ -75,8 +81,8 @@ pub fn fit_identity(model: &Model, target: &[[f64; 3]], prior: f64) -> Result<Gl
 }
 
 /// `Σ_a u_a W[a]`: the core contracted with the identity coefficients (`3#V × r_exp`).
-fn identity_core(model: &Model, u: &[f64]) -> Mat<f64> {
-    let t = &model.global.tucker;
+fn identity_core(global: &GlobalModel, u: &[f64]) -> Mat<f64> {
+    let t = &global.tucker;
     let (f, r_exp) = (t.n_features, t.rank_expression());
     let mut out = Mat::<f64>::zeros(f, r_exp);
     for (a, &w) in u.iter().enumerate() {
@@ -91,9 +97,9 @@ fn identity_core(model: &Model, u: &[f64]) -> Mat<f64> {
 }
 
 /// `mean + (W ×₂ u) · u_exp^e`, `3#V` values.
-fn pose_with(model: &Model, identity_core: &Mat<f64>, e: usize) -> Vec<f64> {
-    let u_exp = model.global.tucker.expression_row(e);
-    let mut s = model.global.mean.clone();
+fn pose_with(global: &GlobalModel, identity_core: &Mat<f64>, e: usize) -> Vec<f64> {
+    let u_exp = global.tucker.expression_row(e);
+    let mut s = global.mean.clone();
     for (b, &w) in u_exp.iter().enumerate() {
         for (o, x) in s.iter_mut().zip(identity_core.col_as_slice(b)) {
             *o += w * x;
@@ -104,5 +110,10 @@ fn pose_with(model: &Model, identity_core: &Mat<f64>, e: usize) -> Vec<f64> {
 
 /// Eq. 6: the global model's shape of the fitted identity in expression `e`, as `#V` points.
 pub fn pose_expression(model: &Model, fit: &GlobalFit, e: usize) -> Vec<[f64; 3]> {
-    pose_with(model, &fit.identity_core, e).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    pose_expression_in(&model.global, fit, e)
+}
+
+/// [`pose_expression`] in a global model alone.
+pub fn pose_expression_in(global: &GlobalModel, fit: &GlobalFit, e: usize) -> Vec<[f64; 3]> {
+    pose_with(global, &fit.identity_core, e).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }

@@ -220,7 +220,8 @@ impl<'c> TargetContext<'c> {
         let neutral: Vec<[f64; 3]> = input.iter().map(|&p| alignment.transform.apply(p)).collect();
         seconds.push(("align".to_string(), clock.elapsed().as_secs_f64()));
         clock = Instant::now();
-        let fit = fit_identity(model, &neutral, settings.global_prior)?;
+        let prior = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR);
+        let fit = fit_identity(model, &neutral, prior)?;
         let global_neutral = pose_expression(model, &fit, model.info.neutral);
         seconds.push(("global_fit".to_string(), clock.elapsed().as_secs_f64()));
         Ok(TargetContext {

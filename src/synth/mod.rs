@@ -24,8 +24,10 @@ use crate::mesh::procrustes::ProcrustesError;
 /// Settings of the synthesis (all defaults documented in `docs/method.md`).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SynthSettings {
-    /// Weight of the identity prior of the global fit (Eq. 4), dimensionless.
-    pub global_prior: f64,
+    /// Weight of the identity prior of the global fit (Eq. 4), dimensionless; `None`: the
+    /// model's own (chosen at training, `ModelInfo::global_prior`), else
+    /// [`global_fit::DEFAULT_GLOBAL_PRIOR`].
+    pub global_prior: Option<f64>,
     /// Weight of the prior of the per-patch identity fits (Eq. 11), dimensionless.
     pub identity_prior: f64,
     /// Keep the part of the target's neutral no training identity explains in every expression.
@@ -46,7 +48,7 @@ pub struct SynthSettings {
 impl Default for SynthSettings {
     fn default() -> Self {
         SynthSettings {
-            global_prior: global_fit::DEFAULT_GLOBAL_PRIOR,
+            global_prior: None,
             identity_prior: local_identity::DEFAULT_IDENTITY_PRIOR,
             keep_identity_residual: true,
             dense_constraints: DenseConstraints::Motion,

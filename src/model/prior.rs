@@ -16,7 +16,6 @@
 
 use crate::dataset::Dataset;
 use crate::model::global::GlobalModel;
-use crate::model::train::TrainError;
 use crate::model::tucker::Truncation;
 use crate::synth::global_fit::{fit_identity_in, pose_expression_in};
 
@@ -42,17 +41,17 @@ fn fold_identities(n: usize, folds: usize) -> Vec<usize> {
 /// Scores every candidate prior by leave-one-identity-out over `folds` identities of `ds` (the
 /// training data, excluded identities already removed). Needs at least 3 identities (a model
 /// of 2 from the rest); returns an empty list otherwise or when there are no candidates.
-pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32], candidates: &[f64], folds: usize) -> Result<Vec<PriorCandidate>, TrainError> {
+pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32], candidates: &[f64], folds: usize) -> Vec<PriorCandidate> {
     let ni = ds.n_identities();
     if ni < 3 || candidates.is_empty() || folds == 0 {
-        return Ok(Vec::new());
+        return Vec::new();
     }
     // The vertices scored (and the only ones the folds' models hold).
     let stride = eval_vertices.len().div_ceil(MAX_VERTICES).max(1);
     let verts: Vec<usize> = eval_vertices.iter().step_by(stride).map(|&v| v as usize).filter(|&v| v < ds.n_vertices()).collect();
     let ns = verts.len();
     if ns == 0 {
-        return Ok(Vec::new());
+        return Vec::new();
     }
     let ne = ds.n_expressions();
     let sub = |i: usize, e: usize| -> Vec<[f64; 3]> {
@@ -68,7 +67,14 @@ pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32],
                 shapes.extend(sub(i, e).iter().flat_map(|p| p.map(|c| c as f32)));
             }
         }
-        let global = GlobalModel::from_shapes(&shapes, ns, ni - 1, ne, truncation)?;
+        // A fold whose model cannot be trained is left out of the choice, never fails training.
+        let global = match GlobalModel::from_shapes(&shapes, ns, ni - 1, ne, truncation) {
+            Ok(g) => g,
+            Err(e) => {
+                tracing::warn!(identity = %ds.identities[h], "global prior: fold skipped: {e}");
+                continue;
+            }
+        };
         drop(shapes);
         let neutral = sub(h, ds.neutral);
         let truths: Vec<(usize, Vec<[f64; 3]>)> = (0..ne).filter(|&e| e != ds.neutral).map(|e| (e, sub(h, e))).collect();
@@ -93,7 +99,10 @@ pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32],
         }
         count += 1;
     }
-    Ok(candidates.iter().zip(&sums).map(|(&prior, &s)| PriorCandidate { prior, held_out_mm: s / count.max(1) as f64 }).collect())
+    if count == 0 {
+        return Vec::new();
+    }
+    candidates.iter().zip(&sums).map(|(&prior, &s)| PriorCandidate { prior, held_out_mm: s / count as f64 }).collect()
 }
 
 /// The candidate with the lowest held-out error (`None` for an empty or all-infinite list).

@@ -160,7 +160,7 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     lap("local", &mut seconds);
 
     tracing::info!(folds = settings.global_prior_folds, "choosing the global prior (leave one identity out)");
-    let global_prior_scores = crate::model::prior::score_priors(ds, settings.global_truncation, &eval_vertices, &settings.global_prior_candidates, settings.global_prior_folds)?;
+    let global_prior_scores = crate::model::prior::score_priors(ds, settings.global_truncation, &eval_vertices, &settings.global_prior_candidates, settings.global_prior_folds);
     let global_prior = crate::model::prior::best_prior(&global_prior_scores);
     lap("global_prior", &mut seconds);
 

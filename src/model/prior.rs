@@ -29,7 +29,7 @@ pub struct PriorCandidate {
 
 /// Most vertices the selection works on: the evaluation vertices are subsampled evenly down to
 /// this many (the choice is about identities and expressions, not resolution; at 95k vertices
-/// the full-resolution folds took 79 s and 6 GB, subsampled about 2 s).
+/// the full-resolution folds took 79 s and pushed the peak to 7.3 GB, subsampled 4.3 s).
 const MAX_VERTICES: usize = 8000;
 
 /// The folds' identities: `folds` of the `n` training identities, evenly spread.

@@ -132,3 +132,43 @@ fn the_joint_patch_solve_recovers_an_exactly_representable_shape() {
     // two parameters only, so its local bases are nearly collinear.)
     assert!(sol.energy.position < 1e-6, "position energy {}", sol.energy.position);
 }
+
+#[test]
+fn still_skin_stays_still_with_the_motion_fade() {
+    // Procedural faces: many vertices no expression moves (skull, neck). There the final shape
+    // must follow the coarse shape `t + e^k − e^n` (the neutral, where the global model predicts
+    // no motion), not the small spurious motions the patch fits leave (`synth::fade`).
+    use rigsynth::dataset::synth::{generate, SynthConfig};
+    use rigsynth::synth::global_fit::pose_expression;
+    use rigsynth::synth::method::{synthesize_expression, TargetContext};
+    let ds = generate(&SynthConfig { identities: 14, expressions: 8, vertices: 3000, seed: 5 }).unwrap();
+    let held = ds.identities[13].clone();
+    let model = train(&ds, &TrainSettings { patches: 16, exclude: vec![held], ..Default::default() }).unwrap();
+    let neutral = ds.shape_points(13, ds.neutral);
+    let mut spurious = [0.0f64; 2];
+    let mut count = 0usize;
+    for (slot, fade) in [(0, 0.0), (1, SynthSettings::default().motion_fade_mm)] {
+        let s = SynthSettings { motion_fade_mm: fade, ..Default::default() };
+        let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+        let target = TargetContext::new(&ctx, &neutral, &[Method::GlobalLocal], &s).unwrap();
+        for e in (0..model.n_expressions()).filter(|&e| e != model.info.neutral) {
+            let global_e = pose_expression(&model, &target.fit, e);
+            let coarse = target.coarse(&global_e);
+            let result = synthesize_expression(&ctx, &target, e, Method::GlobalLocal, &s).unwrap();
+            for v in 0..model.n_vertices() {
+                let motion = rigsynth::mesh::norm(rigsynth::mesh::sub(global_e[v], target.global_neutral[v]));
+                if motion < 1e-3 {
+                    spurious[slot] += rigsynth::mesh::norm(rigsynth::mesh::sub(result.points[v], coarse[v]));
+                    count += usize::from(slot == 0);
+                }
+            }
+        }
+    }
+    eprintln!("still vertices × expressions: {count}, spurious motion without the fade {:.2e} mm, with {:.2e} mm", spurious[0] / count as f64, spurious[1] / count as f64);
+    assert!(count > 1000, "the test needs still vertices, found {count}");
+    let (off, on) = (spurious[0] / count as f64, spurious[1] / count as f64);
+    assert!(off > 1e-4, "without the fade the patch fits should leave some spurious motion ({off} mm)");
+    // Measured: 5.5e-3 mm without, 1.0e-3 mm with (what is left leaks in from the moving
+    // skin through the gradient-domain integration).
+    assert!(on < 0.3 * off, "still vertices moved {on} mm on average with the fade, {off} mm without");
+}

@@ -110,6 +110,10 @@ pub struct SynthFlags {
     /// paper's position blend.
     #[arg(long, default_value_t = SynthSettings::default().solve.blend_anchor, value_parser = non_negative)]
     pub blend_anchor: f64,
+    /// global-local: below about this much motion of the global model (mm) the local
+    /// correction fades out to the coarse shape, so still skin stays still; 0 = off.
+    #[arg(long, default_value_t = SynthSettings::default().motion_fade_mm, value_parser = non_negative)]
+    pub motion_fade: f64,
     /// Iteration cap of the local solves.
     #[arg(long, default_value_t = SynthSettings::default().solve.max_iterations, value_parser = at_least_one)]
     pub max_iterations: usize,
@@ -126,6 +130,7 @@ impl SynthFlags {
             ("--identity-prior", self.identity_prior),
             ("--coarse-weight", self.coarse_weight),
             ("--blend-anchor", self.blend_anchor),
+            ("--motion-fade", self.motion_fade),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 anyhow::bail!("{name} must be a finite number ≥ 0, got {v}");
@@ -141,6 +146,7 @@ impl SynthFlags {
         s.global_prior = self.global_prior;
         s.identity_prior = self.identity_prior;
         s.coarse_weight = self.coarse_weight;
+        s.motion_fade_mm = self.motion_fade;
         s.expression_form = if self.expression_form == "absolute" { ExpressionForm::Absolute } else { ExpressionForm::Motion };
         s.identity_form = if self.identity_form == "absolute" { IdentityForm::Absolute } else { IdentityForm::Motion };
         Ok(s)

@@ -14,10 +14,11 @@ use rayon::prelude::*;
 use crate::mesh::procrustes::{procrustes, Motion, RobustAlignment, Similarity};
 use crate::model::Model;
 use crate::synth::align::align_to_model;
+use crate::synth::fade::motion_weights;
 use crate::synth::global_fit::{fit_identity, pose_expression, GlobalFit};
 use crate::synth::local_identity::{local_expression_models, local_expression_motion_models, local_identity_models, LocalIdentity};
 use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstraints, PatchModel, SolveSettings};
-use crate::synth::reconstruct::{blend_patches, GradientBlend};
+use crate::synth::reconstruct::{blend_patches, Backdrop, GradientBlend};
 use crate::synth::transfer::TransferSolver;
 use crate::synth::{SynthError, SynthSettings};
 
@@ -160,9 +161,16 @@ impl<'m> ModelContext<'m> {
     /// One mesh from the posed patches (§6.3.4): the gradient-domain reconstruction when
     /// prepared, else the position blend of [WBGB16].
     pub fn reconstruct(&self, posed: &[Vec<[f64; 3]>]) -> Vec<[f64; 3]> {
-        match &self.gradient_blend {
-            Some(g) => g.blend(&self.model.layout, posed),
-            None => blend_patches(&self.model.layout, posed, self.model.n_vertices()),
+        self.reconstruct_over(posed, None)
+    }
+
+    /// As [`Self::reconstruct`], the patches blended over `backdrop` when given
+    /// ([`crate::synth::fade`]).
+    pub fn reconstruct_over(&self, posed: &[Vec<[f64; 3]>], backdrop: Option<&Backdrop<'_>>) -> Vec<[f64; 3]> {
+        match (&self.gradient_blend, backdrop) {
+            (Some(g), _) => g.blend_over(&self.model.layout, posed, backdrop),
+            (None, Some(b)) => b.over(&blend_patches(&self.model.layout, posed, self.model.n_vertices())),
+            (None, None) => blend_patches(&self.model.layout, posed, self.model.n_vertices()),
         }
     }
 }
@@ -325,8 +333,8 @@ impl<'c> TargetContext<'c> {
     }
 
     /// Step 4: a local identity solve on `system` with constraint positions `source` (`#V`),
-    /// prior coefficients one-hot on expression `e`.
-    pub fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+    /// prior coefficients one-hot on expression `e`, reconstructed over `backdrop` when given.
+    pub fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]], backdrop: Option<&Backdrop<'_>>) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
         let model = ctx.model;
         let ne = model.n_expressions();
         let mut prior = vec![0.0; ne];
@@ -336,7 +344,7 @@ impl<'c> TargetContext<'c> {
         let priors = vec![prior; model.layout.n_patches()];
         let sol = system.solve(&targets, &init, &priors, &ctx.solve)?;
         let posed = system.pose_patches(&sol);
-        Ok((ctx.reconstruct(&posed), (sol.energy, sol.iterations)))
+        Ok((ctx.reconstruct_over(&posed, backdrop), (sol.energy, sol.iterations)))
     }
 }
 
@@ -407,7 +415,7 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
         Method::SparseIdentity => {
             let coarse = target.coarse(&pose_expression(model, &target.fit, e));
             let system = target.identity_sparse.as_ref().ok_or(SynthError::NotPrepared("sparse identity system"))?;
-            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.markers_only, e, &coarse)?;
+            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.markers_only, e, &coarse, None)?;
             solves.push(("local_identity".to_string(), en, it));
             seconds.push(("local_identity".to_string(), t0.elapsed().as_secs_f64()));
             p
@@ -435,7 +443,13 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
         }
     };
     let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
-    let (points, (en, it)) = target.local_identity_step(ctx, system, &ctx.dense, e, &dense)?;
+    // The local correction fades out where the global model predicts no motion (`fade`).
+    let faded = (settings.motion_fade_mm > 0.0).then(|| {
+        let global_e = pose_expression(model, &target.fit, e);
+        (target.coarse(&global_e), motion_weights(&global_e, &target.global_neutral, settings.motion_fade_mm))
+    });
+    let backdrop = faded.as_ref().map(|(points, patch_weight)| Backdrop { points, patch_weight });
+    let (points, (en, it)) = target.local_identity_step(ctx, system, &ctx.dense, e, &dense, backdrop.as_ref())?;
     solves.push(("local_identity".to_string(), en, it));
     seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
     check_finite(model, e, ExpressionResult { points, solves, seconds })

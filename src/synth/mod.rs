@@ -4,10 +4,12 @@
 //! * [`global_fit`]: Eq. 4–6. [`sampling`] is folded into [`method`] (Eq. 7).
 //! * [`local_identity`]: local expression (Eq. 10) and identity (Eq. 11–12) models.
 //! * [`local_solve`]: the energy of Eq. 13–16. [`reconstruct`]: the patch blend.
+//! * [`fade`]: the local corrections confined to where the face moves.
 //! * [`transfer`]: the [SP04] baseline. [`method`]: the methods and ablations.
 //! * [`rig`]: the whole rig for one neutral, every expression in parallel.
 
 pub mod align;
+pub mod fade;
 pub mod global_fit;
 pub mod local_identity;
 pub mod local_solve;
@@ -41,8 +43,16 @@ pub struct SynthSettings {
     /// Weight, relative to a marker, of the global model's coarse shape at every other vertex in
     /// the sparse step (0 = markers only, as in the paper).
     pub coarse_weight: f64,
+    /// `global-local` only: below about this much motion of the global model (model mm) the
+    /// local correction fades out to the coarse shape ([`fade`]); 0 = off.
+    #[serde(default = "default_motion_fade")]
+    pub motion_fade_mm: f64,
     /// The local solves (Eq. 13–16).
     pub solve: local_solve::SolveSettings,
+}
+
+fn default_motion_fade() -> f64 {
+    fade::DEFAULT_MOTION_FADE_MM
 }
 
 impl Default for SynthSettings {
@@ -55,6 +65,7 @@ impl Default for SynthSettings {
             expression_form: ExpressionForm::Motion,
             identity_form: IdentityForm::Motion,
             coarse_weight: 1.0,
+            motion_fade_mm: fade::DEFAULT_MOTION_FADE_MM,
             solve: local_solve::SolveSettings::default(),
         }
     }

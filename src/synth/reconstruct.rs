@@ -34,6 +34,26 @@ pub fn blend_patches(layout: &PatchLayout, patch_points: &[Vec<[f64; 3]>], n_ver
     out
 }
 
+/// A whole-mesh shape the patches are blended over ([`crate::synth::fade`]): at vertex `v` the
+/// patches' blend gets weight `patch_weight[v]` ∈ [0, 1] and `points[v]` the rest; on an edge
+/// the mean of its two vertices' weights. Both slices have `#V` entries (points in mm).
+#[derive(Clone, Copy, Debug)]
+pub struct Backdrop<'a> {
+    pub points: &'a [[f64; 3]],
+    pub patch_weight: &'a [f64],
+}
+
+impl Backdrop<'_> {
+    /// `b + w (y − b)` per vertex: `y` (`#V` points) over the backdrop.
+    pub fn over(&self, y: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        y.iter()
+            .zip(self.points)
+            .zip(self.patch_weight)
+            .map(|((y, b), &w)| [b[0] + w * (y[0] - b[0]), b[1] + w * (y[1] - b[1]), b[2] + w * (y[2] - b[2])])
+            .collect()
+    }
+}
+
 /// Gradient-domain reconstruction from overlapping posed patches: the blend of the patches'
 /// *edge vectors* (with the layout's weights), integrated in least squares and tied to the
 /// position blend by a weak per-vertex anchor:
@@ -109,7 +129,17 @@ impl GradientBlend {
 
     /// The reconstruction from `patch_points` (as for [`blend_patches`]); returns `#V` points.
     pub fn blend(&self, layout: &PatchLayout, patch_points: &[Vec<[f64; 3]>]) -> Vec<[f64; 3]> {
-        let y = blend_patches(layout, patch_points, self.n_vertices);
+        self.blend_over(layout, patch_points, None)
+    }
+
+    /// As [`Self::blend`], the patches blended over `backdrop` when given: edge vectors
+    /// `w_ab g_patches + (1 − w_ab)(b_a − b_b)`, anchored to the position blend over the backdrop
+    /// — so a change of weight across the surface tilts nothing.
+    pub fn blend_over(&self, layout: &PatchLayout, patch_points: &[Vec<[f64; 3]>], backdrop: Option<&Backdrop<'_>>) -> Vec<[f64; 3]> {
+        let mut y = blend_patches(layout, patch_points, self.n_vertices);
+        if let Some(b) = backdrop {
+            y = b.over(&y);
+        }
         let mut rhs = Mat::<f64>::from_fn(self.n_vertices, 3, |v, k| self.anchor * y[v][k]);
         for (e, &[a, b]) in self.edges.iter().enumerate() {
             let mut g = [0.0f64; 3];
@@ -117,6 +147,13 @@ impl GradientBlend {
                 let (pa, pb) = (patch_points[p as usize][qa as usize], patch_points[p as usize][qb as usize]);
                 for k in 0..3 {
                     g[k] += w * (pa[k] - pb[k]);
+                }
+            }
+            if let Some(bd) = backdrop {
+                let (a, b) = (a as usize, b as usize);
+                let w = 0.5 * (bd.patch_weight[a] + bd.patch_weight[b]);
+                for k in 0..3 {
+                    g[k] = w * g[k] + (1.0 - w) * (bd.points[a][k] - bd.points[b][k]);
                 }
             }
             for k in 0..3 {

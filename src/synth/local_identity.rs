@@ -11,8 +11,9 @@ use crate::mesh::procrustes::{procrustes, Motion, ProcrustesError, Similarity};
 use crate::model::Model;
 use crate::synth::local_solve::PatchModel;
 
-/// Default weight of the pull of per-patch identity coefficients towards the mean identity.
-pub const DEFAULT_IDENTITY_PRIOR: f64 = 1.0;
+/// Default weight of the pull of per-patch identity coefficients towards the mean identity
+/// (chosen by held-out error with the motion fade on, `docs/results.md`).
+pub const DEFAULT_IDENTITY_PRIOR: f64 = 0.3;
 
 /// The target's local identity model of one patch.
 #[derive(Clone, Debug)]

@@ -46,7 +46,7 @@ fn synth_check_train_load_reproduces_the_training_meshes() {
     assert!(check.contains("no problems found") && check.contains("jawOpen"), "{check}");
     ok(&["train", "--dataset", s(&ds_dir), "--out", s(&model), "--patches", "12"]);
     let info = ok(&["model", "info", s(&model), "--verify"]);
-    assert!(info.contains("content hash verified") && info.contains("6 identities × 5 expressions"), "{info}");
+    assert!(info.contains("content hash verified") && info.contains("6 identities × 5 expressions") && info.contains("training folds:"), "{info}");
     // Writing the dataset somewhere that already has files is refused.
     let again = rigsynth(&["dataset", "synth", "--out", s(&ds_dir), "--identities", "2", "--expressions", "2", "--vertices", "1000"]);
     assert_eq!(again.status.code(), Some(1));

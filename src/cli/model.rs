@@ -42,6 +42,14 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
         println!("  held out: {}", model.info.excluded_identities.join(", "));
     }
     println!("  expressions: {}", model.info.expressions.join(", "));
+    match model.info.global_prior {
+        Some(p) => println!("  global prior λ = {p} (chosen at training by leave-one-identity-out)"),
+        None => println!("  global prior: not chosen at training (synthesis uses its default)"),
+    }
+    match &model.info.training_folds {
+        Some(f) => println!("  training folds: {} triangle folds over {} expressions (kept by the fold guard)", f.values().map(Vec::len).sum::<usize>(), f.values().filter(|v| !v.is_empty()).count()),
+        None => println!("  training folds: not recorded (model from before the fold guard; the guard is off)"),
+    }
     let landmarks: Vec<&str> = model.info.landmarks.keys().map(|k| k.as_str()).collect();
     println!("  landmarks ({}, the names a <scan>.landmarks.json may use): {}", landmarks.len(), if landmarks.is_empty() { "none".to_string() } else { landmarks.join(", ") });
     if a.verify {

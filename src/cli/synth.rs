@@ -114,6 +114,10 @@ pub struct SynthFlags {
     /// correction fades out to the coarse shape, so still skin stays still; 0 = off.
     #[arg(long, default_value_t = SynthSettings::default().motion_fade_mm, value_parser = non_negative)]
     pub motion_fade: f64,
+    /// global-local: rounds of the fold guard (where a triangle folds that the coarse shape
+    /// does not fold, the coarse shape stands in around it); 0 = off.
+    #[arg(long, default_value_t = SynthSettings::default().fold_guard_rounds)]
+    pub fold_guard: usize,
     /// Iteration cap of the local solves.
     #[arg(long, default_value_t = SynthSettings::default().solve.max_iterations, value_parser = at_least_one)]
     pub max_iterations: usize,
@@ -147,6 +151,7 @@ impl SynthFlags {
         s.identity_prior = self.identity_prior;
         s.coarse_weight = self.coarse_weight;
         s.motion_fade_mm = self.motion_fade;
+        s.fold_guard_rounds = self.fold_guard;
         s.expression_form = if self.expression_form == "absolute" { ExpressionForm::Absolute } else { ExpressionForm::Motion };
         s.identity_form = if self.identity_form == "absolute" { IdentityForm::Absolute } else { IdentityForm::Motion };
         Ok(s)

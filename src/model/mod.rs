@@ -9,6 +9,7 @@
 
 pub mod buffer;
 pub mod file;
+pub mod folds;
 pub mod global;
 pub mod prior;
 pub mod local;
@@ -60,6 +61,11 @@ pub struct ModelInfo {
     /// The selection's scores.
     #[serde(default)]
     pub global_prior_scores: Vec<prior::PriorCandidate>,
+    /// Per expression: the template triangles (fan triangulation) some training identity folds
+    /// (turned > 90° from its own neutral) — [`folds`]; the fold guard of synthesis keeps
+    /// these. `None` for models trained before it existed (the guard is then off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training_folds: Option<BTreeMap<String, Vec<u32>>>,
     /// sha256 (hex) of the model content; filled in when saved or loaded.
     #[serde(default)]
     pub content_hash: String,

@@ -164,6 +164,9 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     let global_prior = crate::model::prior::best_prior(&global_prior_scores);
     lap("global_prior", &mut seconds);
 
+    let training_folds = crate::model::folds::training_folds(ds, &crate::mesh::triangulate::triangulate(&ds.template));
+    lap("training_folds", &mut seconds);
+
     let info = ModelInfo {
         format: MODEL_FORMAT.to_string(),
         rigsynth_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -180,6 +183,7 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         seconds,
         global_prior,
         global_prior_scores,
+        training_folds: Some(training_folds),
         content_hash: String::new(),
     };
     Ok(Model {

@@ -15,6 +15,7 @@ use crate::mesh::procrustes::{procrustes, Motion, RobustAlignment, Similarity};
 use crate::model::Model;
 use crate::synth::align::align_to_model;
 use crate::synth::fade::motion_weights;
+use crate::synth::guard::FoldGuard;
 use crate::synth::global_fit::{fit_identity, pose_expression, GlobalFit};
 use crate::synth::local_identity::{local_expression_models, local_expression_motion_models, local_identity_models, LocalIdentity};
 use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstraints, PatchModel, SolveSettings};
@@ -112,6 +113,11 @@ pub struct ModelContext<'m> {
     pub solve: SolveSettings,
     /// The factored gradient-domain reconstruction, when `solve.blend_anchor > 0`.
     pub gradient_blend: Option<GradientBlend>,
+    /// Triangles and adjacency for the fold guard ([`crate::synth::guard`]).
+    pub fold_guard: FoldGuard,
+    /// Per model expression, per triangle: whether some training identity folds it
+    /// (`ModelInfo::training_folds`); `None` for models without the list (no guard).
+    pub known_folds: Option<Vec<Vec<bool>>>,
 }
 
 impl<'m> ModelContext<'m> {
@@ -155,7 +161,24 @@ impl<'m> ModelContext<'m> {
         } else {
             None
         };
-        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone(), gradient_blend }
+        let fold_guard = FoldGuard::new(&model.template);
+        let known_folds = model.info.training_folds.as_ref().map(|folds| {
+            model
+                .info
+                .expressions
+                .iter()
+                .map(|name| {
+                    let mut known = vec![false; fold_guard.n_triangles()];
+                    for &t in folds.get(name).into_iter().flatten() {
+                        if let Some(k) = known.get_mut(t as usize) {
+                            *k = true;
+                        }
+                    }
+                    known
+                })
+                .collect()
+        });
+        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone(), gradient_blend, fold_guard, known_folds }
     }
 
     /// One mesh from the posed patches (§6.3.4): the gradient-domain reconstruction when
@@ -333,8 +356,15 @@ impl<'c> TargetContext<'c> {
     }
 
     /// Step 4: a local identity solve on `system` with constraint positions `source` (`#V`),
-    /// prior coefficients one-hot on expression `e`, reconstructed over `backdrop` when given.
-    pub fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]], backdrop: Option<&Backdrop<'_>>) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+    /// prior coefficients one-hot on expression `e`, reconstructed.
+    pub fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+        let (posed, solve) = self.local_identity_solve(ctx, system, locals, e, source)?;
+        Ok((ctx.reconstruct(&posed), solve))
+    }
+
+    /// [`Self::local_identity_step`] before the reconstruction: the posed patches (per patch,
+    /// parallel to its vertices, mm) and the solve's energy and iterations.
+    pub fn local_identity_solve(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]]) -> Result<(Vec<Vec<[f64; 3]>>, (Energy, usize)), SynthError> {
         let model = ctx.model;
         let ne = model.n_expressions();
         let mut prior = vec![0.0; ne];
@@ -344,7 +374,7 @@ impl<'c> TargetContext<'c> {
         let priors = vec![prior; model.layout.n_patches()];
         let sol = system.solve(&targets, &init, &priors, &ctx.solve)?;
         let posed = system.pose_patches(&sol);
-        Ok((ctx.reconstruct_over(&posed, backdrop), (sol.energy, sol.iterations)))
+        Ok((posed, (sol.energy, sol.iterations)))
     }
 }
 
@@ -415,7 +445,7 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
         Method::SparseIdentity => {
             let coarse = target.coarse(&pose_expression(model, &target.fit, e));
             let system = target.identity_sparse.as_ref().ok_or(SynthError::NotPrepared("sparse identity system"))?;
-            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.markers_only, e, &coarse, None)?;
+            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.markers_only, e, &coarse)?;
             solves.push(("local_identity".to_string(), en, it));
             seconds.push(("local_identity".to_string(), t0.elapsed().as_secs_f64()));
             p
@@ -443,13 +473,32 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
         }
     };
     let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
-    // The local correction fades out where the global model predicts no motion (`fade`).
-    let faded = (settings.motion_fade_mm > 0.0).then(|| {
-        let global_e = pose_expression(model, &target.fit, e);
-        (target.coarse(&global_e), motion_weights(&global_e, &target.global_neutral, settings.motion_fade_mm))
-    });
-    let backdrop = faded.as_ref().map(|(points, patch_weight)| Backdrop { points, patch_weight });
-    let (points, (en, it)) = target.local_identity_step(ctx, system, &ctx.dense, e, &dense, backdrop.as_ref())?;
+    let (posed, (en, it)) = target.local_identity_solve(ctx, system, &ctx.dense, e, &dense)?;
+    // Reconstructed over the coarse shape: the local correction fades out where the global
+    // model predicts no motion (`fade`), and gives way where it folds a triangle the coarse
+    // shape does not (`guard`).
+    let global_e = pose_expression(model, &target.fit, e);
+    let coarse = target.coarse(&global_e);
+    let mut weights = motion_weights(&global_e, &target.global_neutral, settings.motion_fade_mm);
+    let mut points = ctx.reconstruct_over(&posed, Some(&Backdrop { points: &coarse, patch_weight: &weights }));
+    let mut guarded = 0usize;
+    let rounds = if ctx.known_folds.is_some() { settings.fold_guard_rounds } else { 0 };
+    for round in 0..rounds {
+        let known = ctx.known_folds.as_ref().map_or(&[][..], |k| &k[e][..]);
+        let folded = ctx.fold_guard.artifacts(&points, &target.neutral, &coarse, known);
+        if folded.is_empty() {
+            break;
+        }
+        guarded += folded.len();
+        let region = ctx.fold_guard.region(&folded, 1 + 2 * round, 2 + round);
+        for (w, g) in weights.iter_mut().zip(&region) {
+            *w *= 1.0 - g;
+        }
+        points = ctx.reconstruct_over(&posed, Some(&Backdrop { points: &coarse, patch_weight: &weights }));
+    }
+    if guarded > 0 {
+        tracing::debug!(expression = %model.info.expressions[e], triangles = guarded, "fold guard: the coarse shape stands in around folded triangles");
+    }
     solves.push(("local_identity".to_string(), en, it));
     seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
     check_finite(model, e, ExpressionResult { points, solves, seconds })

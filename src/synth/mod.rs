@@ -4,13 +4,15 @@
 //! * [`global_fit`]: Eq. 4–6. [`sampling`] is folded into [`method`] (Eq. 7).
 //! * [`local_identity`]: local expression (Eq. 10) and identity (Eq. 11–12) models.
 //! * [`local_solve`]: the energy of Eq. 13–16. [`reconstruct`]: the patch blend.
-//! * [`fade`]: the local corrections confined to where the face moves.
+//! * [`fade`]: the local corrections confined to where the face moves; [`guard`]: no folds
+//!   the coarse shape does not have.
 //! * [`transfer`]: the [SP04] baseline. [`method`]: the methods and ablations.
 //! * [`rig`]: the whole rig for one neutral, every expression in parallel.
 
 pub mod align;
 pub mod fade;
 pub mod global_fit;
+pub mod guard;
 pub mod local_identity;
 pub mod local_solve;
 pub mod method;
@@ -47,12 +49,19 @@ pub struct SynthSettings {
     /// local correction fades out to the coarse shape ([`fade`]); 0 = off.
     #[serde(default = "default_motion_fade")]
     pub motion_fade_mm: f64,
+    /// `global-local` only: rounds of the fold guard ([`guard`]); 0 = off.
+    #[serde(default = "default_fold_guard")]
+    pub fold_guard_rounds: usize,
     /// The local solves (Eq. 13–16).
     pub solve: local_solve::SolveSettings,
 }
 
 fn default_motion_fade() -> f64 {
     fade::DEFAULT_MOTION_FADE_MM
+}
+
+fn default_fold_guard() -> usize {
+    guard::DEFAULT_FOLD_GUARD_ROUNDS
 }
 
 impl Default for SynthSettings {
@@ -66,6 +75,7 @@ impl Default for SynthSettings {
             identity_form: IdentityForm::Motion,
             coarse_weight: 1.0,
             motion_fade_mm: fade::DEFAULT_MOTION_FADE_MM,
+            fold_guard_rounds: guard::DEFAULT_FOLD_GUARD_ROUNDS,
             solve: local_solve::SolveSettings::default(),
         }
     }

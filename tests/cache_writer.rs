@@ -98,7 +98,7 @@ fn grid_mesh(n: usize, uvs: bool) -> Mesh {
 }
 
 fn shape(name: &str, points: Vec<[f64; 3]>) -> RigShape {
-    RigShape { name: name.to_string(), points, solves: vec![("local".to_string(), Energy { position: 1.5, overlap: 0.25, consistency: 0.0, prior: 0.125, total: 1.875 }, 7)] }
+    RigShape { name: name.to_string(), points, solves: vec![("local".to_string(), Energy { position: 1.5, overlap: 0.25, consistency: 0.0, prior: 0.125, total: 1.875 }, 7)], fold_guard_triangles: 0 }
 }
 
 fn rig_from(neutral: Mesh, shapes: Vec<RigShape>) -> Rig {
@@ -113,8 +113,10 @@ fn grid_rig(n: usize, uvs: bool) -> Rig {
     let mesh = grid_mesh(n, uvs);
     let p = mesh.points.clone();
     let moved = |f: &dyn Fn(usize, [f64; 3]) -> [f64; 3]| p.iter().enumerate().map(|(i, &q)| f(i, q)).collect::<Vec<_>>();
+    let mut jaw = shape("jawOpen", moved(&|_, q| if q[1] < 0.0 { [q[0], q[1] - 0.3 * (-q[1]), q[2] + 0.05 * q[1]] } else { q }));
+    jaw.fold_guard_triangles = 3;
     let shapes = vec![
-        shape("jawOpen", moved(&|_, q| if q[1] < 0.0 { [q[0], q[1] - 0.3 * (-q[1]), q[2] + 0.05 * q[1]] } else { q })),
+        jaw,
         shape("mouthSmile L", moved(&|i, q| if i % 7 == 0 { [q[0] + 1.25, q[1] + 0.5, q[2]] } else { q })),
         shape("mouthSmile_L", moved(&|_, q| [q[0] * 1.01, q[1], q[2] + 0.001 * q[0]])),
         shape("nothing", p.clone()),
@@ -189,6 +191,8 @@ fn check_manifest(dir: &Path, rig: &Rig, req: &CacheRequest) -> Manifest {
     listed.insert("manifest.json".into());
     assert_eq!(on_disk, listed);
     assert_eq!(m.diagnostics.solves.len(), rig.shapes.len());
+    let guarded: std::collections::BTreeMap<String, usize> = rig.shapes.iter().filter(|s| s.fold_guard_triangles > 0).map(|s| (s.name.clone(), s.fold_guard_triangles)).collect();
+    assert_eq!(m.diagnostics.fold_guard, guarded, "the fold guard's counts are in the manifest");
     assert!(m.seconds.contains_key("synth.total") && m.seconds.contains_key("cache.total"));
     // Same through serde_json::Value, as an outside reader sees it.
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();

@@ -97,6 +97,10 @@ pub struct Diagnostics {
     pub global_fit_rms_mm: f64,
     /// Every solve of every shape.
     pub solves: Vec<SolveEntry>,
+    /// Per expression where the fold guard acted: the folded triangles it found (absent:
+    /// none, or a cache from before the guard).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub fold_guard: std::collections::BTreeMap<String, usize>,
     /// Free-form diagnostics passed by the caller (`CacheRequest::extra`).
     pub extra: serde_json::Value,
 }

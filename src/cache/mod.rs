@@ -417,6 +417,7 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
             alignment_rms_mm: finite_or_zero(rig.alignment_rms_mm),
             global_fit_rms_mm: finite_or_zero(rig.global_fit_rms_mm),
             solves,
+            fold_guard: rig.shapes.iter().filter(|s| s.fold_guard_triangles > 0).map(|s| (s.name.clone(), s.fold_guard_triangles)).collect(),
             extra: req.extra.clone(),
         },
         registration: req.extra.get("registration").cloned(),

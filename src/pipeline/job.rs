@@ -227,6 +227,7 @@ pub fn diagnostics(rig: &Rig) -> serde_json::Value {
         "solves": rig.shapes.iter().map(|s| serde_json::json!({
             "expression": s.name,
             "stages": s.solves.iter().map(|(stage, e, it)| serde_json::json!({"stage": stage, "energy": e, "iterations": it})).collect::<Vec<_>>(),
+            "fold_guard_triangles": s.fold_guard_triangles,
         })).collect::<Vec<_>>(),
     })
 }

@@ -230,6 +230,8 @@ pub struct ExpressionResult {
     pub solves: Vec<(String, Energy, usize)>,
     /// Seconds per stage.
     pub seconds: Vec<(String, f64)>,
+    /// Triangles the fold guard found folded (summed over its rounds; `crate::synth::guard`).
+    pub fold_guard_triangles: usize,
 }
 
 impl<'c> TargetContext<'c> {
@@ -451,7 +453,7 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
             p
         }
     };
-    check_finite(model, e, ExpressionResult { points, solves, seconds })
+    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: 0 })
 }
 
 /// The pipeline stage "local identity" of expression `e` (Eq. 11–12 and the dense solve) for
@@ -461,7 +463,7 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     if method != Method::GlobalLocal || e == model.info.neutral {
         return Ok(partial);
     }
-    let ExpressionResult { points: expr, mut solves, mut seconds } = partial;
+    let ExpressionResult { points: expr, mut solves, mut seconds, .. } = partial;
     let t1 = Instant::now();
     let dense: Vec<[f64; 3]> = match settings.dense_constraints {
         DenseConstraints::Positions => expr,
@@ -501,7 +503,7 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     }
     solves.push(("local_identity".to_string(), en, it));
     seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
-    check_finite(model, e, ExpressionResult { points, solves, seconds })
+    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded })
 }
 
 fn check_finite(model: &Model, e: usize, r: ExpressionResult) -> Result<ExpressionResult, SynthError> {

@@ -22,6 +22,8 @@ pub struct RigShape {
     pub points: Vec<[f64; 3]>,
     /// Solver diagnostics: stage, final energy terms, iterations.
     pub solves: Vec<(String, Energy, usize)>,
+    /// Triangles the fold guard found folded and gave to the coarse shape (`synth::guard`).
+    pub fold_guard_triangles: usize,
 }
 
 /// A synthesized rig.
@@ -155,7 +157,7 @@ impl<'c> RigJob<'c> {
                 for (stage, s) in &r.seconds {
                     *seconds.entry(stage.clone()).or_default() += s;
                 }
-                RigShape { name: names[e].clone(), points: target.to_input_frame(&r.points), solves: r.solves }
+                RigShape { name: names[e].clone(), points: target.to_input_frame(&r.points), solves: r.solves, fold_guard_triangles: r.fold_guard_triangles }
             })
             .collect();
         let rigid: Vec<f64> = target.alignment.residuals.iter().zip(&target.alignment.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();

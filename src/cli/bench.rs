@@ -176,6 +176,11 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
         let rig = synthesize(&ctx, &neutral, &all, m, &s)?;
         methods.insert(m.name().to_string(), serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}));
     }
+    // What the motion fade and the fold guard cost, in the same process.
+    let plain = SynthSettings { motion_fade_mm: 0.0, fold_guard_rounds: 0, ..s.clone() };
+    let t = Instant::now();
+    let rig = synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &plain)?;
+    methods.insert("global-local, fade and guard off".to_string(), serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}));
     Ok(serde_json::to_string(&serde_json::json!({
         "vertices": ds.n_vertices(), "identities": ni - 1, "expressions": ne, "model_context_s": ctx_s,
         "methods": methods, "peak_rss_mib": peak_rss_mib(), "threads": rayon::current_num_threads(),

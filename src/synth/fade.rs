@@ -38,7 +38,7 @@ pub fn motion_weights(global_e: &[[f64; 3]], global_n: &[[f64; 3]], m0: f64) -> 
 }
 
 /// `3s² − 2s³` on `s` clamped to [0, 1].
-fn smoothstep(s: f64) -> f64 {
+pub(crate) fn smoothstep(s: f64) -> f64 {
     let s = s.clamp(0.0, 1.0);
     s * s * (3.0 - 2.0 * s)
 }

@@ -18,6 +18,7 @@
 use crate::mesh::adjacency::{vertex_adjacency, VertexAdjacency};
 use crate::mesh::triangulate::triangulate;
 use crate::mesh::{cross, dot, sub, Mesh};
+use crate::synth::fade::smoothstep;
 
 /// Default number of guard rounds (0 = off).
 pub const DEFAULT_FOLD_GUARD_ROUNDS: usize = 3;
@@ -93,10 +94,7 @@ impl FoldGuard {
             .map(|&r| match r {
                 usize::MAX => 0.0,
                 r if r <= core => 1.0,
-                r => {
-                    let s = 1.0 - (r - core) as f64 / (fall + 1) as f64;
-                    s * s * (3.0 - 2.0 * s)
-                }
+                r => smoothstep(1.0 - (r - core) as f64 / (fall + 1) as f64),
             })
             .collect()
     }

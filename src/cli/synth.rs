@@ -114,8 +114,9 @@ pub struct SynthFlags {
     /// correction fades out to the coarse shape, so still skin stays still; 0 = off.
     #[arg(long, default_value_t = SynthSettings::default().motion_fade_mm, value_parser = non_negative)]
     pub motion_fade: f64,
-    /// global-local: rounds of the fold guard (where a triangle folds that the coarse shape
-    /// does not fold, the coarse shape stands in around it); 0 = off.
+    /// global-local: rounds of the fold guard (where the result folds a triangle that no
+    /// training identity folds in that expression, nor the coarse shape, the coarse shape
+    /// stands in around it); 0 = off.
     #[arg(long, default_value_t = SynthSettings::default().fold_guard_rounds)]
     pub fold_guard: usize,
     /// Iteration cap of the local solves.

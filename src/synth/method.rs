@@ -477,8 +477,8 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
     let (posed, (en, it)) = target.local_identity_solve(ctx, system, &ctx.dense, e, &dense)?;
     // Reconstructed over the coarse shape: the local correction fades out where the global
-    // model predicts no motion (`fade`), and gives way where it folds a triangle the coarse
-    // shape does not (`guard`).
+    // model predicts no motion (`fade`), and gives way where it folds a triangle that neither
+    // the training data nor the coarse shape folds (`guard`).
     let global_e = pose_expression(model, &target.fit, e);
     let coarse = target.coarse(&global_e);
     let mut weights = motion_weights(&global_e, &target.global_neutral, settings.motion_fade_mm);

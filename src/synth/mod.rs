@@ -5,7 +5,7 @@
 //! * [`local_identity`]: local expression (Eq. 10) and identity (Eq. 11–12) models.
 //! * [`local_solve`]: the energy of Eq. 13–16. [`reconstruct`]: the patch blend.
 //! * [`fade`]: the local corrections confined to where the face moves; [`guard`]: no folds
-//!   the coarse shape does not have.
+//!   the training data does not show.
 //! * [`transfer`]: the [SP04] baseline. [`method`]: the methods and ablations.
 //! * [`rig`]: the whole rig for one neutral, every expression in parallel.
 

@@ -232,6 +232,9 @@ pub struct ExpressionResult {
     pub seconds: Vec<(String, f64)>,
     /// Triangles the fold guard found folded (summed over its rounds; `crate::synth::guard`).
     pub fold_guard_triangles: usize,
+    /// The posed global model in the expression (`#V` points, model frame), kept by
+    /// [`start_expression`] for `global-local` so that [`finish_expression`] need not pose again.
+    pub global_pose: Option<Vec<[f64; 3]>>,
 }
 
 impl<'c> TargetContext<'c> {
@@ -291,7 +294,8 @@ impl<'c> TargetContext<'c> {
             clock = Instant::now();
         }
         if self.expression_neutral.is_none() && wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion && !motion_form {
-            let (pts, _) = self.local_expression_step(ctx, model.info.neutral, settings)?;
+            let global_n = self.global_neutral.clone();
+            let (pts, _) = self.local_expression_step(ctx, model.info.neutral, &global_n, settings)?;
             self.expression_neutral = Some(pts);
             self.seconds.push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
             clock = Instant::now();
@@ -334,10 +338,12 @@ impl<'c> TargetContext<'c> {
     }
 
     /// Steps 2–3: sparse samples of the global motion (Eq. 7) → local expression models (Eq. 10)
-    /// → reconstruction. Returns the blended `#V` points and the solve's energy and iterations.
-    pub fn local_expression_step(&self, ctx: &ModelContext<'_>, e: usize, settings: &SynthSettings) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+    /// → reconstruction, given the posed global model `global_e` in expression `e` (`#V`
+    /// points, model frame). Returns the blended `#V` points and the solve's energy and
+    /// iterations.
+    pub fn local_expression_step(&self, ctx: &ModelContext<'_>, e: usize, global_e: &[[f64; 3]], settings: &SynthSettings) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
         let model = ctx.model;
-        let coarse = self.coarse(&pose_expression(model, &self.fit, e));
+        let coarse = self.coarse(global_e);
         let patches = match (settings.expression_form, &self.identity) {
             (ExpressionForm::Motion, Some(li)) => {
                 let rests: Vec<Vec<f64>> = li.iter().map(|l| l.local_neutral.clone()).collect();
@@ -420,6 +426,7 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
     let mut seconds = Vec::new();
     let mut solves = Vec::new();
     let t0 = Instant::now();
+    let mut global_pose = None;
     let points = match method {
         Method::Global => {
             let p = pose_expression(model, &target.fit, e);
@@ -439,7 +446,11 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
             target.neutral.clone()
         }
         Method::SparseExpression | Method::GlobalLocal => {
-            let (p, (en, it)) = target.local_expression_step(ctx, e, settings)?;
+            let global_e = pose_expression(model, &target.fit, e);
+            let (p, (en, it)) = target.local_expression_step(ctx, e, &global_e, settings)?;
+            if method == Method::GlobalLocal {
+                global_pose = Some(global_e);
+            }
             solves.push(("local_expression".to_string(), en, it));
             seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
             p
@@ -453,7 +464,7 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
             p
         }
     };
-    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: 0 })
+    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: 0, global_pose })
 }
 
 /// The pipeline stage "local identity" of expression `e` (Eq. 11–12 and the dense solve) for
@@ -463,7 +474,7 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     if method != Method::GlobalLocal || e == model.info.neutral {
         return Ok(partial);
     }
-    let ExpressionResult { points: expr, mut solves, mut seconds, .. } = partial;
+    let ExpressionResult { points: expr, mut solves, mut seconds, global_pose, .. } = partial;
     let t1 = Instant::now();
     let dense: Vec<[f64; 3]> = match settings.dense_constraints {
         DenseConstraints::Positions => expr,
@@ -479,7 +490,7 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     // Reconstructed over the coarse shape: the local correction fades out where the global
     // model predicts no motion (`fade`), and gives way where it folds a triangle that neither
     // the training data nor the coarse shape folds (`guard`).
-    let global_e = pose_expression(model, &target.fit, e);
+    let global_e = global_pose.unwrap_or_else(|| pose_expression(model, &target.fit, e));
     let coarse = target.coarse(&global_e);
     let mut weights = motion_weights(&global_e, &target.global_neutral, settings.motion_fade_mm);
     let mut points = ctx.reconstruct_over(&posed, Some(&Backdrop { points: &coarse, patch_weight: &weights }));
@@ -503,7 +514,7 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     }
     solves.push(("local_identity".to_string(), en, it));
     seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
-    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded })
+    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded, global_pose: None })
 }
 
 fn check_finite(model: &Model, e: usize, r: ExpressionResult) -> Result<ExpressionResult, SynthError> {

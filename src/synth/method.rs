@@ -294,8 +294,7 @@ impl<'c> TargetContext<'c> {
             clock = Instant::now();
         }
         if self.expression_neutral.is_none() && wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion && !motion_form {
-            let global_n = self.global_neutral.clone();
-            let (pts, _) = self.local_expression_step(ctx, model.info.neutral, &global_n, settings)?;
+            let (pts, _) = self.local_expression_step(ctx, model.info.neutral, &self.global_neutral, settings)?;
             self.expression_neutral = Some(pts);
             self.seconds.push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
             clock = Instant::now();

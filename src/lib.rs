@@ -7,6 +7,7 @@
 
 pub mod atomic;
 pub mod cache;
+pub mod confine;
 pub mod daemon;
 pub mod dataset;
 pub mod eval;

@@ -5,7 +5,6 @@
 //! check a cache ([`verify_cache`]). Fields are only ever added, never renamed.
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::io::{self, Read};
 use std::path::{Path, PathBuf};
 
@@ -161,7 +160,7 @@ pub struct Manifest {
 /// Size and SHA-256 (lowercase hex) of a file, streamed.
 pub fn sha256_file(path: &Path) -> Result<(u64, String), ManifestError> {
     let read = |source| ManifestError::Read { file: path.to_path_buf(), source };
-    let mut f = File::open(path).map_err(read)?;
+    let (mut f, _) = crate::confine::open_regular(path).map_err(read)?;
     let mut hasher = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut total = 0u64;
@@ -186,7 +185,7 @@ pub fn write_manifest(path: &Path, manifest: &Manifest) -> Result<(), ManifestEr
 
 /// Reads a manifest and checks its format tag.
 pub fn read_manifest(path: &Path) -> Result<Manifest, ManifestError> {
-    let bytes = std::fs::read(path).map_err(|source| ManifestError::Read { file: path.to_path_buf(), source })?;
+    let bytes = crate::confine::read_regular(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| ManifestError::Read { file: path.to_path_buf(), source })?;
     let m: Manifest =
         serde_json::from_slice(&bytes).map_err(|source| ManifestError::Parse { file: path.to_path_buf(), source })?;
     if m.format != super::CACHE_FORMAT {

@@ -116,8 +116,8 @@ pub enum ConfigError {
 impl WatchConfig {
     /// Reads `file`; relative `root` and `model` paths are taken relative to its folder.
     pub fn load(file: &Path) -> Result<WatchConfig, ConfigError> {
-        let text = std::fs::read_to_string(file).map_err(|source| ConfigError::Read { file: file.to_path_buf(), source })?;
-        let mut c: WatchConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
+        let text = crate::confine::read_text(file, crate::confine::MAX_SMALL_BYTES).map_err(|source| ConfigError::Read { file: file.to_path_buf(), source })?;
+        let mut c = WatchConfig::parse(&text, file)?;
         let base = file.parent().unwrap_or(Path::new(""));
         if c.root.is_relative() {
             c.root = base.join(&c.root);
@@ -129,6 +129,11 @@ impl WatchConfig {
         }
         c.validate(file)?;
         Ok(c)
+    }
+
+    /// Parses config text (not yet validated, paths as written); `file` names it in errors.
+    pub fn parse(text: &str, file: &Path) -> Result<WatchConfig, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse { file: file.to_path_buf(), message: e.to_string() })
     }
 
     /// Checks the values (`file` names the source in errors).

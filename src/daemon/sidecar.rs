@@ -78,9 +78,14 @@ pub struct JobSidecar {
 /// Reads the job sidecar `file` (checked to lie inside `root`).
 pub fn read_job(file: &Path, root: &Path) -> Result<JobOptions, SidecarError> {
     check_inside(file, root)?;
-    let bytes = std::fs::read(file).map_err(|source| SidecarError::Read { file: file.to_path_buf(), source })?;
+    let bytes = crate::confine::read_regular(file, crate::confine::MAX_SMALL_BYTES).map_err(|source| SidecarError::Read { file: file.to_path_buf(), source })?;
+    parse_job(&bytes, file)
+}
+
+/// Parses and checks job sidecar bytes; `file` is only used in errors.
+pub fn parse_job(bytes: &[u8], file: &Path) -> Result<JobOptions, SidecarError> {
     let parse = |message: String| SidecarError::Parse { file: file.to_path_buf(), message };
-    let j: JobSidecar = serde_json::from_slice(&bytes).map_err(|e| parse(e.to_string()))?;
+    let j: JobSidecar = serde_json::from_slice(bytes).map_err(|e| parse(e.to_string()))?;
     if j.format != JOB_FORMAT {
         return Err(parse(format!("format is {:?}, expected {JOB_FORMAT:?}", j.format)));
     }

@@ -85,7 +85,7 @@ pub fn shard(scans: &[PathBuf], shard: Shard) -> Vec<PathBuf> {
 }
 
 fn expand_list(list: &Path, scans: &mut Vec<PathBuf>) -> Result<(), InputError> {
-    let text = std::fs::read_to_string(list).map_err(|source| InputError::List { file: list.to_path_buf(), source })?;
+    let text = crate::confine::read_text(list, crate::confine::MAX_SMALL_BYTES).map_err(|source| InputError::List { file: list.to_path_buf(), source })?;
     let base = list.parent().unwrap_or(Path::new(""));
     for line in text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')) {
         let p = Path::new(line);

@@ -190,7 +190,7 @@ pub fn parse_landmarks(text: &str, file: &Path) -> Result<Landmarks, LandmarkErr
 
 /// Reads a sidecar.
 pub fn read_landmarks(path: &Path) -> Result<Landmarks, LandmarkError> {
-    let text = std::fs::read_to_string(path).map_err(|source| LandmarkError::Io { file: path.to_path_buf(), source })?;
+    let text = crate::confine::read_text(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| LandmarkError::Io { file: path.to_path_buf(), source })?;
     parse_landmarks(&text, path)
 }
 

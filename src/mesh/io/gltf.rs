@@ -16,7 +16,7 @@
 //! Sparse accessors are refused.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use ::gltf::json;
 use json::accessor::{ComponentType, Type};
@@ -36,14 +36,23 @@ pub fn read_gltf(path: &Path) -> Result<Mesh, MeshError> {
 /// Parses glTF JSON or GLB data held in memory. External buffer files are looked up in `base`
 /// (refused when `base` is `None`); `file` is only used to name the source in errors.
 pub fn parse_gltf(data: &[u8], base: Option<&Path>, file: &Path) -> Result<Mesh, MeshError> {
-    let mesh =
+    let (mesh, external) =
         decode(data, base).map_err(|detail| MeshError::Parse { file: file.to_path_buf(), format: "glTF", detail })?;
-    mesh.validate(file)?;
-    Ok(mesh)
+    match mesh.validate(file) {
+        // Indices read from a file beside the glTF are not quoted back (they are that file's bytes).
+        Err(MeshError::IndexOutOfRange { face, count, .. }) if external => Err(MeshError::Parse {
+            file: file.to_path_buf(),
+            format: "glTF",
+            detail: format!("face {face} refers to a vertex past the {count} vertices (the value, from an external buffer file, is not shown)"),
+        }),
+        Err(e) => Err(e),
+        Ok(()) => Ok(mesh),
+    }
 }
 
-/// Everything short of [`Mesh::validate`]; errors are the detail of a [`MeshError::Parse`].
-fn decode(data: &[u8], base: Option<&Path>) -> Result<Mesh, String> {
+/// Everything short of [`Mesh::validate`]; errors are the detail of a [`MeshError::Parse`]. Also
+/// tells whether any buffer came from an external file.
+fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
     let (json_bytes, bin) = if data.starts_with(b"glTF") { split_glb(data)? } else { (data, None) };
     let json_bytes = json_bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(json_bytes);
     let root = json::Root::from_slice(json_bytes).map_err(|e| format!("invalid glTF JSON: {e}"))?;
@@ -101,7 +110,8 @@ fn decode(data: &[u8], base: Option<&Path>) -> Result<Mesh, String> {
         }
         None => None,
     };
-    Ok(Mesh { points, face_offsets, face_indices, uvs })
+    let external = root.buffers.iter().any(|b| b.uri.as_deref().is_some_and(|u| !u.starts_with("data:")));
+    Ok((Mesh { points, face_offsets, face_indices, uvs }, external))
 }
 
 /// Reads a little-endian `u32` at byte `at`.
@@ -166,11 +176,14 @@ fn load_buffers(
         }
         let buffer =
             root.buffers.get(b).ok_or_else(|| format!("a buffer view refers to buffer {b}, which does not exist"))?;
+        let declared = buffer.byte_length.0;
+        if declared > crate::confine::MAX_MESH_BYTES {
+            return Err(format!("buffer {b} declares {declared} bytes, more than the {} rigsynth reads", crate::confine::MAX_MESH_BYTES));
+        }
         let data = match &buffer.uri {
             None => bin.take().ok_or_else(|| format!("buffer {b} refers to the GLB BIN chunk, which is missing"))?,
-            Some(uri) => read_uri(uri, base).map_err(|e| format!("buffer {b}: {e}"))?,
+            Some(uri) => read_uri(uri, base, declared).map_err(|e| format!("buffer {b}: {e}"))?,
         };
-        let declared = buffer.byte_length.0;
         if (data.len() as u64) < declared {
             return Err(format!("buffer {b} holds {} bytes but declares {declared}", data.len()));
         }
@@ -179,8 +192,12 @@ fn load_buffers(
     Ok(out)
 }
 
-/// The bytes behind a buffer URI: a base64 `data:` URI or a relative file path.
-fn read_uri(uri: &str, base: Option<&Path>) -> Result<Vec<u8>, String> {
+/// The bytes behind a buffer URI: a base64 `data:` URI, or a regular file inside `base` (the
+/// glTF file's own folder: no absolute path, no `..`, no symbolic link out, no device or FIFO),
+/// read up to the buffer's declared `byte_length`. Errors quote the URI (cut to 80 characters),
+/// never the bytes of the file it names.
+fn read_uri(uri: &str, base: Option<&Path>, byte_length: u64) -> Result<Vec<u8>, String> {
+    let shown = || uri.chars().take(80).flat_map(char::escape_debug).collect::<String>();
     if let Some(rest) = uri.strip_prefix("data:") {
         let (meta, payload) = rest.split_once(',').ok_or("malformed data URI")?;
         if !meta.ends_with(";base64") {
@@ -191,13 +208,17 @@ fn read_uri(uri: &str, base: Option<&Path>) -> Result<Vec<u8>, String> {
     let scheme_end = uri.find(':');
     let path_start = uri.find('/').unwrap_or(uri.len());
     if scheme_end.is_some_and(|c| c < path_start) {
-        return Err(format!("unsupported URI `{}`", uri.chars().take(80).collect::<String>()));
+        return Err(format!("unsupported URI `{}` (only data: URIs and files beside the glTF file)", shown()));
     }
-    let relative =
-        percent_decode(uri).ok_or_else(|| format!("malformed URI `{}`", uri.chars().take(80).collect::<String>()))?;
+    let relative = percent_decode(uri).ok_or_else(|| format!("malformed URI `{}`", shown()))?;
+    if relative.contains('\0') {
+        return Err(format!("malformed URI `{}` (a NUL byte)", shown()));
+    }
     let base = base.ok_or("the buffer is an external file, but no folder to resolve it was given")?;
-    let path: PathBuf = base.join(relative);
-    std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))
+    crate::confine::read_inside(base, Path::new(&relative), byte_length).map_err(|e| {
+        let name: String = relative.chars().take(80).flat_map(char::escape_debug).collect();
+        format!("cannot read `{name}` beside the glTF file: {e}")
+    })
 }
 
 /// Decodes `%XX` escapes; `None` for a malformed escape or a non-UTF-8 result.
@@ -503,6 +524,52 @@ mod tests {
             matches!(&err, MeshError::Parse { file, detail, .. } if file == &path && detail.contains("square data.bin")),
             "{err}"
         );
+    }
+
+    #[test]
+    fn external_buffers_are_confined_to_the_gltf_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let scans = dir.path().join("scans");
+        std::fs::create_dir_all(&scans).unwrap();
+        let bin = square_bin();
+        std::fs::write(dir.path().join("outside.bin"), &bin).unwrap();
+        std::fs::write(scans.join("inside.bin"), &bin).unwrap();
+        std::os::unix::fs::symlink(dir.path().join("outside.bin"), scans.join("link.bin")).unwrap();
+        assert!(std::process::Command::new("mkfifo").arg(scans.join("pipe.bin")).status().unwrap().success());
+        let path = scans.join("square.gltf");
+        let with_uri = |uri: &str, len: usize| {
+            std::fs::write(&path, serde_json::to_vec(&square_json(json!({"byteLength": len, "uri": uri}))).unwrap()).unwrap();
+            read_gltf(&path)
+        };
+        check_square(&with_uri("inside.bin", bin.len()).unwrap());
+        let outside = format!("{}", dir.path().join("outside.bin").display());
+        for (uri, why) in [
+            ("../outside.bin", "'..'"),
+            (outside.as_str(), "absolute"),
+            ("link.bin", "symbolic link"),
+            ("pipe.bin", "FIFO"),
+            ("/dev/zero", "absolute"),
+            ("file:///etc/passwd", "unsupported URI"),
+            (".", "folder itself"),
+            ("%2e%2e/outside.bin", "'..'"),
+        ] {
+            let err = with_uri(uri, bin.len()).unwrap_err();
+            assert!(err.to_string().contains(why), "{uri}: {err}");
+        }
+        // Only the declared length is read; a declared length beyond the limit is refused unread.
+        let mut longer = bin.clone();
+        longer.extend_from_slice(&[7u8; 1000]);
+        std::fs::write(scans.join("inside.bin"), &longer).unwrap();
+        check_square(&with_uri("inside.bin", bin.len()).unwrap());
+        let err = with_uri("inside.bin", 1 << 40).unwrap_err();
+        assert!(err.to_string().contains("more than"), "{err}");
+        // An index out of range read from an external file is not quoted back.
+        let mut bad = bin.clone();
+        let n = bad.len();
+        bad[n - 2..].copy_from_slice(&0x6f6fu16.to_le_bytes());
+        std::fs::write(scans.join("inside.bin"), &bad).unwrap();
+        let err = with_uri("inside.bin", bin.len()).unwrap_err().to_string();
+        assert!(err.contains("past the 4 vertices") && !err.contains(&0x6f6fu16.to_string()), "{err}");
     }
 
     #[test]

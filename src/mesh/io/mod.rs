@@ -73,9 +73,10 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), MeshError> {
     }
 }
 
-/// The whole content of `path`, or [`MeshError::Io`].
+/// The whole content of `path`, or [`MeshError::Io`]: a regular file (never a device or FIFO,
+/// opened without blocking) of at most [`crate::confine::MAX_MESH_BYTES`].
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, MeshError> {
-    std::fs::read(path).map_err(|source| MeshError::Io { file: path.to_path_buf(), source })
+    crate::confine::read_regular(path, crate::confine::MAX_MESH_BYTES).map_err(|source| MeshError::Io { file: path.to_path_buf(), source })
 }
 
 /// `<path>.tmp`: the temporary sibling an atomic write goes through.

@@ -7,19 +7,57 @@
 //!
 //! A signal sets the stop flag and wakes the daemon's loop; the loop then stops claiming, lets
 //! the in-flight scans finish and puts claimed, unstarted ones back.
+//!
+//! The endpoint is a side channel and never starves the pipeline: at most
+//! [`MAX_CONNECTIONS`] connections at once (more are closed as soon as they are accepted),
+//! request headers within [`HEADER_TIMEOUT`] (also the idle time allowed between keep-alive
+//! requests), a connection closed after [`CONNECTION_LIFETIME`] whatever it does, requests of
+//! at most [`MAX_REQUEST_BYTES`] (header buffer; bodies are never read), and an accept error
+//! (out of file descriptors) only pauses accepting for a moment. [`raise_open_file_limit`]
+//! lifts the soft open-file limit to the hard one at start.
 
 use std::convert::Infallible;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::time::Duration;
 
 use crossbeam_channel::Sender;
 use http_body_util::Full;
 use hyper::body::{Bytes, Incoming};
 use hyper::{Request, Response};
-use hyper_util::rt::TokioIo;
+use hyper_util::rt::{TokioIo, TokioTimer};
 
 use super::status::Status;
+
+/// Most connections served at once; more are closed at once.
+pub const MAX_CONNECTIONS: usize = 64;
+/// Time a client has to send a request's headers (and the idle time between keep-alive requests).
+pub const HEADER_TIMEOUT: Duration = Duration::from_secs(5);
+/// Longest life of one connection.
+pub const CONNECTION_LIFETIME: Duration = Duration::from_secs(30);
+/// Largest request head (request line and headers), bytes.
+pub const MAX_REQUEST_BYTES: usize = 16 * 1024;
+/// Pause after a failed accept (e.g. out of file descriptors) before accepting again.
+const ACCEPT_BACKOFF: Duration = Duration::from_millis(200);
+
+/// Raises this process's soft limit of open files to its hard limit; returns (before, after).
+/// A failure is returned, never fatal to the caller.
+pub fn raise_open_file_limit() -> std::io::Result<(u64, u64)> {
+    let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit/setrlimit only read and write the struct passed.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let before = lim.rlim_cur as u64;
+    if lim.rlim_cur < lim.rlim_max {
+        lim.rlim_cur = lim.rlim_max;
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &lim) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok((before, lim.rlim_cur as u64))
+}
 
 /// Errors starting the tokio side.
 #[derive(Debug, thiserror::Error)]
@@ -66,20 +104,42 @@ impl Server {
             .spawn(move || {
                 rt.block_on(async move {
                     let listener = listener.and_then(|l| tokio::net::TcpListener::from_std(l).ok());
+                    let slots = Arc::new(tokio::sync::Semaphore::new(MAX_CONNECTIONS));
+                    let mut accept_warned = false;
                     loop {
                         tokio::select! {
                             _ = term.recv() => { stop.store(true, Ordering::SeqCst); let _ = wake.try_send(()); }
                             _ = int.recv() => { stop.store(true, Ordering::SeqCst); let _ = wake.try_send(()); }
                             _ = &mut rx => break,
-                            conn = accept(listener.as_ref()) => {
-                                if let Some(stream) = conn {
+                            conn = accept(listener.as_ref()) => match conn {
+                                Ok(stream) => {
+                                    accept_warned = false;
+                                    // Over the limit: closed at once (dropping it), so idle
+                                    // clients never hold more than MAX_CONNECTIONS descriptors.
+                                    let Ok(slot) = Arc::clone(&slots).try_acquire_owned() else { continue };
                                     let status = Arc::clone(&status);
                                     tokio::spawn(async move {
                                         let service = hyper::service::service_fn(move |req| respond(req, Arc::clone(&status)));
-                                        let _ = hyper::server::conn::http1::Builder::new().serve_connection(TokioIo::new(stream), service).await;
+                                        let conn = hyper::server::conn::http1::Builder::new()
+                                            .timer(TokioTimer::new())
+                                            .header_read_timeout(HEADER_TIMEOUT)
+                                            .max_buf_size(MAX_REQUEST_BYTES)
+                                            .max_headers(64)
+                                            .serve_connection(TokioIo::new(stream), service);
+                                        let _ = tokio::time::timeout(CONNECTION_LIFETIME, conn).await;
+                                        drop(slot);
                                     });
                                 }
-                            }
+                                Err(e) => {
+                                    // Out of descriptors or a passing network error: the status
+                                    // endpoint pauses, the daemon goes on.
+                                    if !accept_warned {
+                                        tracing::warn!("status endpoint: cannot accept a connection: {e} (pausing {} ms)", ACCEPT_BACKOFF.as_millis());
+                                        accept_warned = true;
+                                    }
+                                    tokio::time::sleep(ACCEPT_BACKOFF).await;
+                                }
+                            },
                         }
                     }
                 });
@@ -109,10 +169,10 @@ impl Drop for Server {
     }
 }
 
-/// The next connection, or never when not listening.
-async fn accept(listener: Option<&tokio::net::TcpListener>) -> Option<tokio::net::TcpStream> {
+/// The next connection (or the accept error), or never when not listening.
+async fn accept(listener: Option<&tokio::net::TcpListener>) -> std::io::Result<tokio::net::TcpStream> {
     match listener {
-        Some(l) => l.accept().await.ok().map(|(s, _)| s),
+        Some(l) => l.accept().await.map(|(s, _)| s),
         None => std::future::pending().await,
     }
 }

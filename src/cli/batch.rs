@@ -48,7 +48,7 @@ pub fn run(a: BatchArgs, quiet: bool) -> anyhow::Result<bool> {
     let scans = expand(&a.inputs)?;
     let shard = a.shard.unwrap_or(Shard::ALL);
     let t0 = Instant::now();
-    let model = load_model(&a.model, false)?;
+    let model = load_model(&a.model, true)?;
     let job = a.job.job_settings(&model)?;
     let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;

@@ -47,7 +47,7 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
         anyhow::bail!("{}: cannot write the report: folder {} does not exist", a.report.display(), parent.display());
     }
     let bar = spinner("loading", quiet);
-    let model = load_model(&a.model, false)?;
+    let model = load_model(&a.model, true)?;
     let ds = load_dataset(&a.dataset)?;
     let methods = if a.methods.is_empty() { Method::ALL.to_vec() } else { a.methods.clone() };
     bar.set_message(format!("evaluating {} identities", a.identities.len()));

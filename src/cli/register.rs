@@ -58,7 +58,7 @@ fn write_report(path: &Path, report: &RegistrationReport) -> anyhow::Result<()> 
 pub fn run(a: RegisterArgs, quiet: bool) -> anyhow::Result<bool> {
     let t0 = Instant::now();
     let bar = spinner("loading the model", quiet);
-    let model = load_model(&a.model, false)?;
+    let model = load_model(&a.model, true)?;
     let scan = read_mesh(&a.scan)?;
     let landmarks = match &a.landmarks {
         Some(p) => Some(read_landmarks(p)?),

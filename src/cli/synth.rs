@@ -187,7 +187,7 @@ pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     a.job.validate()?;
     let t0 = Instant::now();
     let bar = spinner("loading the model", quiet);
-    let model = load_model(&a.model, false)?;
+    let model = load_model(&a.model, true)?;
     let job = a.job.job_settings(&model)?;
     bar.set_message(format!("synthesizing {} expressions", job.expressions.len()));
     let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);

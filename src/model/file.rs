@@ -3,8 +3,11 @@
 //! the patch layout and markers. Its `__metadata__` has one key, `rigsynth`, whose value is the
 //! [`ModelInfo`] JSON, with a sha256 content hash over the info and every array.
 //!
-//! Loading memory-maps the file: the two big arrays (`global.core`, `local.tensors`) are used in
-//! place, never copied, so several workers share one model. Layout: `docs/formats.md`.
+//! Loading reads the file into memory once ([`ModelBytes`]; never memory-mapped, so a model file
+//! replaced or truncated underneath cannot crash the process) and the two big arrays
+//! (`global.core`, `local.tensors`) are used in place from those bytes, never copied, so several
+//! workers share one model. With `verify` the content hash is recomputed over what was read, so
+//! the model in use is exactly the one its hash names. Layout: `docs/formats.md`.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -15,7 +18,7 @@ use safetensors::tensor::{Dtype, TensorView};
 use sha2::{Digest, Sha256};
 
 use crate::mesh::{Mesh, Uvs};
-use crate::model::buffer::Floats;
+use crate::model::buffer::{Floats, ModelBytes};
 use crate::model::global::GlobalModel;
 use crate::model::local::LocalModel;
 use crate::model::patches::{Patch, PatchLayout};
@@ -156,16 +159,25 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
     Ok(hash)
 }
 
-/// Reads and validates a model file, memory-mapping its large arrays. With `verify`, the content
-/// hash is recomputed over the whole file (a few seconds for a paper-scale model).
+/// Reads and validates a model file (a regular file, read into memory once). With `verify`,
+/// the content hash is recomputed over what was read (about a second per GB) and a mismatch
+/// refuses the file.
 pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
+    let io = |source| ModelFileError::Io { file: path.to_path_buf(), source };
+    let (f, len) = crate::confine::open_regular(path).map_err(io)?;
+    let len = usize::try_from(len).map_err(|_| io(std::io::Error::other("the file is too large for this machine")))?;
+    let bytes = ModelBytes::read_from(std::io::BufReader::with_capacity(1 << 20, f), len).map_err(io)?;
+    model_from_bytes(Arc::new(bytes), verify, path)
+}
+
+/// A model from the bytes of a model file (see [`load_model`]); `path` names it in errors.
+pub fn parse_model(bytes: &[u8], verify: bool, path: &Path) -> Result<Model, ModelFileError> {
+    model_from_bytes(Arc::new(ModelBytes::from_slice(bytes)), verify, path)
+}
+
+fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<Model, ModelFileError> {
     let file = path.to_path_buf();
     let corrupt = |what: String| ModelFileError::Corrupt { file: file.clone(), what };
-    let f = std::fs::File::open(path).map_err(|source| ModelFileError::Io { file: file.clone(), source })?;
-    // SAFETY: the model file is treated as immutable while mapped; rigsynth only ever replaces
-    // model files by rename, which leaves existing maps intact.
-    let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|source| ModelFileError::Io { file: file.clone(), source })?;
-    let map = Arc::new(map);
     let (header_len, meta) = safetensors::SafeTensors::read_metadata(&map[..])
         .map_err(|e| ModelFileError::NotSafetensors { file: file.clone(), detail: e.to_string() })?;
     let data_start = 8 + header_len;
@@ -183,7 +195,7 @@ pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
             return Err(corrupt(format!("array {name} has type {:?}, expected {:?}", t.dtype, dtype)));
         }
         let (a, b) = t.data_offsets;
-        let r = data_start + a..data_start + b;
+        let r = data_start.saturating_add(a)..data_start.saturating_add(b);
         if r.end > map.len() || a > b {
             return Err(corrupt(format!("array {name} lies outside the file (truncated?)")));
         }
@@ -200,7 +212,7 @@ pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
     let f32v = |name: &str| -> Result<Floats, ModelFileError> {
         let (_, r) = get(name, Dtype::F32)?;
         let len = (r.end - r.start) / 4;
-        Ok(Floats::mapped(map.clone(), r.start, len).unwrap_or_else(|| {
+        Ok(Floats::shared(map.clone(), r.start, len).unwrap_or_else(|| {
             Floats::owned(map[r].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
         }))
     };
@@ -208,7 +220,7 @@ pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
         let mut list = Vec::new();
         for (name, t) in &tensors {
             let (a, b) = t.data_offsets;
-            if data_start + b > map.len() {
+            if a > b || data_start.checked_add(b).is_none_or(|end| end > map.len()) {
                 return Err(corrupt(format!("array {name} lies outside the file (truncated?)")));
             }
             list.push((name.as_str(), t.dtype, t.shape.as_slice(), &map[data_start + a..data_start + b]));
@@ -307,7 +319,7 @@ pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
     for (p, patch) in patches.iter().enumerate() {
         let f = 3 * patch.vertices.len();
         let sub = |r: &std::ops::Range<usize>, all: &Floats, off: usize, len: usize| {
-            Floats::mapped(map.clone(), r.start + 4 * off, len).unwrap_or_else(|| Floats::owned(all[off..off + len].to_vec()))
+            Floats::shared(map.clone(), r.start + 4 * off, len).unwrap_or_else(|| Floats::owned(all[off..off + len].to_vec()))
         };
         local.push(LocalModel {
             mean: sub(&means_range, &means, om, f),

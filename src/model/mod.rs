@@ -22,7 +22,7 @@ use std::collections::BTreeMap;
 
 use crate::mesh::Mesh;
 
-pub use file::{load_model, save_model, ModelFileError, MODEL_FORMAT};
+pub use file::{load_model, parse_model, save_model, ModelFileError, MODEL_FORMAT};
 pub use train::{train, TrainError, TrainSettings};
 
 /// Everything about a model that is not a big array: names, settings, provenance.

@@ -15,7 +15,6 @@ use rigsynth::daemon::status::Status;
 use rigsynth::daemon::watch::{watch, Event, WatchSettings};
 use rigsynth::model::load_model;
 use rigsynth::pipeline::stages::{PipelineSettings, StageCounts, StageLoad};
-use rigsynth::synth::ModelContext;
 
 #[derive(Debug, Args)]
 pub struct WatchArgs {
@@ -27,7 +26,8 @@ pub struct WatchArgs {
     /// [default: watch_dirs].
     #[arg(long)]
     pub root: Option<PathBuf>,
-    /// The trained model file (loaded once, memory-mapped).
+    /// The trained model file (read into memory and verified by its content hash; a new file at
+    /// this path is switched to between jobs).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Status endpoint address (/healthz, /metrics, /jobs), or "off" [default: 127.0.0.1:9478].
@@ -105,18 +105,24 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     let node = config.node.clone().unwrap_or_else(host_name);
     let synth = a.job.tuning.settings()?;
     let root = Root::open_with(&config.root, &config.ingest.iter().map(|f| f.path.clone()).collect::<Vec<_>>())?;
-    let model = load_model(&model_path, false)?;
-    let ctx = ModelContext::new(&model, &synth.solve, synth.coarse_weight);
+    // Idle status connections must never exhaust the descriptors the pipeline needs.
+    match rigsynth::daemon::server::raise_open_file_limit() {
+        Ok((before, after)) if after > before => tracing::info!("open-file limit raised from {before} to {after}"),
+        Ok(_) => {}
+        Err(e) => tracing::warn!("cannot raise the open-file limit: {e}"),
+    }
+    let model = load_model(&model_path, true)?;
     let settings = WatchSettings {
         node: node.clone(),
         poll: Duration::from_millis(config.poll_ms),
         stable: Duration::from_millis(config.stable_ms),
         notify: config.notify,
         lease: Duration::from_secs(config.lease_s),
-        pipeline: PipelineSettings { workers: config.workers, retries: config.retries, retry_delay: Duration::from_millis(config.retry_delay_ms) },
+        pipeline: PipelineSettings { workers: config.workers, retries: config.retries, retry_delay: Duration::from_millis(config.retry_delay_ms), one_scan_per_cache: true },
         options: config.ingest.iter().map(|f| config.job.overlay(&f.job)).collect(),
         synth,
         exit_when_idle: a.exit_when_idle,
+        model_path: Some(model_path.clone()),
     };
     // Every folder's options must resolve against the model before anything is claimed.
     for (f, o) in config.ingest.iter().zip(&settings.options) {
@@ -138,7 +144,7 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
             println!("watching {} (node {node}, workers per stage {workers:?}{listen})", folders.join(", "));
         }
     }
-    let summary = watch(&ctx, &root, &settings, &stop, wake, &status, &load, |e| log_event(e, &node, quiet, json));
+    let summary = watch(model, &root, &settings, &stop, wake, &status, &load, |e| log_event(e, &node, quiet, json));
     server.shutdown();
     if !quiet {
         match (&summary, json) {
@@ -174,15 +180,22 @@ fn log_event(e: &Event, node: &str, quiet: bool, json: bool) {
                 o["error"] = error.clone().into();
             }
             Event::TakenOver { from, .. } => o["from"] = from.clone().into(),
-            Event::Returned { .. } => {}
+            Event::Blocked { error, .. } | Event::ModelRefused { error, .. } => o["error"] = error.clone().into(),
+            Event::ModelReloaded { from, to, .. } => {
+                o["from"] = from.clone().into();
+                o["to"] = to.clone().into();
+            }
+            Event::Returned { .. } | Event::Vanished { .. } | Event::Swept { .. } => {}
         }
-        if matches!(e, Event::Failed { .. }) || !quiet {
+        if matches!(e, Event::Failed { .. } | Event::Blocked { .. } | Event::ModelRefused { .. }) || !quiet {
             println!("{o}");
         }
         return;
     }
     match e {
         Event::Failed { scan, stage, error } => eprintln!("failed   {} [{}]: {error}", scan.display(), stage.name()),
+        Event::Blocked { scan, error } => eprintln!("blocked  {}: {error}", scan.display()),
+        Event::ModelRefused { model, error } => eprintln!("model    {} refused: {error}", model.display()),
         _ if quiet => {}
         Event::Claimed { scan, recovered } => println!("claimed  {}{}", scan.display(), if *recovered { " (left in processing by an earlier run)" } else { "" }),
         Event::Stage { scan, stage } => println!("stage    {} {}", scan.display(), stage.name()),
@@ -190,5 +203,8 @@ fn log_event(e: &Event, node: &str, quiet: bool, json: bool) {
         Event::Done { scan, cache, skipped } => println!("done     {} → {}{}", scan.display(), cache.display(), if *skipped { " (already up to date)" } else { "" }),
         Event::Returned { scan } => println!("returned {} (not started; back in its ingest folder)", scan.display()),
         Event::TakenOver { scan, from } => println!("takeover {} (claimed by {from}, whose heartbeat stopped; back in its ingest folder)", scan.display()),
+        Event::Vanished { scan } => println!("vanished {} (deleted after its claim; nothing to process)", scan.display()),
+        Event::Swept { path } => println!("swept    {} (a temporary of a dead process)", path.display()),
+        Event::ModelReloaded { model, from, to } => println!("model    {} reloaded: {from} → {to} (used from the next job on)", model.display()),
     }
 }

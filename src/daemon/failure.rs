@@ -50,6 +50,37 @@ impl ErrorReport {
     }
 }
 
+/// Longest scan name kept in `failed/`, bytes: `<name>.error.json` and its temporary
+/// (`.<name>.error.json.tmp-<pid>`) must fit in a file name (255 bytes).
+pub const MAX_FAILED_NAME: usize = 200;
+
+/// The name a scan gets in `failed/`: its own, or — when longer than [`MAX_FAILED_NAME`] bytes
+/// or not valid UTF-8 — a shortened one, `<start of the stem>~<8 hex digits of its SHA-256>.<ext>`,
+/// so its report can be written beside it.
+pub fn failed_name(name: &std::ffi::OsStr) -> String {
+    use sha2::{Digest, Sha256};
+    use std::os::unix::ffi::OsStrExt;
+    let lossy = name.to_string_lossy();
+    if name.to_str().is_some() && lossy.len() <= MAX_FAILED_NAME {
+        return lossy.into_owned();
+    }
+    let clean: String = lossy.chars().map(|c| if c == char::REPLACEMENT_CHARACTER || c.is_control() { '_' } else { c }).collect();
+    let (stem, ext) = match clean.rsplit_once('.') {
+        Some((s, e)) if !s.is_empty() && e.len() <= 8 => (s.to_string(), format!(".{e}")),
+        _ => (clean.clone(), String::new()),
+    };
+    let tag = hex::encode(&Sha256::digest(name.as_bytes())[..4]);
+    let room = MAX_FAILED_NAME - ext.len() - tag.len() - 1;
+    let mut cut = String::new();
+    for c in stem.chars() {
+        if cut.len() + c.len_utf8() > room {
+            break;
+        }
+        cut.push(c);
+    }
+    format!("{cut}~{tag}{ext}")
+}
+
 /// `t` as RFC 3339 UTC with second precision.
 pub fn rfc3339(t: SystemTime) -> String {
     let secs = t.duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
@@ -71,6 +102,20 @@ pub fn rfc3339(t: SystemTime) -> String {
 mod tests {
     use super::*;
     use std::time::Duration;
+
+    #[test]
+    fn long_and_odd_names_get_a_short_valid_failed_name() {
+        use std::ffi::OsStr;
+        use std::os::unix::ffi::OsStrExt;
+        assert_eq!(failed_name(OsStr::new("anna.obj")), "anna.obj");
+        let long = format!("{}.obj", "é".repeat(125));
+        let short = failed_name(OsStr::new(&long));
+        assert!(short.len() <= MAX_FAILED_NAME && short.ends_with(".obj") && short.contains('~'), "{short}");
+        assert!(format!(".{short}.error.json.tmp-4194304").len() <= 255);
+        assert_ne!(short, failed_name(OsStr::new(&format!("{}x.obj", "é".repeat(125)))), "distinct names stay distinct");
+        let odd = failed_name(OsStr::from_bytes(b"bad\xff\xfe.obj"));
+        assert!(odd.starts_with("bad__~") && odd.ends_with(".obj"), "{odd}");
+    }
 
     #[test]
     fn rfc3339_dates() {

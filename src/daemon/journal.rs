@@ -82,7 +82,14 @@ pub struct JournalFile {
     pub heartbeat: u64,
     /// Jobs by file name in `processing/`.
     pub jobs: BTreeMap<String, JobRecord>,
+    /// Process ids of this node's earlier runs whose temporaries (`.<name>.tmp-<pid>`) may still
+    /// lie in the root; swept at start and periodically, then forgotten.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub earlier_pids: Vec<u32>,
 }
+
+/// Earlier pids kept at most.
+const MAX_EARLIER_PIDS: usize = 32;
 
 /// This daemon's journal.
 #[derive(Debug)]
@@ -99,7 +106,7 @@ pub fn unix_now() -> u64 {
 
 /// Reads a journal file.
 pub fn read_journal(path: &Path) -> Result<JournalFile, JournalError> {
-    let bytes = std::fs::read(path).map_err(|source| JournalError::Read { file: path.to_path_buf(), source })?;
+    let bytes = crate::confine::read_regular(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| JournalError::Read { file: path.to_path_buf(), source })?;
     let parse = |message: String| JournalError::Parse { file: path.to_path_buf(), message };
     let j: JournalFile = serde_json::from_slice(&bytes).map_err(|e| parse(e.to_string()))?;
     if j.format != JOURNAL_FORMAT {
@@ -121,10 +128,21 @@ impl Journal {
             Err(std::fs::TryLockError::WouldBlock) => return Err(JournalError::NodeTaken { file: lock_path, node: node.to_string() }),
             Err(std::fs::TryLockError::Error(source)) => return Err(JournalError::Write { file: lock_path, source }),
         }
-        let jobs = match std::fs::symlink_metadata(&path) {
-            Ok(_) => read_journal(&path)?.jobs,
-            Err(_) => BTreeMap::new(),
+        let (jobs, mut earlier_pids) = match std::fs::symlink_metadata(&path) {
+            Ok(_) => {
+                let old = read_journal(&path)?;
+                let mut pids = old.earlier_pids;
+                pids.push(old.pid);
+                (old.jobs, pids)
+            }
+            Err(_) => (BTreeMap::new(), Vec::new()),
         };
+        let me = std::process::id();
+        earlier_pids.retain(|&p| p != me);
+        earlier_pids.dedup();
+        if earlier_pids.len() > MAX_EARLIER_PIDS {
+            earlier_pids.drain(..earlier_pids.len() - MAX_EARLIER_PIDS);
+        }
         let file = JournalFile {
             format: JOURNAL_FORMAT.into(),
             node: node.to_string(),
@@ -132,6 +150,7 @@ impl Journal {
             rigsynth_version: env!("CARGO_PKG_VERSION").into(),
             heartbeat: unix_now(),
             jobs,
+            earlier_pids,
         };
         let mut j = Journal { path, file, _lock: lock };
         j.save()?;
@@ -144,7 +163,27 @@ impl Journal {
         let write = |source| JournalError::Write { file: self.path.clone(), source };
         let mut text = serde_json::to_vec_pretty(&self.file).map_err(|e| write(std::io::Error::other(e)))?;
         text.push(b'\n');
-        atomic::write_file(&self.path, &text).map_err(write)
+        match atomic::write_file(&self.path, &text) {
+            // The journal folder was deleted: recreate it.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                if let Some(dir) = self.path.parent() {
+                    std::fs::create_dir_all(dir).map_err(write)?;
+                }
+                atomic::write_file(&self.path, &text).map_err(write)
+            }
+            other => other.map_err(write),
+        }
+    }
+
+    /// Forgets earlier pids with nothing left to sweep (`left`: those that still have) and saves.
+    pub fn swept(&mut self, left: &std::collections::BTreeSet<u32>) -> Result<(), JournalError> {
+        let before = self.file.earlier_pids.len();
+        self.file.earlier_pids.retain(|p| left.contains(p));
+        if self.file.earlier_pids.len() != before {
+            self.save()
+        } else {
+            Ok(())
+        }
     }
 
     /// Records `name` (a file name in `processing/`) in `state` and saves.

@@ -70,6 +70,19 @@ impl Root {
         Ok(r)
     }
 
+    /// Creates the root's own folders that are missing (one was deleted, a share remounted);
+    /// returns those created.
+    pub fn ensure_folders(&self) -> Result<Vec<PathBuf>, RootError> {
+        let mut made = Vec::new();
+        for d in [&self.processing, &self.done, &self.failed, &self.out, &self.journal] {
+            if fs::symlink_metadata(d).is_err() {
+                fs::create_dir_all(d).map_err(io_err(d, "cannot create the folder"))?;
+                made.push(d.clone());
+            }
+        }
+        Ok(made)
+    }
+
     /// The full path of the ingest folder `rel` (the first one when `rel` is not configured).
     pub fn ingest_dir(&self, rel: &Path) -> &Path {
         self.ingest_folders.iter().find(|(r, _)| r == rel).map(|(_, p)| p.as_path()).unwrap_or(&self.ingest)
@@ -80,7 +93,8 @@ impl Root {
         let mut out = Vec::new();
         for entry in fs::read_dir(dir).map_err(io_err(dir, "cannot list the folder"))? {
             let entry = entry.map_err(io_err(dir, "cannot list the folder"))?;
-            if is_temporary(&entry.file_name().to_string_lossy()) {
+            let name = entry.file_name();
+            if is_temporary(&name.to_string_lossy()) || name.to_str().is_none() {
                 continue;
             }
             let Ok(meta) = entry.metadata() else { continue };
@@ -89,6 +103,35 @@ impl Root {
             }
         }
         out.sort_by(|a, b| a.path.cmp(&b.path));
+        Ok(out)
+    }
+
+    /// Entries of `dir` that look like scans (a mesh extension, not temporary) but cannot be
+    /// taken as one: symbolic links, folders, FIFOs, sockets, devices, and names that are not
+    /// valid UTF-8. Each with the reason, sorted by path.
+    pub fn unusable_in(dir: &Path) -> Result<Vec<(PathBuf, String)>, RootError> {
+        let mut out = Vec::new();
+        for entry in fs::read_dir(dir).map_err(io_err(dir, "cannot list the folder"))? {
+            let entry = entry.map_err(io_err(dir, "cannot list the folder"))?;
+            let name = entry.file_name();
+            let lossy = name.to_string_lossy();
+            let path = entry.path();
+            if is_temporary(&lossy) || MeshFormat::from_path(&path).is_none() || super::sidecar::KINDS.iter().any(|k| lossy.ends_with(&format!(".{k}.json"))) {
+                continue;
+            }
+            let Ok(meta) = entry.metadata() else { continue };
+            let why = if name.to_str().is_none() {
+                "its name is not valid UTF-8 (rename it)".to_string()
+            } else if meta.is_file() {
+                continue;
+            } else if meta.file_type().is_symlink() {
+                "it is a symbolic link; the daemon takes only regular files (copy the scan into the folder instead of linking it)".to_string()
+            } else {
+                format!("it is {}, not a scan file", crate::confine::kind_of(&meta))
+            };
+            out.push((path, why));
+        }
+        out.sort();
         Ok(out)
     }
 
@@ -173,7 +216,12 @@ impl Root {
         match fs::remove_file(scan) {
             Ok(()) => {}
             Err(e) if e.kind() == io::ErrorKind::NotFound => {}
-            Err(e) => return Err(io_err(scan, "cannot remove the claimed scan from ingest")(e)),
+            Err(e) => {
+                // The ingest folder is read-only (or the file protected): undo the link, so the
+                // scan stays in exactly one folder.
+                let _ = fs::remove_file(&target);
+                return Err(io_err(scan, "cannot remove the claimed scan from its ingest folder")(e));
+            }
         }
         atomic::sync_parent(&target).map_err(io_err(&target, "cannot sync the processing folder"))?;
         Ok(Some(target))

@@ -68,6 +68,8 @@ pub struct Status {
     jobs: Mutex<BTreeMap<u64, JobView>>,
     /// Per stage: total seconds and jobs, over every finished job.
     stage_totals: Mutex<BTreeMap<String, (f64, u64)>>,
+    /// The model in use: (path, content hash), for `/jobs`.
+    model: Mutex<(String, String)>,
     /// Node name and root, for `/healthz` and `/jobs`.
     pub node: String,
     pub root: String,
@@ -103,7 +105,7 @@ impl Status {
         for stage in Stage::PIPELINE {
             let _ = stage_seconds.get_or_create(&StageLabel { stage: stage.name().into() });
         }
-        Status { registry, finished, current, stage_seconds, queued, busy, waiting, heartbeat, retries, load, jobs: Mutex::new(BTreeMap::new()), stage_totals: Mutex::new(BTreeMap::new()), node: node.into(), root: root.into() }
+        Status { registry, finished, current, stage_seconds, queued, busy, waiting, heartbeat, retries, load, jobs: Mutex::new(BTreeMap::new()), stage_totals: Mutex::new(BTreeMap::new()), model: Mutex::new((String::new(), String::new())), node: node.into(), root: root.into() }
     }
 
     fn jobs(&self) -> std::sync::MutexGuard<'_, BTreeMap<u64, JobView>> {
@@ -150,6 +152,11 @@ impl Status {
         self.waiting.set(n as i64);
     }
 
+    /// The model now in use.
+    pub fn set_model(&self, path: &str, hash: &str) {
+        *self.model.lock().unwrap_or_else(PoisonError::into_inner) = (path.to_string(), hash.to_string());
+    }
+
     pub fn set_heartbeat(&self, unix: u64) {
         self.heartbeat.set(unix as i64);
     }
@@ -157,7 +164,8 @@ impl Status {
     /// `/jobs`: every job in flight and the last finished ones.
     pub fn jobs_json(&self) -> serde_json::Value {
         let jobs: Vec<JobView> = self.jobs().values().cloned().collect();
-        serde_json::json!({"node": self.node, "root": self.root, "jobs": jobs})
+        let (path, hash) = self.model.lock().unwrap_or_else(PoisonError::into_inner).clone();
+        serde_json::json!({"node": self.node, "root": self.root, "model": {"path": path, "hash": hash}, "jobs": jobs})
     }
 
     /// `/metrics`: the text exposition.

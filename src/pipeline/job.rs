@@ -72,6 +72,8 @@ impl Stage {
 pub enum JobError {
     #[error("{file}: cannot name a cache after it: {why}")]
     Name { file: PathBuf, why: &'static str },
+    #[error("{file}: its cache {cache} belongs to the scan {owner:?} (cache names are file stems; rename this scan, or remove {cache} for it to be replaced)")]
+    Taken { file: PathBuf, cache: PathBuf, owner: String },
     #[error("{file}: {source}")]
     Hash { file: PathBuf, #[source] source: ManifestError },
     #[error("{file}: cannot read the mesh: {source}")]
@@ -90,7 +92,7 @@ impl JobError {
     /// The stage that failed.
     pub fn stage(&self) -> Stage {
         match self {
-            JobError::Name { .. } | JobError::Hash { .. } | JobError::Options { .. } => Stage::Ingest,
+            JobError::Name { .. } | JobError::Taken { .. } | JobError::Hash { .. } | JobError::Options { .. } => Stage::Ingest,
             JobError::Read { .. } => Stage::Read,
             JobError::Register { .. } => Stage::Register,
             JobError::Synth { stage, .. } => *stage,
@@ -184,6 +186,18 @@ pub fn cache_name(scan: &Path) -> Result<String, JobError> {
     let name = scan.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     check_cache_name(&name).map_err(|why| JobError::Name { file: scan.to_path_buf(), why })?;
     Ok(name)
+}
+
+/// Refuses `scan` when `out/<name>` holds the cache of a scan with another file name (the same
+/// stem: `anna.ply` after `anna.obj`). A missing or unreadable manifest is no cache.
+pub fn check_cache_owner(out: &Path, name: &str, scan: &Path) -> Result<(), JobError> {
+    let cache = out.join(name);
+    let Ok(m) = read_manifest(&cache.join("manifest.json")) else { return Ok(()) };
+    let file = scan.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    match m.input {
+        Some(i) if i.file != file => Err(JobError::Taken { file: scan.to_path_buf(), cache, owner: i.file }),
+        _ => Ok(()),
+    }
 }
 
 /// Whether `out/<name>/manifest.json` exists and records the SHA-256 `input_sha256` of the

@@ -91,11 +91,15 @@ pub struct PipelineSettings {
     pub retries: u32,
     /// Wait before the first retry (doubled for each further one).
     pub retry_delay: Duration,
+    /// A cache belongs to the scan file name that made it: a scan of another name with the same
+    /// stem (`anna.ply` after `anna.obj`) fails instead of replacing it (the daemon; `batch`
+    /// decides over its whole input list instead).
+    pub one_scan_per_cache: bool,
 }
 
 impl Default for PipelineSettings {
     fn default() -> Self {
-        PipelineSettings { workers: StageCounts::default(), retries: 2, retry_delay: Duration::from_millis(500) }
+        PipelineSettings { workers: StageCounts::default(), retries: 2, retry_delay: Duration::from_millis(500), one_scan_per_cache: false }
     }
 }
 
@@ -250,6 +254,9 @@ fn run_stage<'s>(ctx: &'s ModelContext<'_>, settings: &PipelineSettings, locks: 
         Stage::Ingest | Stage::Read => {
             let name = job::cache_name(&scan)?;
             work._name = Some(locks.lock(&name));
+            if settings.one_scan_per_cache {
+                job::check_cache_owner(&work.input.out, &name, &scan)?;
+            }
             let mut attempt = 1;
             loop {
                 let tried = job::input_sha256(&scan).and_then(|sha| {

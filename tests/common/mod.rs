@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod cli;
+pub mod daemon;
 
 use rigsynth::dataset::{Dataset, Units};
 use rigsynth::mesh::Mesh;

@@ -13,6 +13,7 @@ pub mod dataset;
 pub mod eval;
 pub mod mesh;
 pub mod model;
+pub mod parsers;
 pub mod pipeline;
 pub mod register;
 pub mod sparse;

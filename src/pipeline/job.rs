@@ -133,6 +133,7 @@ pub struct Loaded {
 /// Stage "ingest" (with reading): names, hashes and reads `scan`.
 pub fn load(scan: &Path) -> Result<Loaded, JobError> {
     let name = cache_name(scan)?;
+    check_scan_file(scan)?;
     let sha256 = input_sha256(scan)?;
     let mesh = read_mesh(scan).map_err(|source| JobError::Read { file: scan.to_path_buf(), source })?;
     Ok(Loaded { scan: scan.to_path_buf(), name, sha256, mesh, registration: None })
@@ -208,6 +209,18 @@ pub fn cached(out: &Path, name: &str, input_sha256: &str, model_hash: &str) -> b
         Ok(m) => m.input.is_some_and(|i| i.sha256 == input_sha256) && m.model.hash.as_deref() == Some(model_hash),
         Err(_) => false,
     }
+}
+
+/// Checks `scan` is a regular file of at most [`crate::confine::MAX_MESH_BYTES`] before it is
+/// hashed or read (a FIFO would block, a huge sparse file would take minutes to hash).
+pub fn check_scan_file(scan: &Path) -> Result<(), JobError> {
+    let io = |source| JobError::Read { file: scan.to_path_buf(), source: MeshError::Io { file: scan.to_path_buf(), source } };
+    let (_, len) = crate::confine::open_regular(scan).map_err(io)?;
+    let limit = crate::confine::MAX_MESH_BYTES;
+    if len > limit {
+        return Err(io(std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("it holds {len} bytes, more than the {limit} rigsynth reads"))));
+    }
+    Ok(())
 }
 
 /// SHA-256 (lowercase hex) of a scan file.

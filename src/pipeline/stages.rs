@@ -259,7 +259,7 @@ fn run_stage<'s>(ctx: &'s ModelContext<'_>, settings: &PipelineSettings, locks: 
             }
             let mut attempt = 1;
             loop {
-                let tried = job::input_sha256(&scan).and_then(|sha| {
+                let tried = job::check_scan_file(&scan).and_then(|()| job::input_sha256(&scan)).and_then(|sha| {
                     if job::cached(&work.input.out, &name, &sha, &ctx.model.info.content_hash) {
                         Ok(None)
                     } else {

@@ -503,3 +503,36 @@ fn a_scan_name_that_is_not_utf8_goes_to_failed_under_a_valid_name() {
     assert_eq!(names(&root.join("done")), ["fine.obj"]);
     assert!(names(&ingest).is_empty());
 }
+
+/// The command line is as careful as the daemon: a FIFO, a device or a glTF whose buffer leads
+/// out of its folder is refused at once with the reason (never waited on, never read), by
+/// `synth`, `batch` and `watch --config`.
+#[test]
+fn the_cli_refuses_fifos_devices_and_escaping_buffers_without_hanging() {
+    let d = tempfile::tempdir().unwrap();
+    let (model, good) = model_and_scans(d.path(), 2);
+    let scans = d.path().join("bad");
+    std::fs::create_dir_all(&scans).unwrap();
+    let fifo = scans.join("pipe.obj");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    std::fs::write(d.path().join("secret.bin"), SECRET).unwrap();
+    std::fs::write(scans.join("escape.gltf"), gltf_uri("../secret.bin", None)).unwrap();
+    let out = d.path().join("out");
+    for (input, why) in [(fifo.clone(), "FIFO"), (PathBuf::from("/dev/zero"), "a device"), (scans.join("escape.gltf"), "'..'")] {
+        let run = common::cli::rigsynth(&["synth", "--model", s(&model), "--neutral", s(&input), "--out", s(&out)]);
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(1), "{input:?}: {stderr}");
+        assert!(stderr.contains(why) && stderr.contains(input.file_name().unwrap().to_str().unwrap()) && !stderr.contains(SECRET), "{input:?}: {stderr}");
+    }
+    let run = common::cli::rigsynth(&["batch", "--model", s(&model), "--out", s(&out), s(&fifo), s(&scans.join("escape.gltf")), s(&good[0])]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("FIFO") && stderr.contains("'..'") && !stderr.contains(SECRET), "{stderr}");
+    assert!(String::from_utf8_lossy(&run.stdout).contains("1 done, 0 skipped, 2 failed"), "{}", String::from_utf8_lossy(&run.stdout));
+    // A config file that is a FIFO.
+    let config = d.path().join("watch.toml");
+    assert!(std::process::Command::new("mkfifo").arg(&config).status().unwrap().success());
+    let run = common::cli::rigsynth(&["watch", "--config", s(&config), "--model", s(&model), "--listen", "off", "--exit-when-idle"]);
+    assert_eq!(run.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("FIFO"), "{}", String::from_utf8_lossy(&run.stderr));
+}

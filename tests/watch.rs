@@ -205,9 +205,10 @@ fn kill_9_then_restart_gives_every_scan_exactly_one_cache() {
         let stdout = String::from_utf8_lossy(&again.stdout).into_owned();
         assert!(again.status.success(), "{moment}: {stdout}\n{}", String::from_utf8_lossy(&again.stderr));
         let want: Vec<String> = (0..good.len()).map(|i| format!("id{i:03}")).collect();
-        // A write cut by the kill may leave a dotted temporary (`.id001.tmp-<pid>`), never a cache.
-        let out: Vec<String> = names(&root.join("out")).into_iter().filter(|n| !n.starts_with('.')).collect();
-        assert_eq!(out, want, "{moment}: one cache per scan:\n{stdout}");
+        // A write cut by the kill may leave a dotted temporary (`.id001.tmp-<pid>`), never a
+        // cache; the restart sweeps it.
+        let out: Vec<String> = names(&root.join("out"));
+        assert_eq!(out, want, "{moment}: one cache per scan, no temporary left:\n{stdout}");
         for c in &out {
             verify_cache(&root.join("out").join(c)).unwrap();
         }

@@ -3,7 +3,10 @@
 #   1. tests/tools/setup.sh — a Python venv (.venv) with usd-core and pytest, and the npm
 #      gltf-validator in tests/tools/node_modules (idempotent; skipped when already there);
 #   2. the Rust unit and integration tests, in release mode (faer is ~30x slower in debug);
-#   3. the pytest suite (usd-core and glTF-Validator checks of the caches the Rust tests wrote).
+#   3. the pytest suite (usd-core and glTF-Validator checks of the caches the Rust tests wrote);
+#   4. every cargo-fuzz target (tests/fuzz) for RIGSYNTH_FUZZ_SECONDS (default 3) seconds each,
+#      installing cargo-fuzz when missing; skipped, saying why, without a nightly toolchain
+#      (RIGSYNTH_FUZZ_SECONDS=0 skips it too).
 # Usage: bash tests/run.sh            (from the repository root or anywhere)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,5 +23,36 @@ cargo test --release --all-targets 2>&1
 if [ -d tests/python ] && [ -x .venv/bin/python ]; then
   echo "== pytest"
   .venv/bin/python -m pytest -q tests/python
+fi
+fuzz_seconds="${RIGSYNTH_FUZZ_SECONDS:-3}"
+if [ "$fuzz_seconds" = 0 ]; then
+  echo "== cargo-fuzz: skipped (RIGSYNTH_FUZZ_SECONDS=0)"
+elif ! cargo +nightly --version >/dev/null 2>&1; then
+  echo "== cargo-fuzz: skipped (no nightly toolchain: rustup toolchain install nightly)"
+else
+  if ! cargo fuzz --version >/dev/null 2>&1; then
+    echo "== installing cargo-fuzz"
+    cargo install cargo-fuzz --locked --quiet
+  fi
+  echo "== cargo-fuzz: every target for ${fuzz_seconds} s"
+  fuzz_log="$(mktemp -t rigsynth-fuzz-XXXXXX.log)"
+  # --dev: an unoptimised build of the targets (a few minutes on 2 cores, where the optimised
+  # sanitizer build takes twenty); ample for a few seconds per target.
+  if ! cargo +nightly fuzz build --dev --fuzz-dir tests/fuzz >"$fuzz_log" 2>&1; then
+    cat "$fuzz_log"; exit 1
+  fi
+  for target in $(cargo +nightly fuzz list --fuzz-dir tests/fuzz); do
+    corpus="$(mktemp -d -t rigsynth-corpus-XXXXXX)"
+    # New inputs go to the first (temporary) corpus folder; the seeds stay as committed.
+    if ! cargo +nightly fuzz run --dev --fuzz-dir tests/fuzz "$target" "$corpus" "tests/fuzz/seeds/$target" -- \
+        -max_total_time="$fuzz_seconds" -rss_limit_mb=2048 -timeout=20 >"$fuzz_log" 2>&1; then
+      tail -n 60 "$fuzz_log"
+      echo "cargo-fuzz: $target failed (the input is under tests/fuzz/artifacts/$target/)"
+      exit 1
+    fi
+    echo "   $target: $(grep -o 'Done [0-9]* runs' "$fuzz_log" | tail -n 1 || true)"
+    rm -rf "$corpus"
+  done
+  rm -f "$fuzz_log"
 fi
 echo "== all tests passed"

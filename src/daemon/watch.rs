@@ -168,6 +168,8 @@ struct Daemon<'a, L: FnMut(&Event)> {
     warned: HashMap<&'static str, String>,
     /// Scans that could not be claimed (or refused) and when to try them again.
     blocked: HashMap<PathBuf, Instant>,
+    /// The last reason logged for each blocked scan (a lasting one is logged once).
+    blocked_said: HashMap<PathBuf, String>,
     /// Scans a vanished ingest folder held, already reported.
     unlisted: BTreeSet<PathBuf>,
 }
@@ -186,7 +188,7 @@ struct LoopState {
 /// there is nothing to do. `wake` interrupts the loop's waits (signals send on it).
 pub fn watch(model: Model, root: &Root, settings: &WatchSettings, stop: &AtomicBool, wake: (crossbeam_channel::Sender<()>, Receiver<()>), status: &Status, load: &Arc<StageLoad>, log: impl FnMut(&Event)) -> Result<WatchSummary, WatchError> {
     let journal = Journal::open(&root.journal, &settings.node)?;
-    let mut d = Daemon { root, settings, status, journal, claims: HashMap::new(), next_id: 0, summary: WatchSummary::default(), log, warned: HashMap::new(), blocked: HashMap::new(), unlisted: BTreeSet::new() };
+    let mut d = Daemon { root, settings, status, journal, claims: HashMap::new(), next_id: 0, summary: WatchSummary::default(), log, warned: HashMap::new(), blocked: HashMap::new(), blocked_said: HashMap::new(), unlisted: BTreeSet::new() };
     d.sweep();
     let (wake_tx, wake_rx) = wake;
     let folders: Vec<PathBuf> = root.ingest_folders.iter().map(|(_, p)| p.clone()).collect();
@@ -401,6 +403,7 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                     let adopted = self.adopt_orphans();
                     st.pending.extend(adopted);
                     self.sweep();
+                    self.blocked_said.retain(|p, _| p.symlink_metadata().is_ok());
                     st.last_orphan_check = now;
                 }
                 if now.duration_since(st.last_heartbeat) >= settings.lease / 3 {
@@ -473,7 +476,8 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
     }
 
     /// An entry of an ingest folder that cannot be a scan goes to `failed/` with the reason
-    /// (and its sidecars with it); when it cannot be moved it stays, logged once, tried again later.
+    /// (and its sidecars with it); when it cannot be moved it stays, is logged (once per
+    /// reason) and tried again later.
     fn refuse(&mut self, path: &Path, why: &str) {
         if self.blocked.contains_key(path) {
             return;
@@ -491,6 +495,7 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
         });
         match moved {
             Ok(()) => {
+                self.blocked_said.remove(path);
                 self.summary.failed += 1;
                 let id = self.next_id;
                 self.next_id += 1;
@@ -502,10 +507,19 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                 self.status.upsert(v);
                 (self.log)(&Event::Failed { scan: to, stage: Stage::Ingest, error });
             }
-            Err(more) => {
-                self.blocked.insert(path.to_path_buf(), Instant::now() + blocked_retry(self.settings.poll));
-                (self.log)(&Event::Blocked { scan: path.to_path_buf(), error: format!("{error}; and it cannot be moved to failed/: {more}") });
-            }
+            Err(more) => self.block(path, format!("{error}; and it cannot be moved to failed/: {more}")),
+        }
+    }
+
+    /// `path` cannot be claimed or moved now: tried again after a while; the reason is logged
+    /// when it is new for that path.
+    fn block(&mut self, path: &Path, error: String) {
+        self.blocked.insert(path.to_path_buf(), Instant::now() + blocked_retry(self.settings.poll));
+        // The retry delay in the message is not part of what makes it new.
+        let key = error.split("; left in its folder").next().unwrap_or(&error).to_string();
+        if self.blocked_said.get(path) != Some(&key) {
+            self.blocked_said.insert(path.to_path_buf(), key);
+            (self.log)(&Event::Blocked { scan: path.to_path_buf(), error });
         }
     }
 
@@ -621,10 +635,7 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
         if self.journal.file.jobs.contains_key(&name) {
             return None;
         }
-        let block = |d: &mut Self, error: String| {
-            d.blocked.insert(scan.to_path_buf(), Instant::now() + blocked_retry(d.settings.poll));
-            (d.log)(&Event::Blocked { scan: scan.to_path_buf(), error });
-        };
+        let block = |d: &mut Self, error: String| d.block(scan, error);
         if let Err(e) = self.journal.set(&name, JobState::Claiming, None, &origin) {
             let _ = self.journal.file.jobs.remove(&name);
             block(self, format!("{e}; not claimed"));
@@ -632,6 +643,7 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
         }
         match self.root.claim(scan) {
             Ok(Some(claimed)) => {
+                self.blocked_said.remove(scan);
                 if let Err(e) = Root::move_sidecars(scan, &claimed) {
                     // The sidecar is checked (and the scan failed with the reason) when the job
                     // starts, if it is still missing then.

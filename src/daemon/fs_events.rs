@@ -8,6 +8,18 @@ use std::path::PathBuf;
 use crossbeam_channel::Sender;
 use notify::{RecommendedWatcher, RecursiveMode, Watcher};
 
+/// Whether an event may mean a new or changed scan. Opening, reading and closing without
+/// writing do not: the daemon's own listing of a folder opens it, and waking on that would make
+/// the loop list again at once, for ever (an idle daemon kept both cores busy that way).
+pub fn wakes(kind: &notify::EventKind) -> bool {
+    use notify::event::{AccessKind, AccessMode, EventKind};
+    match kind {
+        EventKind::Access(AccessKind::Close(AccessMode::Write)) => true,
+        EventKind::Access(_) => false,
+        _ => true,
+    }
+}
+
 /// The watch; events stop when it is dropped.
 pub struct FsEvents {
     _watcher: Option<RecommendedWatcher>,
@@ -19,7 +31,7 @@ impl FsEvents {
     /// unavailable for some folder.
     pub fn start(folders: &[PathBuf], wake: Sender<()>) -> (FsEvents, Option<String>) {
         let handler = move |res: notify::Result<notify::Event>| {
-            if res.is_ok() {
+            if res.is_ok_and(|e| wakes(&e.kind)) {
                 let _ = wake.try_send(());
             }
         };
@@ -34,5 +46,22 @@ impl FsEvents {
             }
         }
         (FsEvents { _watcher: Some(watcher) }, warning)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use notify::event::{AccessKind, AccessMode, CreateKind, EventKind, ModifyKind, RenameMode};
+
+    #[test]
+    fn only_changes_wake_the_loop() {
+        assert!(!wakes(&EventKind::Access(AccessKind::Open(AccessMode::Any))));
+        assert!(!wakes(&EventKind::Access(AccessKind::Close(AccessMode::Read))));
+        assert!(!wakes(&EventKind::Access(AccessKind::Read)));
+        assert!(wakes(&EventKind::Access(AccessKind::Close(AccessMode::Write))));
+        assert!(wakes(&EventKind::Create(CreateKind::File)));
+        assert!(wakes(&EventKind::Modify(ModifyKind::Name(RenameMode::To))));
+        assert!(wakes(&EventKind::Any));
     }
 }

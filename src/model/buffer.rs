@@ -9,17 +9,18 @@
 use std::ops::Deref;
 use std::sync::Arc;
 
-/// A model file's bytes, read once, 8-byte aligned (so `f32` and `f64` arrays can be viewed in
-/// place), never changed afterwards.
+/// A model file's bytes, read once, held as 4-byte words (so `f32` arrays, whose offsets in
+/// the file are multiples of 4, are viewed in place without a per-access cast check), never
+/// changed afterwards.
 pub struct ModelBytes {
-    words: Vec<u64>,
+    words: Vec<u32>,
     len: usize,
 }
 
 impl ModelBytes {
     /// Reads exactly `len` bytes from `r`; refused when `r` holds more (it is being rewritten).
     pub fn read_from(mut r: impl std::io::Read, len: usize) -> std::io::Result<ModelBytes> {
-        let mut words = vec![0u64; len.div_ceil(8)];
+        let mut words = vec![0u32; len.div_ceil(4)];
         let buf: &mut [u8] = bytemuck::cast_slice_mut(&mut words[..]);
         r.read_exact(&mut buf[..len])?;
         // Longer than when it was measured: it is being rewritten.
@@ -32,8 +33,8 @@ impl ModelBytes {
 
     /// A copy of `bytes`.
     pub fn from_slice(bytes: &[u8]) -> ModelBytes {
-        let mut words = vec![0u64; bytes.len().div_ceil(8)];
-        bytemuck::cast_slice_mut::<u64, u8>(&mut words[..])[..bytes.len()].copy_from_slice(bytes);
+        let mut words = vec![0u32; bytes.len().div_ceil(4)];
+        bytemuck::cast_slice_mut::<u32, u8>(&mut words[..])[..bytes.len()].copy_from_slice(bytes);
         ModelBytes { words, len: bytes.len() }
     }
 }
@@ -41,7 +42,7 @@ impl ModelBytes {
 impl Deref for ModelBytes {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
-        &bytemuck::cast_slice::<u64, u8>(&self.words)[..self.len]
+        &bytemuck::cast_slice::<u32, u8>(&self.words)[..self.len]
     }
 }
 
@@ -52,7 +53,8 @@ pub struct Floats(Repr);
 #[derive(Clone)]
 enum Repr {
     Owned(Arc<Vec<f32>>),
-    Shared { bytes: Arc<ModelBytes>, offset: usize, len: usize },
+    /// `len` floats from word `start` of the file's bytes.
+    Shared { bytes: Arc<ModelBytes>, start: usize, len: usize },
 }
 
 impl Floats {
@@ -61,14 +63,14 @@ impl Floats {
         Floats(Repr::Owned(Arc::new(v)))
     }
 
-    /// `len` floats at byte `offset` of `bytes`, if aligned and in bounds (little-endian host).
+    /// `len` floats at byte `offset` of `bytes`, if 4-byte aligned and in bounds (little-endian
+    /// host).
     pub fn shared(bytes: Arc<ModelBytes>, offset: usize, len: usize) -> Option<Floats> {
         let end = offset.checked_add(len.checked_mul(4)?)?;
-        if end > bytes.len() || !cfg!(target_endian = "little") {
+        if end > bytes.len() || !offset.is_multiple_of(4) || !cfg!(target_endian = "little") {
             return None;
         }
-        bytemuck::try_cast_slice::<u8, f32>(&bytes[offset..end]).ok()?;
-        Some(Floats(Repr::Shared { bytes, offset, len }))
+        Some(Floats(Repr::Shared { bytes, start: offset / 4, len }))
     }
 
     /// True when the data is used in place from the model file's bytes (not copied).
@@ -82,7 +84,7 @@ impl Deref for Floats {
     fn deref(&self) -> &[f32] {
         match &self.0 {
             Repr::Owned(v) => v,
-            Repr::Shared { bytes, offset, len } => bytemuck::cast_slice(&bytes[*offset..*offset + 4 * *len]),
+            Repr::Shared { bytes, start, len } => bytemuck::cast_slice(&bytes.words[*start..*start + *len]),
         }
     }
 }

@@ -54,7 +54,12 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     save_model(&mut model, &model_path)?;
     bar.set_message("evaluating on held-out identities");
     let settings = SynthSettings::default();
-    let methods = [Method::GlobalLocal, Method::Global, Method::Transfer];
+    let mut methods = vec![Method::default_for(&model)];
+    for m in [Method::GlobalLocal, Method::Global, Method::Transfer, Method::CopyDelta] {
+        if !methods.contains(&m) {
+            methods.push(m);
+        }
+    }
     let report = evaluate(&model, &ds, &held, &methods, &settings)?;
     let report_path = a.out.join("report.json");
     rigsynth::atomic::write_file(&report_path, serde_json::to_string_pretty(&report)?.as_bytes())?;
@@ -62,7 +67,7 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     let ctx = ModelContext::new(&model, &settings.solve, settings.coarse_weight);
     let i = ds.identities.iter().position(|x| *x == held[0]).context("held-out identity")?;
     let neutral = ds.template.with_points(ds.shape_points(i, ds.neutral));
-    let rig = synthesize(&ctx, &neutral, &expression_indices(&model, &[])?, Method::GlobalLocal, &settings)?;
+    let rig = synthesize(&ctx, &neutral, &expression_indices(&model, &[])?, Method::default_for(&model), &settings)?;
     let rigs = a.out.join("rigs");
     std::fs::create_dir_all(&rigs)?;
     let request = CacheRequest {
@@ -83,7 +88,7 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     println!();
     println!("  held-out errors over {} identities × {} expressions:", held.len(), report.expressions.len());
     println!("  {:<14} {:>14} {:>14} {:>10}", "method", "position (mm)", "normal (deg)", "flipped");
-    for m in methods {
+    for &m in &methods {
         let r = &report.methods[m.name()];
         println!("  {:<14} {:>14.3} {:>14.2} {:>10}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles);
     }

@@ -49,7 +49,7 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     let bar = spinner("loading", quiet);
     let model = load_model(&a.model, true)?;
     let ds = load_dataset(&a.dataset)?;
-    let methods = if a.methods.is_empty() { Method::ALL.to_vec() } else { a.methods.clone() };
+    let methods = if a.methods.is_empty() { Method::available_for(&model) } else { a.methods.clone() };
     bar.set_message(format!("evaluating {} identities", a.identities.len()));
     let settings = a.tuning.settings()?;
     // Heatmaps of the first identity's jawOpen / mouthSmile_L / browInnerUp (else its first

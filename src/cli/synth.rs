@@ -34,7 +34,7 @@ pub struct SynthArgs {
 /// What every front door (synth, batch, watch) asks of a job.
 #[derive(Debug, Args)]
 pub struct JobFlags {
-    /// Synthesis method [default: global-local].
+    /// Synthesis method [default: the one the model's training chose, see `model info`].
     #[arg(long, value_parser = parse_method)]
     pub method: Option<Method>,
     /// Only these expressions (comma-separated model names); default: all but the neutral.

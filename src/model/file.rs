@@ -87,6 +87,10 @@ fn arrays(model: &Model) -> Vec<(String, Array)> {
     a.push(("global.sv_identity".into(), f64s(vec![g.sv_identity.len()], &g.sv_identity)));
     a.push(("global.sv_expression".into(), f64s(vec![g.sv_expression.len()], &g.sv_expression)));
     a.push(("vertex_motion".into(), f32s(vec![nv], &model.vertex_motion)));
+    if !model.regression_labels.is_empty() {
+        let flat: Vec<u32> = model.regression_labels.iter().flatten().copied().collect();
+        a.push(("regression.labels".into(), u32s(vec![model.regression_labels.len(), nv], &flat)));
+    }
     a.push(("markers".into(), u32s(vec![model.markers.len()], &model.markers)));
     a.push(("eval_vertices".into(), u32s(vec![model.eval_vertices.len()], &model.eval_vertices)));
     let l = &model.layout;
@@ -337,6 +341,15 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
     if markers.iter().chain(&eval_vertices).any(|&v| v as usize >= nv) || vertex_motion.len() != nv || info.neutral >= ne {
         return Err(corrupt("marker, evaluation or motion arrays are inconsistent".into()));
     }
+    let regression_labels: Vec<Vec<u32>> = if tensors.contains_key("regression.labels") {
+        let flat = u32v("regression.labels")?;
+        if flat.len() % nv != 0 || flat.is_empty() || flat.iter().any(|&l| l as usize >= nv) || info.regression.is_none() {
+            return Err(corrupt("regression labels are inconsistent".into()));
+        }
+        flat.chunks(nv).map(|c| c.to_vec()).collect()
+    } else {
+        Vec::new()
+    };
     Ok(Model {
         info,
         template,
@@ -346,5 +359,6 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
         markers,
         eval_vertices,
         vertex_motion,
+        regression_labels,
     })
 }

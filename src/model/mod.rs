@@ -8,13 +8,16 @@
 //! * [`train`]: dataset → [`Model`]; [`file`]: the versioned, memory-mappable model file.
 
 pub mod buffer;
+pub mod expected;
 pub mod file;
 pub mod folds;
+pub mod frame;
 pub mod global;
 pub mod prior;
 pub mod local;
 pub mod markers;
 pub mod patches;
+pub mod regression;
 pub mod train;
 pub mod tucker;
 
@@ -66,6 +69,18 @@ pub struct ModelInfo {
     /// these. `None` for models trained before it existed (the guard is then off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub training_folds: Option<BTreeMap<String, Vec<u32>>>,
+    /// The method `synth` uses when none is asked for, chosen at training by held-out
+    /// validation (`None`: `local-regression` when trained, else `global-local`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub default_method: Option<String>,
+    /// The regional regression's selection (`local-regression`, [`regression`]); `None` for
+    /// models trained without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub regression: Option<regression::RegressionInfo>,
+    /// RMS distance the training identities' neutrals moved when brought into the model frame
+    /// ([`frame::align_identities`]), mm; empty when they were not aligned.
+    #[serde(default)]
+    pub identity_alignment_mm: Vec<f64>,
     /// sha256 (hex) of the model content; filled in when saved or loaded.
     #[serde(default)]
     pub content_hash: String,
@@ -97,6 +112,8 @@ pub struct Model {
     /// `#V` RMS expression motion per vertex over the training data (mm): small values mark
     /// the vertices that barely move, used to align new faces to the model frame.
     pub vertex_motion: Vec<f32>,
+    /// Region labels of the regional regression, per layout `#V` values (empty without it).
+    pub regression_labels: Vec<Vec<u32>>,
 }
 
 impl Model {

@@ -280,6 +280,13 @@ fn grow_patch(g: &Graph<'_>, core: &[u32], overlap: f64) -> (Vec<u32>, Vec<f64>)
 /// stretched by `motion` (per-vertex expression motion, mm), so that moving regions get more,
 /// smaller patches. Returns one label per vertex.
 pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec<u32>, PatchError> {
+    automatic_labels_from(mesh, motion, count, None)
+}
+
+/// [`automatic_labels`] with the farthest-point seeding started at vertex `start` (when it lies
+/// in a large component) instead of the most moving vertex: another layout of the same density,
+/// its borders elsewhere (the regional regression averages several, [`crate::model::regression`]).
+pub fn automatic_labels_from(mesh: &Mesh, motion: &[f64], count: usize, start: Option<usize>) -> Result<Vec<u32>, PatchError> {
     let nv = mesh.n_vertices();
     if motion.len() != nv {
         return Err(PatchError::MotionCount { got: motion.len(), want: nv });
@@ -310,7 +317,10 @@ pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec
     if n_big > count {
         return Err(PatchError::Components { components: n_big, asked: count });
     }
-    let first = (0..nv).filter(|&v| big[v]).max_by(|&a, &b| motion[a].total_cmp(&motion[b]).then(b.cmp(&a))).unwrap_or(0);
+    let first = match start {
+        Some(s) if s < nv && big[s] => s,
+        _ => (0..nv).filter(|&v| big[v]).max_by(|&a, &b| motion[a].total_cmp(&motion[b]).then(b.cmp(&a))).unwrap_or(0),
+    };
     let mut seeds = vec![first as u32];
     let mut dist = vec![f64::INFINITY; nv];
     let mut owner = vec![0u32; nv];

@@ -8,6 +8,7 @@ use crate::dataset::Dataset;
 use crate::model::global::GlobalModel;
 use crate::model::local::{train_local_models, LocalModelError};
 use crate::model::markers::{choose_markers, DEFAULT_MARKER_COUNT};
+use crate::model::regression::{RegressionError, RegressionSettings};
 use crate::model::patches::{automatic_labels, PatchError, PatchLayout, DEFAULT_OVERLAP, DEFAULT_PATCH_COUNT};
 use crate::model::tucker::{Truncation, TuckerError};
 use crate::model::{Model, ModelInfo, MODEL_FORMAT};
@@ -34,6 +35,16 @@ pub struct TrainSettings {
     /// Identities left out in turn for that selection (0: no selection).
     #[serde(default = "default_prior_folds")]
     pub global_prior_folds: usize,
+    /// Bring every training identity into the model frame first ([`crate::model::frame`]).
+    #[serde(default = "default_true")]
+    pub align_identities: bool,
+    /// The regional regression (`local-regression`) and its selection.
+    #[serde(default)]
+    pub regression: RegressionSettings,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_prior_candidates() -> Vec<f64> {
@@ -55,6 +66,8 @@ impl Default for TrainSettings {
             exclude: Vec::new(),
             global_prior_candidates: default_prior_candidates(),
             global_prior_folds: default_prior_folds(),
+            align_identities: true,
+            regression: RegressionSettings::default(),
         }
     }
 }
@@ -72,6 +85,8 @@ pub enum TrainError {
     Patches(#[from] PatchError),
     #[error("local models: {0}")]
     Local(#[from] LocalModelError),
+    #[error("regional regression: {0}")]
+    Regression(#[from] RegressionError),
     #[error("marker {marker} is not a template vertex (the template has {vertices})")]
     Marker { marker: u32, vertices: usize },
 }
@@ -133,6 +148,18 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     let nv = ds.n_vertices();
     let motion = vertex_motion(ds);
     lap("motion", &mut seconds);
+    let aligned;
+    let mut identity_alignment_mm = Vec::new();
+    let ds = if settings.align_identities {
+        let mut copy = ds.clone();
+        let m32: Vec<f32> = motion.iter().map(|&m| m as f32).collect();
+        identity_alignment_mm = crate::model::frame::align_identities(&mut copy, &m32);
+        aligned = copy;
+        &aligned
+    } else {
+        ds
+    };
+    lap("align_identities", &mut seconds);
     tracing::info!(vertices = nv, identities = ds.n_identities(), expressions = ds.n_expressions(), "training the global model");
     let global = GlobalModel::train(ds, settings.global_truncation)?;
     lap("global", &mut seconds);
@@ -164,6 +191,15 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     let global_prior = crate::model::prior::best_prior(&global_prior_scores);
     lap("global_prior", &mut seconds);
 
+    let (regression_labels, regression) = if settings.regression.enabled && ds.n_identities() >= 3 {
+        tracing::info!("choosing the regional regression (exact leave one identity out)");
+        let (labels, info) = crate::model::regression::choose(&global, &ds.template, &motion, &eval_vertices, &ds.expressions, ds.neutral, &settings.regression)?;
+        (labels, Some(info))
+    } else {
+        (Vec::new(), None)
+    };
+    lap("regression", &mut seconds);
+
     let training_folds = crate::model::folds::training_folds(ds, &crate::mesh::triangulate::triangulate(&ds.template));
     lap("training_folds", &mut seconds);
 
@@ -184,6 +220,9 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         global_prior,
         global_prior_scores,
         training_folds: Some(training_folds),
+        default_method: None,
+        regression,
+        identity_alignment_mm,
         content_hash: String::new(),
     };
     Ok(Model {
@@ -195,5 +234,6 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         markers,
         eval_vertices,
         vertex_motion: motion.iter().map(|&m| m as f32).collect(),
+        regression_labels,
     })
 }

@@ -70,7 +70,11 @@ impl JobOptions {
         let names = self.expressions.clone().unwrap_or_default();
         Ok(JobSettings {
             expressions: expression_indices(model, &names).map_err(|e| invalid(e.to_string()))?,
-            method: self.method.unwrap_or(Method::GlobalLocal),
+            method: match self.method {
+                Some(m) if !m.available(model) => return Err(invalid(format!("method {} is not available with this model (it has no regional regression; retrain it)", m.name()))),
+                Some(m) => m,
+                None => Method::default_for(model),
+            },
             synth: synth.clone(),
             formats: self.format_set(source_of)?,
             units: self.units.unwrap_or(Units::Mm),

@@ -1,27 +1,24 @@
 //! Bringing a user's neutral into the model frame and results back out:
-//! a robust similarity transform over the vertices that barely move in any expression.
+//! a robust alignment over the vertices that barely move in any expression ([`crate::model::frame`]).
 //!
 //! `synth(move(x)) = move(synth(x))` holds because every result is mapped back with the inverse
 //! of the transform estimated on the input.
 
-use crate::mesh::procrustes::{robust_procrustes, Motion, ProcrustesError, RobustAlignment, Similarity};
+use crate::mesh::procrustes::{ProcrustesError, RobustAlignment, Similarity};
 use crate::model::Model;
 
-/// Weight of vertex `v` in the alignment: `1 / (1 + (motion_v / m₀)²)` with `m₀` the 25th
-/// percentile of the model's per-vertex expression motion, so the skull-fixed parts (forehead,
-/// nose bridge, temples) dominate and the jaw and lips barely count.
+/// The model's alignment weights ([`crate::model::frame::rigidity_weights`] of its per-vertex
+/// expression motion).
 pub fn rigidity_weights(model: &Model) -> Vec<f64> {
-    let mut sorted: Vec<f32> = model.vertex_motion.clone();
-    sorted.sort_by(|a, b| a.total_cmp(b));
-    let m0 = (sorted.get(sorted.len() / 4).copied().unwrap_or(1.0) as f64).max(1e-3);
-    model.vertex_motion.iter().map(|&m| 1.0 / (1.0 + (m as f64 / m0).powi(2))).collect()
+    crate::model::frame::rigidity_weights(&model.vertex_motion)
 }
 
-/// The similarity taking `points` (a neutral in the template's topology, any pose, scale and
-/// units) onto the model's template, estimated with outlier down-weighting.
+/// The transform taking `points` (a neutral in the template's topology, any pose, scale and
+/// units) onto the model's template: robust, rigid near the template's size, a similarity far
+/// from it ([`crate::model::frame::align_onto_template`]) — the frame the training identities
+/// were brought into.
 pub fn align_to_model(model: &Model, points: &[[f64; 3]]) -> Result<RobustAlignment, ProcrustesError> {
-    let w = rigidity_weights(model);
-    robust_procrustes(points, &model.template.points, Some(&w), Motion::Similarity, 10)
+    crate::model::frame::align_onto_template(points, &model.template.points, &rigidity_weights(model))
 }
 
 /// Applies `t` to every point.

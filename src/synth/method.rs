@@ -22,6 +22,8 @@ use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstrain
 use crate::synth::reconstruct::{blend_patches, Backdrop, GradientBlend};
 use crate::synth::transfer::TransferSolver;
 use crate::synth::{SynthError, SynthSettings};
+use crate::model::regression::{Identities, RegionSystems};
+use faer::Mat;
 
 /// A synthesis method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
@@ -36,6 +38,13 @@ pub enum Method {
     /// Deformation transfer of the global model's motion onto the neutral ([SP04]).
     #[serde(rename = "transfer")]
     Transfer,
+    /// Regional ridge regression of every expression's motion on the neutral's own shape, region
+    /// by region, several layouts averaged ([`crate::model::regression`]).
+    #[serde(rename = "local-regression")]
+    LocalRegression,
+    /// The mean training motion of each expression added to the neutral (no model).
+    #[serde(rename = "copy-delta")]
+    CopyDelta,
     /// Ablation (Fig. 9, 2): sparse samples → local expression models only.
     #[serde(rename = "ablation-sparse-expression")]
     SparseExpression,
@@ -46,7 +55,7 @@ pub enum Method {
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 5] = [Method::GlobalLocal, Method::Global, Method::Transfer, Method::SparseExpression, Method::SparseIdentity];
+    pub const ALL: [Method; 7] = [Method::GlobalLocal, Method::LocalRegression, Method::Global, Method::Transfer, Method::CopyDelta, Method::SparseExpression, Method::SparseIdentity];
 
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
@@ -54,6 +63,8 @@ impl Method {
             Method::GlobalLocal => "global-local",
             Method::Global => "global",
             Method::Transfer => "transfer",
+            Method::LocalRegression => "local-regression",
+            Method::CopyDelta => "copy-delta",
             Method::SparseExpression => "ablation-sparse-expression",
             Method::SparseIdentity => "ablation-sparse-identity",
         }
@@ -62,6 +73,29 @@ impl Method {
     /// Parses a method name.
     pub fn parse(s: &str) -> Option<Method> {
         Method::ALL.into_iter().find(|m| m.name() == s)
+    }
+
+    /// Whether `model` can run this method (`local-regression` needs the regression trained).
+    pub fn available(self, model: &Model) -> bool {
+        self != Method::LocalRegression || (!model.regression_labels.is_empty() && model.info.regression.is_some())
+    }
+
+    /// The methods `model` can run, in report order.
+    pub fn available_for(model: &Model) -> Vec<Method> {
+        Method::ALL.into_iter().filter(|m| m.available(model)).collect()
+    }
+
+    /// The method used when none is asked for: the one training's validation chose
+    /// (`ModelInfo::default_method`), else `local-regression` when the model has it, else
+    /// `global-local`.
+    pub fn default_for(model: &Model) -> Method {
+        model
+            .info
+            .default_method
+            .as_deref()
+            .and_then(Method::parse)
+            .filter(|m| m.available(model))
+            .unwrap_or(if Method::LocalRegression.available(model) { Method::LocalRegression } else { Method::GlobalLocal })
     }
 }
 
@@ -118,6 +152,11 @@ pub struct ModelContext<'m> {
     /// Per model expression, per triangle: whether some training identity folds it
     /// (`ModelInfo::training_folds`); `None` for models without the list (no guard).
     pub known_folds: Option<Vec<Vec<bool>>>,
+    /// The training identities in the global model's coordinates (`copy-delta`,
+    /// `local-regression`).
+    pub identities: Identities,
+    /// The regional regression's systems, when the model has it.
+    pub regression: Option<RegionSystems>,
 }
 
 impl<'m> ModelContext<'m> {
@@ -178,7 +217,15 @@ impl<'m> ModelContext<'m> {
                 })
                 .collect()
         });
-        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone(), gradient_blend, fold_guard, known_folds }
+        let identities = Identities::new(&model.global, model.info.neutral);
+        let regression = if Method::LocalRegression.available(model) {
+            RegionSystems::new(&identities, model.regression_labels.clone())
+                .map_err(|e| tracing::warn!("the model's regional regression is unusable ({e}): local-regression unavailable"))
+                .ok()
+        } else {
+            None
+        };
+        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone(), gradient_blend, fold_guard, known_folds, identities, regression }
     }
 
     /// One mesh from the posed patches (§6.3.4): the gradient-domain reconstruction when
@@ -217,6 +264,12 @@ pub struct TargetContext<'c> {
     /// Local-expression reconstruction of the neutral (for [`DenseConstraints::Motion`]).
     expression_neutral: Option<Vec<[f64; 3]>>,
     transfer: Option<TransferSolver>,
+    /// `local-regression`: per vertex the identity coefficients of its regions' prediction
+    /// (`#V × r`).
+    pub regression: Option<Mat<f64>>,
+    /// How far the neutral lies from the training identities by the regression's regions
+    /// ([`RegionSystems::z_score`]).
+    pub regression_z: Option<f64>,
     /// Seconds spent per preparation stage.
     pub seconds: Vec<(String, f64)>,
 }
@@ -270,6 +323,8 @@ impl<'c> TargetContext<'c> {
             identity_sparse: None,
             expression_neutral: None,
             transfer: None,
+            regression: None,
+            regression_z: None,
             seconds,
         })
     }
@@ -297,6 +352,15 @@ impl<'c> TargetContext<'c> {
             let (pts, _) = self.local_expression_step(ctx, model.info.neutral, &self.global_neutral, settings)?;
             self.expression_neutral = Some(pts);
             self.seconds.push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
+            clock = Instant::now();
+        }
+        if self.regression.is_none() && wants(Method::LocalRegression) {
+            let sys = ctx.regression.as_ref().ok_or(SynthError::NoRegression)?;
+            let ridge = model.info.regression.as_ref().map_or(0.1, |r| r.ridge);
+            let flat: Vec<f64> = self.neutral.iter().flat_map(|p| p.iter().copied()).collect();
+            self.regression = Some(sys.coefficients(&ctx.identities, &flat, ridge));
+            self.regression_z = Some(sys.z_score(&ctx.identities, &flat, ridge));
+            self.seconds.push(("regression".to_string(), clock.elapsed().as_secs_f64()));
             clock = Instant::now();
         }
         if self.transfer.is_none() && wants(Method::Transfer) {
@@ -440,6 +504,38 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
             seconds.push(("transfer".to_string(), t0.elapsed().as_secs_f64()));
             p
         }
+        Method::CopyDelta | Method::LocalRegression if e == model.info.neutral => target.neutral.clone(),
+        Method::CopyDelta => {
+            let p = regional_motion(ctx, target, e, None);
+            seconds.push(("copy_delta".to_string(), t0.elapsed().as_secs_f64()));
+            p
+        }
+        Method::LocalRegression => {
+            let coef = target.regression.as_ref().ok_or(SynthError::NotPrepared("regional regression"))?;
+            let mut points = regional_motion(ctx, target, e, Some(coef));
+            // Where the prediction folds a triangle that neither the training data nor the
+            // copy of the mean motion folds, the copy stands in (smoothly).
+            let copy = regional_motion(ctx, target, e, None);
+            let rounds = if ctx.known_folds.is_some() { settings.fold_guard_rounds } else { 0 };
+            let mut weight = vec![0.0f64; points.len()];
+            let regressed = points.clone();
+            let mut guarded = 0usize;
+            for round in 0..rounds {
+                let known = ctx.known_folds.as_ref().map_or(&[][..], |k| &k[e][..]);
+                let folded = ctx.fold_guard.artifacts(&points, &target.neutral, &copy, known);
+                if folded.is_empty() {
+                    break;
+                }
+                guarded += folded.len();
+                let region = ctx.fold_guard.region(&folded, 1 + 2 * round, 2 + round);
+                for (w, g) in weight.iter_mut().zip(&region) {
+                    *w = 1.0 - (1.0 - *w) * (1.0 - g);
+                }
+                points = regressed.iter().zip(&copy).zip(&weight).map(|((r, c), &w)| [r[0] + w * (c[0] - r[0]), r[1] + w * (c[1] - r[1]), r[2] + w * (c[2] - r[2])]).collect();
+            }
+            seconds.push(("local_regression".to_string(), t0.elapsed().as_secs_f64()));
+            return check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded, global_pose: None });
+        }
         Method::SparseExpression | Method::GlobalLocal | Method::SparseIdentity if e == model.info.neutral && method != Method::SparseExpression => {
             // The identity models reproduce the neutral exactly: it is the input.
             target.neutral.clone()
@@ -514,6 +610,31 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     solves.push(("local_identity".to_string(), en, it));
     seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
     check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded, global_pose: None })
+}
+
+/// The target's neutral plus the motion into `e` of per-vertex identity coefficients: `coef`
+/// (`#V × r`, the regional regression) or, for `None`, the mean training identity (the mean
+/// training motion, `copy-delta`). `#V` points, model frame.
+fn regional_motion(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, coef: Option<&Mat<f64>>) -> Vec<[f64; 3]> {
+    let ids = &ctx.identities;
+    let d = ids.motion_basis(&ctx.model.global, e);
+    let r = ids.rank();
+    target
+        .neutral
+        .par_iter()
+        .enumerate()
+        .map(|(v, t)| {
+            let mut p = *t;
+            for (a, pa) in p.iter_mut().enumerate() {
+                let f = 3 * v + a;
+                *pa += match coef {
+                    Some(c) => (0..r).map(|k| d[(f, k)] * c[(v, k)]).sum::<f64>(),
+                    None => (0..r).map(|k| d[(f, k)] * ids.ubar[k]).sum::<f64>(),
+                };
+            }
+            p
+        })
+        .collect()
 }
 
 fn check_finite(model: &Model, e: usize, r: ExpressionResult) -> Result<ExpressionResult, SynthError> {

@@ -102,6 +102,8 @@ pub enum SynthError {
     Solve(#[from] local_solve::SolveError),
     #[error("{0}")]
     Transfer(#[from] transfer::TransferError),
+    #[error("this model has no regional regression (trained with it disabled, or before it existed): retrain it for local-regression, or pick another --method")]
+    NoRegression,
     #[error("internal: {0} was not prepared for this method")]
     NotPrepared(&'static str),
     #[error("the result for expression {expression} is not finite (the solve diverged)")]

@@ -1,0 +1,105 @@
+//! The model frame: every training identity and every new neutral is brought onto the template
+//! by the same robust alignment over the vertices that barely move, so that what the model
+//! learns about a face (and what the regional regression reads off a neutral) is its shape, not
+//! where the scanner put it.
+//!
+//! The alignment is rigid unless the face is far from the template's size (more than
+//! [`MAX_RIGID_SCALE`]× larger or smaller — other units, or another scan scale): a face's size
+//! is part of its identity (a larger head moves its jaw further), and a similarity would
+//! normalise it away.
+
+use crate::dataset::Dataset;
+use crate::mesh::procrustes::{robust_procrustes, Motion, ProcrustesError, RobustAlignment};
+
+/// Beyond this scale ratio to the template the alignment includes a uniform scale.
+pub const MAX_RIGID_SCALE: f64 = 1.5;
+
+/// Weight of vertex `v` in the alignment: `1 / (1 + (motion_v / m₀)²)` with `m₀` the 25th
+/// percentile of the per-vertex expression motion (`#V` values, mm), so the skull-fixed parts
+/// (forehead, nose bridge, temples) dominate and the jaw and lips barely count.
+pub fn rigidity_weights(motion: &[f32]) -> Vec<f64> {
+    let mut sorted: Vec<f32> = motion.to_vec();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let m0 = (sorted.get(sorted.len() / 4).copied().unwrap_or(1.0) as f64).max(1e-3);
+    motion.iter().map(|&m| 1.0 / (1.0 + (m as f64 / m0).powi(2))).collect()
+}
+
+/// The transform taking `points` (`#V`, any pose and units) onto `template` (`#V`, mm):
+/// robust similarity, replaced by the robust rigid alignment when the similarity's scale is
+/// within [`MAX_RIGID_SCALE`] of 1.
+pub fn align_onto_template(points: &[[f64; 3]], template: &[[f64; 3]], weights: &[f64]) -> Result<RobustAlignment, ProcrustesError> {
+    let similar = robust_procrustes(points, template, Some(weights), Motion::Similarity, 10)?;
+    let s = similar.transform.scale;
+    if s <= MAX_RIGID_SCALE && s >= 1.0 / MAX_RIGID_SCALE {
+        return robust_procrustes(points, template, Some(weights), Motion::Rigid, 10);
+    }
+    Ok(similar)
+}
+
+/// Moves every identity of `ds` (all its expressions with it) by the alignment of its neutral
+/// onto the template ([`align_onto_template`], weights from `motion`, `#V` mm). Identities
+/// whose alignment fails (degenerate neutral) are left as they are. Returns the RMS distance,
+/// per identity, its neutral moved (mm).
+pub fn align_identities(ds: &mut Dataset, motion: &[f32]) -> Vec<f64> {
+    let weights = rigidity_weights(motion);
+    let nv = ds.n_vertices();
+    let ne = ds.n_expressions();
+    let template = ds.template.points.clone();
+    let mut moved = Vec::with_capacity(ds.n_identities());
+    for i in 0..ds.n_identities() {
+        let neutral: Vec<[f64; 3]> = {
+            let s = ds.shape(i, ds.neutral);
+            (0..nv).map(|v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64]).collect()
+        };
+        let Ok(a) = align_onto_template(&neutral, &template, &weights) else {
+            moved.push(0.0);
+            continue;
+        };
+        let t = a.transform;
+        let mut sq = 0.0;
+        for e in 0..ne {
+            let o = (i * ne + e) * 3 * nv;
+            for v in 0..nv {
+                let p = [ds.shapes[o + 3 * v] as f64, ds.shapes[o + 3 * v + 1] as f64, ds.shapes[o + 3 * v + 2] as f64];
+                let q = t.apply(p);
+                if e == ds.neutral {
+                    sq += (0..3).map(|k| (q[k] - p[k]).powi(2)).sum::<f64>();
+                }
+                for k in 0..3 {
+                    ds.shapes[o + 3 * v + k] = q[k] as f32;
+                }
+            }
+        }
+        moved.push((sq / nv.max(1) as f64).sqrt());
+    }
+    moved
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::procrustes::{axis_angle, Similarity};
+
+    fn cloud() -> Vec<[f64; 3]> {
+        (0..60).map(|i| {
+            let t = i as f64 * 0.37;
+            [40.0 * t.sin(), 30.0 * (1.3 * t).cos(), 20.0 * (0.7 * t).sin() + 0.5 * t]
+        }).collect()
+    }
+
+    #[test]
+    fn size_is_kept_near_the_template_and_units_are_undone_far_from_it() {
+        let template = cloud();
+        let w = vec![1.0; template.len()];
+        for (scale, expect_rigid) in [(1.2, true), (0.8, true), (10.0, false), (0.1, false)] {
+            let m = Similarity { scale, rotation: axis_angle([0.2, 1.0, 0.1], 0.7), translation: [5.0, -3.0, 40.0] };
+            let moved: Vec<[f64; 3]> = template.iter().map(|&p| m.apply(p)).collect();
+            let a = align_onto_template(&moved, &template, &w).unwrap();
+            if expect_rigid {
+                assert!((a.transform.scale - 1.0).abs() < 1e-12, "scale {scale}: rigid expected");
+            } else {
+                assert!((a.transform.scale * scale - 1.0).abs() < 1e-6, "scale {scale}: similarity expected, got {}", a.transform.scale);
+            }
+        }
+    }
+}

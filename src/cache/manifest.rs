@@ -147,6 +147,11 @@ pub struct Manifest {
     /// (`extra.registration`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub registration: Option<serde_json::Value>,
+    /// How good the rig is expected to be: per expression the model's held-out error for the
+    /// method used (`expected_error`), and the extrapolation check of this neutral
+    /// (`synth::quality::RigQuality`; copied from `diagnostics.extra.quality`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quality: Option<serde_json::Value>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gltf: Option<GltfLayout>,
     #[serde(default, skip_serializing_if = "Option::is_none")]

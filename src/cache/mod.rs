@@ -421,6 +421,7 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
             extra: req.extra.clone(),
         },
         registration: req.extra.get("registration").cloned(),
+        quality: req.extra.get("quality").cloned(),
         gltf: gltf_layout,
         usd: usd_layout,
         exr: exr_info,

@@ -36,6 +36,9 @@ pub struct IctArgs {
     /// Random seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// The law that makes the identity-specific expressions (docs/results.md: the families).
+    #[arg(long, value_enum, default_value_t = rigsynth::dataset::ict_laws::IctLaw::Anatomy)]
+    pub law: rigsynth::dataset::ict_laws::IctLaw,
 }
 
 #[derive(Debug, Args)]
@@ -89,7 +92,7 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
                 anyhow::bail!("{}: no ICT-FaceKit data (template.obj, meta.json, identity_modes_skin_f32.bin, expression_deltas_skin_f32.bin)", a.ict.display());
             }
             let bar = spinner("assembling", quiet);
-            let ds = rigsynth::dataset::ict::assemble(&a.ict, a.identities, &rigsynth::dataset::ict::DEFAULT_EXPRESSIONS, a.seed)?;
+            let ds = rigsynth::dataset::ict::assemble_with(&a.ict, a.identities, &rigsynth::dataset::ict::DEFAULT_EXPRESSIONS, a.seed, a.law)?;
             write_dataset(&ds, &a.out)?;
             bar.finish_and_clear();
             println!("wrote {}: {} identities × {} expressions, {} vertices (ICT-FaceKit skin, mm)", a.out.display(), ds.n_identities(), ds.n_expressions(), ds.n_vertices());

@@ -51,7 +51,7 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     let ds = load_dataset(&a.dataset)?;
     let methods = if a.methods.is_empty() { Method::available_for(&model) } else { a.methods.clone() };
     bar.set_message(format!("evaluating {} identities", a.identities.len()));
-    let settings = a.tuning.settings()?;
+    let settings = a.tuning.settings_for(&model)?;
     // Heatmaps of the first identity's jawOpen / mouthSmile_L / browInnerUp (else its first
     // three evaluated expressions).
     let keep = match &a.plots {

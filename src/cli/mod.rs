@@ -3,6 +3,7 @@
 
 pub mod batch;
 pub mod bench;
+pub mod choices;
 pub mod dataset;
 pub mod demo;
 pub mod eval;

@@ -50,6 +50,9 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
         Some(f) => println!("  training folds: {} triangle folds over {} expressions (kept by the fold guard)", f.values().map(Vec::len).sum::<usize>(), f.values().filter(|v| !v.is_empty()).count()),
         None => println!("  training folds: not recorded (model from before the fold guard; the guard is off)"),
     }
+    for line in crate::cli::choices::choice_lines(&model) {
+        println!("  {line}");
+    }
     let landmarks: Vec<&str> = model.info.landmarks.keys().map(|k| k.as_str()).collect();
     println!("  landmarks ({}, the names a <scan>.landmarks.json may use): {}", landmarks.len(), if landmarks.is_empty() { "none".to_string() } else { landmarks.join(", ") });
     if a.verify {

@@ -74,29 +74,30 @@ impl JobFlags {
 
     /// The job settings for `model` (resolves the expression names).
     pub fn job_settings(&self, model: &rigsynth::model::Model) -> anyhow::Result<JobSettings> {
-        Ok(self.options().settings(model, &self.tuning.settings()?, std::path::Path::new("the command line"))?)
+        Ok(self.options().settings(model, &self.tuning.settings_for(model)?, std::path::Path::new("the command line"))?)
     }
 }
 
 /// The synthesis settings a user may change (defaults in docs/method.md).
 #[derive(Debug, Args)]
 pub struct SynthFlags {
-    /// Weight of the overlap term λ_O (paper Eq. 15).
-    #[arg(long, default_value_t = SynthSettings::default().solve.lambda_overlap, value_parser = non_negative)]
-    pub lambda_overlap: f64,
+    /// Weight of the overlap term λ_O (paper Eq. 15) [default: the model's validated value,
+    /// else 0.1; likewise for every tunable below, see `model info`].
+    #[arg(long, value_parser = non_negative)]
+    pub lambda_overlap: Option<f64>,
     /// Weight of the subspace-consistency term λ_C (paper Eq. 16).
-    #[arg(long, default_value_t = SynthSettings::default().solve.lambda_consistency, value_parser = non_negative)]
-    pub lambda_consistency: f64,
+    #[arg(long, value_parser = non_negative)]
+    pub lambda_consistency: Option<f64>,
     /// Weight of the identity prior of the global fit (Eq. 4).
     #[arg(long, value_parser = non_negative)]
     pub global_prior: Option<f64>,
     /// Weight of the identity prior of the per-patch identity fits (Eq. 11).
-    #[arg(long, default_value_t = SynthSettings::default().identity_prior, value_parser = non_negative)]
-    pub identity_prior: f64,
+    #[arg(long, value_parser = non_negative)]
+    pub identity_prior: Option<f64>,
     /// Weight of the global model's coarse shape at non-marker vertices in the sparse step
     /// (0 = markers only, as in the paper).
-    #[arg(long, default_value_t = SynthSettings::default().coarse_weight, value_parser = non_negative)]
-    pub coarse_weight: f64,
+    #[arg(long, value_parser = non_negative)]
+    pub coarse_weight: Option<f64>,
     /// Local expression models fitted to the coarse motion ("motion") or to absolute positions
     /// as in the paper ("absolute").
     #[arg(long, default_value = "motion", value_parser = ["motion", "absolute"])]
@@ -112,8 +113,8 @@ pub struct SynthFlags {
     pub blend_anchor: f64,
     /// global-local: below about this much motion of the global model (mm) the local
     /// correction fades out to the coarse shape, so still skin stays still; 0 = off.
-    #[arg(long, default_value_t = SynthSettings::default().motion_fade_mm, value_parser = non_negative)]
-    pub motion_fade: f64,
+    #[arg(long, value_parser = non_negative)]
+    pub motion_fade: Option<f64>,
     /// global-local: rounds of the fold guard (where the result folds a triangle that no
     /// training identity folds in that expression, nor the coarse shape, the coarse shape
     /// stands in around it); 0 = off.
@@ -125,17 +126,27 @@ pub struct SynthFlags {
 }
 
 impl SynthFlags {
-    /// Validated settings.
+    /// Validated settings over the built-in defaults (checks the flags; see
+    /// [`Self::settings_for`] for a model's).
     pub fn settings(&self) -> anyhow::Result<SynthSettings> {
-        let mut s = SynthSettings::default();
+        self.apply(SynthSettings::default())
+    }
+
+    /// Validated settings for `model`: its validated values ([`SynthSettings::for_model`]),
+    /// then the flags given.
+    pub fn settings_for(&self, model: &rigsynth::model::Model) -> anyhow::Result<SynthSettings> {
+        self.apply(SynthSettings::for_model(model))
+    }
+
+    fn apply(&self, mut s: SynthSettings) -> anyhow::Result<SynthSettings> {
         for (name, v) in [
-            ("--lambda-overlap", self.lambda_overlap),
-            ("--lambda-consistency", self.lambda_consistency),
+            ("--lambda-overlap", self.lambda_overlap.unwrap_or(0.0)),
+            ("--lambda-consistency", self.lambda_consistency.unwrap_or(0.0)),
             ("--global-prior", self.global_prior.unwrap_or(0.0)),
-            ("--identity-prior", self.identity_prior),
-            ("--coarse-weight", self.coarse_weight),
+            ("--identity-prior", self.identity_prior.unwrap_or(0.0)),
+            ("--coarse-weight", self.coarse_weight.unwrap_or(0.0)),
             ("--blend-anchor", self.blend_anchor),
-            ("--motion-fade", self.motion_fade),
+            ("--motion-fade", self.motion_fade.unwrap_or(0.0)),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 anyhow::bail!("{name} must be a finite number ≥ 0, got {v}");
@@ -144,14 +155,14 @@ impl SynthFlags {
         if self.max_iterations == 0 {
             anyhow::bail!("--max-iterations must be at least 1");
         }
-        s.solve.lambda_overlap = self.lambda_overlap;
-        s.solve.lambda_consistency = self.lambda_consistency;
+        s.solve.lambda_overlap = self.lambda_overlap.unwrap_or(s.solve.lambda_overlap);
+        s.solve.lambda_consistency = self.lambda_consistency.unwrap_or(s.solve.lambda_consistency);
         s.solve.max_iterations = self.max_iterations;
         s.solve.blend_anchor = self.blend_anchor;
-        s.global_prior = self.global_prior;
-        s.identity_prior = self.identity_prior;
-        s.coarse_weight = self.coarse_weight;
-        s.motion_fade_mm = self.motion_fade;
+        s.global_prior = self.global_prior.or(s.global_prior);
+        s.identity_prior = self.identity_prior.unwrap_or(s.identity_prior);
+        s.coarse_weight = self.coarse_weight.unwrap_or(s.coarse_weight);
+        s.motion_fade_mm = self.motion_fade.unwrap_or(s.motion_fade_mm);
         s.fold_guard_rounds = self.fold_guard;
         s.expression_form = if self.expression_form == "absolute" { ExpressionForm::Absolute } else { ExpressionForm::Motion };
         s.identity_form = if self.identity_form == "absolute" { IdentityForm::Absolute } else { IdentityForm::Motion };

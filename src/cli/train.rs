@@ -8,7 +8,8 @@ use clap::Args;
 use crate::cli::progress::spinner;
 use rigsynth::dataset::load_dataset;
 use rigsynth::model::tucker::Truncation;
-use rigsynth::model::{save_model, train, TrainSettings};
+use rigsynth::eval::validate::train_validated;
+use rigsynth::model::{save_model, TrainSettings};
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -40,6 +41,16 @@ pub struct TrainArgs {
     /// then uses its default).
     #[arg(long, default_value_t = TrainSettings::default().global_prior_folds)]
     pub prior_folds: usize,
+    /// Identities held out in turn by the validation of the whole method, which chooses the
+    /// default method and global-local's settings (0: no validation).
+    #[arg(long, default_value_t = TrainSettings::default().validation.folds)]
+    pub validation_folds: usize,
+    /// Expressions scored by that validation (the most moving).
+    #[arg(long, default_value_t = TrainSettings::default().validation.max_expressions, value_parser = crate::cli::synth::at_least_one)]
+    pub validation_expressions: usize,
+    /// Train no regional regression (the model then has no local-regression).
+    #[arg(long)]
+    pub no_regression: bool,
 }
 
 /// A fraction in (0, 1].
@@ -73,8 +84,12 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
         global_prior_folds: a.prior_folds,
         ..TrainSettings::default()
     };
+    let mut settings = settings;
+    settings.validation.folds = a.validation_folds;
+    settings.validation.max_expressions = a.validation_expressions;
+    settings.regression.enabled = !a.no_regression;
     bar.set_message("training");
-    let mut model = train(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
+    let mut model = train_validated(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
     bar.set_message("writing the model");
     save_model(&mut model, &a.out)?;
     bar.finish_and_clear();
@@ -98,6 +113,9 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     if let Some(p) = model.info.global_prior {
         let scores: Vec<String> = model.info.global_prior_scores.iter().map(|c| format!("{}: {:.3} mm", c.prior, c.held_out_mm)).collect();
         println!("global prior {p} (leave-one-identity-out coarse-motion error: {})", scores.join(", "));
+    }
+    for line in crate::cli::choices::choice_lines(&model) {
+        println!("{line}");
     }
     Ok(true)
 }

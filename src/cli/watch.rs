@@ -103,7 +103,7 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
         anyhow::bail!("no model: give --model MODEL or `model = \"…\"` in the config file");
     };
     let node = config.node.clone().unwrap_or_else(host_name);
-    let synth = a.job.tuning.settings()?;
+    a.job.tuning.settings()?;
     let root = Root::open_with(&config.root, &config.ingest.iter().map(|f| f.path.clone()).collect::<Vec<_>>())?;
     // Idle status connections must never exhaust the descriptors the pipeline needs.
     match rigsynth::daemon::server::raise_open_file_limit() {
@@ -112,6 +112,7 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
         Err(e) => tracing::warn!("cannot raise the open-file limit: {e}"),
     }
     let model = load_model(&model_path, true)?;
+    let synth = a.job.tuning.settings_for(&model)?;
     let settings = WatchSettings {
         node: node.clone(),
         poll: Duration::from_millis(config.poll_ms),

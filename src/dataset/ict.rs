@@ -30,6 +30,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::dataset::ict_laws::{mechanics, mechanics_shape, tissue_shape, tissue_thickness, IctLaw, IdentityShape};
 use crate::dataset::{Dataset, Units};
 use crate::mesh::adjacency::vertex_adjacency;
 use crate::mesh::io::read_mesh;
@@ -71,8 +72,15 @@ fn read_f32(path: &Path, count: usize) -> Result<Vec<f32>, IctError> {
     Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
 }
 
-/// Assembles `n_identities` random identities (seeded) × (neutral + `expressions`).
+/// Assembles `n_identities` random identities (seeded) × (neutral + `expressions`) by the
+/// anatomy law.
 pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64) -> Result<Dataset, IctError> {
+    assemble_with(dir, n_identities, expressions, seed, IctLaw::Anatomy)
+}
+
+/// [`assemble`] with the expressions made by `law` ([`crate::dataset::ict_laws`]); identities
+/// are named by the law's prefix.
+pub fn assemble_with(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64, law: IctLaw) -> Result<Dataset, IctError> {
     let mut template = read_mesh(&dir.join("template.obj"))?;
     let nv = template.n_vertices();
     let meta_path = dir.join("meta.json");
@@ -116,6 +124,7 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
             .collect()
     };
     let masks = [region(48..68, 25.0), region(36..48, 20.0), region(17..27, 20.0)];
+    let generic_normals = vertex_normals_for(&template, &generic);
     let ne = expressions.len() + 1;
     let mut shapes = vec![0f32; n_identities * ne * 3 * nv];
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -140,17 +149,43 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
                 shapes[base + 3 * v + k] = neutral[v][k] as f32;
             }
         }
+        let shape_of = IdentityShape { generic: &generic, neutral: &neutral, normals: &normals, generic_normals: &generic_normals, two_rings: &two_rings, landmarks: &lms };
+        let thickness = (law == IctLaw::Tissue).then(|| tissue_thickness(&shape_of));
+        let mech = (law == IctLaw::Mechanics).then(|| mechanics(&shape_of));
         for (slot, &e) in expr_idx.iter().enumerate() {
             let d = &deltas[e * nv * 3..(e + 1) * nv * 3];
             let o = base + (slot + 1) * 3 * nv;
-            for v in 0..nv {
-                let de = [10.0 * d[3 * v] as f64, 10.0 * d[3 * v + 1] as f64, 10.0 * d[3 * v + 2] as f64];
-                let j = &jac[v];
-                let mag2 = de[0] * de[0] + de[1] * de[1] + de[2] * de[2];
+            let raw: Vec<[f64; 3]> = (0..nv).map(|v| [10.0 * d[3 * v] as f64, 10.0 * d[3 * v + 1] as f64, 10.0 * d[3 * v + 2] as f64]).collect();
+            let mapped = |v: usize| -> [f64; 3] {
+                let (j, de) = (&jac[v], raw[v]);
+                [0, 1, 2].map(|k| j[k][0] * de[0] + j[k][1] * de[1] + j[k][2] * de[2])
+            };
+            let shape: Vec<[f64; 3]> = match law {
+                IctLaw::Anatomy => (0..nv)
+                    .map(|v| {
+                        let de = raw[v];
+                        let mag2 = de[0] * de[0] + de[1] * de[1] + de[2] * de[2];
+                        let jd = mapped(v);
+                        [0, 1, 2].map(|k| neutral[v][k] + amp[v] * jd[k] + kappa * bulge_mm(mag2) * normals[v][k])
+                    })
+                    .collect(),
+                IctLaw::Tissue => {
+                    let de: Vec<[f64; 3]> = (0..nv).map(mapped).collect();
+                    tissue_shape(&shape_of, thickness.as_deref().unwrap_or(&[]), &de)
+                }
+                IctLaw::Mechanics => {
+                    let de: Vec<[f64; 3]> = (0..nv).map(mapped).collect();
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    let gain = 1.0 + 0.08 * z;
+                    match &mech {
+                        Some(m) => mechanics_shape(&shape_of, m, expressions[slot], &raw, &de, gain),
+                        None => de,
+                    }
+                }
+            };
+            for (v, x) in shape.iter().enumerate() {
                 for k in 0..3 {
-                    let jd = j[k][0] * de[0] + j[k][1] * de[1] + j[k][2] * de[2];
-                    let x = neutral[v][k] + amp[v] * jd + kappa * bulge_mm(mag2) * normals[v][k];
-                    shapes[o + 3 * v + k] = x as f32;
+                    shapes[o + 3 * v + k] = x[k] as f32;
                 }
             }
         }
@@ -165,7 +200,7 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
         root: None,
         units: Units::Mm,
         template,
-        identities: (0..n_identities).map(|i| format!("ict{i:03}")).collect(),
+        identities: (0..n_identities).map(|i| format!("{}{i:03}", law.prefix())).collect(),
         expressions: exprs,
         neutral: 0,
         shapes,

@@ -5,6 +5,7 @@
 
 pub mod format;
 pub mod ict;
+pub mod ict_laws;
 pub mod load;
 pub mod stats;
 pub mod synth;

@@ -4,6 +4,7 @@ pub mod metrics;
 pub mod plots;
 pub mod report;
 pub mod run;
+pub mod validate;
 
 pub use report::EvalReport;
 pub use run::{evaluate, evaluate_keeping, EvalError, KeptShapes};

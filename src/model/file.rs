@@ -123,12 +123,21 @@ fn dtype_name(d: Dtype) -> &'static str {
     }
 }
 
-/// sha256 over the info JSON (with an empty hash) and every array in name order.
-fn content_hash<'a>(info: &ModelInfo, arrays: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>) -> String {
+/// sha256 over the info JSON (keys sorted, with an empty hash) and every array in name order.
+/// The JSON is taken as stored, so a model keeps its hash when a later rigsynth adds fields
+/// to [`ModelInfo`].
+fn content_hash<'a>(info: &serde_json::Value, arrays: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>) -> String {
     let mut info = info.clone();
-    info.content_hash.clear();
+    if let Some(o) = info.as_object_mut() {
+        o.insert("content_hash".into(), serde_json::Value::String(String::new()));
+    }
+    hash_with(&serde_json::to_vec(&info).unwrap_or_default(), arrays)
+}
+
+/// sha256 over `info_bytes` and every array in name order.
+fn hash_with<'a>(info_bytes: &[u8], arrays: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>) -> String {
     let mut h = Sha256::new();
-    h.update(serde_json::to_vec(&info).unwrap_or_default());
+    h.update(info_bytes);
     let mut list: Vec<_> = arrays.collect();
     list.sort_by(|a, b| a.0.cmp(b.0));
     for (name, dtype, shape, bytes) in list {
@@ -147,7 +156,7 @@ fn content_hash<'a>(info: &ModelInfo, arrays: impl Iterator<Item = (&'a str, Dty
 pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileError> {
     let io = |source| ModelFileError::Io { file: path.to_path_buf(), source };
     let arrays = arrays(model);
-    let hash = content_hash(&model.info, arrays.iter().map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes.as_slice())));
+    let hash = content_hash(&serde_json::to_value(&model.info).unwrap_or_default(), arrays.iter().map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes.as_slice())));
     model.info.content_hash = hash.clone();
     let meta = serde_json::to_string(&model.info).map_err(|e| io(std::io::Error::other(e)))?;
     let views: Vec<(String, TensorView<'_>)> = arrays
@@ -191,7 +200,7 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
     if found != MODEL_FORMAT {
         return Err(ModelFileError::Version { file, found });
     }
-    let info: ModelInfo = serde_json::from_value(raw).map_err(|e| corrupt(format!("metadata: {e}")))?;
+    let info: ModelInfo = serde_json::from_value(raw.clone()).map_err(|e| corrupt(format!("metadata: {e}")))?;
     let tensors = meta.tensors();
     let get = |name: &str, dtype: Dtype| -> Result<(&[usize], std::ops::Range<usize>), ModelFileError> {
         let t = tensors.get(name).ok_or_else(|| corrupt(format!("array {name} is missing")))?;
@@ -229,8 +238,11 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
             }
             list.push((name.as_str(), t.dtype, t.shape.as_slice(), &map[data_start + a..data_start + b]));
         }
-        let computed = content_hash(&info, list.into_iter());
-        if computed != info.content_hash {
+        let computed = content_hash(&raw, list.iter().copied());
+        // Models saved before the hash was taken over sorted keys: the stored text itself
+        // with the hash emptied.
+        let legacy = || hash_with(info_json.replace(&format!("\"content_hash\":\"{}\"", info.content_hash), "\"content_hash\":\"\"").as_bytes(), list.iter().copied());
+        if computed != info.content_hash && legacy() != info.content_hash {
             return Err(ModelFileError::Hash { file, stored: info.content_hash.clone(), computed });
         }
     }

@@ -20,6 +20,7 @@ pub mod patches;
 pub mod regression;
 pub mod train;
 pub mod tucker;
+pub mod validation;
 
 use std::collections::BTreeMap;
 
@@ -73,6 +74,10 @@ pub struct ModelInfo {
     /// validation (`None`: `local-regression` when trained, else `global-local`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub default_method: Option<String>,
+    /// Training's held-out validation of the whole method ([`validation`]); `None` when it
+    /// was not run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation: Option<validation::ValidationInfo>,
     /// The regional regression's selection (`local-regression`, [`regression`]); `None` for
     /// models trained without it.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -54,6 +54,8 @@ pub struct RegressionSettings {
     /// Identities scored (spread over the training set; 0: all). Every identity is still used
     /// to predict the others.
     pub max_identities: usize,
+    /// Measure every expression's expected error after the selection.
+    pub expected: bool,
 }
 
 impl Default for RegressionSettings {
@@ -61,10 +63,11 @@ impl Default for RegressionSettings {
         RegressionSettings {
             enabled: true,
             region_candidates: vec![25, 50, 100, 200, 400, 800],
-            ridge_candidates: vec![0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0],
+            ridge_candidates: vec![0.0003, 0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0],
             layouts: DEFAULT_LAYOUTS,
             max_expressions: 8,
             max_identities: 24,
+            expected: true,
         }
     }
 }
@@ -339,7 +342,7 @@ fn region_z2(ids: &Identities, reg: &Region, neutral: &[f64], ridge: f64) -> f64
 /// Exact leave-one-out coefficients of one region: `#I × r`, row `i` the offset
 /// `u_{−i,r} − u_i` of identity `i`'s prediction from the others. `ridge = None`: the copy of
 /// the mean motion (`λ → ∞`).
-fn loo_offsets(ids: &Identities, reg: &Region, ridge: Option<f64>) -> Mat<f64> {
+fn loo_offsets(ids: &Identities, reg: &Region, ridge: Option<f64>) -> Vec<f64> {
     let n = ids.n();
     let r = ids.rank();
     let inv_n = 1.0 / n as f64;
@@ -367,32 +370,65 @@ fn loo_offsets(ids: &Identities, reg: &Region, ridge: Option<f64>) -> Mat<f64> {
     }
     let mut out = Mat::<f64>::zeros(n, r);
     matmul(out.as_mut(), Accum::Replace, w.as_ref(), ids.u.as_ref(), 1.0, Par::Seq);
-    for i in 0..n {
-        for c in 0..r {
-            out[(i, c)] -= ids.u[(i, c)];
-        }
-    }
-    out
+    (0..n).flat_map(|i| (0..r).map(move |c| (i, c))).map(|(i, c)| out[(i, c)] - ids.u[(i, c)]).collect()
 }
 
-/// Everything the scoring of held-out shapes needs.
+/// One scored expression: its motion basis row-major and the scored identities' true shapes.
+struct ScoredExpression {
+    /// `F × r` row-major `D_e`.
+    d: Vec<f64>,
+    /// Per scored identity: its true shape (`#V` points, mm) and vertex normals.
+    truth: Vec<(Vec<[f64; 3]>, Vec<[f64; 3]>)>,
+}
+
+/// Everything the scoring of held-out shapes needs: the scored expressions and identities
+/// with their true shapes, computed once.
 pub struct Scorer<'a> {
-    pub global: &'a GlobalModel,
-    pub ids: &'a Identities,
-    pub template: &'a Mesh,
+    ids: &'a Identities,
+    template: &'a Mesh,
     /// Vertices the errors are averaged over.
-    pub eval_vertices: &'a [u32],
-    /// Expressions scored (model indices).
-    pub expressions: Vec<usize>,
+    eval_vertices: &'a [u32],
     /// Identities scored (training indices).
-    pub identities: Vec<usize>,
+    identities: Vec<usize>,
+    expressions: Vec<ScoredExpression>,
 }
 
-impl Scorer<'_> {
+impl<'a> Scorer<'a> {
+    /// Prepares the scoring of `expressions` × `identities` (model / training indices).
+    pub fn new(global: &GlobalModel, ids: &'a Identities, template: &'a Mesh, eval_vertices: &'a [u32], expressions: &[usize], identities: Vec<usize>) -> Scorer<'a> {
+        let nv = template.n_vertices();
+        let r = ids.rank();
+        let expressions = expressions
+            .iter()
+            .map(|&e| {
+                let dm = ids.motion_basis(global, e);
+                let d: Vec<f64> = (0..dm.nrows()).flat_map(|f| (0..r).map(move |c| (f, c))).map(|(f, c)| dm[(f, c)]).collect();
+                let b = global.tucker.contract_expression(&global.tucker.expression_row(e));
+                let truth = identities
+                    .par_iter()
+                    .map(|&i| {
+                        let mut t: Vec<f64> = global.mean.clone();
+                        for c in 0..r {
+                            let w = ids.u[(i, c)];
+                            for (x, bc) in t.iter_mut().zip(b.col_as_slice(c)) {
+                                *x += w * bc;
+                            }
+                        }
+                        let pts: Vec<[f64; 3]> = (0..nv).map(|v| [t[3 * v], t[3 * v + 1], t[3 * v + 2]]).collect();
+                        let n = vertex_normals_for(template, &pts);
+                        (pts, n)
+                    })
+                    .collect();
+                ScoredExpression { d, truth }
+            })
+            .collect();
+        Scorer { ids, template, eval_vertices, identities, expressions }
+    }
+
     /// Per scored expression, per scored identity: the `(position mm, normal degrees)` error of
     /// the held-out prediction whose per-region offsets are `offsets` (per layout, per region,
-    /// `#I × r`) on `systems`.
-    pub fn errors(&self, systems: &RegionSystems, offsets: &[Vec<Mat<f64>>]) -> Vec<Vec<(f64, f64)>> {
+    /// `#I × r` row-major, [`loo_offsets`]) on `systems`.
+    pub fn errors(&self, systems: &RegionSystems, offsets: &[Vec<Vec<f64>>]) -> Vec<Vec<(f64, f64)>> {
         let nv = self.template.n_vertices();
         let r = self.ids.rank();
         // Per layout: vertex → region index.
@@ -410,43 +446,48 @@ impl Scorer<'_> {
             })
             .collect();
         let inv_layouts = 1.0 / systems.layouts.len().max(1) as f64;
-        self.expressions
-            .iter()
-            .map(|&e| {
-                let d = self.ids.motion_basis(self.global, e);
-                let b = self.global.tucker.contract_expression(&self.global.tucker.expression_row(e));
-                self.identities
-                    .par_iter()
-                    .map(|&i| {
-                        let mut truth = vec![[0.0f64; 3]; nv];
-                        let mut pred = vec![[0.0f64; 3]; nv];
-                        let mut du = vec![0.0f64; r];
-                        for v in 0..nv {
-                            du.iter_mut().for_each(|x| *x = 0.0);
-                            for (k, map) in vertex_region.iter().enumerate() {
-                                let o = &offsets[k][map[v] as usize];
-                                for (c, x) in du.iter_mut().enumerate() {
-                                    *x += o[(i, c)];
-                                }
-                            }
-                            for a in 0..3 {
-                                let f = 3 * v + a;
-                                let mut t = self.global.mean[f];
-                                let mut err = 0.0;
-                                for c in 0..r {
-                                    t += b[(f, c)] * self.ids.u[(i, c)];
-                                    err += d[(f, c)] * du[c];
-                                }
-                                truth[v][a] = t;
-                                pred[v][a] = t + err * inv_layouts;
-                            }
+        let n_pairs = self.expressions.len() * self.identities.len();
+        let flat: Vec<(f64, f64)> = (0..n_pairs)
+            .into_par_iter()
+            .map(|pair| {
+                let (x, s) = (pair / self.identities.len(), pair % self.identities.len());
+                let (ex, i) = (&self.expressions[x], self.identities[s]);
+                let (truth, truth_normals) = &ex.truth[s];
+                let mut pred = truth.clone();
+                let mut du = vec![0.0f64; r];
+                for v in 0..nv {
+                    du.iter_mut().for_each(|x| *x = 0.0);
+                    for (k, map) in vertex_region.iter().enumerate() {
+                        let o = &offsets[k][map[v] as usize][i * r..(i + 1) * r];
+                        for (x, y) in du.iter_mut().zip(o) {
+                            *x += y;
                         }
-                        shape_error(self.template, self.eval_vertices, &pred, &truth)
-                    })
-                    .collect()
+                    }
+                    for a in 0..3 {
+                        let row = &ex.d[(3 * v + a) * r..(3 * v + a + 1) * r];
+                        let err: f64 = row.iter().zip(&du).map(|(p, q)| p * q).sum();
+                        pred[v][a] += err * inv_layouts;
+                    }
+                }
+                shape_error_with(self.template, self.eval_vertices, &pred, truth, truth_normals)
             })
-            .collect()
+            .collect();
+        flat.chunks(self.identities.len().max(1)).map(|c| c.to_vec()).collect()
     }
+}
+
+/// [`shape_error`] with the truth's vertex normals given.
+fn shape_error_with(mesh: &Mesh, vertices: &[u32], pred: &[[f64; 3]], truth: &[[f64; 3]], truth_normals: &[[f64; 3]]) -> (f64, f64) {
+    let n = vertices.len().max(1) as f64;
+    let np = vertex_normals_for(mesh, pred);
+    let mut pos = 0.0;
+    let mut nrm = 0.0;
+    for &v in vertices {
+        let v = v as usize;
+        pos += ((pred[v][0] - truth[v][0]).powi(2) + (pred[v][1] - truth[v][1]).powi(2) + (pred[v][2] - truth[v][2]).powi(2)).sqrt();
+        nrm += angle_deg(np[v], truth_normals[v]);
+    }
+    (pos / n, nrm / n)
 }
 
 /// Mean vertex distance (mm) and mean vertex-normal angle (degrees) over `vertices`.
@@ -516,7 +557,7 @@ pub fn choose(
     scored.sort_unstable();
     let identities = spread(ni, settings.max_identities);
     let all_expressions: Vec<usize> = (0..ne).filter(|&e| e != neutral).collect();
-    let mut scorer = Scorer { global, ids: &ids, template, eval_vertices, expressions: scored, identities };
+    let scorer = Scorer::new(global, &ids, template, eval_vertices, &scored, identities.clone());
 
     let nv = template.n_vertices();
     let mut counts: Vec<usize> = settings.region_candidates.iter().map(|&c| c.clamp(1, max_regions(nv))).collect();
@@ -542,7 +583,7 @@ pub fn choose(
         let n = errs.iter().map(|x| x.len()).sum::<usize>().max(1) as f64;
         (errs.iter().flatten().map(|x| x.0).sum::<f64>() / n, errs.iter().flatten().map(|x| x.1).sum::<f64>() / n)
     };
-    let offsets_for = |sys: &RegionSystems, ridge: Option<f64>| -> Vec<Vec<Mat<f64>>> {
+    let offsets_for = |sys: &RegionSystems, ridge: Option<f64>| -> Vec<Vec<Vec<f64>>> {
         sys.layouts.iter().map(|regions| regions.par_iter().map(|reg| loo_offsets(&ids, reg, ridge)).collect()).collect()
     };
 
@@ -587,12 +628,21 @@ pub fn choose(
     }
     let (count, ridge, _) = best;
     // The expected error of every expression, for the chosen setting and for the copy.
-    scorer.expressions = all_expressions.clone();
+    drop(scorer);
     let chosen = systems.remove(&count).ok_or_else(|| RegressionError::Labels("chosen layout vanished".into()))?;
-    let full = scorer.errors(&chosen, &offsets_for(&chosen, Some(ridge)));
-    let full_copy = scorer.errors(&chosen, &offsets_for(&chosen, None));
+    // One expression at a time (the true shapes of every identity in every expression would
+    // not fit beside a large model).
+    let chosen_offsets = offsets_for(&chosen, Some(ridge));
+    let copy_offsets = offsets_for(&chosen, None);
+    let mut full = Vec::with_capacity(all_expressions.len());
+    let mut full_copy = Vec::with_capacity(all_expressions.len());
+    for &e in all_expressions.iter().filter(|_| settings.expected) {
+        let one = Scorer::new(global, &ids, template, eval_vertices, &[e], identities.clone());
+        full.extend(one.errors(&chosen, &chosen_offsets));
+        full_copy.extend(one.errors(&chosen, &copy_offsets));
+    }
     let per_expression = |errs: &[Vec<(f64, f64)>]| -> std::collections::BTreeMap<String, ExpectedError> {
-        all_expressions.iter().zip(errs).map(|(&e, x)| (expressions[e].clone(), ExpectedError::from_errors(x))).collect()
+        all_expressions.iter().filter(|_| settings.expected).zip(errs).map(|(&e, x)| (expressions[e].clone(), ExpectedError::from_errors(x))).collect()
     };
     // The z-scores of the training identities themselves (each left out of its own prediction
     // is not available in closed form for the norm; the in-sample score is the reference).

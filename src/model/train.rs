@@ -41,6 +41,9 @@ pub struct TrainSettings {
     /// The regional regression (`local-regression`) and its selection.
     #[serde(default)]
     pub regression: RegressionSettings,
+    /// Held-out validation of the whole method (`crate::eval::validate`, run by `train`).
+    #[serde(default)]
+    pub validation: crate::model::validation::ValidationSettings,
 }
 
 fn default_true() -> bool {
@@ -68,6 +71,7 @@ impl Default for TrainSettings {
             global_prior_folds: default_prior_folds(),
             align_identities: true,
             regression: RegressionSettings::default(),
+            validation: Default::default(),
         }
     }
 }
@@ -221,6 +225,7 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         global_prior_scores,
         training_folds: Some(training_folds),
         default_method: None,
+        validation: None,
         regression,
         identity_alignment_mm,
         content_hash: String::new(),

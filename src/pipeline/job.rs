@@ -251,6 +251,7 @@ pub fn diagnostics(rig: &Rig) -> serde_json::Value {
     serde_json::json!({
         "alignment": {"scale": rig.alignment.scale, "rotation": rig.alignment.rotation, "translation": rig.alignment.translation, "rms_mm": rig.alignment_rms_mm},
         "global_fit_rms_mm": rig.global_fit_rms_mm,
+        "quality": rig.quality,
         "solves": rig.shapes.iter().map(|s| serde_json::json!({
             "expression": s.name,
             "stages": s.solves.iter().map(|(stage, e, it)| serde_json::json!({"stage": stage, "energy": e, "iterations": it})).collect::<Vec<_>>(),

@@ -520,14 +520,20 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
             let mut weight = vec![0.0f64; points.len()];
             let regressed = points.clone();
             let mut guarded = 0usize;
-            for round in 0..rounds {
+            // Tight regions, more rounds than global-local's guard: the prediction is good
+            // right up to the fold.
+            // Tight regions, twice global-local's rounds: the prediction is good right up to
+            // the fold. (Without the exemption of the folds training shows, the guard also
+            // takes the folds this identity's truth has: fewer introduced folds, but 30% more
+            // position error on the tissue family — docs/results.md.)
+            for round in 0..2 * rounds {
                 let known = ctx.known_folds.as_ref().map_or(&[][..], |k| &k[e][..]);
                 let folded = ctx.fold_guard.artifacts(&points, &target.neutral, &copy, known);
                 if folded.is_empty() {
                     break;
                 }
                 guarded += folded.len();
-                let region = ctx.fold_guard.region(&folded, 1 + 2 * round, 2 + round);
+                let region = ctx.fold_guard.region(&folded, round / 2, 1 + round / 2);
                 for (w, g) in weight.iter_mut().zip(&region) {
                     *w = 1.0 - (1.0 - *w) * (1.0 - g);
                 }

@@ -16,6 +16,7 @@ pub mod guard;
 pub mod local_identity;
 pub mod local_solve;
 pub mod method;
+pub mod quality;
 pub mod reconstruct;
 pub mod rig;
 pub mod transfer;
@@ -78,6 +79,23 @@ impl Default for SynthSettings {
             fold_guard_rounds: guard::DEFAULT_FOLD_GUARD_ROUNDS,
             solve: local_solve::SolveSettings::default(),
         }
+    }
+}
+
+impl SynthSettings {
+    /// The defaults with `model`'s validated values (`ModelInfo::validation`, chosen at
+    /// training by held-out validation of `global-local`) in place.
+    pub fn for_model(model: &crate::model::Model) -> SynthSettings {
+        let mut s = SynthSettings::default();
+        if let Some(t) = model.info.validation.as_ref().map(|v| &v.tuned) {
+            s.global_prior = t.global_prior.or(s.global_prior);
+            s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
+            s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
+            s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);
+            s.solve.lambda_overlap = t.lambda_overlap.unwrap_or(s.solve.lambda_overlap);
+            s.solve.lambda_consistency = t.lambda_consistency.unwrap_or(s.solve.lambda_consistency);
+        }
+        s
     }
 }
 

@@ -11,6 +11,7 @@ use crate::mesh::Mesh;
 use crate::model::Model;
 use crate::synth::local_solve::Energy;
 use crate::synth::method::{finish_expression, start_expression, ExpressionResult, Method, ModelContext, TargetContext};
+use crate::synth::quality::{assess, RigQuality};
 use crate::synth::{SynthError, SynthSettings};
 
 /// One synthesized shape.
@@ -42,6 +43,8 @@ pub struct Rig {
     pub global_fit_rms_mm: f64,
     /// Seconds per stage (per-expression stages summed over expressions).
     pub seconds: BTreeMap<String, f64>,
+    /// The expected error and the extrapolation check ([`crate::synth::quality`]).
+    pub quality: RigQuality,
 }
 
 /// Checks that `neutral` can be synthesized from with `model`.
@@ -104,6 +107,7 @@ pub struct RigJob<'c> {
     /// Per expression, the result so far (after the local expression stage).
     results: Vec<ExpressionResult>,
     seconds: BTreeMap<String, f64>,
+    quality: RigQuality,
 }
 
 impl<'c> RigJob<'c> {
@@ -112,9 +116,13 @@ impl<'c> RigJob<'c> {
         check_neutral(ctx.model, &neutral)?;
         let t0 = Instant::now();
         let target = TargetContext::fit(ctx, &neutral.points, settings)?;
+        let quality = assess(ctx, &target, method, expressions);
+        if let Some(w) = &quality.warning {
+            tracing::warn!("{w}");
+        }
         let mut seconds = BTreeMap::new();
         seconds.insert("total".to_string(), t0.elapsed().as_secs_f64());
-        Ok(RigJob { method, neutral, expressions: expressions.to_vec(), names: ctx.model.info.expressions.clone(), target, results: Vec::new(), seconds })
+        Ok(RigJob { method, neutral, expressions: expressions.to_vec(), names: ctx.model.info.expressions.clone(), target, results: Vec::new(), seconds, quality })
     }
 
     /// The sparse samples and local expression models of every expression (Eq. 7, 10, 13–16),
@@ -146,7 +154,7 @@ impl<'c> RigJob<'c> {
 
     /// The finished rig, every shape back in the input's frame and units.
     pub fn finish(self) -> Rig {
-        let RigJob { method, neutral, expressions, names, target, results, mut seconds } = self;
+        let RigJob { method, neutral, expressions, names, target, results, mut seconds, quality } = self;
         for (stage, s) in &target.seconds {
             *seconds.entry(stage.clone()).or_default() += s;
         }
@@ -169,6 +177,7 @@ impl<'c> RigJob<'c> {
             alignment_rms_mm: (rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt(),
             global_fit_rms_mm: target.fit.rms_residual_mm,
             seconds,
+            quality,
         }
     }
 }

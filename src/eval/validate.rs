@@ -1,0 +1,202 @@
+//! Held-out validation of the whole method at training: identities left out in turn (each
+//! scored by a model trained without it), their rigs synthesized and scored against their own
+//! shapes — the final shapes, not a proxy. Chooses `global-local`'s settings (coordinate
+//! descent over global prior, identity prior, motion fade, coarse weight, λ_O, λ_C, from the
+//! defaults) and the default method (`global-local` so tuned, or `local-regression`), by
+//! `position / position_copy + normal / normal_copy`, the copy being `copy-delta` on the same
+//! folds: both errors count, each relative to what no model gives.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use crate::dataset::Dataset;
+use crate::eval::run::{evaluate, EvalError};
+use crate::model::expected::ExpectedError;
+use crate::model::regression::spread;
+use crate::model::train::{train, without_identities, TrainError, TrainSettings};
+use crate::model::validation::{Tuned, ValidationCandidate, ValidationInfo};
+use crate::model::Model;
+use crate::synth::{Method, SynthSettings};
+
+/// Errors of the validation.
+#[derive(Debug, thiserror::Error)]
+pub enum ValidateError {
+    #[error("validation: training without {identity}: {source}")]
+    Train { identity: String, #[source] source: TrainError },
+    #[error("validation: {0}")]
+    Eval(#[from] EvalError),
+}
+
+/// Trains on `ds` (minus `settings.exclude`), then validates ([`validate`]) unless
+/// `settings.validation.folds` is 0 or the set is too small, storing the choice in the model.
+pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, ValidateError> {
+    let mut model = train(ds, settings).map_err(|source| ValidateError::Train { identity: "(none)".into(), source })?;
+    let subset;
+    let train_ds = if settings.exclude.is_empty() {
+        ds
+    } else {
+        subset = without_identities(ds, &settings.exclude).map_err(|source| ValidateError::Train { identity: "(none)".into(), source })?;
+        &subset
+    };
+    if settings.validation.folds > 0 && train_ds.n_identities() >= 4 {
+        let t0 = Instant::now();
+        let info = validate(train_ds, &model, settings)?;
+        model.info.default_method = Some(info.method.clone());
+        model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
+        model.info.validation = Some(info);
+    }
+    Ok(model)
+}
+
+/// The dataset with only the neutral and `keep` expressions (names).
+fn with_expressions(ds: &Dataset, keep: &[String]) -> Dataset {
+    let idx: Vec<usize> = (0..ds.n_expressions()).filter(|&e| e == ds.neutral || keep.contains(&ds.expressions[e])).collect();
+    let mut shapes = Vec::with_capacity(ds.n_identities() * idx.len() * 3 * ds.n_vertices());
+    for i in 0..ds.n_identities() {
+        for &e in &idx {
+            shapes.extend_from_slice(ds.shape(i, e));
+        }
+    }
+    let mut out = ds.clone_without_shapes();
+    out.expressions = idx.iter().map(|&e| ds.expressions[e].clone()).collect();
+    out.neutral = idx.iter().position(|&e| e == ds.neutral).unwrap_or(0);
+    out.shapes = shapes;
+    out
+}
+
+/// Validation of `model` (trained on `ds`, the training identities only).
+pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result<ValidationInfo, ValidateError> {
+    let t0 = Instant::now();
+    let v = &settings.validation;
+    // The scored expressions: the most moving (by the model's mean motion).
+    let mut motion: Vec<(usize, f64)> = (0..ds.n_expressions())
+        .filter(|&e| e != ds.neutral)
+        .map(|e| {
+            let m: f64 = (0..ds.n_identities().min(8))
+                .map(|i| ds.shape(i, e).iter().zip(ds.shape(i, ds.neutral)).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>())
+                .sum();
+            (e, m)
+        })
+        .collect();
+    motion.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut expressions: Vec<String> = motion.iter().take(v.max_expressions.max(1)).map(|x| ds.expressions[x.0].clone()).collect();
+    expressions.sort();
+    let scored = with_expressions(ds, &expressions);
+    let held: Vec<String> = spread(ds.n_identities(), v.folds).into_iter().map(|i| ds.identities[i].clone()).collect();
+
+    // One model per held-out identity, the regression fixed to the full model's choice.
+    let mut fold_settings = settings.clone();
+    fold_settings.exclude = Vec::new();
+    fold_settings.validation.folds = 0;
+    fold_settings.global_prior_folds = 0;
+    if let Some(r) = &model.info.regression {
+        fold_settings.regression.region_candidates = vec![r.regions];
+        fold_settings.regression.ridge_candidates = vec![r.ridge];
+        fold_settings.regression.expected = false;
+    } else {
+        fold_settings.regression.enabled = false;
+    }
+    let mut folds = Vec::with_capacity(held.len());
+    for h in &held {
+        tracing::info!(identity = %h, "validation: training without it");
+        let sub = without_identities(ds, std::slice::from_ref(h)).map_err(|source| ValidateError::Train { identity: h.clone(), source })?;
+        folds.push(train(&sub, &fold_settings).map_err(|source| ValidateError::Train { identity: h.clone(), source })?);
+    }
+
+    // Per fold, per method: (position, normal), and per expression per fold.
+    type Scores = (f64, f64, BTreeMap<String, Vec<(f64, f64)>>);
+    let run = |methods: &[Method], s: &SynthSettings| -> Result<Vec<Scores>, ValidateError> {
+        let mut acc: Vec<Scores> = methods.iter().map(|_| (0.0, 0.0, BTreeMap::new())).collect();
+        for (fm, h) in folds.iter().zip(&held) {
+            let report = evaluate(fm, &scored, std::slice::from_ref(h), methods, s)?;
+            for (k, m) in methods.iter().enumerate() {
+                if let Some(r) = report.methods.get(m.name()) {
+                    acc[k].0 += r.position_error_mm / held.len() as f64;
+                    acc[k].1 += r.normal_error_deg / held.len() as f64;
+                    for (e, g) in &r.per_expression {
+                        acc[k].2.entry(e.clone()).or_default().push((g.position_error_mm, g.normal_error_deg));
+                    }
+                }
+            }
+        }
+        Ok(acc)
+    };
+    let tuned_settings = |t: &Tuned| -> SynthSettings {
+        let mut s = SynthSettings::default();
+        s.global_prior = t.global_prior;
+        s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
+        s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
+        s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);
+        s.solve.lambda_overlap = t.lambda_overlap.unwrap_or(s.solve.lambda_overlap);
+        s.solve.lambda_consistency = t.lambda_consistency.unwrap_or(s.solve.lambda_consistency);
+        s
+    };
+    let defaults = SynthSettings::default();
+    let mut current = Tuned {
+        global_prior: model.info.global_prior.or(Some(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR)),
+        identity_prior: Some(defaults.identity_prior),
+        motion_fade_mm: Some(defaults.motion_fade_mm),
+        coarse_weight: Some(defaults.coarse_weight),
+        lambda_overlap: Some(defaults.solve.lambda_overlap),
+        lambda_consistency: Some(defaults.solve.lambda_consistency),
+    };
+    let has_regression = model.info.regression.is_some();
+    let mut first: Vec<Method> = vec![Method::CopyDelta, Method::GlobalLocal];
+    if has_regression {
+        first.push(Method::LocalRegression);
+    }
+    let base = run(&first, &tuned_settings(&current))?;
+    let (cp, cn) = (base[0].0.max(1e-12), base[0].1.max(1e-12));
+    let score = |p: f64, n: f64| p / cp + n / cn;
+    let mut candidates = vec![ValidationCandidate { method: Method::CopyDelta.name().into(), settings: Tuned::default(), position_error_mm: cp, normal_error_deg: cn, score: 2.0 }];
+    if has_regression {
+        let r = &base[2];
+        candidates.push(ValidationCandidate { method: Method::LocalRegression.name().into(), settings: Tuned::default(), position_error_mm: r.0, normal_error_deg: r.1, score: score(r.0, r.1) });
+    }
+    let mut best_score = score(base[1].0, base[1].1);
+    let mut best_per_expression = base[1].2.clone();
+    candidates.push(ValidationCandidate { method: Method::GlobalLocal.name().into(), settings: current.clone(), position_error_mm: base[1].0, normal_error_deg: base[1].1, score: best_score });
+    type Field = fn(&mut Tuned) -> &mut Option<f64>;
+    let fields: [(Field, &Vec<f64>); 6] = [
+        (|t| &mut t.global_prior, &v.global_prior),
+        (|t| &mut t.identity_prior, &v.identity_prior),
+        (|t| &mut t.motion_fade_mm, &v.motion_fade_mm),
+        (|t| &mut t.coarse_weight, &v.coarse_weight),
+        (|t| &mut t.lambda_overlap, &v.lambda_overlap),
+        (|t| &mut t.lambda_consistency, &v.lambda_consistency),
+    ];
+    for (field, grid) in fields {
+        let mut best_value = *field(&mut current.clone());
+        for &x in grid {
+            if Some(x) == *field(&mut current.clone()) || !(x.is_finite() && x >= 0.0) {
+                continue;
+            }
+            let mut t = current.clone();
+            *field(&mut t) = Some(x);
+            let r = run(&[Method::GlobalLocal], &tuned_settings(&t))?;
+            let s = score(r[0].0, r[0].1);
+            tracing::debug!(?t, position_mm = r[0].0, normal_deg = r[0].1, score = s, "validation candidate");
+            candidates.push(ValidationCandidate { method: Method::GlobalLocal.name().into(), settings: t, position_error_mm: r[0].0, normal_error_deg: r[0].1, score: s });
+            if s < best_score {
+                best_score = s;
+                best_value = Some(x);
+                best_per_expression = r[0].2.clone();
+            }
+        }
+        *field(&mut current) = best_value;
+    }
+    let regression_score = candidates.iter().find(|c| c.method == Method::LocalRegression.name()).map(|c| c.score);
+    let method = match regression_score {
+        Some(r) if r <= best_score => Method::LocalRegression,
+        _ => Method::GlobalLocal,
+    };
+    Ok(ValidationInfo {
+        identities: held,
+        expressions,
+        tuned: current,
+        method: method.name().into(),
+        candidates,
+        global_local_expected_error: best_per_expression.iter().map(|(e, x)| (e.clone(), ExpectedError::from_errors(x))).collect(),
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}

@@ -13,13 +13,14 @@ pub fn choice_lines(model: &Model) -> Vec<String> {
             let t = &v.tuned;
             let f = |x: Option<f64>| x.map_or("default".to_string(), |x| format!("{x}"));
             out.push(format!(
-                "global-local settings: global prior {}, identity prior {}, motion fade {} mm, coarse weight {}, λ_O {}, λ_C {}",
+                "global-local settings: global prior {}, identity prior {}, motion fade {} mm, coarse weight {}, λ_O {}, λ_C {}; global [VT02] prior {}",
                 f(t.global_prior),
                 f(t.identity_prior),
                 f(t.motion_fade_mm),
                 f(t.coarse_weight),
                 f(t.lambda_overlap),
-                f(t.lambda_consistency)
+                f(t.lambda_consistency),
+                f(t.vt02_prior)
             ));
             out.push("validation candidates (score = position/position_copy + normal/normal_copy, lower is better):".into());
             for c in &v.candidates {
@@ -34,6 +35,8 @@ pub fn choice_lines(model: &Model) -> Vec<String> {
                         f(s.lambda_overlap),
                         f(s.lambda_consistency)
                     )
+                } else if c.method == "global" {
+                    format!(" [prior {}]", f(s.vt02_prior))
                 } else {
                     String::new()
                 };

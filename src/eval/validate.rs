@@ -124,6 +124,7 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     let tuned_settings = |t: &Tuned| -> SynthSettings {
         let mut s = SynthSettings::default();
         s.global_prior = t.global_prior;
+        s.vt02_prior = t.vt02_prior;
         s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
         s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
         s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);
@@ -134,6 +135,7 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     let defaults = SynthSettings::default();
     let mut current = Tuned {
         global_prior: model.info.global_prior.or(Some(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR)),
+        vt02_prior: None,
         identity_prior: Some(defaults.identity_prior),
         motion_fade_mm: Some(defaults.motion_fade_mm),
         coarse_weight: Some(defaults.coarse_weight),
@@ -185,6 +187,20 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         }
         *field(&mut current) = best_value;
     }
+    // The global [VT02] baseline's own prior, by the same score.
+    let mut vt02_best: Option<(f64, f64)> = None;
+    for &x in &v.vt02_prior {
+        let mut t = Tuned::default();
+        t.global_prior = current.global_prior;
+        t.vt02_prior = Some(x);
+        let r = run(&[Method::Global], &tuned_settings(&t))?;
+        let sc = score(r[0].0, r[0].1);
+        candidates.push(ValidationCandidate { method: Method::Global.name().into(), settings: Tuned { vt02_prior: Some(x), ..Tuned::default() }, position_error_mm: r[0].0, normal_error_deg: r[0].1, score: sc });
+        if vt02_best.is_none_or(|(_, b)| sc < b) {
+            vt02_best = Some((x, sc));
+        }
+    }
+    current.vt02_prior = vt02_best.map(|b| b.0);
     let regression_score = candidates.iter().find(|c| c.method == Method::LocalRegression.name()).map(|c| c.score);
     let method = match regression_score {
         Some(r) if r <= best_score => Method::LocalRegression,

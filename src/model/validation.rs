@@ -12,6 +12,9 @@ pub struct Tuned {
     pub global_prior: Option<f64>,
     /// Weight of the per-patch identity fits' prior (Eq. 11).
     pub identity_prior: Option<f64>,
+    /// The `global` [VT02] baseline's own identity prior.
+    #[serde(default)]
+    pub vt02_prior: Option<f64>,
     /// Motion fade (mm).
     pub motion_fade_mm: Option<f64>,
     /// Coarse-shape weight of the sparse step.
@@ -69,6 +72,8 @@ pub struct ValidationSettings {
     /// Candidate values per setting, tried one setting at a time (coordinate descent from
     /// the defaults).
     pub global_prior: Vec<f64>,
+    /// Candidate priors of the `global` [VT02] baseline's own fit.
+    pub vt02_prior: Vec<f64>,
     pub identity_prior: Vec<f64>,
     pub motion_fade_mm: Vec<f64>,
     pub coarse_weight: Vec<f64>,
@@ -82,6 +87,7 @@ impl Default for ValidationSettings {
             folds: 3,
             max_expressions: 5,
             global_prior: vec![1.0, 3.0, 10.0, 30.0],
+            vt02_prior: vec![0.03, 0.1, 0.3, 1.0, 3.0, 10.0],
             identity_prior: vec![0.1, 0.3, 1.0],
             motion_fade_mm: vec![0.0, 1.0, 2.0],
             coarse_weight: vec![0.3, 1.0, 3.0],

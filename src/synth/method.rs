@@ -264,6 +264,8 @@ pub struct TargetContext<'c> {
     /// Local-expression reconstruction of the neutral (for [`DenseConstraints::Motion`]).
     expression_neutral: Option<Vec<[f64; 3]>>,
     transfer: Option<TransferSolver>,
+    /// The `global` baseline's own fit when its prior differs from [`Self::fit`]'s.
+    pub vt02_fit: Option<GlobalFit>,
     /// `local-regression`: per vertex the identity coefficients of its regions' prediction
     /// (`#V × r`).
     pub regression: Option<Mat<f64>>,
@@ -325,6 +327,7 @@ impl<'c> TargetContext<'c> {
             transfer: None,
             regression: None,
             regression_z: None,
+            vt02_fit: None,
             seconds,
         })
     }
@@ -353,6 +356,12 @@ impl<'c> TargetContext<'c> {
             self.expression_neutral = Some(pts);
             self.seconds.push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
             clock = Instant::now();
+        }
+        if self.vt02_fit.is_none() && wants(Method::Global) {
+            let used = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR);
+            if let Some(p) = settings.vt02_prior.filter(|&p| p != used) {
+                self.vt02_fit = Some(fit_identity(model, &self.neutral, p)?);
+            }
         }
         if self.regression.is_none() && wants(Method::LocalRegression) {
             let sys = ctx.regression.as_ref().ok_or(SynthError::NoRegression)?;
@@ -492,7 +501,7 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
     let mut global_pose = None;
     let points = match method {
         Method::Global => {
-            let p = pose_expression(model, &target.fit, e);
+            let p = pose_expression(model, target.vt02_fit.as_ref().unwrap_or(&target.fit), e);
             seconds.push(("global_pose".to_string(), t0.elapsed().as_secs_f64()));
             p
         }

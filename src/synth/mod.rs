@@ -33,6 +33,10 @@ pub struct SynthSettings {
     /// model's own (chosen at training, `ModelInfo::global_prior`), else
     /// [`global_fit::DEFAULT_GLOBAL_PRIOR`].
     pub global_prior: Option<f64>,
+    /// Weight of the identity prior of the `global` [VT02] baseline's own fit; `None`: the
+    /// model's validated one (`ModelInfo::validation`), else the same as `global_prior`.
+    #[serde(default)]
+    pub vt02_prior: Option<f64>,
     /// Weight of the prior of the per-patch identity fits (Eq. 11), dimensionless.
     pub identity_prior: f64,
     /// Keep the part of the target's neutral no training identity explains in every expression.
@@ -69,6 +73,7 @@ impl Default for SynthSettings {
     fn default() -> Self {
         SynthSettings {
             global_prior: None,
+            vt02_prior: None,
             identity_prior: local_identity::DEFAULT_IDENTITY_PRIOR,
             keep_identity_residual: true,
             dense_constraints: DenseConstraints::Motion,
@@ -89,6 +94,7 @@ impl SynthSettings {
         let mut s = SynthSettings::default();
         if let Some(t) = model.info.validation.as_ref().map(|v| &v.tuned) {
             s.global_prior = t.global_prior.or(s.global_prior);
+            s.vt02_prior = t.vt02_prior.or(s.vt02_prior);
             s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
             s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
             s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);

@@ -104,7 +104,7 @@ fn shape(name: &str, points: Vec<[f64; 3]>) -> RigShape {
 fn rig_from(neutral: Mesh, shapes: Vec<RigShape>) -> Rig {
     let mut seconds = std::collections::BTreeMap::new();
     seconds.insert("total".to_string(), 0.5);
-    Rig { method: Method::GlobalLocal, neutral, shapes, alignment: Similarity::identity(), alignment_rms_mm: 0.1, global_fit_rms_mm: 0.2, seconds }
+    Rig { quality: Default::default(), method: Method::GlobalLocal, neutral, shapes, alignment: Similarity::identity(), alignment_rms_mm: 0.1, global_fit_rms_mm: 0.2, seconds }
 }
 
 /// Shapes that cover the interesting cases: sparse and dense motion, an unmoved shape, a

@@ -9,7 +9,7 @@ use common::cli::{model_and_scans, ok, s};
 use common::small_dataset;
 use rigsynth::dataset::Dataset;
 use rigsynth::eval::validate::train_validated;
-use rigsynth::model::validation::ValidationSettings;
+use rigsynth::model::validation::{Tuned, ValidationSettings};
 use rigsynth::model::{load_model, save_model, train, TrainSettings};
 use rigsynth::synth::{synthesize, Method, ModelContext, SynthSettings};
 
@@ -107,7 +107,8 @@ fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     assert_eq!(Method::default_for(&model), Method::LocalRegression);
     // The chosen global-local settings are the best global-local candidate's.
     let best_gl = v.candidates.iter().filter(|c| c.method == "global-local").min_by(|a, b| a.score.total_cmp(&b.score)).unwrap();
-    assert_eq!(best_gl.settings, v.tuned);
+    assert_eq!(best_gl.settings, Tuned { vt02_prior: None, ..v.tuned.clone() });
+    assert!(v.candidates.iter().any(|c| c.method == "global" && c.settings.vt02_prior == v.tuned.vt02_prior));
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.rsm");
     save_model(&mut model, &path).unwrap();

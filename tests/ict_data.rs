@@ -26,6 +26,9 @@ fn training_on_ict_reproduces_every_training_mesh() {
     let path = dir.path().join("ict.rsm");
     save_model(&mut model, &path).unwrap();
     let model = load_model(&path, true).unwrap();
+    // The model holds the training identities in its frame (`model::frame`).
+    let mut ds = ds.clone();
+    rigsynth::model::frame::align_identities(&mut ds, &model.vertex_motion);
     let mut worst = 0.0f64;
     for i in 0..ds.n_identities() {
         for e in 0..ds.n_expressions() {

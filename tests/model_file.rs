@@ -32,6 +32,10 @@ fn full_rank_global_model_reproduces_every_training_mesh_after_a_round_trip() {
     assert_eq!(loaded.layout, model.layout);
     assert_eq!(loaded.markers, model.markers);
     assert!(loaded.global.tucker.core.is_shared(), "big arrays are used in place from the file's bytes");
+    // The model holds the training identities in its frame (`model::frame`).
+    let mut aligned = ds.clone();
+    rigsynth::model::frame::align_identities(&mut aligned, &loaded.vertex_motion);
+    let ds = &aligned;
     for i in 0..ds.n_identities() {
         for e in 0..ds.n_expressions() {
             let shape = loaded.global.training_shape(i, e);

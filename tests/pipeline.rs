@@ -51,8 +51,10 @@ fn synth_check_train_load_reproduces_the_training_meshes() {
     let again = rigsynth(&["dataset", "synth", "--out", s(&ds_dir), "--identities", "2", "--expressions", "2", "--vertices", "1000"]);
     assert_eq!(again.status.code(), Some(1));
 
-    let ds = load_dataset(&ds_dir).unwrap();
+    let mut ds = load_dataset(&ds_dir).unwrap();
     let m = load_model(&model, true).unwrap();
+    // The model holds the training identities in its frame (`model::frame`).
+    rigsynth::model::frame::align_identities(&mut ds, &m.vertex_motion);
     let mut worst = 0.0f64;
     for i in 0..ds.n_identities() {
         for e in 0..ds.n_expressions() {

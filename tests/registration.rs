@@ -126,7 +126,11 @@ fn a_known_identity_in_any_pose_is_recovered_within_five_hundredths_of_a_millime
     let to_base = similarity(&base.transform).inverse();
     for _ in 0..5 {
         let axis = [rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5];
-        let motion = Similarity { scale: rng.random_range(0.005..20.0), rotation: axis_angle(axis, rng.random_range(-3.1..3.1)), translation: [rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3)] };
+        // In any of the units scanners write (within 1.5× of the template's size the alignment
+        // is rigid — size is identity — and units are undone exactly, `model::frame`).
+        let units = rigsynth::model::frame::UNIT_FACTORS;
+        let scale = if rng.random_range(0..4) == 0 { 1.0 } else { 1.0 / units[rng.random_range(0..units.len())] };
+        let motion = Similarity { scale, rotation: axis_angle(axis, rng.random_range(-3.1..3.1)), translation: [rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3)] };
         let scan = moved(&neutral, &motion);
         let (mesh, report) = to_template(&f.model, &scan, &path, &s).unwrap();
         assert_eq!(mesh, scan, "a template-topology scan is used as it is");

@@ -30,7 +30,9 @@ fn synth_of_a_moved_neutral_is_the_moved_synth() {
             for (p, q) in sa.points.iter().zip(&sb.points) {
                 let mp = motion.apply(*p);
                 let d = rigsynth::mesh::norm(rigsynth::mesh::sub(mp, *q));
-                assert!(d < 1e-5 * 10.0, "{} {}: {d}", method.name(), sa.name);
+                // In the moved frame (scale 0.1): 5 µm in the model's mm — the iterative solves
+                // start from a robustly estimated alignment, equal to ~1e-7 only.
+                assert!(d < 5e-4, "{} {}: {d}", method.name(), sa.name);
             }
         }
     }

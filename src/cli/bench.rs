@@ -150,7 +150,8 @@ fn child_train(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     let gen_s = t0.elapsed().as_secs_f64();
     let before = current_rss_mib();
     let t1 = Instant::now();
-    let model = train(&ds, &TrainSettings::default())?;
+    // The whole of `rigsynth train`: training, the regression's selection, the validation.
+    let model = rigsynth::eval::validate::train_validated(&ds, &TrainSettings::default())?;
     let train_s = t1.elapsed().as_secs_f64();
     Ok(serde_json::to_string(&serde_json::json!({
         "vertices": ds.n_vertices(), "identities": ni, "expressions": ne,

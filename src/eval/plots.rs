@@ -23,7 +23,7 @@ use crate::mesh::triangulate::triangulate;
 use crate::mesh::{norm, sub, Mesh};
 
 /// The methods plotted, in bar (and tile) order.
-pub const PLOT_METHODS: [&str; 3] = ["global-local", "global", "transfer"];
+pub const PLOT_METHODS: [&str; 5] = ["global-local", "global", "transfer", "local-regression", "copy-delta"];
 /// Group labels longer than this (characters) are cut with `..`.
 pub const MAX_LABEL_CHARS: usize = 20;
 /// Largest image side in pixels.
@@ -33,7 +33,7 @@ const WHITE: [u8; 3] = [255, 255, 255];
 const INK: [u8; 3] = [30, 30, 30];
 const GRID: [u8; 3] = [225, 225, 225];
 /// Bar colours per method of [`PLOT_METHODS`] (blue, orange, green).
-const SERIES: [[u8; 3]; 3] = [[31, 119, 180], [255, 127, 14], [44, 160, 44]];
+const SERIES: [[u8; 3]; 5] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189]];
 
 /// Why a plot could not be written.
 #[derive(Debug, thiserror::Error)]

@@ -3,16 +3,22 @@
 //! learns about a face (and what the regional regression reads off a neutral) is its shape, not
 //! where the scanner put it.
 //!
-//! The alignment is rigid unless the face is far from the template's size (more than
-//! [`MAX_RIGID_SCALE`]× larger or smaller — other units, or another scan scale): a face's size
-//! is part of its identity (a larger head moves its jaw further), and a similarity would
-//! normalise it away.
+//! The alignment is rigid: a face's size is part of its identity (a larger head moves its jaw
+//! further), and a similarity would normalise it away. A face far from the template's size
+//! (more than [`MAX_RIGID_SCALE`]× larger or smaller) is in other units: when a unit factor
+//! ([`UNIT_FACTORS`]: metres, centimetres, inches, feet … to mm) brings it within that band the
+//! factor is applied exactly and the rest is rigid; only a scale no unit explains is estimated
+//! (a similarity), losing the face's own size.
 
 use crate::dataset::Dataset;
 use crate::mesh::procrustes::{robust_procrustes, Motion, ProcrustesError, RobustAlignment};
 
-/// Beyond this scale ratio to the template the alignment includes a uniform scale.
+/// Beyond this scale ratio to the template the face is taken to be in other units.
 pub const MAX_RIGID_SCALE: f64 = 1.5;
+
+/// Factors from the units scanners write to the template's (mm): m, dm, cm, mm, µm-ish and
+/// inches, feet, and their inverses.
+pub const UNIT_FACTORS: [f64; 11] = [1000.0, 100.0, 10.0, 0.1, 0.01, 0.001, 25.4, 304.8, 1.0 / 25.4, 1.0 / 304.8, 2.54];
 
 /// Weight of vertex `v` in the alignment: `1 / (1 + (motion_v / m₀)²)` with `m₀` the 25th
 /// percentile of the per-vertex expression motion (`#V` values, mm), so the skull-fixed parts
@@ -30,10 +36,20 @@ pub fn rigidity_weights(motion: &[f32]) -> Vec<f64> {
 pub fn align_onto_template(points: &[[f64; 3]], template: &[[f64; 3]], weights: &[f64]) -> Result<RobustAlignment, ProcrustesError> {
     let similar = robust_procrustes(points, template, Some(weights), Motion::Similarity, 10)?;
     let s = similar.transform.scale;
-    if s <= MAX_RIGID_SCALE && s >= 1.0 / MAX_RIGID_SCALE {
+    let within = |x: f64| x <= MAX_RIGID_SCALE && x >= 1.0 / MAX_RIGID_SCALE;
+    if within(s) {
         return robust_procrustes(points, template, Some(weights), Motion::Rigid, 10);
     }
-    Ok(similar)
+    let unit = UNIT_FACTORS.iter().copied().filter(|&f| within(s / f)).min_by(|a, b| (s / a).ln().abs().total_cmp(&(s / b).ln().abs()));
+    match unit {
+        Some(f) => {
+            let scaled: Vec<[f64; 3]> = points.iter().map(|p| [p[0] * f, p[1] * f, p[2] * f]).collect();
+            let mut rigid = robust_procrustes(&scaled, template, Some(weights), Motion::Rigid, 10)?;
+            rigid.transform.scale = f;
+            Ok(rigid)
+        }
+        None => Ok(similar),
+    }
 }
 
 /// Moves every identity of `ds` (all its expressions with it) by the alignment of its neutral
@@ -91,7 +107,7 @@ mod tests {
     fn size_is_kept_near_the_template_and_units_are_undone_far_from_it() {
         let template = cloud();
         let w = vec![1.0; template.len()];
-        for (scale, expect_rigid) in [(1.2, true), (0.8, true), (10.0, false), (0.1, false)] {
+        for (scale, expect_rigid) in [(1.2, true), (0.8, true), (4.0, false), (0.02, false)] {
             let m = Similarity { scale, rotation: axis_angle([0.2, 1.0, 0.1], 0.7), translation: [5.0, -3.0, 40.0] };
             let moved: Vec<[f64; 3]> = template.iter().map(|&p| m.apply(p)).collect();
             let a = align_onto_template(&moved, &template, &w).unwrap();
@@ -101,5 +117,10 @@ mod tests {
                 assert!((a.transform.scale * scale - 1.0).abs() < 1e-6, "scale {scale}: similarity expected, got {}", a.transform.scale);
             }
         }
+        // A face 1.2× the template's size written in cm comes back 1.2× the template's size.
+        let m = Similarity { scale: 0.12, rotation: axis_angle([1.0, 0.2, 0.0], -1.1), translation: [1.0, 2.0, 3.0] };
+        let moved: Vec<[f64; 3]> = template.iter().map(|&p| m.apply(p)).collect();
+        let a = align_onto_template(&moved, &template, &w).unwrap();
+        assert_eq!(a.transform.scale, 10.0);
     }
 }

@@ -20,7 +20,7 @@ use crate::synth::method::{Method, ModelContext, TargetContext};
 pub const EXTRAPOLATION_FACTOR: f64 = 1.5;
 
 /// The quality block of a rig (manifest `quality`).
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct RigQuality {
     /// The method the rig was made with.
     pub method: String,

@@ -51,6 +51,12 @@ pub struct TrainArgs {
     /// Train no regional regression (the model then has no local-regression).
     #[arg(long)]
     pub no_regression: bool,
+    /// Expressions the regression's selection scores (the most moving; 0: all).
+    #[arg(long, default_value_t = TrainSettings::default().regression.max_expressions)]
+    pub regression_expressions: usize,
+    /// Identities the regression's selection scores (spread over the training set; 0: all).
+    #[arg(long, default_value_t = TrainSettings::default().regression.max_identities)]
+    pub regression_identities: usize,
 }
 
 /// A fraction in (0, 1].
@@ -88,6 +94,8 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     settings.validation.folds = a.validation_folds;
     settings.validation.max_expressions = a.validation_expressions;
     settings.regression.enabled = !a.no_regression;
+    settings.regression.max_expressions = a.regression_expressions;
+    settings.regression.max_identities = a.regression_identities;
     bar.set_message("training");
     let mut model = train_validated(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
     bar.set_message("writing the model");

@@ -72,14 +72,7 @@ impl<'m> Evaluator<'m> {
     }
 }
 
-/// Angle between two directions in degrees (0 when either is zero).
-pub fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
-    let (la, lb) = (norm(a), norm(b));
-    if la == 0.0 || lb == 0.0 {
-        return 0.0;
-    }
-    (dot(a, b) / (la * lb)).clamp(-1.0, 1.0).acos().to_degrees()
-}
+pub use crate::mesh::normals::angle_deg;
 
 /// Unit normals per polygon of `points` in the topology of `mesh` (re-exported for callers).
 pub fn polygon_normals(mesh: &Mesh, points: &[[f64; 3]]) -> Vec<[f64; 3]> {

@@ -71,6 +71,15 @@ pub fn vertex_normals_for(mesh: &Mesh, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
     sums.into_iter().map(normalized).collect()
 }
 
+/// Angle between two directions in degrees (0 when either is zero).
+pub fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let (la, lb) = (crate::mesh::norm(a), crate::mesh::norm(b));
+    if la == 0.0 || lb == 0.0 {
+        return 0.0;
+    }
+    (crate::mesh::dot(a, b) / (la * lb)).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -30,8 +30,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par, Side};
 use rayon::prelude::*;
 
-use crate::eval::metrics::angle_deg;
-use crate::mesh::normals::vertex_normals_for;
+use crate::mesh::normals::{angle_deg, vertex_normals_for};
 use crate::mesh::Mesh;
 use crate::model::expected::ExpectedError;
 use crate::model::global::GlobalModel;
@@ -476,7 +475,8 @@ impl<'a> Scorer<'a> {
     }
 }
 
-/// [`shape_error`] with the truth's vertex normals given.
+/// Mean vertex distance (mm) and mean vertex-normal angle (degrees) over `vertices`, the
+/// truth's vertex normals given.
 fn shape_error_with(mesh: &Mesh, vertices: &[u32], pred: &[[f64; 3]], truth: &[[f64; 3]], truth_normals: &[[f64; 3]]) -> (f64, f64) {
     let n = vertices.len().max(1) as f64;
     let np = vertex_normals_for(mesh, pred);
@@ -486,21 +486,6 @@ fn shape_error_with(mesh: &Mesh, vertices: &[u32], pred: &[[f64; 3]], truth: &[[
         let v = v as usize;
         pos += ((pred[v][0] - truth[v][0]).powi(2) + (pred[v][1] - truth[v][1]).powi(2) + (pred[v][2] - truth[v][2]).powi(2)).sqrt();
         nrm += angle_deg(np[v], truth_normals[v]);
-    }
-    (pos / n, nrm / n)
-}
-
-/// Mean vertex distance (mm) and mean vertex-normal angle (degrees) over `vertices`.
-pub fn shape_error(mesh: &Mesh, vertices: &[u32], pred: &[[f64; 3]], truth: &[[f64; 3]]) -> (f64, f64) {
-    let n = vertices.len().max(1) as f64;
-    let np = vertex_normals_for(mesh, pred);
-    let nt = vertex_normals_for(mesh, truth);
-    let mut pos = 0.0;
-    let mut nrm = 0.0;
-    for &v in vertices {
-        let v = v as usize;
-        pos += ((pred[v][0] - truth[v][0]).powi(2) + (pred[v][1] - truth[v][1]).powi(2) + (pred[v][2] - truth[v][2]).powi(2)).sqrt();
-        nrm += angle_deg(np[v], nt[v]);
     }
     (pos / n, nrm / n)
 }

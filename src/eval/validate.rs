@@ -121,17 +121,7 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         }
         Ok(acc)
     };
-    let tuned_settings = |t: &Tuned| -> SynthSettings {
-        let mut s = SynthSettings::default();
-        s.global_prior = t.global_prior;
-        s.vt02_prior = t.vt02_prior;
-        s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
-        s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
-        s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);
-        s.solve.lambda_overlap = t.lambda_overlap.unwrap_or(s.solve.lambda_overlap);
-        s.solve.lambda_consistency = t.lambda_consistency.unwrap_or(s.solve.lambda_consistency);
-        s
-    };
+    let tuned_settings = SynthSettings::with_tuned;
     let defaults = SynthSettings::default();
     let mut current = Tuned {
         global_prior: model.info.global_prior.or(Some(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR)),

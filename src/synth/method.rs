@@ -515,16 +515,17 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
         }
         Method::CopyDelta | Method::LocalRegression if e == model.info.neutral => target.neutral.clone(),
         Method::CopyDelta => {
-            let p = regional_motion(ctx, target, e, None);
+            let p = regional_motion(ctx, target, &ctx.identities.motion_basis(&model.global, e), None);
             seconds.push(("copy_delta".to_string(), t0.elapsed().as_secs_f64()));
             p
         }
         Method::LocalRegression => {
             let coef = target.regression.as_ref().ok_or(SynthError::NotPrepared("regional regression"))?;
-            let mut points = regional_motion(ctx, target, e, Some(coef));
+            let d = ctx.identities.motion_basis(&model.global, e);
+            let mut points = regional_motion(ctx, target, &d, Some(coef));
             // Where the prediction folds a triangle that neither the training data nor the
             // copy of the mean motion folds, the copy stands in (smoothly).
-            let copy = regional_motion(ctx, target, e, None);
+            let copy = regional_motion(ctx, target, &d, None);
             let rounds = if ctx.known_folds.is_some() { settings.fold_guard_rounds } else { 0 };
             let mut weight = vec![0.0f64; points.len()];
             let regressed = points.clone();
@@ -627,12 +628,12 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded, global_pose: None })
 }
 
-/// The target's neutral plus the motion into `e` of per-vertex identity coefficients: `coef`
+/// The target's neutral plus the motion (`d`, `F × r`, [`Identities::motion_basis`] of the
+/// expression) of per-vertex identity coefficients: `coef`
 /// (`#V × r`, the regional regression) or, for `None`, the mean training identity (the mean
 /// training motion, `copy-delta`). `#V` points, model frame.
-fn regional_motion(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, coef: Option<&Mat<f64>>) -> Vec<[f64; 3]> {
+fn regional_motion(ctx: &ModelContext<'_>, target: &TargetContext<'_>, d: &Mat<f64>, coef: Option<&Mat<f64>>) -> Vec<[f64; 3]> {
     let ids = &ctx.identities;
-    let d = ids.motion_basis(&ctx.model.global, e);
     let r = ids.rank();
     target
         .neutral

@@ -91,16 +91,22 @@ impl SynthSettings {
     /// The defaults with `model`'s validated values (`ModelInfo::validation`, chosen at
     /// training by held-out validation of `global-local`) in place.
     pub fn for_model(model: &crate::model::Model) -> SynthSettings {
-        let mut s = SynthSettings::default();
-        if let Some(t) = model.info.validation.as_ref().map(|v| &v.tuned) {
-            s.global_prior = t.global_prior.or(s.global_prior);
-            s.vt02_prior = t.vt02_prior.or(s.vt02_prior);
-            s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
-            s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
-            s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);
-            s.solve.lambda_overlap = t.lambda_overlap.unwrap_or(s.solve.lambda_overlap);
-            s.solve.lambda_consistency = t.lambda_consistency.unwrap_or(s.solve.lambda_consistency);
+        match model.info.validation.as_ref() {
+            Some(v) => SynthSettings::with_tuned(&v.tuned),
+            None => SynthSettings::default(),
         }
+    }
+
+    /// The defaults with the values `t` sets in place.
+    pub fn with_tuned(t: &crate::model::validation::Tuned) -> SynthSettings {
+        let mut s = SynthSettings::default();
+        s.global_prior = t.global_prior.or(s.global_prior);
+        s.vt02_prior = t.vt02_prior.or(s.vt02_prior);
+        s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
+        s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
+        s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);
+        s.solve.lambda_overlap = t.lambda_overlap.unwrap_or(s.solve.lambda_overlap);
+        s.solve.lambda_consistency = t.lambda_consistency.unwrap_or(s.solve.lambda_consistency);
         s
     }
 }

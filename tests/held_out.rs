@@ -98,7 +98,7 @@ fn the_regression_selection_picks_the_best_candidate_and_a_neutral_predicted_mot
 fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     let ds = shared_or_linear(12, 4, true);
     let mut settings = quick("id11");
-    settings.validation = ValidationSettings { folds: 3, max_expressions: 2, global_prior: vec![3.0, 30.0], vt02_prior: vec![1.0], identity_prior: vec![0.3], motion_fade_mm: vec![1.0], coarse_weight: vec![1.0], lambda_overlap: vec![0.1], lambda_consistency: vec![0.3] };
+    settings.validation = ValidationSettings { folds: 3, max_expressions: 2, global_prior: vec![3.0, 30.0], vt02_prior: vec![1.0], identity_prior: vec![0.3], motion_fade_mm: vec![1.0], coarse_weight: vec![1.0], lambda_overlap: vec![0.1], lambda_consistency: vec![0.3], ..Default::default() };
     let mut model = train_validated(&ds, &settings).unwrap();
     let v = model.info.validation.clone().unwrap();
     assert_eq!(v.identities.len(), 3);
@@ -120,6 +120,39 @@ fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     assert!(!back.info.regression.as_ref().unwrap().expected_error.is_empty());
     let s = SynthSettings::for_model(&back);
     assert_eq!(s.global_prior, v.tuned.global_prior);
+}
+
+#[test]
+fn above_the_vertex_limit_the_validation_runs_on_a_simplified_copy_and_the_model_is_full() {
+    let ds = shared_or_linear(12, 4, true);
+    let nv = ds.n_vertices();
+    let mut settings = quick("id11");
+    settings.validation = ValidationSettings { folds: 3, max_expressions: 2, global_prior: vec![3.0], vt02_prior: vec![1.0], identity_prior: vec![0.3], motion_fade_mm: vec![1.0], coarse_weight: vec![1.0], lambda_overlap: vec![0.1], lambda_consistency: vec![0.3], max_vertices: nv / 2 };
+    let model = train_validated(&ds, &settings).unwrap();
+    assert_eq!(model.n_vertices(), nv);
+    let v = model.info.validation.clone().unwrap();
+    let small = v.vertices.expect("validated on the simplified copy");
+    assert!(small < nv && small > nv / 4, "{small} of {nv}");
+    // The full model's own regression, chosen at full resolution (the known optimum).
+    let r = model.info.regression.as_ref().unwrap();
+    let chosen = r.candidates.iter().find(|c| c.regions == r.regions && c.ridge == Some(r.ridge)).unwrap();
+    assert!(r.candidates.iter().all(|c| c.score >= chosen.score), "{:?}", r.candidates);
+    let smallest = TrainSettings::default().regression.ridge_candidates.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert_eq!(r.ridge, smallest);
+    assert_eq!(r.expected_error.len(), 3);
+    assert_eq!(v.method, "local-regression", "{:?}", v.candidates);
+    assert_eq!(model.regression_labels[0].len(), nv);
+    // And the full-resolution rig is as good as the selection promised.
+    let s = SynthSettings::for_model(&model);
+    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+    let neutral = ds.template.with_points(ds.shape_points(11, 0));
+    let all: Vec<usize> = (1..model.n_expressions()).collect();
+    let lr = synthesize(&ctx, &neutral, &all, Method::LocalRegression, &s).unwrap();
+    let copy = synthesize(&ctx, &neutral, &all, Method::CopyDelta, &s).unwrap();
+    for ((a, b), &e) in lr.shapes.iter().zip(&copy.shapes).zip(&all) {
+        let truth = ds.shape_points(11, e);
+        assert!(max_distance(&a.points, &truth) < 0.5 * max_distance(&b.points, &truth), "{}", a.name);
+    }
 }
 
 #[test]

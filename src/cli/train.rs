@@ -48,6 +48,11 @@ pub struct TrainArgs {
     /// Expressions scored by that validation (the most moving).
     #[arg(long, default_value_t = TrainSettings::default().validation.max_expressions, value_parser = crate::cli::synth::at_least_one)]
     pub validation_expressions: usize,
+    /// Above this many vertices, the validation runs on a copy of the training set simplified
+    /// to about this many of its own vertices; the model itself is trained at full resolution
+    /// (0: always at full resolution).
+    #[arg(long, default_value_t = TrainSettings::default().validation.max_vertices)]
+    pub validation_vertices: usize,
     /// Train no regional regression (the model then has no local-regression).
     #[arg(long)]
     pub no_regression: bool,
@@ -93,6 +98,7 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     let mut settings = settings;
     settings.validation.folds = a.validation_folds;
     settings.validation.max_expressions = a.validation_expressions;
+    settings.validation.max_vertices = a.validation_vertices;
     settings.regression.enabled = !a.no_regression;
     settings.regression.max_expressions = a.regression_expressions;
     settings.regression.max_identities = a.regression_identities;

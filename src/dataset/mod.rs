@@ -3,6 +3,7 @@
 //!
 //! In memory every coordinate is in millimetres, whatever the units on disk.
 
+pub mod decimate;
 pub mod format;
 pub mod ict;
 pub mod ict_laws;

@@ -9,6 +9,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use crate::dataset::decimate::{decimate, DecimateError};
 use crate::dataset::Dataset;
 use crate::eval::run::{evaluate, EvalError};
 use crate::model::expected::ExpectedError;
@@ -25,12 +26,20 @@ pub enum ValidateError {
     Train { identity: String, #[source] source: TrainError },
     #[error("validation: {0}")]
     Eval(#[from] EvalError),
+    #[error("validation: simplifying the training set: {0}")]
+    Decimate(#[from] DecimateError),
 }
 
 /// Trains on `ds` (minus `settings.exclude`), then validates ([`validate`]) unless
 /// `settings.validation.folds` is 0 or the set is too small, storing the choice in the model.
+///
+/// Above `settings.validation.max_vertices` the validation runs on a copy of the training set
+/// simplified to about that many of its own vertices ([`decimate`]; its fold models, its
+/// regression and its candidates all at that resolution); the model itself is trained, and its
+/// regression chosen, at full resolution. `docs/results.md` shows that the simplified scores
+/// rank global-local's candidates as the full ones do.
 pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, ValidateError> {
-    let mut model = train(ds, settings).map_err(|source| ValidateError::Train { identity: "(none)".into(), source })?;
+    let trained = |ds: &Dataset, s: &TrainSettings| train(ds, s).map_err(|source| ValidateError::Train { identity: "(none)".into(), source });
     let subset;
     let train_ds = if settings.exclude.is_empty() {
         ds
@@ -38,13 +47,33 @@ pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, 
         subset = without_identities(ds, &settings.exclude).map_err(|source| ValidateError::Train { identity: "(none)".into(), source })?;
         &subset
     };
-    if settings.validation.folds > 0 && train_ds.n_identities() >= 4 {
-        let t0 = Instant::now();
-        let info = validate(train_ds, &model, settings)?;
-        model.info.default_method = Some(info.method.clone());
-        model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
-        model.info.validation = Some(info);
+    let validating = settings.validation.folds > 0 && train_ds.n_identities() >= 4;
+    let max_v = settings.validation.max_vertices;
+    if !(validating && max_v > 0 && train_ds.n_vertices() > max_v) {
+        let mut model = trained(ds, settings)?;
+        if validating {
+            let t0 = Instant::now();
+            let info = validate(train_ds, &model, settings)?;
+            model.info.default_method = Some(info.method.clone());
+            model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
+            model.info.validation = Some(info);
+        }
+        return Ok(model);
     }
+    // The full model (with its own regression selection: the region count that predicts best
+    // depends on the resolution, `docs/results.md`), then the validation on the simplified copy.
+    let mut model = trained(ds, settings)?;
+    let t0 = Instant::now();
+    let (small_ds, _) = decimate(train_ds, max_v)?;
+    tracing::info!(from = train_ds.n_vertices(), to = small_ds.n_vertices(), "validating on a simplified copy of the training set");
+    let mut small_settings = TrainSettings { exclude: Vec::new(), ..settings.clone() };
+    small_settings.regression.expected = false;
+    let small = trained(&small_ds, &small_settings)?;
+    let mut info = validate(&small_ds, &small, &small_settings)?;
+    info.vertices = Some(small_ds.n_vertices());
+    model.info.default_method = Some(info.method.clone());
+    model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
+    model.info.validation = Some(info);
     Ok(model)
 }
 
@@ -204,5 +233,6 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         candidates,
         global_local_expected_error: best_per_expression.iter().map(|(e, x)| (e.clone(), ExpectedError::from_errors(x))).collect(),
         seconds: t0.elapsed().as_secs_f64(),
+        vertices: None,
     })
 }

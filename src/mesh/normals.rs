@@ -71,6 +71,16 @@ pub fn vertex_normals_for(mesh: &Mesh, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
     sums.into_iter().map(normalized).collect()
 }
 
+/// Unit, area-weighted vertex normals of the shape `points` (`#V` entries) at `vertices` only,
+/// from the incident faces `vf` of `mesh` — the same values as [`vertex_normals_for`] there,
+/// at the cost of those vertices' faces.
+pub fn vertex_normals_at(mesh: &Mesh, vf: &crate::mesh::adjacency::VertexFaces, points: &[[f64; 3]], vertices: &[u32]) -> Vec<[f64; 3]> {
+    vertices
+        .iter()
+        .map(|&v| normalized(vf.faces(v as usize).iter().fold([0.0; 3], |acc, &f| add(acc, polygon_area_vector(points, mesh.face(f as usize))))))
+        .collect()
+}
+
 /// Angle between two directions in degrees (0 when either is zero).
 pub fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
     let (la, lb) = (crate::mesh::norm(a), crate::mesh::norm(b));

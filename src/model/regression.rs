@@ -30,7 +30,8 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par, Side};
 use rayon::prelude::*;
 
-use crate::mesh::normals::{angle_deg, vertex_normals_for};
+use crate::mesh::adjacency::{vertex_faces, VertexFaces};
+use crate::mesh::normals::{angle_deg, vertex_normals_at};
 use crate::mesh::Mesh;
 use crate::model::expected::ExpectedError;
 use crate::model::global::GlobalModel;
@@ -55,6 +56,9 @@ pub struct RegressionSettings {
     pub max_identities: usize,
     /// Measure every expression's expected error after the selection.
     pub expected: bool,
+    /// Evaluated vertices scored (evenly spread over them; 0: all), so the selection's cost
+    /// stops growing with the mesh.
+    pub max_vertices: usize,
 }
 
 impl Default for RegressionSettings {
@@ -67,6 +71,7 @@ impl Default for RegressionSettings {
             max_expressions: 8,
             max_identities: 24,
             expected: true,
+            max_vertices: 12_000,
         }
     }
 }
@@ -376,8 +381,48 @@ fn loo_offsets(ids: &Identities, reg: &Region, ridge: Option<f64>) -> Vec<f64> {
 struct ScoredExpression {
     /// `F × r` row-major `D_e`.
     d: Vec<f64>,
-    /// Per scored identity: its true shape (`#V` points, mm) and vertex normals.
+    /// Per scored identity: its true shape (`#V` points, mm) and its vertex normals at the
+    /// sample's vertices.
     truth: Vec<(Vec<[f64; 3]>, Vec<[f64; 3]>)>,
+}
+
+/// The evaluated vertices the selection scores (evenly strided over them when there are more
+/// than asked for: the cost of scoring a candidate then stops growing with the mesh), with
+/// what their normals need.
+pub struct Sample {
+    /// Scored vertices.
+    vertices: Vec<u32>,
+    /// Vertices whose prediction the scored positions and normals need (sorted).
+    needed: Vec<u32>,
+    /// Incident faces of every vertex.
+    faces: VertexFaces,
+}
+
+impl Sample {
+    /// At most `max` of `eval_vertices` (all when `max` is 0 or at least their count).
+    pub fn new(mesh: &Mesh, eval_vertices: &[u32], max: usize) -> Sample {
+        let vertices: Vec<u32> = spread(eval_vertices.len(), max).into_iter().map(|k| eval_vertices[k]).collect();
+        let faces = vertex_faces(mesh);
+        let mut flag = vec![false; mesh.n_vertices()];
+        for &v in &vertices {
+            flag[v as usize] = true;
+            for &f in faces.faces(v as usize) {
+                for &c in mesh.face(f as usize) {
+                    flag[c as usize] = true;
+                }
+            }
+        }
+        let needed = (0..mesh.n_vertices() as u32).filter(|&v| flag[v as usize]).collect();
+        Sample { vertices, needed, faces }
+    }
+    /// Number of scored vertices.
+    pub fn len(&self) -> usize {
+        self.vertices.len()
+    }
+    /// Whether no vertex is scored.
+    pub fn is_empty(&self) -> bool {
+        self.vertices.is_empty()
+    }
 }
 
 /// Everything the scoring of held-out shapes needs: the scored expressions and identities
@@ -386,7 +431,7 @@ pub struct Scorer<'a> {
     ids: &'a Identities,
     template: &'a Mesh,
     /// Vertices the errors are averaged over.
-    eval_vertices: &'a [u32],
+    sample: &'a Sample,
     /// Identities scored (training indices).
     identities: Vec<usize>,
     expressions: Vec<ScoredExpression>,
@@ -394,7 +439,7 @@ pub struct Scorer<'a> {
 
 impl<'a> Scorer<'a> {
     /// Prepares the scoring of `expressions` × `identities` (model / training indices).
-    pub fn new(global: &GlobalModel, ids: &'a Identities, template: &'a Mesh, eval_vertices: &'a [u32], expressions: &[usize], identities: Vec<usize>) -> Scorer<'a> {
+    pub fn new(global: &GlobalModel, ids: &'a Identities, template: &'a Mesh, sample: &'a Sample, expressions: &[usize], identities: Vec<usize>) -> Scorer<'a> {
         let nv = template.n_vertices();
         let r = ids.rank();
         let expressions = expressions
@@ -414,14 +459,14 @@ impl<'a> Scorer<'a> {
                             }
                         }
                         let pts: Vec<[f64; 3]> = (0..nv).map(|v| [t[3 * v], t[3 * v + 1], t[3 * v + 2]]).collect();
-                        let n = vertex_normals_for(template, &pts);
+                        let n = vertex_normals_at(template, &sample.faces, &pts, &sample.vertices);
                         (pts, n)
                     })
                     .collect();
                 ScoredExpression { d, truth }
             })
             .collect();
-        Scorer { ids, template, eval_vertices, identities, expressions }
+        Scorer { ids, template, sample, identities, expressions }
     }
 
     /// Per scored expression, per scored identity: the `(position mm, normal degrees)` error of
@@ -454,7 +499,8 @@ impl<'a> Scorer<'a> {
                 let (truth, truth_normals) = &ex.truth[s];
                 let mut pred = truth.clone();
                 let mut du = vec![0.0f64; r];
-                for v in 0..nv {
+                for &v in &self.sample.needed {
+                    let v = v as usize;
                     du.iter_mut().for_each(|x| *x = 0.0);
                     for (k, map) in vertex_region.iter().enumerate() {
                         let o = &offsets[k][map[v] as usize][i * r..(i + 1) * r];
@@ -468,24 +514,24 @@ impl<'a> Scorer<'a> {
                         pred[v][a] += err * inv_layouts;
                     }
                 }
-                shape_error_with(self.template, self.eval_vertices, &pred, truth, truth_normals)
+                shape_error_with(self.template, self.sample, &pred, truth, truth_normals)
             })
             .collect();
         flat.chunks(self.identities.len().max(1)).map(|c| c.to_vec()).collect()
     }
 }
 
-/// Mean vertex distance (mm) and mean vertex-normal angle (degrees) over `vertices`, the
-/// truth's vertex normals given.
-fn shape_error_with(mesh: &Mesh, vertices: &[u32], pred: &[[f64; 3]], truth: &[[f64; 3]], truth_normals: &[[f64; 3]]) -> (f64, f64) {
-    let n = vertices.len().max(1) as f64;
-    let np = vertex_normals_for(mesh, pred);
+/// Mean vertex distance (mm) and mean vertex-normal angle (degrees) over the sample's
+/// vertices, the truth's vertex normals there given.
+fn shape_error_with(mesh: &Mesh, sample: &Sample, pred: &[[f64; 3]], truth: &[[f64; 3]], truth_normals: &[[f64; 3]]) -> (f64, f64) {
+    let n = sample.vertices.len().max(1) as f64;
+    let np = vertex_normals_at(mesh, &sample.faces, pred, &sample.vertices);
     let mut pos = 0.0;
     let mut nrm = 0.0;
-    for &v in vertices {
+    for ((&v, &pn), &tn) in sample.vertices.iter().zip(&np).zip(truth_normals) {
         let v = v as usize;
         pos += ((pred[v][0] - truth[v][0]).powi(2) + (pred[v][1] - truth[v][1]).powi(2) + (pred[v][2] - truth[v][2]).powi(2)).sqrt();
-        nrm += angle_deg(np[v], truth_normals[v]);
+        nrm += angle_deg(pn, tn);
     }
     (pos / n, nrm / n)
 }
@@ -542,7 +588,6 @@ pub fn choose(
     scored.sort_unstable();
     let identities = spread(ni, settings.max_identities);
     let all_expressions: Vec<usize> = (0..ne).filter(|&e| e != neutral).collect();
-    let scorer = Scorer::new(global, &ids, template, eval_vertices, &scored, identities.clone());
 
     let nv = template.n_vertices();
     let mut counts: Vec<usize> = settings.region_candidates.iter().map(|&c| c.clamp(1, max_regions(nv))).collect();
@@ -556,6 +601,25 @@ pub fn choose(
         return Err(RegressionError::Labels("no region count or ridge weight to try".into()));
     }
 
+    // One setting given and nothing to measure (chosen elsewhere, e.g. on a simplified copy of
+    // the training set): fit it, score nothing.
+    if counts.len() == 1 && ridges.len() == 1 && !settings.expected {
+        let (count, ridge) = (counts[0], ridges[0]);
+        let chosen = RegionSystems::new(&ids, region_labels(template, motion, count, settings.layouts)?)?;
+        let info = RegressionInfo {
+            regions: count,
+            ridge,
+            layouts: chosen.labels.len(),
+            candidates: Vec::new(),
+            expected_error: Default::default(),
+            copy_expected_error: Default::default(),
+            training_z_p95: training_z_p95(&ids, &chosen, ridge),
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        return Ok((chosen.labels, info));
+    }
+    let sample = Sample::new(template, eval_vertices, settings.max_vertices);
+    let scorer = Scorer::new(global, &ids, template, &sample, &scored, identities.clone());
     let mut systems: std::collections::BTreeMap<usize, RegionSystems> = std::collections::BTreeMap::new();
     let system_for = |count: usize, systems: &mut std::collections::BTreeMap<usize, RegionSystems>| -> Result<(), RegressionError> {
         if let std::collections::btree_map::Entry::Vacant(slot) = systems.entry(count) {
@@ -622,33 +686,14 @@ pub fn choose(
     let mut full = Vec::with_capacity(all_expressions.len());
     let mut full_copy = Vec::with_capacity(all_expressions.len());
     for &e in all_expressions.iter().filter(|_| settings.expected) {
-        let one = Scorer::new(global, &ids, template, eval_vertices, &[e], identities.clone());
+        let one = Scorer::new(global, &ids, template, &sample, &[e], identities.clone());
         full.extend(one.errors(&chosen, &chosen_offsets));
         full_copy.extend(one.errors(&chosen, &copy_offsets));
     }
     let per_expression = |errs: &[Vec<(f64, f64)>]| -> std::collections::BTreeMap<String, ExpectedError> {
         all_expressions.iter().filter(|_| settings.expected).zip(errs).map(|(&e, x)| (expressions[e].clone(), ExpectedError::from_errors(x))).collect()
     };
-    // The z-scores of the training identities themselves (each left out of its own prediction
-    // is not available in closed form for the norm; the in-sample score is the reference).
-    let mut zs: Vec<f64> = (0..ni)
-        .into_par_iter()
-        .map(|i| {
-            let neutral_i: Vec<f64> = {
-                let mut x = ids.xbar.clone();
-                for c in 0..ids.rank() {
-                    let w = ids.a[(i, c)];
-                    for (xf, b) in x.iter_mut().zip(ids.bn.col_as_slice(c)) {
-                        *xf += w * b;
-                    }
-                }
-                x
-            };
-            chosen.z_score(&ids, &neutral_i, ridge)
-        })
-        .collect();
-    zs.sort_by(|a, b| a.total_cmp(b));
-    let training_z_p95 = crate::model::expected::percentile(&zs, 0.95);
+    let training_z_p95 = training_z_p95(&ids, &chosen, ridge);
     let info = RegressionInfo {
         regions: count,
         ridge,
@@ -660,6 +705,27 @@ pub fn choose(
         seconds: t0.elapsed().as_secs_f64(),
     };
     Ok((chosen.labels, info))
+}
+
+/// The 95th percentile of the training identities' own z-scores (each left out of its own
+/// prediction is not available in closed form for the norm; the in-sample score is the
+/// reference).
+fn training_z_p95(ids: &Identities, chosen: &RegionSystems, ridge: f64) -> f64 {
+    let mut zs: Vec<f64> = (0..ids.n())
+        .into_par_iter()
+        .map(|i| {
+            let mut x = ids.xbar.clone();
+            for c in 0..ids.rank() {
+                let w = ids.a[(i, c)];
+                for (xf, b) in x.iter_mut().zip(ids.bn.col_as_slice(c)) {
+                    *xf += w * b;
+                }
+            }
+            chosen.z_score(ids, &x, ridge)
+        })
+        .collect();
+    zs.sort_by(|a, b| a.total_cmp(b));
+    crate::model::expected::percentile(&zs, 0.95)
 }
 
 /// `max` indices spread evenly over `0..n` (all when `max` is 0 or at least `n`).

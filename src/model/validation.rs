@@ -58,7 +58,15 @@ pub struct ValidationInfo {
     pub global_local_expected_error: BTreeMap<String, ExpectedError>,
     /// Seconds validation took.
     pub seconds: f64,
+    /// Vertices of the (simplified) training set the validation ran on, when fewer than the
+    /// model's (`None`: the model's own resolution).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vertices: Option<usize>,
 }
+
+/// Default [`ValidationSettings::max_vertices`]: the ICT-FaceKit face's resolution, where
+/// the full validation was measured (`docs/performance.md`).
+pub const DEFAULT_MAX_VERTICES: usize = 12_000;
 
 /// Settings of the validation at training.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -69,6 +77,10 @@ pub struct ValidationSettings {
     pub folds: usize,
     /// Expressions scored (the most moving ones).
     pub max_expressions: usize,
+    /// Above this many vertices the validation runs on a copy of the training set simplified
+    /// to about this many of its own vertices ([`crate::dataset::decimate`]); the model itself
+    /// is trained at full resolution (0: always at full resolution).
+    pub max_vertices: usize,
     /// Candidate values per setting, tried one setting at a time (coordinate descent from
     /// the defaults).
     pub global_prior: Vec<f64>,
@@ -86,6 +98,7 @@ impl Default for ValidationSettings {
         ValidationSettings {
             folds: 3,
             max_expressions: 5,
+            max_vertices: DEFAULT_MAX_VERTICES,
             global_prior: vec![1.0, 3.0, 10.0, 30.0],
             vt02_prior: vec![0.03, 0.1, 0.3, 1.0, 3.0, 10.0],
             identity_prior: vec![0.1, 0.3, 1.0],

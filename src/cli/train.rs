@@ -62,6 +62,10 @@ pub struct TrainArgs {
     /// Identities the regression's selection scores (spread over the training set; 0: all).
     #[arg(long, default_value_t = TrainSettings::default().regression.max_identities)]
     pub regression_identities: usize,
+    /// Above this many mesh vertices, the regression's selection scores vertices spread so
+    /// that their prediction needs about this many (0: every evaluated vertex).
+    #[arg(long, default_value_t = TrainSettings::default().regression.max_vertices)]
+    pub regression_vertices: usize,
 }
 
 /// A fraction in (0, 1].
@@ -102,6 +106,7 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     settings.regression.enabled = !a.no_regression;
     settings.regression.max_expressions = a.regression_expressions;
     settings.regression.max_identities = a.regression_identities;
+    settings.regression.max_vertices = a.regression_vertices;
     bar.set_message("training");
     let mut model = train_validated(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
     bar.set_message("writing the model");

@@ -56,8 +56,9 @@ pub struct RegressionSettings {
     pub max_identities: usize,
     /// Measure every expression's expected error after the selection.
     pub expected: bool,
-    /// Evaluated vertices scored (evenly spread over them; 0: all), so the selection's cost
-    /// stops growing with the mesh.
+    /// Above this many mesh vertices, the selection scores evaluated vertices spread so that
+    /// their prediction needs about this many (0: always all), so its cost stops growing with
+    /// the mesh.
     pub max_vertices: usize,
 }
 
@@ -180,6 +181,14 @@ impl Identities {
         let (ue, un) = (t.expression_row(e), t.expression_row(self.neutral));
         let d: Vec<f64> = ue.iter().zip(&un).map(|(a, b)| a - b).collect();
         t.contract_expression(&d)
+    }
+
+    /// The feature rows `rows` of `D_e` (`rows.len() × r`).
+    pub fn motion_basis_rows(&self, global: &GlobalModel, e: usize, rows: &[usize]) -> Mat<f64> {
+        let t = &global.tucker;
+        let (ue, un) = (t.expression_row(e), t.expression_row(self.neutral));
+        let d: Vec<f64> = ue.iter().zip(&un).map(|(a, b)| a - b).collect();
+        crate::model::tucker::contract_expression_rows(&t.core, t.n_features, t.rank_identity(), t.rank_expression(), &d, rows)
     }
 }
 
@@ -379,10 +388,11 @@ fn loo_offsets(ids: &Identities, reg: &Region, ridge: Option<f64>) -> Vec<f64> {
 
 /// One scored expression: its motion basis row-major and the scored identities' true shapes.
 struct ScoredExpression {
-    /// `F × r` row-major `D_e`.
+    /// `D_e` at the sample's needed vertices, row-major: row `3k + a` is coordinate `a` of
+    /// needed vertex `k`.
     d: Vec<f64>,
-    /// Per scored identity: its true shape (`#V` points, mm) and its vertex normals at the
-    /// sample's vertices.
+    /// Per scored identity: its true shape (`#V` points, mm, set at the needed vertices only)
+    /// and its vertex normals at the sample's vertices.
     truth: Vec<(Vec<[f64; 3]>, Vec<[f64; 3]>)>,
 }
 
@@ -399,20 +409,38 @@ pub struct Sample {
 }
 
 impl Sample {
-    /// At most `max` of `eval_vertices` (all when `max` is 0 or at least their count).
+    /// Evaluated vertices whose scoring needs the prediction at no more than `max` vertices
+    /// (themselves and their faces' corners): all of them when the mesh has at most `max`
+    /// vertices (or `max` is 0), else evenly spread over `eval_vertices`.
     pub fn new(mesh: &Mesh, eval_vertices: &[u32], max: usize) -> Sample {
-        let vertices: Vec<u32> = spread(eval_vertices.len(), max).into_iter().map(|k| eval_vertices[k]).collect();
         let faces = vertex_faces(mesh);
-        let mut flag = vec![false; mesh.n_vertices()];
-        for &v in &vertices {
-            flag[v as usize] = true;
-            for &f in faces.faces(v as usize) {
-                for &c in mesh.face(f as usize) {
-                    flag[c as usize] = true;
+        let nv = mesh.n_vertices();
+        let needed_by = |vertices: &[u32]| -> Vec<u32> {
+            let mut flag = vec![false; nv];
+            for &v in vertices {
+                flag[v as usize] = true;
+                for &f in faces.faces(v as usize) {
+                    for &c in mesh.face(f as usize) {
+                        flag[c as usize] = true;
+                    }
                 }
             }
+            (0..nv as u32).filter(|&v| flag[v as usize]).collect()
+        };
+        let mut vertices = eval_vertices.to_vec();
+        let mut needed = needed_by(&vertices);
+        if max > 0 && nv > max {
+            // A vertex and its one-ring: about 7 vertices per scored one on a regular mesh.
+            let mut target = (max / 7).max(1);
+            for _ in 0..4 {
+                vertices = spread(eval_vertices.len(), target).into_iter().map(|k| eval_vertices[k]).collect();
+                needed = needed_by(&vertices);
+                if needed.len() <= max || target == 1 {
+                    break;
+                }
+                target = (target as f64 * max as f64 / needed.len() as f64).floor().max(1.0) as usize;
+            }
         }
-        let needed = (0..mesh.n_vertices() as u32).filter(|&v| flag[v as usize]).collect();
         Sample { vertices, needed, faces }
     }
     /// Number of scored vertices.
@@ -442,23 +470,26 @@ impl<'a> Scorer<'a> {
     pub fn new(global: &GlobalModel, ids: &'a Identities, template: &'a Mesh, sample: &'a Sample, expressions: &[usize], identities: Vec<usize>) -> Scorer<'a> {
         let nv = template.n_vertices();
         let r = ids.rank();
+        // Only the features of the vertices the scoring reads.
+        let rows: Vec<usize> = sample.needed.iter().flat_map(|&v| (0..3).map(move |a| 3 * v as usize + a)).collect();
+        let bn = Mat::from_fn(rows.len(), r, |k, c| ids.bn[(rows[k], c)]);
         let expressions = expressions
             .iter()
             .map(|&e| {
-                let dm = ids.motion_basis(global, e);
+                let dm = ids.motion_basis_rows(global, e, &rows);
                 let d: Vec<f64> = (0..dm.nrows()).flat_map(|f| (0..r).map(move |c| (f, c))).map(|(f, c)| dm[(f, c)]).collect();
-                let b = global.tucker.contract_expression(&global.tucker.expression_row(e));
+                // `W ×₃ u_exp^e = D_e + B_n` (linear in `u_exp`): no second contraction.
+                let b = &dm + &bn;
                 let truth = identities
                     .par_iter()
                     .map(|&i| {
-                        let mut t: Vec<f64> = global.mean.clone();
-                        for c in 0..r {
-                            let w = ids.u[(i, c)];
-                            for (x, bc) in t.iter_mut().zip(b.col_as_slice(c)) {
-                                *x += w * bc;
+                        let mut pts = vec![[0.0f64; 3]; nv];
+                        for (k, &v) in sample.needed.iter().enumerate() {
+                            for a in 0..3 {
+                                let row = 3 * k + a;
+                                pts[v as usize][a] = global.mean[rows[row]] + (0..r).map(|c| ids.u[(i, c)] * b[(row, c)]).sum::<f64>();
                             }
                         }
-                        let pts: Vec<[f64; 3]> = (0..nv).map(|v| [t[3 * v], t[3 * v + 1], t[3 * v + 2]]).collect();
                         let n = vertex_normals_at(template, &sample.faces, &pts, &sample.vertices);
                         (pts, n)
                     })
@@ -499,7 +530,7 @@ impl<'a> Scorer<'a> {
                 let (truth, truth_normals) = &ex.truth[s];
                 let mut pred = truth.clone();
                 let mut du = vec![0.0f64; r];
-                for &v in &self.sample.needed {
+                for (k_needed, &v) in self.sample.needed.iter().enumerate() {
                     let v = v as usize;
                     du.iter_mut().for_each(|x| *x = 0.0);
                     for (k, map) in vertex_region.iter().enumerate() {
@@ -509,7 +540,7 @@ impl<'a> Scorer<'a> {
                         }
                     }
                     for a in 0..3 {
-                        let row = &ex.d[(3 * v + a) * r..(3 * v + a + 1) * r];
+                        let row = &ex.d[(3 * k_needed + a) * r..(3 * k_needed + a + 1) * r];
                         let err: f64 = row.iter().zip(&du).map(|(p, q)| p * q).sum();
                         pred[v][a] += err * inv_layouts;
                     }
@@ -541,6 +572,7 @@ fn shape_error_with(mesh: &Mesh, sample: &Sample, pred: &[[f64; 3]], truth: &[[f
 pub fn region_labels(mesh: &Mesh, motion: &[f64], count: usize, layouts: usize) -> Result<Vec<Vec<u32>>, RegressionError> {
     let nv = mesh.n_vertices();
     (0..layouts.max(1))
+        .into_par_iter()
         .map(|k| {
             let start = if k == 0 { None } else { Some((k * 2_654_435_761usize) % nv.max(1)) };
             automatic_labels_from(mesh, motion, count, start).map_err(RegressionError::from)
@@ -572,12 +604,13 @@ pub fn choose(
     }
     let ne = expressions.len();
     // Scored expressions: the most moving ones.
+    let g = mean_identity_core(global, &ids.ubar);
     let mut by_motion: Vec<(usize, f64)> = (0..ne)
         .filter(|&e| e != neutral)
         .map(|e| {
-            let d = ids.motion_basis(global, e);
-            let m: f64 = (0..d.nrows()).map(|f| (0..ids.rank()).map(|c| d[(f, c)] * ids.ubar[c]).sum::<f64>().powi(2)).sum();
-            (e, m)
+            let t = &global.tucker;
+            let d: Vec<f64> = t.expression_row(e).iter().zip(&t.expression_row(neutral)).map(|(a, b)| a - b).collect();
+            (e, mean_motion_energy(&g, t.rank_expression(), &d))
         })
         .collect();
     by_motion.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
@@ -619,12 +652,17 @@ pub fn choose(
         return Ok((chosen.labels, info));
     }
     let sample = Sample::new(template, eval_vertices, settings.max_vertices);
+    tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: ranked expressions");
     let scorer = Scorer::new(global, &ids, template, &sample, &scored, identities.clone());
+    tracing::debug!(seconds = t0.elapsed().as_secs_f64(), scored = sample.len(), "regression: scorer ready");
     let mut systems: std::collections::BTreeMap<usize, RegionSystems> = std::collections::BTreeMap::new();
     let system_for = |count: usize, systems: &mut std::collections::BTreeMap<usize, RegionSystems>| -> Result<(), RegressionError> {
         if let std::collections::btree_map::Entry::Vacant(slot) = systems.entry(count) {
+            let t1 = std::time::Instant::now();
             let labels = region_labels(template, motion, count, settings.layouts)?;
+            let t2 = std::time::Instant::now();
             slot.insert(RegionSystems::new(&ids, labels)?);
+            tracing::debug!(count, labels_s = (t2 - t1).as_secs_f64(), systems_s = t2.elapsed().as_secs_f64(), "regression: region systems");
         }
         Ok(())
     };
@@ -639,6 +677,7 @@ pub fn choose(
     // The copy of the mean motion: the reference of the score.
     let start = counts[counts.len() / 2];
     system_for(start, &mut systems)?;
+    tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: first region systems");
     let copy_errors = scorer.errors(&systems[&start], &offsets_for(&systems[&start], None));
     let (cp, cn) = mean_of(&copy_errors);
     let (cp, cn) = (cp.max(1e-12), cn.max(1e-12));
@@ -678,6 +717,7 @@ pub fn choose(
     let (count, ridge, _) = best;
     // The expected error of every expression, for the chosen setting and for the copy.
     drop(scorer);
+    tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: candidates scored");
     let chosen = systems.remove(&count).ok_or_else(|| RegressionError::Labels("chosen layout vanished".into()))?;
     // One expression at a time (the true shapes of every identity in every expression would
     // not fit beside a large model).
@@ -693,7 +733,9 @@ pub fn choose(
     let per_expression = |errs: &[Vec<(f64, f64)>]| -> std::collections::BTreeMap<String, ExpectedError> {
         all_expressions.iter().filter(|_| settings.expected).zip(errs).map(|(&e, x)| (expressions[e].clone(), ExpectedError::from_errors(x))).collect()
     };
+    tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: expected errors");
     let training_z_p95 = training_z_p95(&ids, &chosen, ridge);
+    tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: training z-scores");
     let info = RegressionInfo {
         regions: count,
         ridge,
@@ -705,6 +747,33 @@ pub fn choose(
         seconds: t0.elapsed().as_secs_f64(),
     };
     Ok((chosen.labels, info))
+}
+
+/// `‖D_e ū‖²`: how much the mean training identity moves into expression `e` (mm²), from
+/// `g = W ×₂ ū` ([`mean_identity_core`]) and `d = u_exp^e − u_exp^n`.
+fn mean_motion_energy(g: &[f64], r_exp: usize, d: &[f64]) -> f64 {
+    let f = g.len() / r_exp.max(1);
+    (0..f).map(|i| (0..r_exp).map(|b| d[b] * g[b * f + i]).sum::<f64>().powi(2)).sum()
+}
+
+/// `W ×₂ ū` (`r_exp` blocks of `F`): the mean training identity in every expression basis
+/// direction, one pass over the core.
+fn mean_identity_core(global: &GlobalModel, ubar: &[f64]) -> Vec<f64> {
+    let t = &global.tucker;
+    let (f, r_id, r_exp) = (t.n_features, t.rank_identity(), t.rank_expression());
+    let core: &[f32] = &t.core;
+    (0..r_exp)
+        .into_par_iter()
+        .flat_map_iter(|b| {
+            let mut col = vec![0.0f64; f];
+            for (a, &w) in ubar.iter().enumerate().take(r_id) {
+                for (o, x) in col.iter_mut().zip(&core[a * f * r_exp + b * f..a * f * r_exp + (b + 1) * f]) {
+                    *o += w * *x as f64;
+                }
+            }
+            col
+        })
+        .collect()
 }
 
 /// The 95th percentile of the training identities' own z-scores (each left out of its own

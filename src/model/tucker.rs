@@ -14,6 +14,7 @@
 //!
 //! exact at full rank. Peak memory is the input plus `W` plus one block of rows.
 
+use rayon::prelude::*;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par, Side};
 
@@ -137,20 +138,36 @@ impl Tucker {
 
 /// `W ×₃ u_exp` for a core stored as in [`Tucker::core`]: an `F × r_id` matrix.
 pub fn contract_expression(core: &[f32], f: usize, r_id: usize, r_exp: usize, u_exp: &[f64]) -> Mat<f64> {
-    let mut out = Mat::<f64>::zeros(f, r_id);
-    for a in 0..r_id {
-        let block = &core[a * f * r_exp..(a + 1) * f * r_exp];
-        let col = out.col_as_slice_mut(a);
-        for (b, &w) in u_exp.iter().enumerate().take(r_exp) {
-            if w == 0.0 {
-                continue;
+    // One identity column per task: the same sums in the same order as serially.
+    let cols: Vec<Vec<f64>> = (0..r_id)
+        .into_par_iter()
+        .map(|a| {
+            let block = &core[a * f * r_exp..(a + 1) * f * r_exp];
+            let mut col = vec![0.0f64; f];
+            for (b, &w) in u_exp.iter().enumerate().take(r_exp) {
+                if w == 0.0 {
+                    continue;
+                }
+                for (o, x) in col.iter_mut().zip(&block[b * f..(b + 1) * f]) {
+                    *o += w * *x as f64;
+                }
             }
-            for (o, x) in col.iter_mut().zip(&block[b * f..(b + 1) * f]) {
-                *o += w * *x as f64;
-            }
-        }
-    }
-    out
+            col
+        })
+        .collect();
+    Mat::from_fn(f, r_id, |i, a| cols[a][i])
+}
+
+/// The feature rows `rows` of [`contract_expression`] (`rows.len() × r_id`), at their cost only.
+pub fn contract_expression_rows(core: &[f32], f: usize, r_id: usize, r_exp: usize, u_exp: &[f64], rows: &[usize]) -> Mat<f64> {
+    let cols: Vec<Vec<f64>> = (0..r_id)
+        .into_par_iter()
+        .map(|a| {
+            let block = &core[a * f * r_exp..(a + 1) * f * r_exp];
+            rows.iter().map(|&i| u_exp.iter().enumerate().take(r_exp).map(|(b, &w)| w * block[b * f + i] as f64).sum()).collect()
+        })
+        .collect();
+    Mat::from_fn(rows.len(), r_id, |k, a| cols[a][k])
 }
 
 /// HOSVD of the tensor `data` (`F × #I × #E`, layout above) after subtracting `mean` (`F` values,
@@ -367,6 +384,22 @@ mod tests {
         let rec = t.reconstruct();
         let err = data.iter().zip(&rec).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         assert!(err < 1e-2, "err {err}");
+    }
+
+    #[test]
+    fn contracting_a_few_rows_gives_those_rows_of_the_full_contraction() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (f, r_id, r_exp) = (40, 3, 4);
+        let core: Vec<f32> = (0..f * r_id * r_exp).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let u = [0.3, -1.2, 0.0, 2.0];
+        let full = contract_expression(&core, f, r_id, r_exp, &u);
+        let rows = [0usize, 7, 39, 7];
+        let some = contract_expression_rows(&core, f, r_id, r_exp, &u, &rows);
+        for (k, &i) in rows.iter().enumerate() {
+            for a in 0..r_id {
+                assert!((some[(k, a)] - full[(i, a)]).abs() < 1e-12);
+            }
+        }
     }
 
     #[test]

@@ -16,5 +16,6 @@ pub mod model;
 pub mod parsers;
 pub mod pipeline;
 pub mod register;
+pub mod sidecar;
 pub mod sparse;
 pub mod synth;

@@ -120,6 +120,16 @@ fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     assert!(!back.info.regression.as_ref().unwrap().expected_error.is_empty());
     let s = SynthSettings::for_model(&back);
     assert_eq!(s.global_prior, v.tuned.global_prior);
+    // What the daemon does at a model switch: the command line's values kept, the rest the
+    // new model's.
+    let mut given = SynthSettings::default();
+    given.solve.max_iterations = 3;
+    given.global_prior = Some(1234.0);
+    let over = Tuned { identity_prior: Some(0.77), ..Tuned::default() };
+    let r = given.retuned_for(&back, &over);
+    assert_eq!(r.global_prior, v.tuned.global_prior);
+    assert_eq!(r.identity_prior, 0.77);
+    assert_eq!(r.solve.max_iterations, 3);
 }
 
 #[test]

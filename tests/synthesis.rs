@@ -141,7 +141,7 @@ fn still_skin_stays_still_with_the_motion_fade() {
     // must follow the coarse shape `t + e^k − e^n` (the neutral, where the global model predicts
     // no motion), not the small spurious motions the patch fits leave (`synth::fade`).
     use rigsynth::dataset::synth::{generate, SynthConfig};
-    use rigsynth::synth::global_fit::pose_expression;
+    use rigsynth::model::global_fit::pose_expression;
     use rigsynth::synth::method::{synthesize_expression, TargetContext};
     let ds = generate(&SynthConfig { identities: 14, expressions: 8, vertices: 3000, seed: 5 }).unwrap();
     let held = ds.identities[13].clone();

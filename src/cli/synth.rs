@@ -138,6 +138,19 @@ impl SynthFlags {
         self.apply(SynthSettings::for_model(model))
     }
 
+    /// The tunable values given on the command line (`None`: the model's).
+    pub fn overrides(&self) -> rigsynth::model::validation::Tuned {
+        rigsynth::model::validation::Tuned {
+            global_prior: self.global_prior,
+            vt02_prior: None,
+            identity_prior: self.identity_prior,
+            motion_fade_mm: self.motion_fade,
+            coarse_weight: self.coarse_weight,
+            lambda_overlap: self.lambda_overlap,
+            lambda_consistency: self.lambda_consistency,
+        }
+    }
+
     fn apply(&self, mut s: SynthSettings) -> anyhow::Result<SynthSettings> {
         for (name, v) in [
             ("--lambda-overlap", self.lambda_overlap.unwrap_or(0.0)),

@@ -122,6 +122,7 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
         pipeline: PipelineSettings { workers: config.workers, retries: config.retries, retry_delay: Duration::from_millis(config.retry_delay_ms), one_scan_per_cache: true },
         options: config.ingest.iter().map(|f| config.job.overlay(&f.job)).collect(),
         synth,
+        overrides: a.job.tuning.overrides(),
         exit_when_idle: a.exit_when_idle,
         model_path: Some(model_path.clone()),
     };

@@ -21,7 +21,6 @@ pub mod failure;
 pub mod fs_events;
 pub mod journal;
 pub mod model_watch;
-pub mod name_lock;
 pub mod root;
 pub mod server;
 pub mod sidecar;

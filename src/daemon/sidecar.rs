@@ -33,11 +33,7 @@ pub enum SidecarError {
     Parse { file: PathBuf, message: String },
 }
 
-/// The sidecar of kind `kind` for the scan `scan` (any folder): `<dir>/<scan file name>.<kind>.json`.
-pub fn sidecar_path(scan: &Path, kind: &str) -> PathBuf {
-    let name = scan.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    scan.with_file_name(format!("{name}.{kind}.json"))
-}
+pub use crate::sidecar::sidecar_path;
 
 /// The sidecars of `scan` that exist, as (kind, path).
 pub fn sidecars_of(scan: &Path) -> Vec<(&'static str, PathBuf)> {

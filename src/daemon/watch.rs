@@ -56,7 +56,11 @@ pub struct WatchSettings {
     /// Job options per ingest folder (same order as [`Root::ingest_folders`]), every layer
     /// below the scan's own sidecar already applied.
     pub options: Vec<JobOptions>,
+    /// Synthesis settings for the model given at start.
     pub synth: SynthSettings,
+    /// The tunable settings given explicitly (command line, config); the others follow each
+    /// model's validated values, resolved again when a new model file is switched to.
+    pub overrides: crate::model::validation::Tuned,
     /// Return once the ingest folders hold no scan and nothing is in flight.
     pub exit_when_idle: bool,
     /// The model file: watched, and a new version switched to between jobs (`None`: the model
@@ -158,6 +162,8 @@ struct Claim {
 struct Daemon<'a, L: FnMut(&Event)> {
     root: &'a Root,
     settings: &'a WatchSettings,
+    /// The synthesis settings for the model in use ([`SynthSettings::retuned_for`]).
+    synth: SynthSettings,
     status: &'a Status,
     journal: Journal,
     claims: HashMap<u64, Claim>,
@@ -188,7 +194,7 @@ struct LoopState {
 /// there is nothing to do. `wake` interrupts the loop's waits (signals send on it).
 pub fn watch(model: Model, root: &Root, settings: &WatchSettings, stop: &AtomicBool, wake: (crossbeam_channel::Sender<()>, Receiver<()>), status: &Status, load: &Arc<StageLoad>, log: impl FnMut(&Event)) -> Result<WatchSummary, WatchError> {
     let journal = Journal::open(&root.journal, &settings.node)?;
-    let mut d = Daemon { root, settings, status, journal, claims: HashMap::new(), next_id: 0, summary: WatchSummary::default(), log, warned: HashMap::new(), blocked: HashMap::new(), blocked_said: HashMap::new(), unlisted: BTreeSet::new() };
+    let mut d = Daemon { root, settings, synth: settings.synth.clone(), status, journal, claims: HashMap::new(), next_id: 0, summary: WatchSummary::default(), log, warned: HashMap::new(), blocked: HashMap::new(), blocked_said: HashMap::new(), unlisted: BTreeSet::new() };
     d.sweep();
     let (wake_tx, wake_rx) = wake;
     let folders: Vec<PathBuf> = root.ingest_folders.iter().map(|(_, p)| p.clone()).collect();
@@ -212,7 +218,7 @@ pub fn watch(model: Model, root: &Root, settings: &WatchSettings, stop: &AtomicB
     let mut model = model;
     status.set_model(&settings.model_path.as_deref().map(|p| p.display().to_string()).unwrap_or_default(), &model.info.content_hash);
     let result = loop {
-        let ctx = ModelContext::new(&model, &settings.synth.solve, settings.synth.coarse_weight);
+        let ctx = ModelContext::new(&model, &d.synth.solve, d.synth.coarse_weight);
         let next = d.generation(&ctx, &mut st, stop, &wake_rx, load);
         drop(ctx);
         match next {
@@ -220,6 +226,7 @@ pub fn watch(model: Model, root: &Root, settings: &WatchSettings, stop: &AtomicB
                 let path = settings.model_path.clone().unwrap_or_default();
                 (d.log)(&Event::ModelReloaded { model: path, from: model.info.id(), to: new.info.id() });
                 status.set_model(&settings.model_path.as_deref().map(|p| p.display().to_string()).unwrap_or_default(), &new.info.content_hash);
+                d.synth = settings.synth.retuned_for(&new, &settings.overrides);
                 model = new;
             }
             None => break Ok(()),
@@ -469,8 +476,9 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
 
     /// Every ingest folder's options must resolve against a new model before it is used.
     fn check_options(&self, model: &Model) -> Result<(), String> {
+        let synth = self.settings.synth.retuned_for(model, &self.settings.overrides);
         for ((rel, _), o) in self.root.ingest_folders.iter().zip(&self.settings.options) {
-            o.settings(model, &self.settings.synth, rel).map_err(|e| format!("ingest folder {}: {e}", rel.display()))?;
+            o.settings(model, &synth, rel).map_err(|e| format!("ingest folder {}: {e}", rel.display()))?;
         }
         Ok(())
     }
@@ -682,7 +690,7 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                     _ => check_inside(&side, &self.root.dir).map_err(|e| e.to_string())?,
                 }
             }
-            options.settings(ctx.model, &self.settings.synth, &sidecar::sidecar_path(&c.path, "job")).map_err(|e| e.to_string())
+            options.settings(ctx.model, &self.synth, &sidecar::sidecar_path(&c.path, "job")).map_err(|e| e.to_string())
         })();
         match settings {
             Ok(settings) => Some(JobInput { id, scan: c.path.clone(), out: self.root.out.clone(), settings }),

@@ -153,7 +153,7 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     let tuned_settings = SynthSettings::with_tuned;
     let defaults = SynthSettings::default();
     let mut current = Tuned {
-        global_prior: model.info.global_prior.or(Some(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR)),
+        global_prior: model.info.global_prior.or(Some(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR)),
         vt02_prior: None,
         identity_prior: Some(defaults.identity_prior),
         motion_fade_mm: Some(defaults.motion_fade_mm),

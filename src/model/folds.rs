@@ -13,6 +13,11 @@ use crate::mesh::{cross, dot, sub};
 /// Per expression name (the neutral's list is empty), the ascending indices into `triangles`
 /// (the template's fan triangulation) of the triangles some identity of `ds` folds in it.
 pub fn training_folds(ds: &Dataset, triangles: &[[u32; 3]]) -> BTreeMap<String, Vec<u32>> {
+    training_fold_counts(ds, triangles).into_iter().map(|(name, list)| (name, list.into_iter().map(|(t, _)| t).collect())).collect()
+}
+
+/// As [`training_folds`], each triangle with the number of training identities that fold it.
+pub fn training_fold_counts(ds: &Dataset, triangles: &[[u32; 3]]) -> BTreeMap<String, Vec<(u32, u32)>> {
     let normals = |i: usize, e: usize| -> Vec<[f64; 3]> {
         let s = ds.shape(i, e);
         let p = |v: u32| [s[3 * v as usize] as f64, s[3 * v as usize + 1] as f64, s[3 * v as usize + 2] as f64];
@@ -32,7 +37,12 @@ pub fn training_folds(ds: &Dataset, triangles: &[[u32; 3]]) -> BTreeMap<String, 
             let folds = if e == ds.neutral {
                 Vec::new()
             } else {
-                (0..triangles.len()).filter(|&t| per_identity.iter().any(|f| f[e][t])).map(|t| t as u32).collect()
+                (0..triangles.len())
+                    .filter_map(|t| {
+                        let n = per_identity.iter().filter(|f| f[e][t]).count() as u32;
+                        (n > 0).then_some((t as u32, n))
+                    })
+                    .collect()
             };
             (name.clone(), folds)
         })

@@ -13,6 +13,7 @@ pub mod file;
 pub mod folds;
 pub mod frame;
 pub mod global;
+pub mod global_fit;
 pub mod prior;
 pub mod local;
 pub mod markers;
@@ -59,7 +60,7 @@ pub struct ModelInfo {
     pub seconds: BTreeMap<String, f64>,
     /// The global fit's prior weight chosen by leave-one-identity-out at training
     /// ([`prior`]); `None` for models trained without the selection (synthesis then uses
-    /// `synth::global_fit::DEFAULT_GLOBAL_PRIOR`).
+    /// `model::global_fit::DEFAULT_GLOBAL_PRIOR`).
     #[serde(default)]
     pub global_prior: Option<f64>,
     /// The selection's scores.
@@ -70,6 +71,11 @@ pub struct ModelInfo {
     /// these. `None` for models trained before it existed (the guard is then off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub training_folds: Option<BTreeMap<String, Vec<u32>>>,
+    /// Per expression, parallel to `training_folds`: how many training identities fold each
+    /// listed triangle (`None` for models trained before it existed: every listed fold counts
+    /// as known).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training_fold_counts: Option<BTreeMap<String, Vec<u32>>>,
     /// The method `synth` uses when none is asked for, chosen at training by held-out
     /// validation (`None`: `local-regression` when trained, else `global-local`).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -17,7 +17,7 @@
 use crate::dataset::Dataset;
 use crate::model::global::GlobalModel;
 use crate::model::tucker::Truncation;
-use crate::synth::global_fit::{fit_identity_in, pose_expression_in};
+use crate::model::global_fit::{fit_identity_in, pose_expression_in};
 
 /// One candidate of the leave-one-identity-out selection.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -204,7 +204,9 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     };
     lap("regression", &mut seconds);
 
-    let training_folds = crate::model::folds::training_folds(ds, &crate::mesh::triangulate::triangulate(&ds.template));
+    let fold_counts = crate::model::folds::training_fold_counts(ds, &crate::mesh::triangulate::triangulate(&ds.template));
+    let training_folds = fold_counts.iter().map(|(k, l)| (k.clone(), l.iter().map(|x| x.0).collect())).collect();
+    let training_fold_counts = fold_counts.into_iter().map(|(k, l)| (k, l.into_iter().map(|x| x.1).collect())).collect();
     lap("training_folds", &mut seconds);
 
     let info = ModelInfo {
@@ -224,6 +226,7 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         global_prior,
         global_prior_scores,
         training_folds: Some(training_folds),
+        training_fold_counts: Some(training_fold_counts),
         default_method: None,
         validation: None,
         regression,

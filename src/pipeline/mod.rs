@@ -15,5 +15,6 @@
 pub mod batch;
 pub mod inputs;
 pub mod job;
+pub mod name_lock;
 pub mod options;
 pub mod stages;

@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{bounded, Receiver, Sender};
 
 use super::job::{self, JobError, JobSettings, Loaded, Stage};
-use crate::daemon::name_lock::{NameGuard, NameLocks};
+use crate::pipeline::name_lock::{NameGuard, NameLocks};
 use crate::synth::rig::RigJob;
 use crate::synth::ModelContext;
 

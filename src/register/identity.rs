@@ -100,7 +100,7 @@ impl IdentitySpace {
 
     /// Weighted ridge fit of the identity to `target` (`#V` points, model frame) with per-vertex
     /// weights `weights` (`#V`, ≥ 0) and prior weight `prior` (dimensionless, as
-    /// `synth::global_fit`). Returns `ū` when no vertex has weight or the system is singular.
+    /// `model::global_fit`). Returns `ū` when no vertex has weight or the system is singular.
     pub fn fit(&self, target: &[[f64; 3]], weights: &[f64], prior: f64) -> Vec<f64> {
         let r = self.a.ncols();
         let f = self.a.nrows();
@@ -323,7 +323,7 @@ impl IdentitySpace {
 /// Weights and rounds of [`fit_to_scan`].
 #[derive(Clone, Copy, Debug)]
 pub struct ScanFitWeights<'a> {
-    /// Ridge weight of the identity (dimensionless, as `synth::global_fit`) for the first
+    /// Ridge weight of the identity (dimensionless, as `model::global_fit`) for the first
     /// `iterations` rounds.
     pub prior: f64,
     /// All landmarks together, relative to all accepted correspondences.

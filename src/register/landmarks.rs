@@ -70,7 +70,7 @@ struct FileRepr {
 /// The sidecar path of `scan`: `<scan file name>.landmarks.json` in the scan's folder. It never
 /// leaves that folder (only the file name is extended).
 pub fn sidecar_path(scan: &Path) -> PathBuf {
-    crate::daemon::sidecar::sidecar_path(scan, "landmarks")
+    crate::sidecar::sidecar_path(scan, "landmarks")
 }
 
 impl Landmarks {

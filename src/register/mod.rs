@@ -56,7 +56,7 @@ pub struct RegisterSettings {
     /// Rounds of the identity-space fit to the scan (0: start the non-rigid ICP from the mean
     /// face).
     pub model_fit_iterations: usize,
-    /// Ridge weight of the identity fits (as `synth::global_fit`; dimensionless).
+    /// Ridge weight of the identity fits (as `model::global_fit`; dimensionless).
     pub model_prior: f64,
     /// Weight of all landmarks together in the identity-space fit, relative to all accepted
     /// correspondences.

@@ -16,7 +16,7 @@ use crate::model::Model;
 use crate::synth::align::align_to_model;
 use crate::synth::fade::motion_weights;
 use crate::synth::guard::FoldGuard;
-use crate::synth::global_fit::{fit_identity, pose_expression, GlobalFit};
+use crate::model::global_fit::{fit_identity, pose_expression, GlobalFit};
 use crate::synth::local_identity::{local_expression_models, local_expression_motion_models, local_identity_models, LocalIdentity};
 use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstraints, PatchModel, SolveSettings};
 use crate::synth::reconstruct::{blend_patches, Backdrop, GradientBlend};
@@ -133,6 +133,12 @@ pub enum IdentityForm {
     Motion,
 }
 
+/// Share of the training identities that must fold a triangle in an expression for the fold
+/// guard to keep that fold as known (0: any one identity). Measured on the tissue family
+/// (`docs/results.md`): 0.1 and 0.25 cut local-regression's introduced folds by 6% and 14% but
+/// cost 8% and 21% position error and push the normal error past issue 12's target; 0 stays.
+pub const KNOWN_FOLD_SHARE: f64 = 0.0;
+
 /// What the solves need from the model alone.
 pub struct ModelContext<'m> {
     pub model: &'m Model,
@@ -201,6 +207,7 @@ impl<'m> ModelContext<'m> {
             None
         };
         let fold_guard = FoldGuard::new(&model.template);
+        let least = (KNOWN_FOLD_SHARE * model.n_identities() as f64).ceil().max(1.0) as u32;
         let known_folds = model.info.training_folds.as_ref().map(|folds| {
             model
                 .info
@@ -208,9 +215,11 @@ impl<'m> ModelContext<'m> {
                 .iter()
                 .map(|name| {
                     let mut known = vec![false; fold_guard.n_triangles()];
-                    for &t in folds.get(name).into_iter().flatten() {
-                        if let Some(k) = known.get_mut(t as usize) {
-                            *k = true;
+                    let counts = model.info.training_fold_counts.as_ref().and_then(|c| c.get(name));
+                    for (k, &t) in folds.get(name).into_iter().flatten().enumerate() {
+                        let n = counts.and_then(|c| c.get(k)).copied().unwrap_or(u32::MAX);
+                        if let Some(flag) = known.get_mut(t as usize) {
+                            *flag = n >= least;
                         }
                     }
                     known
@@ -311,7 +320,7 @@ impl<'c> TargetContext<'c> {
         let neutral: Vec<[f64; 3]> = input.iter().map(|&p| alignment.transform.apply(p)).collect();
         seconds.push(("align".to_string(), clock.elapsed().as_secs_f64()));
         clock = Instant::now();
-        let prior = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR);
+        let prior = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
         let fit = fit_identity(model, &neutral, prior)?;
         let global_neutral = pose_expression(model, &fit, model.info.neutral);
         seconds.push(("global_fit".to_string(), clock.elapsed().as_secs_f64()));
@@ -358,7 +367,7 @@ impl<'c> TargetContext<'c> {
             clock = Instant::now();
         }
         if self.vt02_fit.is_none() && wants(Method::Global) {
-            let used = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::synth::global_fit::DEFAULT_GLOBAL_PRIOR);
+            let used = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
             if let Some(p) = settings.vt02_prior.filter(|&p| p != used) {
                 self.vt02_fit = Some(fit_identity(model, &self.neutral, p)?);
             }

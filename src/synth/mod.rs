@@ -1,7 +1,7 @@
 //! Expression synthesis (paper §6): a full, identity-specific rig from one neutral.
 //!
 //! * [`align`]: input frame ↔ model frame (robust similarity).
-//! * [`global_fit`]: Eq. 4–6. [`sampling`] is folded into [`method`] (Eq. 7).
+//! * [`crate::model::global_fit`]: Eq. 4–6. [`sampling`] is folded into [`method`] (Eq. 7).
 //! * [`local_identity`]: local expression (Eq. 10) and identity (Eq. 11–12) models.
 //! * [`local_solve`]: the energy of Eq. 13–16. [`reconstruct`]: the patch blend.
 //! * [`fade`]: the local corrections confined to where the face moves; [`guard`]: no folds
@@ -11,7 +11,6 @@
 
 pub mod align;
 pub mod fade;
-pub mod global_fit;
 pub mod guard;
 pub mod local_identity;
 pub mod local_solve;
@@ -31,7 +30,7 @@ use crate::mesh::procrustes::ProcrustesError;
 pub struct SynthSettings {
     /// Weight of the identity prior of the global fit (Eq. 4), dimensionless; `None`: the
     /// model's own (chosen at training, `ModelInfo::global_prior`), else
-    /// [`global_fit::DEFAULT_GLOBAL_PRIOR`].
+    /// [`crate::model::global_fit::DEFAULT_GLOBAL_PRIOR`].
     pub global_prior: Option<f64>,
     /// Weight of the identity prior of the `global` [VT02] baseline's own fit; `None`: the
     /// model's validated one (`ModelInfo::validation`), else the same as `global_prior`.
@@ -97,6 +96,22 @@ impl SynthSettings {
         }
     }
 
+    /// These settings for another model: every tunable value `overrides` sets (the command
+    /// line's) kept, the others from `model`'s validated values (or the defaults); the rest of
+    /// these settings unchanged. The daemon calls it when it switches to a new model file.
+    pub fn retuned_for(&self, model: &crate::model::Model, overrides: &crate::model::validation::Tuned) -> SynthSettings {
+        let m = SynthSettings::for_model(model);
+        let mut s = self.clone();
+        s.global_prior = overrides.global_prior.or(m.global_prior);
+        s.vt02_prior = overrides.vt02_prior.or(m.vt02_prior);
+        s.identity_prior = overrides.identity_prior.unwrap_or(m.identity_prior);
+        s.motion_fade_mm = overrides.motion_fade_mm.unwrap_or(m.motion_fade_mm);
+        s.coarse_weight = overrides.coarse_weight.unwrap_or(m.coarse_weight);
+        s.solve.lambda_overlap = overrides.lambda_overlap.unwrap_or(m.solve.lambda_overlap);
+        s.solve.lambda_consistency = overrides.lambda_consistency.unwrap_or(m.solve.lambda_consistency);
+        s
+    }
+
     /// The defaults with the values `t` sets in place.
     pub fn with_tuned(t: &crate::model::validation::Tuned) -> SynthSettings {
         let mut s = SynthSettings::default();
@@ -127,7 +142,7 @@ pub enum SynthError {
     #[error("cannot align the neutral to the model: {0}")]
     Align(#[from] ProcrustesError),
     #[error("global fit: {0}")]
-    GlobalFit(#[from] global_fit::GlobalFitError),
+    GlobalFit(#[from] crate::model::global_fit::GlobalFitError),
     #[error("{0}")]
     Solve(#[from] local_solve::SolveError),
     #[error("{0}")]

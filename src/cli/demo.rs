@@ -87,10 +87,10 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     println!("  report:  {}", report_path.display());
     println!();
     println!("  held-out errors over {} identities × {} expressions:", held.len(), report.expressions.len());
-    println!("  {:<14} {:>14} {:>14} {:>10}", "method", "position (mm)", "normal (deg)", "flipped");
+    println!("  {:<18} {:>14} {:>14} {:>10}", "method", "position (mm)", "normal (deg)", "flipped");
     for &m in &methods {
         let r = &report.methods[m.name()];
-        println!("  {:<14} {:>14.3} {:>14.2} {:>10}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles);
+        println!("  {:<18} {:>14.3} {:>14.2} {:>10}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles);
     }
     println!();
     println!("  done in {:.1} s", t0.elapsed().as_secs_f64());

@@ -464,7 +464,9 @@ impl<'a> LocalSystem<'a> {
             for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
                 let a = a as usize;
                 let target = targets[p][idx];
-                let local = r.inverse_rigid(target);
+                // `Bᵀ (Rᵀ p − m)`: the translation is an unknown of this same system (its coupling
+                // `Bᵀ Rᵀ t` is in the matrix), so the target is only rotated back, not moved.
+                let local = r.rotate_t(target);
                 let m = [patch.mean[3 * a], patch.mean[3 * a + 1], patch.mean[3 * a + 2]];
                 for k in 0..3 {
                     dfull[3 * a + k] += wc * (local[k] - m[k]);
@@ -689,4 +691,113 @@ fn mul_nx3_3x3(s: &Mat<f64>, m: &[[f64; 3]; 3]) -> Mat<f64> {
 /// `M · S` for a 3 × 3 `M` and a `3 × n` `S`.
 fn mul_3x3_3xn(m: &[[f64; 3]; 3], s: &Mat<f64>) -> Mat<f64> {
     Mat::from_fn(3, s.ncols(), |k, c| (0..3).map(|l| m[k][l] * s[(l, c)]).sum())
+}
+
+#[cfg(test)]
+mod tests {
+    //! Eq. 13–16 on a small case: the solver's energy terms against the equations written out
+    //! directly, and its linear step (coefficients and translations, rotations fixed) against
+    //! the gradient of that direct energy, which must vanish at the step's result.
+    use super::*;
+    use crate::model::patches::Patch;
+
+    /// Two patches on a 4 × 3 grid sharing its middle column (vertices 4..8 of 0..12).
+    fn case() -> (PatchLayout, Vec<[f64; 3]>, Vec<PatchModel>, Vec<Vec<[f64; 3]>>, Vec<Similarity>) {
+        let points: Vec<[f64; 3]> = (0..12).map(|k| [(k / 4) as f64 * 10.0, (k % 4) as f64 * 10.0, ((k * 7) % 5) as f64]).collect();
+        let verts = [(0..8).collect::<Vec<u32>>(), (4..12).collect::<Vec<u32>>()];
+        let patches = verts.iter().map(|v| Patch { vertices: v.clone(), weights: vec![1.0; v.len()] }).collect();
+        let labels = (0..12).map(|k| if k < 6 { 0 } else { 1 }).collect();
+        let layout = PatchLayout { labels, patches };
+        let models: Vec<PatchModel> = verts
+            .iter()
+            .enumerate()
+            .map(|(p, v)| PatchModel {
+                mean: v.iter().flat_map(|&i| points[i as usize]).collect(),
+                basis: Mat::from_fn(3 * v.len(), 2, |r, c| (((r * 13 + c * 7 + p * 3) % 11) as f64 - 5.0) * 0.3),
+            })
+            .collect();
+        let targets: Vec<Vec<[f64; 3]>> = verts.iter().map(|v| v.iter().map(|&i| { let q = points[i as usize]; [q[0] + 1.0 + 0.1 * i as f64, q[1] - 0.5, q[2] + 0.2 * (i % 3) as f64] }).collect()).collect();
+        let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+        let rot = Similarity { scale: 1.0, rotation: [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], translation: [0.5, 0.0, -0.2] };
+        (layout, points, models, targets, vec![rot, Similarity::identity()])
+    }
+
+    /// Eq. 14–16 (and the small prior) term by term, straight from their definitions: every
+    /// shared vertex of the overlap, `E_C` summed per shared vertex.
+    fn direct(models: &[PatchModel], layout: &PatchLayout, targets: &[Vec<[f64; 3]>], m: &[Similarity], alpha: &[Vec<f64>], priors: &[Vec<f64>], s: &SolveSettings, eps: f64) -> [f64; 4] {
+        let x = |p: usize, local: usize| -> [f64; 3] {
+            let b = &models[p].basis;
+            let y: [f64; 3] = std::array::from_fn(|a| models[p].mean[3 * local + a] + (0..b.ncols()).map(|c| b[(3 * local + a, c)] * alpha[p][c]).sum::<f64>());
+            m[p].apply(y)
+        };
+        let d2 = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+        let mut e_p = 0.0;
+        for p in 0..2 {
+            for (local, t) in targets[p].iter().enumerate() {
+                e_p += d2(x(p, local), *t);
+            }
+        }
+        let (mut e_o, mut e_c) = (0.0, 0.0);
+        for v in 4..8u32 {
+            let (a, b) = (layout.patches[0].vertices.binary_search(&v).unwrap(), layout.patches[1].vertices.binary_search(&v).unwrap());
+            e_o += s.lambda_overlap * d2(x(0, a), x(1, b));
+            e_c += s.lambda_consistency * alpha[0].iter().zip(&alpha[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        }
+        let prior: f64 = (0..2).map(|p| eps * alpha[p].iter().zip(&priors[p]).map(|(a, b)| (a - b).powi(2)).sum::<f64>()).sum();
+        [e_p, e_o, e_c, prior]
+    }
+
+    #[test]
+    fn energy_terms_match_eq_14_to_16_and_the_linear_step_zeroes_their_gradient() {
+        let (layout, points, models, targets, motions) = case();
+        let s = SolveSettings::default();
+        let cache = LayoutCache::new(&layout, &points, &s, &[2]);
+        let constrained = (0..2).map(|p| PatchConstraints::uniform((0..layout.patches[p].vertices.len() as u32).collect())).collect();
+        let sys = LocalSystem::new(&cache, models.clone(), constrained).unwrap();
+        let eps = s.prior_weight * sys.prior_scale;
+        let priors = vec![vec![0.1, -0.2], vec![0.0, 0.3]];
+        // Values at an arbitrary state.
+        let alpha = vec![vec![0.7, -0.4], vec![0.2, 0.9]];
+        let shapes = sys.local_shapes(&alpha);
+        let e = sys.energy(&targets, &motions, &alpha, &shapes, &priors, &s, eps);
+        let d = direct(&models, &layout, &targets, &motions, &alpha, &priors, &s, eps);
+        for (got, want, name) in [(e.position, d[0], "E_P"), (e.overlap, d[1], "E_O"), (e.consistency, d[2], "E_C"), (e.prior, d[3], "prior")] {
+            assert!((got - want).abs() <= 1e-9 * want.abs().max(1.0), "{name}: solver {got}, Eq. {want}");
+        }
+        assert!(d[1] > 0.0 && d[2] > 0.0);
+        // The linear step: coefficients and translations minimising E with rotations fixed.
+        let mut values = vec![0.0f64; cache.entries(2).unwrap().len()];
+        let mut z = sys.assemble(&targets, &motions, &priors, &s, eps, &mut values);
+        cache.pattern(2).unwrap().factor(&values).unwrap().solve_in_place(&mut z);
+        let unpack = |z: &[f64]| -> (Vec<Vec<f64>>, Vec<Similarity>) {
+            let a = (0..2).map(|p| vec![z[p * 5], z[p * 5 + 1]]).collect();
+            let m = (0..2).map(|p| Similarity { translation: [z[p * 5 + 2], z[p * 5 + 3], z[p * 5 + 4]], ..motions[p] }).collect();
+            (a, m)
+        };
+        let zv: Vec<f64> = (0..10).map(|r| z[(r, 0)]).collect();
+        // The linear step also pulls each translation weakly towards its current value
+        // (`prior_weight · #constraints`, keeping an unconstrained patch well-posed).
+        let total = |z: &[f64]| -> f64 {
+            let (a, m) = unpack(z);
+            let pull: f64 = (0..2).map(|p| s.prior_weight * 8.0 * (0..3).map(|k| (m[p].translation[k] - motions[p].translation[k]).powi(2)).sum::<f64>()).sum();
+            direct(&models, &layout, &targets, &m, &a, &priors, &s, eps).iter().sum::<f64>() + pull
+        };
+        let h = 1e-5;
+        let grad = |z: &[f64], k: usize| -> f64 {
+            let (mut up, mut dn) = (z.to_vec(), z.to_vec());
+            up[k] += h;
+            dn[k] -= h;
+            (total(&up) - total(&dn)) / (2.0 * h)
+        };
+        // Scale: the gradient at a displaced state.
+        let off: Vec<f64> = zv.iter().map(|x| x + 0.5).collect();
+        let scale = (0..10).map(|k| grad(&off, k).abs()).fold(0.0, f64::max);
+        assert!(scale > 1.0);
+        for k in 0..10 {
+            assert!(grad(&zv, k).abs() < 1e-5 * scale, "∂E/∂z[{k}] = {} at the linear step's result (scale {scale})", grad(&zv, k));
+        }
+        // And the step lowered the direct energy from the state it started at.
+        let start: Vec<f64> = (0..2).flat_map(|p| priors[p].iter().copied().chain(motions[p].translation)).collect();
+        assert!(total(&zv) < total(&start));
+    }
 }

@@ -47,6 +47,21 @@ fn max_distance(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     a.iter().zip(b).map(|(p, q)| rigsynth::mesh::norm(rigsynth::mesh::sub(*p, *q))).fold(0.0, f64::max)
 }
 
+/// `local-regression` predicts held-out identity `id` of `ds` in every expression at least twice
+/// as close to the truth as `copy-delta` (maximum vertex distance).
+fn regression_beats_the_copy(ds: &Dataset, model: &rigsynth::model::Model, id: usize) {
+    let s = SynthSettings::for_model(model);
+    let ctx = ModelContext::new(model, &s.solve, s.coarse_weight);
+    let neutral = ds.template.with_points(ds.shape_points(id, 0));
+    let all: Vec<usize> = (1..model.n_expressions()).collect();
+    let lr = synthesize(&ctx, &neutral, &all, Method::LocalRegression, &s).unwrap();
+    let copy = synthesize(&ctx, &neutral, &all, Method::CopyDelta, &s).unwrap();
+    for ((a, b), &e) in lr.shapes.iter().zip(&copy.shapes).zip(&all) {
+        let truth = ds.shape_points(id, e);
+        assert!(max_distance(&a.points, &truth) < 0.5 * max_distance(&b.points, &truth), "{}", a.name);
+    }
+}
+
 #[test]
 fn copy_delta_and_local_regression_are_exact_when_identities_share_one_delta() {
     let ds = shared_or_linear(9, 5, false);
@@ -82,16 +97,7 @@ fn the_regression_selection_picks_the_best_candidate_and_a_neutral_predicted_mot
     assert_eq!(r.ridge, smallest, "{:?}", r.candidates);
     assert!(chosen.score < 1.0, "{:?}", r.candidates);
     // And the held-out identity is predicted better than by the copy.
-    let s = SynthSettings::for_model(&model);
-    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
-    let neutral = ds.template.with_points(ds.shape_points(11, 0));
-    let all: Vec<usize> = (1..model.n_expressions()).collect();
-    let lr = synthesize(&ctx, &neutral, &all, Method::LocalRegression, &s).unwrap();
-    let copy = synthesize(&ctx, &neutral, &all, Method::CopyDelta, &s).unwrap();
-    for ((a, b), &e) in lr.shapes.iter().zip(&copy.shapes).zip(&all) {
-        let truth = ds.shape_points(11, e);
-        assert!(max_distance(&a.points, &truth) < 0.5 * max_distance(&b.points, &truth), "{}", a.name);
-    }
+    regression_beats_the_copy(&ds, &model, 11);
 }
 
 #[test]
@@ -153,16 +159,7 @@ fn above_the_vertex_limit_the_validation_runs_on_a_simplified_copy_and_the_model
     assert_eq!(v.method, "local-regression", "{:?}", v.candidates);
     assert_eq!(model.regression_labels[0].len(), nv);
     // And the full-resolution rig is as good as the selection promised.
-    let s = SynthSettings::for_model(&model);
-    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
-    let neutral = ds.template.with_points(ds.shape_points(11, 0));
-    let all: Vec<usize> = (1..model.n_expressions()).collect();
-    let lr = synthesize(&ctx, &neutral, &all, Method::LocalRegression, &s).unwrap();
-    let copy = synthesize(&ctx, &neutral, &all, Method::CopyDelta, &s).unwrap();
-    for ((a, b), &e) in lr.shapes.iter().zip(&copy.shapes).zip(&all) {
-        let truth = ds.shape_points(11, e);
-        assert!(max_distance(&a.points, &truth) < 0.5 * max_distance(&b.points, &truth), "{}", a.name);
-    }
+    regression_beats_the_copy(&ds, &model, 11);
 }
 
 #[test]

@@ -100,28 +100,27 @@ impl SynthSettings {
     /// line's) kept, the others from `model`'s validated values (or the defaults); the rest of
     /// these settings unchanged. The daemon calls it when it switches to a new model file.
     pub fn retuned_for(&self, model: &crate::model::Model, overrides: &crate::model::validation::Tuned) -> SynthSettings {
-        let m = SynthSettings::for_model(model);
-        let mut s = self.clone();
-        s.global_prior = overrides.global_prior.or(m.global_prior);
-        s.vt02_prior = overrides.vt02_prior.or(m.vt02_prior);
-        s.identity_prior = overrides.identity_prior.unwrap_or(m.identity_prior);
-        s.motion_fade_mm = overrides.motion_fade_mm.unwrap_or(m.motion_fade_mm);
-        s.coarse_weight = overrides.coarse_weight.unwrap_or(m.coarse_weight);
-        s.solve.lambda_overlap = overrides.lambda_overlap.unwrap_or(m.solve.lambda_overlap);
-        s.solve.lambda_consistency = overrides.lambda_consistency.unwrap_or(m.solve.lambda_consistency);
-        s
+        let validated = model.info.validation.as_ref().map(|v| v.tuned.clone()).unwrap_or_default();
+        self.tuned(overrides, &validated)
     }
 
     /// The defaults with the values `t` sets in place.
     pub fn with_tuned(t: &crate::model::validation::Tuned) -> SynthSettings {
-        let mut s = SynthSettings::default();
-        s.global_prior = t.global_prior.or(s.global_prior);
-        s.vt02_prior = t.vt02_prior.or(s.vt02_prior);
-        s.identity_prior = t.identity_prior.unwrap_or(s.identity_prior);
-        s.motion_fade_mm = t.motion_fade_mm.unwrap_or(s.motion_fade_mm);
-        s.coarse_weight = t.coarse_weight.unwrap_or(s.coarse_weight);
-        s.solve.lambda_overlap = t.lambda_overlap.unwrap_or(s.solve.lambda_overlap);
-        s.solve.lambda_consistency = t.lambda_consistency.unwrap_or(s.solve.lambda_consistency);
+        SynthSettings::default().tuned(t, &crate::model::validation::Tuned::default())
+    }
+
+    /// These settings with every tunable value taken from `first`, else `then`, else the
+    /// built-in default.
+    fn tuned(&self, first: &crate::model::validation::Tuned, then: &crate::model::validation::Tuned) -> SynthSettings {
+        let d = SynthSettings::default();
+        let mut s = self.clone();
+        s.global_prior = first.global_prior.or(then.global_prior).or(d.global_prior);
+        s.vt02_prior = first.vt02_prior.or(then.vt02_prior).or(d.vt02_prior);
+        s.identity_prior = first.identity_prior.or(then.identity_prior).unwrap_or(d.identity_prior);
+        s.motion_fade_mm = first.motion_fade_mm.or(then.motion_fade_mm).unwrap_or(d.motion_fade_mm);
+        s.coarse_weight = first.coarse_weight.or(then.coarse_weight).unwrap_or(d.coarse_weight);
+        s.solve.lambda_overlap = first.lambda_overlap.or(then.lambda_overlap).unwrap_or(d.solve.lambda_overlap);
+        s.solve.lambda_consistency = first.lambda_consistency.or(then.lambda_consistency).unwrap_or(d.solve.lambda_consistency);
         s
     }
 }

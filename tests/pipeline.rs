@@ -169,7 +169,7 @@ fn synth_writes_one_obj_per_expression_and_a_summary_and_refuses_bad_input() {
 
 #[test]
 fn a_neutral_far_from_the_training_set_gives_artifact_free_shapes() {
-    let ds = rigsynth::dataset::synth::generate(&rigsynth::dataset::synth::SynthConfig { identities: 16, expressions: 10, vertices: 3000, seed: 5 }).unwrap();
+    let ds = rigsynth::dataset::procedural::generate(&rigsynth::dataset::procedural::GeneratorConfig { identities: 16, expressions: 10, vertices: 3000, seed: 5 }).unwrap();
     let model = rigsynth::model::train(&ds, &rigsynth::model::TrainSettings { exclude: vec!["id015".into()], ..Default::default() }).unwrap();
     let settings = rigsynth::synth::SynthSettings::default();
     let ctx = rigsynth::synth::ModelContext::new(&model, &settings.solve, settings.coarse_weight);

@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use rigsynth::dataset::synth::{generate, SynthConfig};
+use rigsynth::dataset::procedural::{generate, GeneratorConfig};
 use rigsynth::dataset::{Dataset, Units};
 use rigsynth::mesh::procrustes::{axis_angle, Similarity};
 use rigsynth::mesh::{norm, sub, Mesh};
@@ -42,10 +42,10 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let ds = generate(&SynthConfig { identities: N_IDENTITIES, expressions: 4, vertices: 4000, seed: 3 }).unwrap();
+        let ds = generate(&GeneratorConfig { identities: N_IDENTITIES, expressions: 4, vertices: 4000, seed: 3 }).unwrap();
         let exclude = (HELD..N_IDENTITIES).map(|i| ds.identities[i].clone()).collect();
         let model = train(&ds, &TrainSettings { patches: 12, exclude, ..Default::default() }).unwrap();
-        let fine = generate(&SynthConfig { identities: N_IDENTITIES, expressions: 2, vertices: 12000, seed: 3 }).unwrap();
+        let fine = generate(&GeneratorConfig { identities: N_IDENTITIES, expressions: 2, vertices: 12000, seed: 3 }).unwrap();
         Fixture { ds, model, fine }
     })
 }

@@ -140,10 +140,10 @@ fn still_skin_stays_still_with_the_motion_fade() {
     // Procedural faces: many vertices no expression moves (skull, neck). There the final shape
     // must follow the coarse shape `t + e^k − e^n` (the neutral, where the global model predicts
     // no motion), not the small spurious motions the patch fits leave (`synth::fade`).
-    use rigsynth::dataset::synth::{generate, SynthConfig};
+    use rigsynth::dataset::procedural::{generate, GeneratorConfig};
     use rigsynth::model::global_fit::pose_expression;
     use rigsynth::synth::method::{synthesize_expression, TargetContext};
-    let ds = generate(&SynthConfig { identities: 14, expressions: 8, vertices: 3000, seed: 5 }).unwrap();
+    let ds = generate(&GeneratorConfig { identities: 14, expressions: 8, vertices: 3000, seed: 5 }).unwrap();
     let held = ds.identities[13].clone();
     let model = train(&ds, &TrainSettings { patches: 16, exclude: vec![held], ..Default::default() }).unwrap();
     let neutral = ds.shape_points(13, ds.neutral);

@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 
-use rigsynth::dataset::synth::{generate, SynthConfig};
+use rigsynth::dataset::procedural::{generate, GeneratorConfig};
 use rigsynth::model::{train, TrainSettings};
 use rigsynth::synth::{synthesize, Method, ModelContext, SynthSettings};
 
@@ -146,7 +146,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
 
 fn child_train(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     let t0 = Instant::now();
-    let ds = generate(&SynthConfig { identities: ni, expressions: ne, vertices: v, seed: 1 })?;
+    let ds = generate(&GeneratorConfig { identities: ni, expressions: ne, vertices: v, seed: 1 })?;
     let gen_s = t0.elapsed().as_secs_f64();
     let before = current_rss_mib();
     let t1 = Instant::now();
@@ -162,7 +162,7 @@ fn child_train(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
 }
 
 fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
-    let ds = generate(&SynthConfig { identities: ni, expressions: ne, vertices: v, seed: 1 })?;
+    let ds = generate(&GeneratorConfig { identities: ni, expressions: ne, vertices: v, seed: 1 })?;
     let held = ds.identities[ni - 1].clone();
     let model = train(&ds, &TrainSettings { exclude: vec![held], ..Default::default() })?;
     let s = SynthSettings::default();
@@ -200,7 +200,7 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
     let tmp = tempfile_dir(a.dir.as_deref())?;
     let work = tmp.path.clone();
     eprintln!("bench watch: training a {}-vertex model ({} × {}) in {} ...", a.vertices, a.identities, a.expressions, work.display());
-    let ds = generate(&SynthConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: 1 })?;
+    let ds = generate(&GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: 1 })?;
     let held: Vec<String> = ds.identities.iter().rev().take(10.min(a.identities - 1)).cloned().collect();
     let mut model = train(&ds, &TrainSettings { exclude: held.clone(), ..Default::default() })?;
     let model_path = work.join("bench.rsm");
@@ -309,9 +309,9 @@ fn bench_register(a: &RegisterBenchArgs) -> anyhow::Result<bool> {
         bail!("--identities must be at least 3");
     }
     let t = Instant::now();
-    let ds = generate(&SynthConfig { identities: a.identities, expressions: a.expressions, vertices: a.template_vertices, seed: 1 })?;
+    let ds = generate(&GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.template_vertices, seed: 1 })?;
     let model = train(&ds, &TrainSettings { exclude: vec![ds.identities[0].clone()], ..Default::default() })?;
-    let fine = generate(&SynthConfig { identities: 1, expressions: 2, vertices: a.scan_vertices, seed: 1 })?;
+    let fine = generate(&GeneratorConfig { identities: 1, expressions: 2, vertices: a.scan_vertices, seed: 1 })?;
     let clean = fine.template.with_points(fine.shape_points(0, 0));
     let c = clean.points[fine.landmarks["cheek_L"] as usize];
     let scan = raw_scan(&clean, &RawScan { noise: 0.05, hole: Some(([c[0] + 12.0, c[1] - 18.0, c[2]], 12.0)), extra_geometry: true, shuffle: true, seed: 2 });

@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 
 use crate::cli::progress::spinner;
 use rigsynth::dataset::stats::{expression_identity_variation_mm, expression_motion_mm, identity_spread_mm};
-use rigsynth::dataset::synth::{generate, SynthConfig};
+use rigsynth::dataset::procedural::{generate, GeneratorConfig};
 use rigsynth::dataset::{check_dataset, write_dataset};
 
 #[derive(Debug, Subcommand)]
@@ -47,16 +47,16 @@ pub struct SynthArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Number of identities.
-    #[arg(long, default_value_t = SynthConfig::default().identities)]
+    #[arg(long, default_value_t = GeneratorConfig::default().identities)]
     pub identities: usize,
     /// Number of expressions, neutral included.
-    #[arg(long, default_value_t = SynthConfig::default().expressions)]
+    #[arg(long, default_value_t = GeneratorConfig::default().expressions)]
     pub expressions: usize,
     /// Approximate vertex count of every mesh.
-    #[arg(long, default_value_t = SynthConfig::default().vertices)]
+    #[arg(long, default_value_t = GeneratorConfig::default().vertices)]
     pub vertices: usize,
     /// Random seed (same seed, same dataset).
-    #[arg(long, default_value_t = SynthConfig::default().seed)]
+    #[arg(long, default_value_t = GeneratorConfig::default().seed)]
     pub seed: u64,
 }
 
@@ -70,7 +70,7 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
     match cmd {
         DatasetCommand::Synth(a) => {
             let t0 = Instant::now();
-            let cfg = SynthConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: a.seed };
+            let cfg = GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: a.seed };
             let bar = spinner("generating faces", quiet);
             let ds = generate(&cfg).context("cannot generate the dataset")?;
             bar.set_message(format!("writing {} meshes", ds.n_identities() * ds.n_expressions()));

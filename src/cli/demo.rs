@@ -11,7 +11,7 @@ use clap::Args;
 use crate::cli::progress::spinner;
 use rigsynth::pipeline::job::diagnostics;
 use rigsynth::cache::{write_cache, CacheRequest};
-use rigsynth::dataset::synth::{generate, SynthConfig};
+use rigsynth::dataset::procedural::{generate, GeneratorConfig};
 use rigsynth::dataset::write_dataset;
 use rigsynth::eval::evaluate;
 use rigsynth::model::{save_model, train, TrainSettings};
@@ -41,7 +41,7 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     let t0 = Instant::now();
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
     let bar = spinner("generating procedural faces", quiet);
-    let ds = generate(&SynthConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: 1 })?;
+    let ds = generate(&GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: 1 })?;
     let ds_dir = a.out.join("dataset");
     if !ds_dir.exists() {
         bar.set_message("writing the dataset");

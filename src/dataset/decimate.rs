@@ -112,11 +112,11 @@ pub fn decimate(ds: &Dataset, max_vertices: usize) -> Result<(Dataset, Vec<u32>)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::synth::{generate, SynthConfig};
+    use crate::dataset::procedural::{generate, GeneratorConfig};
 
     #[test]
     fn keeps_original_vertices_locks_and_data() {
-        let ds = generate(&SynthConfig { identities: 4, expressions: 3, vertices: 3000, ..SynthConfig::default() }).unwrap();
+        let ds = generate(&GeneratorConfig { identities: 4, expressions: 3, vertices: 3000, ..GeneratorConfig::default() }).unwrap();
         let (small, keep) = decimate(&ds, 800).unwrap();
         assert!(small.n_vertices() <= 880 && small.n_vertices() >= 400, "{} vertices", small.n_vertices());
         assert_eq!(keep.len(), small.n_vertices());

@@ -1,5 +1,5 @@
 //! Datasets of faces in one topology: the `rigsynth.dataset/1` format (see `docs/formats.md`),
-//! loading with validation, writing, and the procedural face generator in [`synth`].
+//! loading with validation, writing, and the procedural face generator in [`procedural`].
 //!
 //! In memory every coordinate is in millimetres, whatever the units on disk.
 
@@ -9,7 +9,7 @@ pub mod ict;
 pub mod ict_laws;
 pub mod load;
 pub mod stats;
-pub mod synth;
+pub mod procedural;
 pub mod write;
 
 pub use load::{check_dataset, load_dataset, DatasetError, Problem};

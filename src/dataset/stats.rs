@@ -22,8 +22,8 @@ pub fn expression_motion_mm(ds: &Dataset) -> Vec<f64> {
 
 /// Per expression: how much the expression differs between identities once each identity's
 /// neutral is removed (mm, over the evaluation vertices) — see
-/// [`crate::dataset::synth::metrics::expression_variation_mm`].
-pub use crate::dataset::synth::metrics::expression_variation_mm as expression_identity_variation_mm;
+/// [`crate::dataset::procedural::metrics::expression_variation_mm`].
+pub use crate::dataset::procedural::metrics::expression_variation_mm as expression_identity_variation_mm;
 
 /// RMS over vertices of how far each identity's neutral is from the mean neutral (mm).
 pub fn identity_spread_mm(ds: &Dataset) -> f64 {

@@ -464,12 +464,12 @@ pub fn fit_to_points(space: &IdentitySpace, points: &[[f64; 3]], weights: &[f64]
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::synth::{generate, SynthConfig};
+    use crate::dataset::procedural::{generate, GeneratorConfig};
     use crate::mesh::procrustes::{axis_angle, Similarity};
     use crate::model::{train, TrainSettings};
 
     fn space() -> (Model, IdentitySpace) {
-        let ds = generate(&SynthConfig { identities: 8, expressions: 2, vertices: 1000, seed: 5 }).unwrap();
+        let ds = generate(&GeneratorConfig { identities: 8, expressions: 2, vertices: 1000, seed: 5 }).unwrap();
         let model = train(&ds, &TrainSettings { patches: 4, ..Default::default() }).unwrap();
         let space = IdentitySpace::new(&model);
         (model, space)

@@ -3,8 +3,8 @@
 use super::*;
 use crate::mesh::{cross, dot, norm, sub};
 
-fn cfg(identities: usize, expressions: usize, vertices: usize, seed: u64) -> SynthConfig {
-    SynthConfig { identities, expressions, vertices, seed }
+fn cfg(identities: usize, expressions: usize, vertices: usize, seed: u64) -> GeneratorConfig {
+    GeneratorConfig { identities, expressions, vertices, seed }
 }
 
 fn point(ds: &Dataset, i: usize, e: usize, v: usize) -> [f64; 3] {
@@ -53,15 +53,15 @@ fn expression_list() {
 #[test]
 fn config_errors() {
     let n = expression_names().len();
-    assert!(matches!(generate(&cfg(2, 3, 100, 1)), Err(SynthError::TooFewVertices { .. })));
-    assert!(matches!(generate(&cfg(2, 3, MAX_VERTICES + 1, 1)), Err(SynthError::TooManyVertices { .. })));
-    assert!(matches!(generate(&cfg(2, 1, 2000, 1)), Err(SynthError::TooFewExpressions { .. })));
-    assert!(matches!(generate(&cfg(2, n + 1, 2000, 1)), Err(SynthError::TooManyExpressions { .. })));
-    assert!(matches!(generate(&cfg(0, 3, 2000, 1)), Err(SynthError::TooFewIdentities { .. })));
-    assert!(matches!(generate(&cfg(MAX_IDENTITIES + 1, 3, 2000, 1)), Err(SynthError::TooManyIdentities { .. })));
-    assert!(matches!(validate_config(&cfg(50_000, n, 1_000_000, 1)), Err(SynthError::TooLarge { .. })));
-    assert!(validate_config(&SynthConfig::default()).is_ok());
-    let d = SynthConfig::default();
+    assert!(matches!(generate(&cfg(2, 3, 100, 1)), Err(GeneratorError::TooFewVertices { .. })));
+    assert!(matches!(generate(&cfg(2, 3, MAX_VERTICES + 1, 1)), Err(GeneratorError::TooManyVertices { .. })));
+    assert!(matches!(generate(&cfg(2, 1, 2000, 1)), Err(GeneratorError::TooFewExpressions { .. })));
+    assert!(matches!(generate(&cfg(2, n + 1, 2000, 1)), Err(GeneratorError::TooManyExpressions { .. })));
+    assert!(matches!(generate(&cfg(0, 3, 2000, 1)), Err(GeneratorError::TooFewIdentities { .. })));
+    assert!(matches!(generate(&cfg(MAX_IDENTITIES + 1, 3, 2000, 1)), Err(GeneratorError::TooManyIdentities { .. })));
+    assert!(matches!(validate_config(&cfg(50_000, n, 1_000_000, 1)), Err(GeneratorError::TooLarge { .. })));
+    assert!(validate_config(&GeneratorConfig::default()).is_ok());
+    let d = GeneratorConfig::default();
     assert_eq!((d.identities, d.expressions, d.vertices, d.seed), (40, 21, 10_000, 1));
 }
 

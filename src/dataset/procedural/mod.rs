@@ -51,7 +51,7 @@ pub const MAX_SHAPE_FLOATS: usize = 1 << 32;
 
 /// What to generate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct SynthConfig {
+pub struct GeneratorConfig {
     /// Number of identities (≥ 1).
     pub identities: usize,
     /// Number of expressions including neutral (2 ..= [`expression_names`]`().len()`); the
@@ -64,16 +64,16 @@ pub struct SynthConfig {
     pub seed: u64,
 }
 
-impl Default for SynthConfig {
+impl Default for GeneratorConfig {
     /// 40 identities, 21 expressions, about 10 000 vertices, seed 1.
     fn default() -> Self {
-        SynthConfig { identities: 40, expressions: 21, vertices: 10_000, seed: 1 }
+        GeneratorConfig { identities: 40, expressions: 21, vertices: 10_000, seed: 1 }
     }
 }
 
 /// Why a configuration cannot be generated.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-pub enum SynthError {
+pub enum GeneratorError {
     #[error("too few vertices: {requested} requested, at least {min} needed")]
     TooFewVertices { requested: usize, min: usize },
     #[error("too many vertices: {requested} requested, at most {max} supported")]
@@ -97,30 +97,30 @@ pub fn expression_names() -> &'static [&'static str] {
 }
 
 /// Checks a configuration without generating anything.
-pub fn validate_config(cfg: &SynthConfig) -> Result<(), SynthError> {
+pub fn validate_config(cfg: &GeneratorConfig) -> Result<(), GeneratorError> {
     let n_names = expression_names().len();
     if cfg.vertices < MIN_VERTICES {
-        return Err(SynthError::TooFewVertices { requested: cfg.vertices, min: MIN_VERTICES });
+        return Err(GeneratorError::TooFewVertices { requested: cfg.vertices, min: MIN_VERTICES });
     }
     if cfg.vertices > MAX_VERTICES {
-        return Err(SynthError::TooManyVertices { requested: cfg.vertices, max: MAX_VERTICES });
+        return Err(GeneratorError::TooManyVertices { requested: cfg.vertices, max: MAX_VERTICES });
     }
     if cfg.expressions < 2 {
-        return Err(SynthError::TooFewExpressions { requested: cfg.expressions, min: 2 });
+        return Err(GeneratorError::TooFewExpressions { requested: cfg.expressions, min: 2 });
     }
     if cfg.expressions > n_names {
-        return Err(SynthError::TooManyExpressions { requested: cfg.expressions, max: n_names });
+        return Err(GeneratorError::TooManyExpressions { requested: cfg.expressions, max: n_names });
     }
     if cfg.identities < 1 {
-        return Err(SynthError::TooFewIdentities { requested: cfg.identities, min: 1 });
+        return Err(GeneratorError::TooFewIdentities { requested: cfg.identities, min: 1 });
     }
     if cfg.identities > MAX_IDENTITIES {
-        return Err(SynthError::TooManyIdentities { requested: cfg.identities, max: MAX_IDENTITIES });
+        return Err(GeneratorError::TooManyIdentities { requested: cfg.identities, max: MAX_IDENTITIES });
     }
     // The grid may round the vertex count up a little: allow for it.
     let floats = cfg.identities as u128 * cfg.expressions as u128 * 3 * (cfg.vertices as u128 * 11 / 10);
     if floats > MAX_SHAPE_FLOATS as u128 {
-        return Err(SynthError::TooLarge { floats, max: MAX_SHAPE_FLOATS });
+        return Err(GeneratorError::TooLarge { floats, max: MAX_SHAPE_FLOATS });
     }
     Ok(())
 }
@@ -137,7 +137,7 @@ fn identity_rng(seed: u64, index: usize) -> ChaCha8Rng {
 /// Shapes are `#identities × #expressions × #V × 3` f32 millimetres (see [`Dataset::shape`]);
 /// the template holds the mean identity's neutral face with the shared quad topology and UVs.
 /// Identities are generated in parallel (rayon); the result does not depend on the thread count.
-pub fn generate(cfg: &SynthConfig) -> Result<Dataset, SynthError> {
+pub fn generate(cfg: &GeneratorConfig) -> Result<Dataset, GeneratorError> {
     validate_config(cfg)?;
     let grid = Grid::new(cfg.vertices);
     let nv = grid.n_vertices();

@@ -41,7 +41,11 @@ pub fn write_with(path: &Path, fill: impl FnOnce(&mut io::BufWriter<&File>) -> i
 /// fsyncs the parent folder so the rename itself is durable.
 pub fn commit(tmp: &Path, path: &Path) -> io::Result<()> {
     if let Err(e) = fs::rename(tmp, path) {
-        let _ = if tmp.is_dir() { fs::remove_dir_all(tmp) } else { fs::remove_file(tmp) };
+        let _ = if tmp.is_dir() {
+            fs::remove_dir_all(tmp)
+        } else {
+            fs::remove_file(tmp)
+        };
         return Err(e);
     }
     sync_parent(path)

@@ -43,7 +43,10 @@ fn refused(what: String) -> io::Error {
 /// Opens `path` for reading, non-blocking, and checks it is a regular file (following symbolic
 /// links: the user named it). Returns the file and its size.
 pub fn open_regular(path: &Path) -> io::Result<(File, u64)> {
-    let f = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY).open(path)?;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY)
+        .open(path)?;
     let meta = f.metadata()?;
     if !meta.is_file() {
         return Err(refused(format!("it is {}, not a regular file", kind_of(&meta))));
@@ -69,7 +72,12 @@ pub fn read_regular(path: &Path, limit: u64) -> io::Result<Vec<u8>> {
 /// [`read_regular`] as UTF-8 text.
 pub fn read_text(path: &Path, limit: u64) -> io::Result<String> {
     let bytes = read_regular(path, limit)?;
-    String::from_utf8(bytes).map_err(|e| io::Error::new(io::ErrorKind::InvalidData, format!("not UTF-8 text (invalid byte at {})", e.utf8_error().valid_up_to())))
+    String::from_utf8(bytes).map_err(|e| {
+        io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (invalid byte at {})", e.utf8_error().valid_up_to()),
+        )
+    })
 }
 
 /// `rel` (a path a file names, e.g. a glTF buffer URI) resolved inside `base`: refused when it is
@@ -82,7 +90,11 @@ pub fn resolve_inside(base: &Path, rel: &Path) -> io::Result<PathBuf> {
             Component::Normal(x) => clean.push(x),
             Component::CurDir => {}
             Component::ParentDir => return Err(refused("it leads out of the scan's folder ('..')".into())),
-            Component::RootDir | Component::Prefix(_) => return Err(refused("it is an absolute path; only files inside the scan's folder are read".into())),
+            Component::RootDir | Component::Prefix(_) => {
+                return Err(refused(
+                    "it is an absolute path; only files inside the scan's folder are read".into(),
+                ))
+            }
         }
     }
     if clean.as_os_str().is_empty() {
@@ -101,7 +113,10 @@ pub fn resolve_inside(base: &Path, rel: &Path) -> io::Result<PathBuf> {
 /// bounds `limit` by what it needs, e.g. a buffer's declared `byteLength`).
 pub fn read_inside(base: &Path, rel: &Path, limit: u64) -> io::Result<Vec<u8>> {
     let target = resolve_inside(base, rel)?;
-    let f = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY | libc::O_NOFOLLOW).open(&target)?;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY | libc::O_NOFOLLOW)
+        .open(&target)?;
     let meta = f.metadata()?;
     if !meta.is_file() {
         return Err(refused(format!("it is {}, not a regular file", kind_of(&meta))));
@@ -127,18 +142,31 @@ mod tests {
         std::os::unix::fs::symlink(scans.join("a.bin"), scans.join("in.bin")).unwrap();
         assert_eq!(read_inside(&scans, Path::new("a.bin"), 4).unwrap(), b"0123", "bounded by the limit");
         assert_eq!(read_inside(&scans, Path::new("./sub/b.bin"), 100).unwrap(), b"xy");
-        assert_eq!(read_inside(&scans, Path::new("in.bin"), 100).unwrap(), b"0123456789", "a link staying inside is fine");
+        assert_eq!(
+            read_inside(&scans, Path::new("in.bin"), 100).unwrap(),
+            b"0123456789",
+            "a link staying inside is fine"
+        );
         for bad in ["../secret", "/etc/passwd", "out.bin", "sub", "", ".", "sub/../../secret"] {
             let e = read_inside(&scans, Path::new(bad), 100).unwrap_err();
             assert!(!e.to_string().contains("secret") || bad.contains("secret"), "{bad}: {e}");
-            assert!(e.kind() == io::ErrorKind::InvalidInput || e.kind() == io::ErrorKind::NotFound, "{bad}: {e}");
+            assert!(
+                e.kind() == io::ErrorKind::InvalidInput || e.kind() == io::ErrorKind::NotFound,
+                "{bad}: {e}"
+            );
         }
         // A FIFO neither blocks nor is read.
         let fifo = scans.join("pipe.bin");
         assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
-        assert!(read_inside(&scans, Path::new("pipe.bin"), 100).unwrap_err().to_string().contains("FIFO"));
+        assert!(read_inside(&scans, Path::new("pipe.bin"), 100)
+            .unwrap_err()
+            .to_string()
+            .contains("FIFO"));
         assert!(read_regular(&fifo, 100).unwrap_err().to_string().contains("FIFO"));
-        assert!(read_regular(Path::new("/dev/zero"), 100).unwrap_err().to_string().contains("device"));
+        assert!(read_regular(Path::new("/dev/zero"), 100)
+            .unwrap_err()
+            .to_string()
+            .contains("device"));
         assert!(read_regular(&scans, 100).unwrap_err().to_string().contains("folder"));
         assert!(read_regular(&scans.join("a.bin"), 5).unwrap_err().to_string().contains("more than"));
         assert_eq!(read_regular(&scans.join("a.bin"), 10).unwrap(), b"0123456789");

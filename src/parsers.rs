@@ -55,8 +55,12 @@ impl Parser {
         match self {
             Parser::Obj => crate::mesh::io::obj::parse_obj(data, file).map(drop).map_err(|e| e.to_string()),
             Parser::PlyAscii | Parser::PlyBinary => crate::mesh::io::ply::parse_ply(data, file).map(drop).map_err(|e| e.to_string()),
-            Parser::Gltf | Parser::Glb => crate::mesh::io::gltf::parse_gltf(data, None, file).map(drop).map_err(|e| e.to_string()),
-            Parser::Landmarks => crate::register::landmarks::parse_landmarks(&text()?, file).map(drop).map_err(|e| e.to_string()),
+            Parser::Gltf | Parser::Glb => crate::mesh::io::gltf::parse_gltf(data, None, file)
+                .map(drop)
+                .map_err(|e| e.to_string()),
+            Parser::Landmarks => crate::register::landmarks::parse_landmarks(&text()?, file)
+                .map(drop)
+                .map_err(|e| e.to_string()),
             Parser::JobSidecar => crate::daemon::sidecar::parse_job(data, file).map(drop).map_err(|e| e.to_string()),
             Parser::Config => {
                 let c = crate::daemon::config::WatchConfig::parse(&text()?, file).map_err(|e| e.to_string())?;

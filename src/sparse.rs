@@ -42,11 +42,20 @@ impl SpdPattern {
     pub fn new(n: usize, lower_entries: &[(usize, usize)]) -> Result<SpdPattern, SparseError> {
         let pairs: Vec<Pair<usize, usize>> = lower_entries.iter().map(|&(r, c)| Pair::new(r, c)).collect();
         if let Some(&(r, c)) = lower_entries.iter().find(|&&(r, c)| r < c || r >= n) {
-            return Err(SparseError::Pattern(format!("entry ({r}, {c}) is not in the lower triangle of a {n} × {n} matrix")));
+            return Err(SparseError::Pattern(format!(
+                "entry ({r}, {c}) is not in the lower triangle of a {n} × {n} matrix"
+            )));
         }
-        let (symbolic, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        let (symbolic, argsort) =
+            SymbolicSparseColMat::try_new_from_indices(n, n, &pairs).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
         let llt = SymbolicLlt::try_new(symbolic.as_ref(), Side::Lower).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
-        Ok(SpdPattern { n, entries: lower_entries.len(), symbolic, argsort, llt })
+        Ok(SpdPattern {
+            n,
+            entries: lower_entries.len(),
+            symbolic,
+            argsort,
+            llt,
+        })
     }
 
     /// Size `n`.
@@ -57,9 +66,13 @@ impl SpdPattern {
     /// Factors the matrix with these values (parallel to the construction entries).
     pub fn factor(&self, values: &[f64]) -> Result<SpdFactor, SparseError> {
         if values.len() != self.entries {
-            return Err(SparseError::ValueCount { got: values.len(), want: self.entries });
+            return Err(SparseError::ValueCount {
+                got: values.len(),
+                want: self.entries,
+            });
         }
-        let mat = SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        let mat = SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values)
+            .map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
         let llt = Llt::try_new_with_symbolic(self.llt.clone(), mat.as_ref(), Side::Lower).map_err(|_| SparseError::NotPositiveDefinite)?;
         Ok(SpdFactor { llt })
     }

@@ -27,7 +27,12 @@ fn fixture() -> &'static Fixture {
         let dir = tempfile::tempdir().unwrap();
         let root = dir.path().to_path_buf();
         let (model, good) = model_and_scans(&root, GOOD);
-        Fixture { _dir: dir, root, model, good }
+        Fixture {
+            _dir: dir,
+            root,
+            model,
+            good,
+        }
     })
 }
 
@@ -57,13 +62,28 @@ fn good_scans_get_one_complete_cache_bad_ones_are_reported() {
     // Junk bytes, a NaN coordinate, another topology, and files the folder scan must ignore.
     junk(&mixed.join("junk.obj"));
     nan_copy(&f.good[0], &mixed.join("nan.obj"));
-    std::fs::write(mixed.join("tetra.obj"), "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n").unwrap();
+    std::fs::write(
+        mixed.join("tetra.obj"),
+        "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n",
+    )
+    .unwrap();
     std::fs::write(mixed.join("id009.obj.part"), b"half a file").unwrap();
     std::fs::write(mixed.join(".hidden.obj"), b"junk").unwrap();
     std::fs::write(mixed.join("README.md"), b"not a scan").unwrap();
 
     let out = f.root.join("out-mixed");
-    let args = ["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb,usda", "--workers", "2", s(&mixed)];
+    let args = [
+        "batch",
+        "--model",
+        s(&f.model),
+        "--out",
+        s(&out),
+        "--formats",
+        "glb,usda",
+        "--workers",
+        "2",
+        s(&mixed),
+    ];
     let run = rigsynth(&args);
     let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
@@ -74,7 +94,12 @@ fn good_scans_get_one_complete_cache_bad_ones_are_reported() {
     for bad in ["junk.obj", "nan.obj", "tetra.obj"] {
         assert!(failed.iter().any(|l| l.contains(bad)), "{bad} not reported:\n{stderr}");
     }
-    assert!(failed.iter().any(|l| l.contains("tetra.obj") && l.contains("[register]") && l.contains("vertices")), "{stderr}");
+    assert!(
+        failed
+            .iter()
+            .any(|l| l.contains("tetra.obj") && l.contains("[register]") && l.contains("vertices")),
+        "{stderr}"
+    );
 
     let want: BTreeSet<String> = (0..GOOD).map(|i| format!("id{i:03}")).collect();
     assert_eq!(caches(&out), want);
@@ -107,13 +132,29 @@ fn shards_cover_every_input_exactly_once() {
     let f = fixture();
     // The inputs through a list file (relative paths) plus one scan given directly, twice.
     let list = f.root.join("scans.txt");
-    let lines: Vec<String> = f.good[1..].iter().map(|p| format!("scans/{}", p.file_name().unwrap().to_string_lossy())).collect();
+    let lines: Vec<String> = f.good[1..]
+        .iter()
+        .map(|p| format!("scans/{}", p.file_name().unwrap().to_string_lossy()))
+        .collect();
     std::fs::write(&list, format!("# the scans\n{}\n", lines.join("\n"))).unwrap();
     let out = f.root.join("out-shards");
     let mut seen: Vec<String> = Vec::new();
     for i in 0..3 {
         let shard = format!("{i}/3");
-        let stdout = ok(&["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb", "--shard", &shard, &format!("@{}", s(&list)), s(&f.good[0]), s(&f.good[0])]);
+        let stdout = ok(&[
+            "batch",
+            "--model",
+            s(&f.model),
+            "--out",
+            s(&out),
+            "--formats",
+            "glb",
+            "--shard",
+            &shard,
+            &format!("@{}", s(&list)),
+            s(&f.good[0]),
+            s(&f.good[0]),
+        ]);
         let done = lines_with(&stdout, "done");
         assert!(!done.is_empty() && done.len() <= GOOD.div_ceil(3), "shard {shard}:\n{stdout}");
         assert!(stdout.contains(&format!("{} done, 0 skipped, 0 failed", done.len())), "{stdout}");
@@ -129,8 +170,23 @@ fn shards_cover_every_input_exactly_once() {
 
     // Re-running every shard does no work.
     for i in 0..3 {
-        let stdout = ok(&["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb", "--shard", &format!("{i}/3"), &format!("@{}", s(&list)), s(&f.good[0])]);
-        assert!(lines_with(&stdout, "done").is_empty() && stdout.lines().any(|l| l.starts_with("0 done, ")), "{stdout}");
+        let stdout = ok(&[
+            "batch",
+            "--model",
+            s(&f.model),
+            "--out",
+            s(&out),
+            "--formats",
+            "glb",
+            "--shard",
+            &format!("{i}/3"),
+            &format!("@{}", s(&list)),
+            s(&f.good[0]),
+        ]);
+        assert!(
+            lines_with(&stdout, "done").is_empty() && stdout.lines().any(|l| l.starts_with("0 done, ")),
+            "{stdout}"
+        );
         assert!(!lines_with(&stdout, "skipped").is_empty(), "{stdout}");
     }
 }
@@ -159,7 +215,10 @@ fn a_scan_that_appears_late_is_retried_and_one_that_never_appears_fails_after_th
     let model = rigsynth::model::load_model(&model_path, false).unwrap();
     let synth = SynthSettings::default();
     let ctx = ModelContext::new(&model, &synth.solve, synth.coarse_weight);
-    let options = JobOptions { formats: Some(vec!["glb".into()]), ..JobOptions::default() };
+    let options = JobOptions {
+        formats: Some(vec!["glb".into()]),
+        ..JobOptions::default()
+    };
     let settings = options.settings(&model, &synth, std::path::Path::new("test")).unwrap();
     let out = d.path().join("out");
     let (late, never) = (d.path().join("late.obj"), d.path().join("never.obj"));
@@ -172,21 +231,45 @@ fn a_scan_that_appears_late_is_retried_and_one_that_never_appears_fails_after_th
             std::fs::rename(&tmp, &late).unwrap();
         })
     };
-    let pipeline = PipelineSettings { retries: 3, retry_delay: Duration::from_millis(200), ..PipelineSettings::default() };
+    let pipeline = PipelineSettings {
+        retries: 3,
+        retry_delay: Duration::from_millis(200),
+        ..PipelineSettings::default()
+    };
     let (job_tx, job_rx) = crossbeam_channel::bounded(1);
     let (ev_tx, ev_rx) = crossbeam_channel::unbounded();
     let load = StageLoad::default();
     std::thread::scope(|s| {
         s.spawn(|| run_pipeline(&ctx, &pipeline, job_rx, ev_tx, &load));
         for (id, scan) in [&late, &never].into_iter().enumerate() {
-            job_tx.send(JobInput { id: id as u64, scan: scan.clone(), out: out.clone(), settings: settings.clone() }).unwrap();
+            job_tx
+                .send(JobInput {
+                    id: id as u64,
+                    scan: scan.clone(),
+                    out: out.clone(),
+                    settings: settings.clone(),
+                })
+                .unwrap();
         }
         drop(job_tx);
     });
     writer.join().unwrap();
     let events: Vec<PipelineEvent> = ev_rx.try_iter().collect();
-    let retries = |want: u64| events.iter().filter(|e| matches!(e, PipelineEvent::Retrying { id, .. } if *id == want)).count();
-    let outcome = |want: u64| events.iter().find_map(|e| match e { PipelineEvent::Finished { id, outcome, .. } if *id == want => Some(outcome.clone()), _ => None }).unwrap();
+    let retries = |want: u64| {
+        events
+            .iter()
+            .filter(|e| matches!(e, PipelineEvent::Retrying { id, .. } if *id == want))
+            .count()
+    };
+    let outcome = |want: u64| {
+        events
+            .iter()
+            .find_map(|e| match e {
+                PipelineEvent::Finished { id, outcome, .. } if *id == want => Some(outcome.clone()),
+                _ => None,
+            })
+            .unwrap()
+    };
     assert!(matches!(outcome(0), Outcome::Done { skipped: false, .. }), "{:?}", outcome(0));
     assert!((1..=3).contains(&retries(0)), "{events:?}");
     rigsynth::cache::manifest::verify_cache(&out.join("late")).unwrap();

@@ -98,13 +98,37 @@ fn grid_mesh(n: usize, uvs: bool) -> Mesh {
 }
 
 fn shape(name: &str, points: Vec<[f64; 3]>) -> RigShape {
-    RigShape { name: name.to_string(), points, solves: vec![("local".to_string(), Energy { position: 1.5, overlap: 0.25, consistency: 0.0, prior: 0.125, total: 1.875 }, 7)], fold_guard_triangles: 0 }
+    RigShape {
+        name: name.to_string(),
+        points,
+        solves: vec![(
+            "local".to_string(),
+            Energy {
+                position: 1.5,
+                overlap: 0.25,
+                consistency: 0.0,
+                prior: 0.125,
+                total: 1.875,
+            },
+            7,
+        )],
+        fold_guard_triangles: 0,
+    }
 }
 
 fn rig_from(neutral: Mesh, shapes: Vec<RigShape>) -> Rig {
     let mut seconds = std::collections::BTreeMap::new();
     seconds.insert("total".to_string(), 0.5);
-    Rig { quality: Default::default(), method: Method::GlobalLocal, neutral, shapes, alignment: Similarity::identity(), alignment_rms_mm: 0.1, global_fit_rms_mm: 0.2, seconds }
+    Rig {
+        quality: Default::default(),
+        method: Method::GlobalLocal,
+        neutral,
+        shapes,
+        alignment: Similarity::identity(),
+        alignment_rms_mm: 0.1,
+        global_fit_rms_mm: 0.2,
+        seconds,
+    }
 }
 
 /// Shapes that cover the interesting cases: sparse and dense motion, an unmoved shape, a
@@ -113,11 +137,23 @@ fn grid_rig(n: usize, uvs: bool) -> Rig {
     let mesh = grid_mesh(n, uvs);
     let p = mesh.points.clone();
     let moved = |f: &dyn Fn(usize, [f64; 3]) -> [f64; 3]| p.iter().enumerate().map(|(i, &q)| f(i, q)).collect::<Vec<_>>();
-    let mut jaw = shape("jawOpen", moved(&|_, q| if q[1] < 0.0 { [q[0], q[1] - 0.3 * (-q[1]), q[2] + 0.05 * q[1]] } else { q }));
+    let mut jaw = shape(
+        "jawOpen",
+        moved(&|_, q| {
+            if q[1] < 0.0 {
+                [q[0], q[1] - 0.3 * (-q[1]), q[2] + 0.05 * q[1]]
+            } else {
+                q
+            }
+        }),
+    );
     jaw.fold_guard_triangles = 3;
     let shapes = vec![
         jaw,
-        shape("mouthSmile L", moved(&|i, q| if i % 7 == 0 { [q[0] + 1.25, q[1] + 0.5, q[2]] } else { q })),
+        shape(
+            "mouthSmile L",
+            moved(&|i, q| if i % 7 == 0 { [q[0] + 1.25, q[1] + 0.5, q[2]] } else { q }),
+        ),
         shape("mouthSmile_L", moved(&|_, q| [q[0] * 1.01, q[1], q[2] + 0.001 * q[0]])),
         shape("nothing", p.clone()),
         shape("translate", moved(&|_, q| [q[0] + 1.0, q[1] + 2.0, q[2] + 3.0])),
@@ -133,15 +169,27 @@ fn ict_rig(count: usize) -> Option<Rig> {
     let deltas = root.join("expression_deltas_skin_f32.bin");
     let meta = root.join("meta.json");
     if !template.exists() || !deltas.exists() || !meta.exists() {
-        eprintln!("SKIP: ICT-FaceKit data not found at {} — the realistic cache test is skipped", root.display());
+        eprintln!(
+            "SKIP: ICT-FaceKit data not found at {} — the realistic cache test is skipped",
+            root.display()
+        );
         return None;
     }
     let mesh = rigsynth::mesh::io::read_mesh(&template).unwrap();
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta).unwrap()).unwrap();
-    let names: Vec<String> = meta["expression_names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect();
+    let names: Vec<String> = meta["expression_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
     let bytes = std::fs::read(&deltas).unwrap();
     let nv = mesh.n_vertices();
-    assert_eq!(bytes.len(), names.len() * nv * 3 * 4, "expression_deltas_skin_f32.bin is [53, 11248, 3] f32");
+    assert_eq!(
+        bytes.len(),
+        names.len() * nv * 3 * 4,
+        "expression_deltas_skin_f32.bin is [53, 11248, 3] f32"
+    );
     let f = |i: usize| f32::from_le_bytes(bytes[4 * i..4 * i + 4].try_into().unwrap()) as f64;
     let shapes = (0..count.min(names.len()))
         .map(|e| {
@@ -191,13 +239,22 @@ fn check_manifest(dir: &Path, rig: &Rig, req: &CacheRequest) -> Manifest {
     listed.insert("manifest.json".into());
     assert_eq!(on_disk, listed);
     assert_eq!(m.diagnostics.solves.len(), rig.shapes.len());
-    let guarded: std::collections::BTreeMap<String, usize> = rig.shapes.iter().filter(|s| s.fold_guard_triangles > 0).map(|s| (s.name.clone(), s.fold_guard_triangles)).collect();
+    let guarded: std::collections::BTreeMap<String, usize> = rig
+        .shapes
+        .iter()
+        .filter(|s| s.fold_guard_triangles > 0)
+        .map(|s| (s.name.clone(), s.fold_guard_triangles))
+        .collect();
     assert_eq!(m.diagnostics.fold_guard, guarded, "the fold guard's counts are in the manifest");
     assert!(m.seconds.contains_key("synth.total") && m.seconds.contains_key("cache.total"));
     // Same through serde_json::Value, as an outside reader sees it.
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(v["format"], "rigsynth.cache/1");
-    assert!(v["outputs"].as_array().unwrap().iter().all(|o| o["sha256"].as_str().unwrap().len() == 64));
+    assert!(v["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|o| o["sha256"].as_str().unwrap().len() == 64));
     m
 }
 
@@ -260,7 +317,10 @@ fn check_gltf(path: &Path, rig: &Rig, units: Units) {
     let n = positions.len();
     let source_index = mesh_json["primitives"][0]["extras"]["sourceVertexAccessor"].as_u64().unwrap() as usize;
     let source_acc = doc.accessors().nth(source_index).unwrap();
-    let source: Vec<usize> = gltf::accessor::Iter::<u32>::new(source_acc, |b| Some(&buffers[b.index()][..])).unwrap().map(|v| v as usize).collect();
+    let source: Vec<usize> = gltf::accessor::Iter::<u32>::new(source_acc, |b| Some(&buffers[b.index()][..]))
+        .unwrap()
+        .map(|v| v as usize)
+        .collect();
     assert_eq!(source.len(), n);
     let neutral = &rig.neutral;
     for g in 0..n {
@@ -304,7 +364,13 @@ fn check_gltf(path: &Path, rig: &Rig, units: Units) {
             let v = source[g];
             let want = [0, 1, 2].map(|k| ((rig.shapes[s].points[v][k] - neutral.points[v][k]) * mpu) as f32);
             for k in 0..3 {
-                assert!(close32(dp[g][k], want[k]), "target {s} ({}) vertex {v}: {:?} vs {:?}", names[s], dp[g], want);
+                assert!(
+                    close32(dp[g][k], want[k]),
+                    "target {s} ({}) vertex {v}: {:?} vs {:?}",
+                    names[s],
+                    dp[g],
+                    want
+                );
             }
             let moved = [0, 1, 2].map(|k| normals[g][k] + dn[g][k]);
             let len = moved.iter().map(|c| c * c).sum::<f32>().sqrt();
@@ -319,7 +385,10 @@ fn check_gltf(path: &Path, rig: &Rig, units: Units) {
         let g = indices[0] as usize;
         let c = src.coords[src.corner_indices[tris[0].corners[0] as usize] as usize];
         let back = ou.coords[ou.corner_indices[0] as usize];
-        assert!((back[0] - c[0]).abs() < 1e-6 && (back[1] - c[1]).abs() < 1e-6, "uv {back:?} vs {c:?} (vertex {g})");
+        assert!(
+            (back[0] - c[0]).abs() < 1e-6 && (back[1] - c[1]).abs() < 1e-6,
+            "uv {back:?} vs {c:?} (vertex {g})"
+        );
     }
 }
 
@@ -328,7 +397,14 @@ fn check_exr(dir: &Path, m: &Manifest, rig: &Rig, units: Units, uv_size: usize) 
     use exr::prelude::{read, ReadChannels, ReadLayers};
     let exr_info = m.exr.as_ref().unwrap();
     let vat = &exr_info.vat;
-    let image = read().no_deep_data().largest_resolution_level().all_channels().first_valid_layer().all_attributes().from_file(dir.join(&vat.file)).unwrap();
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(dir.join(&vat.file))
+        .unwrap();
     let layer = &image.layer_data;
     assert_eq!((layer.size.width(), layer.size.height()), (vat.width, vat.height));
     let nv = rig.neutral.n_vertices();
@@ -336,7 +412,12 @@ fn check_exr(dir: &Path, m: &Manifest, rig: &Rig, units: Units, uv_size: usize) 
     assert_eq!(vat.rows_per_expression, nv.div_ceil(vat.width));
     assert_eq!(vat.height, vat.rows_per_expression * rig.shapes.len());
     let channel = |name: &str| -> Vec<f32> {
-        let c = layer.channel_data.list.iter().find(|c| c.name.to_string() == name).unwrap_or_else(|| panic!("channel {name}"));
+        let c = layer
+            .channel_data
+            .list
+            .iter()
+            .find(|c| c.name.to_string() == name)
+            .unwrap_or_else(|| panic!("channel {name}"));
         match &c.sample_data {
             exr::prelude::FlatSamples::F32(v) => v.clone(),
             other => panic!("channel {name} is not f32: {other:?}"),
@@ -350,9 +431,17 @@ fn check_exr(dir: &Path, m: &Manifest, rig: &Rig, units: Units, uv_size: usize) 
         for v in 0..nv {
             let i = (s * vat.rows_per_expression + v / vat.width) * vat.width + v % vat.width;
             let want = [0, 1, 2].map(|k| (rig.shapes[s].points[v][k] - rig.neutral.points[v][k]) as f32);
-            assert_eq!([r[i].to_bits(), g[i].to_bits(), b[i].to_bits()], want.map(f32::to_bits), "VAT shape {s} vertex {v}");
+            assert_eq!(
+                [r[i].to_bits(), g[i].to_bits(), b[i].to_bits()],
+                want.map(f32::to_bits),
+                "VAT shape {s} vertex {v}"
+            );
             let wn = data.normal_delta_f32(s, v);
-            assert_eq!([nr[i].to_bits(), ng[i].to_bits(), nb[i].to_bits()], wn.map(f32::to_bits), "VAT normal shape {s} vertex {v}");
+            assert_eq!(
+                [nr[i].to_bits(), ng[i].to_bits(), nb[i].to_bits()],
+                wn.map(f32::to_bits),
+                "VAT normal shape {s} vertex {v}"
+            );
             filled[i] = true;
         }
     }
@@ -366,11 +455,25 @@ fn check_exr(dir: &Path, m: &Manifest, rig: &Rig, units: Units, uv_size: usize) 
         (None, false) => assert!(!dir.join(format!("{}.uvmaps.exr", m.name)).exists()),
         (Some(uvm), true) => {
             assert_eq!(uvm.tile_size, uv_size);
-            let image = read().no_deep_data().largest_resolution_level().all_channels().first_valid_layer().all_attributes().from_file(dir.join(&uvm.file)).unwrap();
+            let image = read()
+                .no_deep_data()
+                .largest_resolution_level()
+                .all_channels()
+                .first_valid_layer()
+                .all_attributes()
+                .from_file(dir.join(&uvm.file))
+                .unwrap();
             let layer = &image.layer_data;
             assert_eq!((layer.size.width(), layer.size.height()), (uv_size, uv_size * rig.shapes.len()));
             let get = |name: &str| -> Vec<f32> {
-                match &layer.channel_data.list.iter().find(|c| c.name.to_string() == name).unwrap().sample_data {
+                match &layer
+                    .channel_data
+                    .list
+                    .iter()
+                    .find(|c| c.name.to_string() == name)
+                    .unwrap()
+                    .sample_data
+                {
                     exr::prelude::FlatSamples::F32(v) => v.clone(),
                     _ => panic!("not f32"),
                 }
@@ -384,13 +487,20 @@ fn check_exr(dir: &Path, m: &Manifest, rig: &Rig, units: Units, uv_size: usize) 
                 let want = raster.rasterize(|v| data.delta(s, v));
                 for i in 0..tile {
                     let j = s * tile + i;
-                    assert_eq!([r[j].to_bits(), g[j].to_bits(), b[j].to_bits()], want[i].map(f32::to_bits), "UV map shape {s} texel {i}");
+                    assert_eq!(
+                        [r[j].to_bits(), g[j].to_bits(), b[j].to_bits()],
+                        want[i].map(f32::to_bits),
+                        "UV map shape {s} texel {i}"
+                    );
                     assert_eq!(a[j], cov[i]);
                 }
                 if rig.shapes[s].name == "translate" {
                     for i in (0..tile).filter(|&i| cov[i] == 1.0) {
                         let p = [r[s * tile + i], g[s * tile + i], b[s * tile + i]];
-                        assert!((p[0] - 1.0).abs() < 1e-5 && (p[1] - 2.0).abs() < 1e-5 && (p[2] - 3.0).abs() < 1e-5, "{p:?}");
+                        assert!(
+                            (p[0] - 1.0).abs() < 1e-5 && (p[1] - 2.0).abs() < 1e-5 && (p[2] - 3.0).abs() < 1e-5,
+                            "{p:?}"
+                        );
                     }
                 }
             }
@@ -482,7 +592,10 @@ fn write_and_check(out: &Path, rig: &Rig, req: &CacheRequest) -> Manifest {
 fn no_temporaries(out: &Path) {
     for e in std::fs::read_dir(out).unwrap() {
         let name = e.unwrap().file_name().to_string_lossy().into_owned();
-        assert!(!(name.starts_with('.') && (name.contains(".tmp-") || name.contains(".old-"))), "leftover {name}");
+        assert!(
+            !(name.starts_with('.') && (name.contains(".tmp-") || name.contains(".old-"))),
+            "leftover {name}"
+        );
     }
 }
 
@@ -502,11 +615,25 @@ fn grid_cache_with_uvs_round_trips() {
     let m = write_and_check(&out, &rig, &req);
     assert_eq!(m.registration, Some(serde_json::json!({"rms_mm": 0.42})));
     let g = m.gltf.as_ref().unwrap();
-    assert!(g.vertices > rig.neutral.n_vertices(), "split at the UV seam: {} glTF vertices", g.vertices);
+    assert!(
+        g.vertices > rig.neutral.n_vertices(),
+        "split at the UV seam: {} glTF vertices",
+        g.vertices
+    );
     assert!(g.sparse_attributes > 0, "few-vertex shapes are sparse");
     assert!(m.usd.as_ref().unwrap().sparse_shapes > 0);
     let usd_names = &m.usd.as_ref().unwrap().blend_shapes;
-    assert_eq!(usd_names, &["jawOpen", "mouthSmile_L", "mouthSmile_L_2", "nothing", "translate", "_3_sourire___v2"]);
+    assert_eq!(
+        usd_names,
+        &[
+            "jawOpen",
+            "mouthSmile_L",
+            "mouthSmile_L_2",
+            "nothing",
+            "translate",
+            "_3_sourire___v2"
+        ]
+    );
     // OBJ names are file-system safe.
     assert_eq!(m.expressions[5].obj.as_deref(), Some("shapes/3 sourire_é.v2.obj"));
 }
@@ -562,7 +689,10 @@ fn failed_writes_leave_nothing_behind() {
     let out = tmp.path();
     let rig = grid_rig(5, true);
     let listing = |d: &Path| -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
         v.sort();
         v
     };
@@ -575,7 +705,10 @@ fn failed_writes_leave_nothing_behind() {
     // Bad rigs are refused.
     let mut short = rig.clone();
     short.shapes[2].points.pop();
-    assert!(matches!(write_cache(out, &short, &CacheRequest::new("a")), Err(CacheError::Data(_))));
+    assert!(matches!(
+        write_cache(out, &short, &CacheRequest::new("a")),
+        Err(CacheError::Data(_))
+    ));
     let mut nan = rig.clone();
     nan.shapes[1].points[3][1] = f64::NAN;
     let e = write_cache(out, &nan, &CacheRequest::new("a")).unwrap_err();
@@ -628,7 +761,10 @@ fn failed_writes_leave_nothing_behind() {
     // The output folder must be a folder.
     let file = out.join("plain-file");
     std::fs::write(&file, b"x").unwrap();
-    assert!(matches!(write_cache(&file, &rig, &CacheRequest::new("r")), Err(CacheError::Io { .. })));
+    assert!(matches!(
+        write_cache(&file, &rig, &CacheRequest::new("r")),
+        Err(CacheError::Io { .. })
+    ));
 }
 
 #[test]

@@ -19,7 +19,22 @@ use rigsynth::cache::manifest::verify_cache;
 const LONG: Duration = Duration::from_secs(120);
 
 fn args<'a>(root: &'a str, model: &'a str, node: &'a str) -> Vec<&'a str> {
-    vec!["--root", root, "--model", model, "--formats", "glb", "--poll-ms", "20", "--stable-ms", "100", "--listen", "off", "--node", node]
+    vec![
+        "--root",
+        root,
+        "--model",
+        model,
+        "--formats",
+        "glb",
+        "--poll-ms",
+        "20",
+        "--stable-ms",
+        "100",
+        "--listen",
+        "off",
+        "--node",
+        node,
+    ]
 }
 
 fn manifest(root: &Path, cache: &str) -> serde_json::Value {
@@ -29,7 +44,10 @@ fn manifest(root: &Path, cache: &str) -> serde_json::Value {
 /// No dotted temporary anywhere in the root's own folders.
 fn no_temporaries(root: &Path) {
     for dir in ["out", "failed", "done", "processing", "journal"] {
-        let left: Vec<String> = names(&root.join(dir)).into_iter().filter(|n| n.contains(".tmp-") || n.contains(".old-")).collect();
+        let left: Vec<String> = names(&root.join(dir))
+            .into_iter()
+            .filter(|n| n.contains(".tmp-") || n.contains(".old-"))
+            .collect();
         assert!(left.is_empty(), "{dir}/ holds temporaries {left:?}");
     }
 }
@@ -49,7 +67,14 @@ fn a_thousand_idle_connections_neither_stop_the_daemon_nor_the_pipeline() {
     let addr = daemon.addr.clone().unwrap();
     // The daemon raised its open-file limit to the hard one.
     let limits = std::fs::read_to_string(format!("/proc/{}/limits", daemon.child.id())).unwrap();
-    let files = limits.lines().find(|l| l.starts_with("Max open files")).unwrap().split_whitespace().skip(3).take(2).collect::<Vec<_>>();
+    let files = limits
+        .lines()
+        .find(|l| l.starts_with("Max open files"))
+        .unwrap()
+        .split_whitespace()
+        .skip(3)
+        .take(2)
+        .collect::<Vec<_>>();
     assert_eq!(files[0], files[1], "soft = hard: {limits}");
     let mut idle: Vec<std::net::TcpStream> = (0..1000).filter_map(|_| std::net::TcpStream::connect(&addr).ok()).collect();
     assert!(idle.len() >= 900, "{} connections", idle.len());
@@ -104,7 +129,16 @@ fn a_model_replaced_damaged_or_truncated_underneath_never_crashes_and_a_good_one
     let d = tempfile::tempdir().unwrap();
     let (model_a, good) = model_and_scans(d.path(), 3);
     let model_b = d.path().join("b.rsm");
-    ok(&["-q", "train", "--dataset", s(&d.path().join("faces")), "--out", s(&model_b), "--patches", "10"]);
+    ok(&[
+        "-q",
+        "train",
+        "--dataset",
+        s(&d.path().join("faces")),
+        "--out",
+        s(&model_b),
+        "--patches",
+        "10",
+    ]);
     let hash = |p: &Path| rigsynth::model::load_model(p, true).unwrap().info.content_hash;
     let (hash_a, hash_b) = (hash(&model_a), hash(&model_b));
     assert_ne!(hash_a, hash_b);
@@ -119,9 +153,22 @@ fn a_model_replaced_damaged_or_truncated_underneath_never_crashes_and_a_good_one
     flipped[k] ^= 0x10;
     let damaged = d.path().join("damaged.rsm");
     std::fs::write(&damaged, &flipped).unwrap();
-    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&damaged), "--listen", "off", "--exit-when-idle"]);
+    let run = rigsynth(&[
+        "watch",
+        "--root",
+        s(&root),
+        "--model",
+        s(&damaged),
+        "--listen",
+        "off",
+        "--exit-when-idle",
+    ]);
     assert_eq!(run.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&run.stderr).contains("content hash mismatch"), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        String::from_utf8_lossy(&run.stderr).contains("content hash mismatch"),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
 
     let mut daemon = Daemon::start(&args(s(&root), s(&in_use), "models"));
     drop_scan(&good[0], &ingest, "one.obj");
@@ -134,7 +181,11 @@ fn a_model_replaced_damaged_or_truncated_underneath_never_crashes_and_a_good_one
     assert!(refused["error"].as_str().unwrap().contains("content hash mismatch"), "{refused}");
     drop_scan(&good[1], &ingest, "two.obj");
     daemon.wait_state("done", "two.obj", LONG);
-    assert_eq!(manifest(&root, "two")["model"]["hash"], hash_a.as_str(), "the damaged model was not used");
+    assert_eq!(
+        manifest(&root, "two")["model"]["hash"],
+        hash_a.as_str(),
+        "the damaged model was not used"
+    );
     // Truncated underneath: no SIGBUS, refused.
     std::fs::OpenOptions::new().write(true).open(&in_use).unwrap().set_len(100).unwrap();
     daemon.wait_state("model_refused", "in-use.rsm", LONG);
@@ -145,7 +196,11 @@ fn a_model_replaced_damaged_or_truncated_underneath_never_crashes_and_a_good_one
     assert_eq!(reloaded["to"], format!("rsm-{}", &hash_b[..12]), "{reloaded}");
     drop_scan(&good[2], &ingest, "three.obj");
     daemon.wait_state("done", "three.obj", LONG);
-    assert_eq!(manifest(&root, "three")["model"]["hash"], hash_b.as_str(), "the manifest names the model used");
+    assert_eq!(
+        manifest(&root, "three")["model"]["hash"],
+        hash_b.as_str(),
+        "the manifest names the model used"
+    );
     for c in ["one", "two", "three"] {
         verify_cache(&root.join("out").join(c)).unwrap();
     }
@@ -165,8 +220,29 @@ fn kill_9_during_the_export_leaves_no_temporary_after_the_restart() {
     for g in &good {
         std::fs::copy(g, ingest.join(g.file_name().unwrap())).unwrap();
     }
-    let base = ["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb,usda,exr,obj", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off", "--node", "k9"];
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(base).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let base = [
+        "watch",
+        "--root",
+        s(&root),
+        "--model",
+        s(&model),
+        "--formats",
+        "glb,usda,exr,obj",
+        "--poll-ms",
+        "20",
+        "--stable-ms",
+        "50",
+        "--listen",
+        "off",
+        "--node",
+        "k9",
+    ];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+        .args(base)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let killed = child.id();
     let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
     loop {
@@ -194,11 +270,18 @@ fn kill_9_during_the_export_leaves_no_temporary_after_the_restart() {
     let again = rigsynth(&[&base[..], &["--exit-when-idle"]].concat());
     let stdout = String::from_utf8_lossy(&again.stdout).into_owned();
     assert!(again.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&again.stderr));
-    assert!(stdout.contains("swept") && stdout.contains(&format!(".planted.tmp-{killed}")), "{stdout}");
+    assert!(
+        stdout.contains("swept") && stdout.contains(&format!(".planted.tmp-{killed}")),
+        "{stdout}"
+    );
     let want: Vec<String> = (0..good.len()).map(|i| format!("id{i:03}")).collect();
     let mut expect_out = vec![foreign.clone()];
     expect_out.extend(want.iter().cloned());
-    assert_eq!(names(&root.join("out")), expect_out, "only the foreign temporary is left:\n{stdout}");
+    assert_eq!(
+        names(&root.join("out")),
+        expect_out,
+        "only the foreign temporary is left:\n{stdout}"
+    );
     for c in &want {
         verify_cache(&root.join("out").join(c)).unwrap();
     }
@@ -307,7 +390,11 @@ fn read_only_and_vanished_folders_and_a_scan_deleted_after_its_claim_never_stop_
     }
     let journal: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("journal/faults.json")).unwrap()).unwrap();
     assert!(journal["jobs"].as_object().unwrap().is_empty(), "{journal}");
-    assert!(!names(&root.join("failed")).iter().any(|n| n.starts_with("q5")), "{:?}", names(&root.join("failed")));
+    assert!(
+        !names(&root.join("failed")).iter().any(|n| n.starts_with("q5")),
+        "{:?}",
+        names(&root.join("failed"))
+    );
 
     if !is_root() {
         eprintln!("skipped the read-only part: chattr needs root");
@@ -333,8 +420,14 @@ fn read_only_and_vanished_folders_and_a_scan_deleted_after_its_claim_never_stop_
         let scan = drop_scan(&good[0], &ingest, "ro-ingest.obj");
         let guard = Immutable::set(&ingest).unwrap();
         let blocked = daemon.wait_state("blocked", "ro-ingest.obj", LONG);
-        assert!(blocked["error"].as_str().unwrap().contains("cannot remove the claimed scan"), "{blocked}");
-        assert!(scan.exists() && !root.join("processing/ro-ingest.obj").exists(), "in exactly one folder");
+        assert!(
+            blocked["error"].as_str().unwrap().contains("cannot remove the claimed scan"),
+            "{blocked}"
+        );
+        assert!(
+            scan.exists() && !root.join("processing/ro-ingest.obj").exists(),
+            "in exactly one folder"
+        );
         drop(guard);
         daemon.wait_state("done", "ro-ingest.obj", LONG);
     } else {

@@ -48,8 +48,18 @@ fn a_valid_dataset_loads_in_mm() {
 #[test]
 fn each_kind_of_problem_is_reported_with_its_file() {
     let cases: Vec<(&str, Box<dyn Fn(&Path)>, &str, &str)> = vec![
-        ("missing file", Box::new(|d: &Path| std::fs::remove_file(d.join("b/smile.obj")).unwrap()), "b/smile.obj", "missing file"),
-        ("vertex count", Box::new(|d: &Path| write_mesh(&d.join("a/jawOpen.obj"), &grid(5, 0.0)).unwrap()), "a/jawOpen.obj", "vertices"),
+        (
+            "missing file",
+            Box::new(|d: &Path| std::fs::remove_file(d.join("b/smile.obj")).unwrap()),
+            "b/smile.obj",
+            "missing file",
+        ),
+        (
+            "vertex count",
+            Box::new(|d: &Path| write_mesh(&d.join("a/jawOpen.obj"), &grid(5, 0.0)).unwrap()),
+            "a/jawOpen.obj",
+            "vertices",
+        ),
         (
             "faces",
             Box::new(|d: &Path| {
@@ -76,13 +86,48 @@ fn each_kind_of_problem_is_reported_with_its_file() {
             "dataset.json",
             "duplicate identity",
         ),
-        ("units", Box::new(|d: &Path| edit_json(d, |j| j["units"] = serde_json::json!("inch"))), "dataset.json", "unknown units"),
-        ("neutral", Box::new(|d: &Path| edit_json(d, |j| j["neutral"] = serde_json::json!("rest"))), "dataset.json", "neutral expression"),
-        ("format", Box::new(|d: &Path| edit_json(d, |j| j["format"] = serde_json::json!("other/2"))), "dataset.json", "format"),
-        ("marker range", Box::new(|d: &Path| edit_json(d, |j| j["markers"] = serde_json::json!([1, 99]))), "dataset.json", "vertex 99"),
-        ("landmark range", Box::new(|d: &Path| edit_json(d, |j| j["landmarks"] = serde_json::json!({"chin": 400}))), "dataset.json", "chin"),
-        ("junk", Box::new(|d: &Path| std::fs::write(d.join("b/neutral.obj"), [0u8, 159, 146, 150, 7, 0]).unwrap()), "b/neutral.obj", ""),
-        ("bad json", Box::new(|d: &Path| std::fs::write(d.join("dataset.json"), "{\"format\": ").unwrap()), "dataset.json", "not a valid"),
+        (
+            "units",
+            Box::new(|d: &Path| edit_json(d, |j| j["units"] = serde_json::json!("inch"))),
+            "dataset.json",
+            "unknown units",
+        ),
+        (
+            "neutral",
+            Box::new(|d: &Path| edit_json(d, |j| j["neutral"] = serde_json::json!("rest"))),
+            "dataset.json",
+            "neutral expression",
+        ),
+        (
+            "format",
+            Box::new(|d: &Path| edit_json(d, |j| j["format"] = serde_json::json!("other/2"))),
+            "dataset.json",
+            "format",
+        ),
+        (
+            "marker range",
+            Box::new(|d: &Path| edit_json(d, |j| j["markers"] = serde_json::json!([1, 99]))),
+            "dataset.json",
+            "vertex 99",
+        ),
+        (
+            "landmark range",
+            Box::new(|d: &Path| edit_json(d, |j| j["landmarks"] = serde_json::json!({"chin": 400}))),
+            "dataset.json",
+            "chin",
+        ),
+        (
+            "junk",
+            Box::new(|d: &Path| std::fs::write(d.join("b/neutral.obj"), [0u8, 159, 146, 150, 7, 0]).unwrap()),
+            "b/neutral.obj",
+            "",
+        ),
+        (
+            "bad json",
+            Box::new(|d: &Path| std::fs::write(d.join("dataset.json"), "{\"format\": ").unwrap()),
+            "dataset.json",
+            "not a valid",
+        ),
     ];
     for (what, break_it, file, needle) in cases {
         let d = tempfile::tempdir().unwrap();
@@ -90,7 +135,10 @@ fn each_kind_of_problem_is_reported_with_its_file() {
         break_it(d.path());
         let p = problems(d.path());
         assert!(!p.is_empty(), "{what}: no problem reported");
-        assert!(p.iter().any(|m| m.contains(file) && m.contains(needle)), "{what}: expected a problem naming {file} with {needle:?}, got {p:#?}");
+        assert!(
+            p.iter().any(|m| m.contains(file) && m.contains(needle)),
+            "{what}: expected a problem naming {file} with {needle:?}, got {p:#?}"
+        );
         assert!(load_dataset(d.path()).is_err(), "{what}: load must refuse");
     }
 }

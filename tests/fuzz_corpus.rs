@@ -55,7 +55,11 @@ fn base64(data: &[u8]) -> String {
         let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
         let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
         for k in 0..4 {
-            s.push(if k <= chunk.len() { A[(n >> (18 - 6 * k) & 63) as usize] as char } else { '=' });
+            s.push(if k <= chunk.len() {
+                A[(n >> (18 - 6 * k) & 63) as usize] as char
+            } else {
+                '='
+            });
         }
     }
     s
@@ -98,11 +102,18 @@ fn square(uri: Option<String>) -> (serde_json::Value, Vec<u8>) {
 /// The generated seeds: (target, file name, bytes). Each is a valid input of its parser.
 fn generated() -> Vec<(&'static str, &'static str, Vec<u8>)> {
     let mut out: Vec<(&'static str, &'static str, Vec<u8>)> = Vec::new();
-    out.push(("obj", "quad.obj", b"# a quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1 4/4/1\n".to_vec()));
+    out.push((
+        "obj",
+        "quad.obj",
+        b"# a quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1 4/4/1\n".to_vec(),
+    ));
     out.push(("obj", "tetra.obj", b"o tetra\nv 0 0 0 1\nv 1 0 0\nv 0 1 0 0.5 0.5 0.5\nv 0 0 \\\n 1\ng side\nf -4 -2 -3\nf 1 2 4\nf 2//1 3//1 4//1\nf 1 4 3\nusemtl skin\ns off\n".to_vec()));
     out.push(("ply_ascii", "quad.ply", b"ply\nformat ascii 1.0\ncomment made by hand\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nproperty float s\nproperty float t\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0 0 0\n1 0 0 1 0\n1 1 0 1 1\n0 1 0 0 1\n4 0 1 2 3\n".to_vec()));
     out.push(("ply_ascii", "wedge_uvs.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nproperty uchar red\nelement face 1\nproperty list uchar uint vertex_index\nproperty list uchar float texcoord\nelement edge 0\nproperty int vertex1\nend_header\n0 0 0 255\n1 0 0 0\n0 1 0 7\n3 0 1 2 6 0 0 1 0 0 1\n".to_vec()));
-    let quad = Mesh::from_polygons(vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]], &[[0u32, 1, 2, 3]]);
+    let quad = Mesh::from_polygons(
+        vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
+        &[[0u32, 1, 2, 3]],
+    );
     let dir = tempfile::tempdir().unwrap();
     let ply = dir.path().join("q.ply");
     rigsynth::mesh::io::ply::write_ply(&ply, &quad).unwrap();
@@ -125,15 +136,36 @@ fn generated() -> Vec<(&'static str, &'static str, Vec<u8>)> {
     no_index["meshes"][0]["primitives"][0] = json!({"attributes": {"POSITION": 0}, "mode": 4});
     no_index["accessors"][0]["count"] = json!(3);
     out.push(("glb", "triangle_no_indices.glb", glb(&no_index, &bin)));
-    let points: serde_json::Map<String, serde_json::Value> = ["eye_l", "eye_r", "nose", "mouth_l", "mouth_r", "chin"].iter().enumerate().map(|(i, n)| (n.to_string(), json!([i as f64 * 10.0 - 25.0, (i % 2) as f64 * 5.0, 80.5]))).collect();
-    out.push(("landmarks", "six.json", serde_json::to_vec_pretty(&json!({"format": "rigsynth.landmarks/1", "units": "mm", "points": points})).unwrap()));
-    out.push(("job_sidecar", "transfer.json", br#"{"format": "rigsynth.job/1", "method": "transfer", "formats": ["glb", "usda"], "units": "cm"}"#.to_vec()));
-    out.push(("job_sidecar", "expressions.json", br#"{"format": "rigsynth.job/1", "expressions": ["jawOpen", "smile"], "method": "global-local"}"#.to_vec()));
+    let points: serde_json::Map<String, serde_json::Value> = ["eye_l", "eye_r", "nose", "mouth_l", "mouth_r", "chin"]
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.to_string(), json!([i as f64 * 10.0 - 25.0, (i % 2) as f64 * 5.0, 80.5])))
+        .collect();
+    out.push((
+        "landmarks",
+        "six.json",
+        serde_json::to_vec_pretty(&json!({"format": "rigsynth.landmarks/1", "units": "mm", "points": points})).unwrap(),
+    ));
+    out.push((
+        "job_sidecar",
+        "transfer.json",
+        br#"{"format": "rigsynth.job/1", "method": "transfer", "formats": ["glb", "usda"], "units": "cm"}"#.to_vec(),
+    ));
+    out.push((
+        "job_sidecar",
+        "expressions.json",
+        br#"{"format": "rigsynth.job/1", "expressions": ["jawOpen", "smile"], "method": "global-local"}"#.to_vec(),
+    ));
     out.push(("config_toml", "full.toml", b"root = \"/shared/rigsynth\"\nmodel = \"faces.rsm\"\nlisten = \"127.0.0.1:9478\"\nnode = \"render-07\"\npoll_ms = 1000\nstable_ms = 2000\nnotify = true\nretries = 2\nretry_delay_ms = 500\nlease_s = 30\n\n[workers]\nlocal_expression = 2\n\n[job]\nformats = [\"glb\", \"usda\"]\n\n[[ingest]]\npath = \"ingest\"\n\n[[ingest]]\npath = \"ingest-preview\"\nmethod = \"transfer\"\nformats = [\"glb\", \"preview\"]\n".to_vec()));
     out.push(("config_toml", "empty.toml", Vec::new()));
     // A tiny model: 3 identities × 2 expressions of an 8 × 8 grid, 2 patches.
     let ds = tiny_dataset();
-    let settings = rigsynth::model::TrainSettings { patches: 2, markers: 12, global_prior_folds: 0, ..Default::default() };
+    let settings = rigsynth::model::TrainSettings {
+        patches: 2,
+        markers: 12,
+        global_prior_folds: 0,
+        ..Default::default()
+    };
     let mut model = rigsynth::model::train(&ds, &settings).unwrap();
     let path = dir.path().join("tiny.rsm");
     rigsynth::model::save_model(&mut model, &path).unwrap();
@@ -144,10 +176,12 @@ fn generated() -> Vec<(&'static str, &'static str, Vec<u8>)> {
 /// 3 identities × 2 expressions of a curved 8 × 8 grid.
 fn tiny_dataset() -> rigsynth::dataset::Dataset {
     let n = 8;
-    let base: Vec<[f64; 3]> = (0..n * n).map(|k| {
-        let (x, y) = ((k % n) as f64 * 10.0 - 35.0, (k / n) as f64 * 10.0 - 35.0);
-        [x, y, 60.0 - (x * x + y * y) / 100.0]
-    }).collect();
+    let base: Vec<[f64; 3]> = (0..n * n)
+        .map(|k| {
+            let (x, y) = ((k % n) as f64 * 10.0 - 35.0, (k / n) as f64 * 10.0 - 35.0);
+            [x, y, 60.0 - (x * x + y * y) / 100.0]
+        })
+        .collect();
     let mut quads = Vec::new();
     for y in 0..n - 1 {
         for x in 0..n - 1 {
@@ -186,7 +220,9 @@ fn seeds_are_current_and_every_one_is_accepted() {
     let write = std::env::var_os("RIGSYNTH_WRITE_SEEDS").is_some();
     for (target, name, bytes) in generated() {
         let parser = Parser::named(target).unwrap();
-        parser.parse(&bytes).unwrap_or_else(|e| panic!("{target}/{name} is not accepted: {e}"));
+        parser
+            .parse(&bytes)
+            .unwrap_or_else(|e| panic!("{target}/{name} is not accepted: {e}"));
         let path = seeds_dir().join(target).join(name);
         if write {
             std::fs::create_dir_all(path.parent().unwrap()).unwrap();
@@ -194,7 +230,12 @@ fn seeds_are_current_and_every_one_is_accepted() {
         }
         // The model seed embeds the training time and version: only its presence is checked.
         if target != "model_header" {
-            assert_eq!(std::fs::read(&path).ok().as_deref(), Some(&bytes[..]), "{} is stale: RIGSYNTH_WRITE_SEEDS=1 cargo test --release --test fuzz_corpus seeds", path.display());
+            assert_eq!(
+                std::fs::read(&path).ok().as_deref(),
+                Some(&bytes[..]),
+                "{} is stale: RIGSYNTH_WRITE_SEEDS=1 cargo test --release --test fuzz_corpus seeds",
+                path.display()
+            );
         } else {
             assert!(path.is_file(), "{} is missing", path.display());
         }
@@ -203,20 +244,78 @@ fn seeds_are_current_and_every_one_is_accepted() {
 
 /// The seed files of a target.
 fn seeds(target: &str) -> Vec<Vec<u8>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(seeds_dir().join(target)).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(seeds_dir().join(target))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     files.sort();
     files.iter().map(|p| std::fs::read(p).unwrap()).collect()
 }
 
 /// Where a safetensors file's header ends (8-byte length + JSON).
 fn header_end(file: &[u8]) -> usize {
-    let n = file.get(..8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).unwrap_or(0);
+    let n = file
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize)
+        .unwrap_or(0);
     (8 + n).min(file.len())
 }
 
 /// Tokens worth splicing into text formats: numbers at the edges, structure characters.
 const TOKENS: &[&str] = &[
-    "-1", "0", "4294967295", "4294967296", "18446744073709551616", "-2147483649", "nan", "inf", "-inf", "1e309", "1e-400", "NaN", "9999999999999999999999", "\\", "#", "/", "//", "%", "%00", "%2e%2e/", "../", "/etc/passwd", "\"", "{", "}", "[", "]", ",", ":", "\n", "\r\n", "\0", " ", "\t", "\u{feff}", "é", "f", "v", "vt", "element vertex 4294967295\n", "property list uint uint vertex_indices\n", "binary_big_endian", "end_header\n", "data:;base64,", "\"uri\": \"x.bin\"", "\"byteLength\": 1e18", "\"count\": 4294967295", "\"byteStride\": 1", "[[ingest]]\npath = \"..\"\n", "[workers]\nexport = 0\n", "\"expressions\": []", "=", "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[",
+    "-1",
+    "0",
+    "4294967295",
+    "4294967296",
+    "18446744073709551616",
+    "-2147483649",
+    "nan",
+    "inf",
+    "-inf",
+    "1e309",
+    "1e-400",
+    "NaN",
+    "9999999999999999999999",
+    "\\",
+    "#",
+    "/",
+    "//",
+    "%",
+    "%00",
+    "%2e%2e/",
+    "../",
+    "/etc/passwd",
+    "\"",
+    "{",
+    "}",
+    "[",
+    "]",
+    ",",
+    ":",
+    "\n",
+    "\r\n",
+    "\0",
+    " ",
+    "\t",
+    "\u{feff}",
+    "é",
+    "f",
+    "v",
+    "vt",
+    "element vertex 4294967295\n",
+    "property list uint uint vertex_indices\n",
+    "binary_big_endian",
+    "end_header\n",
+    "data:;base64,",
+    "\"uri\": \"x.bin\"",
+    "\"byteLength\": 1e18",
+    "\"count\": 4294967295",
+    "\"byteStride\": 1",
+    "[[ingest]]\npath = \"..\"\n",
+    "[workers]\nexport = 0\n",
+    "\"expressions\": []",
+    "=",
+    "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[",
 ];
 
 /// One random mutation of `data` (sometimes spliced with `other`).
@@ -323,7 +422,11 @@ fn seeded_mutations_of_the_corpus_never_panic_or_hang() {
             let seed = &corpus[round % corpus.len()];
             let other = &corpus[rng.random_range(0..corpus.len())];
             // A model file: mostly its header (length prefix and JSON) is mutated, the arrays kept.
-            let keep = if *parser == Parser::ModelHeader && round % 4 != 0 { header_end(seed) } else { seed.len() };
+            let keep = if *parser == Parser::ModelHeader && round % 4 != 0 {
+                header_end(seed)
+            } else {
+                seed.len()
+            };
             let mut data = seed[..keep].to_vec();
             for _ in 0..rng.random_range(1..=6) {
                 mutate(&mut rng, &mut data, other);
@@ -347,5 +450,10 @@ fn seeded_mutations_of_the_corpus_never_panic_or_hang() {
         std::fs::write(&p, data).unwrap();
         eprintln!("{target}: panicked on {}", p.display());
     }
-    assert!(panics.is_empty(), "{} inputs made a parser panic (saved in {})", panics.len(), std::env::temp_dir().display());
+    assert!(
+        panics.is_empty(),
+        "{} inputs made a parser panic (saved in {})",
+        panics.len(),
+        std::env::temp_dir().display()
+    );
 }

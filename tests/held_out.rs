@@ -20,13 +20,19 @@ fn shared_or_linear(ni: usize, ne: usize, linear: bool) -> Dataset {
     let mut ds = small_dataset(ni, ne);
     let nv = ds.n_vertices();
     let base: Vec<f32> = ds.shape(0, 0).to_vec();
-    let deltas: Vec<Vec<f32>> = (0..ne).map(|e| ds.shape(0, e).iter().zip(&base).map(|(a, b)| a - b).collect()).collect();
+    let deltas: Vec<Vec<f32>> = (0..ne)
+        .map(|e| ds.shape(0, e).iter().zip(&base).map(|(a, b)| a - b).collect())
+        .collect();
     for i in 0..ni {
         let n: Vec<f32> = ds.shape(i, 0).to_vec();
         for e in 1..ne {
             let o = (i * ne + e) * 3 * nv;
             for v in 0..nv {
-                let f = if linear { 1.0 + 0.15 * (n[3 * v + 2] - base[3 * v + 2]) } else { 1.0 };
+                let f = if linear {
+                    1.0 + 0.15 * (n[3 * v + 2] - base[3 * v + 2])
+                } else {
+                    1.0
+                };
                 for k in 0..3 {
                     ds.shapes[o + 3 * v + k] = n[3 * v + k] + f * deltas[e][3 * v + k];
                 }
@@ -37,14 +43,22 @@ fn shared_or_linear(ni: usize, ne: usize, linear: bool) -> Dataset {
 }
 
 fn quick(exclude: &str) -> TrainSettings {
-    let mut t = TrainSettings { patches: 8, markers: 40, exclude: vec![exclude.into()], ..Default::default() };
+    let mut t = TrainSettings {
+        patches: 8,
+        markers: 40,
+        exclude: vec![exclude.into()],
+        ..Default::default()
+    };
     t.validation.folds = 0;
     t.regression.max_identities = 0;
     t
 }
 
 fn max_distance(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
-    a.iter().zip(b).map(|(p, q)| rigsynth::mesh::norm(rigsynth::mesh::sub(*p, *q))).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| rigsynth::mesh::norm(rigsynth::mesh::sub(*p, *q)))
+        .fold(0.0, f64::max)
 }
 
 /// `local-regression` predicts held-out identity `id` of `ds` in every expression at least twice
@@ -58,7 +72,11 @@ fn regression_beats_the_copy(ds: &Dataset, model: &rigsynth::model::Model, id: u
     let copy = synthesize(&ctx, &neutral, &all, Method::CopyDelta, &s).unwrap();
     for ((a, b), &e) in lr.shapes.iter().zip(&copy.shapes).zip(&all) {
         let truth = ds.shape_points(id, e);
-        assert!(max_distance(&a.points, &truth) < 0.5 * max_distance(&b.points, &truth), "{}", a.name);
+        assert!(
+            max_distance(&a.points, &truth) < 0.5 * max_distance(&b.points, &truth),
+            "{}",
+            a.name
+        );
     }
 }
 
@@ -89,11 +107,20 @@ fn the_regression_selection_picks_the_best_candidate_and_a_neutral_predicted_mot
     let ds = shared_or_linear(12, 4, true);
     let model = train(&ds, &quick("id11")).unwrap();
     let r = model.info.regression.as_ref().unwrap();
-    let chosen = r.candidates.iter().find(|c| c.regions == r.regions && c.ridge == Some(r.ridge)).unwrap();
+    let chosen = r
+        .candidates
+        .iter()
+        .find(|c| c.regions == r.regions && c.ridge == Some(r.ridge))
+        .unwrap();
     assert!(r.candidates.iter().all(|c| c.score >= chosen.score), "{:?}", r.candidates);
     // The motion is a per-vertex linear function of the neutral: the smallest ridge wins, far
     // below the copy's score.
-    let smallest = TrainSettings::default().regression.ridge_candidates.iter().cloned().fold(f64::INFINITY, f64::min);
+    let smallest = TrainSettings::default()
+        .regression
+        .ridge_candidates
+        .iter()
+        .cloned()
+        .fold(f64::INFINITY, f64::min);
     assert_eq!(r.ridge, smallest, "{:?}", r.candidates);
     assert!(chosen.score < 1.0, "{:?}", r.candidates);
     // And the held-out identity is predicted better than by the copy.
@@ -104,7 +131,18 @@ fn the_regression_selection_picks_the_best_candidate_and_a_neutral_predicted_mot
 fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     let ds = shared_or_linear(12, 4, true);
     let mut settings = quick("id11");
-    settings.validation = ValidationSettings { folds: 3, max_expressions: 2, global_prior: vec![3.0, 30.0], vt02_prior: vec![1.0], identity_prior: vec![0.3], motion_fade_mm: vec![1.0], coarse_weight: vec![1.0], lambda_overlap: vec![0.1], lambda_consistency: vec![0.3], ..Default::default() };
+    settings.validation = ValidationSettings {
+        folds: 3,
+        max_expressions: 2,
+        global_prior: vec![3.0, 30.0],
+        vt02_prior: vec![1.0],
+        identity_prior: vec![0.3],
+        motion_fade_mm: vec![1.0],
+        coarse_weight: vec![1.0],
+        lambda_overlap: vec![0.1],
+        lambda_consistency: vec![0.3],
+        ..Default::default()
+    };
     let mut model = train_validated(&ds, &settings).unwrap();
     let v = model.info.validation.clone().unwrap();
     assert_eq!(v.identities.len(), 3);
@@ -112,9 +150,23 @@ fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     assert_eq!(v.method, "local-regression", "{:?}", v.candidates);
     assert_eq!(Method::default_for(&model), Method::LocalRegression);
     // The chosen global-local settings are the best global-local candidate's.
-    let best_gl = v.candidates.iter().filter(|c| c.method == "global-local").min_by(|a, b| a.score.total_cmp(&b.score)).unwrap();
-    assert_eq!(best_gl.settings, Tuned { vt02_prior: None, ..v.tuned.clone() });
-    assert!(v.candidates.iter().any(|c| c.method == "global" && c.settings.vt02_prior == v.tuned.vt02_prior));
+    let best_gl = v
+        .candidates
+        .iter()
+        .filter(|c| c.method == "global-local")
+        .min_by(|a, b| a.score.total_cmp(&b.score))
+        .unwrap();
+    assert_eq!(
+        best_gl.settings,
+        Tuned {
+            vt02_prior: None,
+            ..v.tuned.clone()
+        }
+    );
+    assert!(v
+        .candidates
+        .iter()
+        .any(|c| c.method == "global" && c.settings.vt02_prior == v.tuned.vt02_prior));
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.rsm");
     save_model(&mut model, &path).unwrap();
@@ -131,7 +183,10 @@ fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     let mut given = SynthSettings::default();
     given.solve.max_iterations = 3;
     given.global_prior = Some(1234.0);
-    let over = Tuned { identity_prior: Some(0.77), ..Tuned::default() };
+    let over = Tuned {
+        identity_prior: Some(0.77),
+        ..Tuned::default()
+    };
     let r = given.retuned_for(&back, &over);
     assert_eq!(r.global_prior, v.tuned.global_prior);
     assert_eq!(r.identity_prior, 0.77);
@@ -143,7 +198,18 @@ fn above_the_vertex_limit_the_validation_runs_on_a_simplified_copy_and_the_model
     let ds = shared_or_linear(12, 4, true);
     let nv = ds.n_vertices();
     let mut settings = quick("id11");
-    settings.validation = ValidationSettings { folds: 3, max_expressions: 2, global_prior: vec![3.0], vt02_prior: vec![1.0], identity_prior: vec![0.3], motion_fade_mm: vec![1.0], coarse_weight: vec![1.0], lambda_overlap: vec![0.1], lambda_consistency: vec![0.3], max_vertices: nv / 2 };
+    settings.validation = ValidationSettings {
+        folds: 3,
+        max_expressions: 2,
+        global_prior: vec![3.0],
+        vt02_prior: vec![1.0],
+        identity_prior: vec![0.3],
+        motion_fade_mm: vec![1.0],
+        coarse_weight: vec![1.0],
+        lambda_overlap: vec![0.1],
+        lambda_consistency: vec![0.3],
+        max_vertices: nv / 2,
+    };
     let model = train_validated(&ds, &settings).unwrap();
     assert_eq!(model.n_vertices(), nv);
     let v = model.info.validation.clone().unwrap();
@@ -151,9 +217,18 @@ fn above_the_vertex_limit_the_validation_runs_on_a_simplified_copy_and_the_model
     assert!(small < nv && small > nv / 4, "{small} of {nv}");
     // The full model's own regression, chosen at full resolution (the known optimum).
     let r = model.info.regression.as_ref().unwrap();
-    let chosen = r.candidates.iter().find(|c| c.regions == r.regions && c.ridge == Some(r.ridge)).unwrap();
+    let chosen = r
+        .candidates
+        .iter()
+        .find(|c| c.regions == r.regions && c.ridge == Some(r.ridge))
+        .unwrap();
     assert!(r.candidates.iter().all(|c| c.score >= chosen.score), "{:?}", r.candidates);
-    let smallest = TrainSettings::default().regression.ridge_candidates.iter().cloned().fold(f64::INFINITY, f64::min);
+    let smallest = TrainSettings::default()
+        .regression
+        .ridge_candidates
+        .iter()
+        .cloned()
+        .fold(f64::INFINITY, f64::min);
     assert_eq!(r.ridge, smallest);
     assert_eq!(r.expected_error.len(), 3);
     assert_eq!(v.method, "local-regression", "{:?}", v.candidates);
@@ -175,17 +250,24 @@ fn an_extrapolating_neutral_raises_the_warning_and_a_typical_one_does_not() {
     assert_eq!(rig.quality.expected_error.len(), all.len());
     // The held-out identity's difference from the mean neutral, five times over.
     let n = model.n_identities();
-    let mean: Vec<[f64; 3]> = (0..ds.n_vertices()).map(|v| {
-        let mut m = [0.0; 3];
-        for i in 0..n {
-            let p = ds.shape_points(i, 0)[v];
-            for k in 0..3 {
-                m[k] += p[k] / n as f64;
+    let mean: Vec<[f64; 3]> = (0..ds.n_vertices())
+        .map(|v| {
+            let mut m = [0.0; 3];
+            for i in 0..n {
+                let p = ds.shape_points(i, 0)[v];
+                for k in 0..3 {
+                    m[k] += p[k] / n as f64;
+                }
             }
-        }
-        m
-    }).collect();
-    let far: Vec<[f64; 3]> = typical.points.iter().zip(&mean).map(|(p, m)| [0, 1, 2].map(|k| m[k] + 5.0 * (p[k] - m[k]))).collect();
+            m
+        })
+        .collect();
+    let far: Vec<[f64; 3]> = typical
+        .points
+        .iter()
+        .zip(&mean)
+        .map(|(p, m)| [0, 1, 2].map(|k| m[k] + 5.0 * (p[k] - m[k])))
+        .collect();
     let rig = synthesize(&ctx, &typical.with_points(far), &all, Method::default_for(&model), &s).unwrap();
     let w = rig.quality.warning.clone().unwrap_or_default();
     assert!(w.contains("outside the faces the model was trained on"), "{:?}", rig.quality);
@@ -198,10 +280,24 @@ fn every_cache_manifest_carries_the_expected_error() {
     let info = ok(&["model", "info", s(&model)]);
     assert!(info.contains("default method:"), "{info}");
     let out = dir.path().join("out");
-    ok(&["-q", "synth", "--model", s(&model), "--neutral", s(&scans[0]), "--out", s(&out), "--formats", "glb"]);
-    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("id000").join("manifest.json")).unwrap()).unwrap();
+    ok(&[
+        "-q",
+        "synth",
+        "--model",
+        s(&model),
+        "--neutral",
+        s(&scans[0]),
+        "--out",
+        s(&out),
+        "--formats",
+        "glb",
+    ]);
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("id000").join("manifest.json")).unwrap()).unwrap();
     let q = &manifest["quality"];
-    let e = q["expected_error"].as_object().unwrap_or_else(|| panic!("no quality.expected_error in {manifest}"));
+    let e = q["expected_error"]
+        .as_object()
+        .unwrap_or_else(|| panic!("no quality.expected_error in {manifest}"));
     assert_eq!(e.len(), manifest["expressions"].as_array().unwrap().len());
     for (_, x) in e {
         assert!(x["position_mean_mm"].as_f64().unwrap() > 0.0);

@@ -44,13 +44,37 @@ fn training_on_ict_reproduces_every_training_mesh() {
 fn global_local_beats_the_baselines_on_ict() {
     let Some(ds) = dataset(30) else { return };
     let held: Vec<String> = ds.identities[26..].to_vec();
-    let model = train(&ds, &TrainSettings { exclude: held.clone(), ..Default::default() }).unwrap();
-    let r = evaluate(&model, &ds, &held, &[Method::GlobalLocal, Method::Global, Method::Transfer], &SynthSettings::default()).unwrap();
+    let model = train(
+        &ds,
+        &TrainSettings {
+            exclude: held.clone(),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let r = evaluate(
+        &model,
+        &ds,
+        &held,
+        &[Method::GlobalLocal, Method::Global, Method::Transfer],
+        &SynthSettings::default(),
+    )
+    .unwrap();
     let gl = &r.methods["global-local"];
     for base in ["global", "transfer"] {
         let b = &r.methods[base];
-        assert!(gl.position_error_mm < b.position_error_mm, "position: global-local {} vs {base} {}", gl.position_error_mm, b.position_error_mm);
-        assert!(gl.normal_error_deg < b.normal_error_deg, "normals: global-local {} vs {base} {}", gl.normal_error_deg, b.normal_error_deg);
+        assert!(
+            gl.position_error_mm < b.position_error_mm,
+            "position: global-local {} vs {base} {}",
+            gl.position_error_mm,
+            b.position_error_mm
+        );
+        assert!(
+            gl.normal_error_deg < b.normal_error_deg,
+            "normals: global-local {} vs {base} {}",
+            gl.normal_error_deg,
+            b.normal_error_deg
+        );
     }
     eprintln!(
         "ICT held-out: global-local {:.3} mm / {:.2}°, transfer {:.3} / {:.2}, global {:.3} / {:.2}",

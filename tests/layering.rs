@@ -78,8 +78,15 @@ fn every_import_points_down_the_module_table() {
     let rank = |m: &str| order.iter().position(|x| x == m);
     // Every library module is in the table.
     let lib = std::fs::read_to_string(root().join("src/lib.rs")).unwrap();
-    for m in lib.lines().filter_map(|l| l.trim().strip_prefix("pub mod ")).map(|l| l.trim_end_matches(';')) {
-        assert!(rank(m).is_some(), "module `{m}` (src/lib.rs) is missing from docs/architecture.md's module table");
+    for m in lib
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("pub mod "))
+        .map(|l| l.trim_end_matches(';'))
+    {
+        assert!(
+            rank(m).is_some(),
+            "module `{m}` (src/lib.rs) is missing from docs/architecture.md's module table"
+        );
     }
     let mut wrong = Vec::new();
     for m in &order {
@@ -101,19 +108,31 @@ fn every_import_points_down_the_module_table() {
                 for other in named(&without_strings(code)) {
                     if let Some(r) = rank(other) {
                         if r < me {
-                            wrong.push(format!("{}:{}: `{m}` uses `{other}`, which is above it: {}", f.strip_prefix(root()).unwrap_or(&f).display(), n + 1, code.trim()));
+                            wrong.push(format!(
+                                "{}:{}: `{m}` uses `{other}`, which is above it: {}",
+                                f.strip_prefix(root()).unwrap_or(&f).display(),
+                                n + 1,
+                                code.trim()
+                            ));
                         }
                     }
                 }
             }
         }
     }
-    assert!(wrong.is_empty(), "imports pointing up (docs/architecture.md, Modules):\n{}", wrong.join("\n"));
+    assert!(
+        wrong.is_empty(),
+        "imports pointing up (docs/architecture.md, Modules):\n{}",
+        wrong.join("\n")
+    );
 }
 
 #[test]
 fn the_check_sees_an_upward_import() {
-    assert_eq!(named("use crate::daemon::sidecar::x; let y = rigsynth::model::Model;"), vec!["daemon", "model"]);
+    assert_eq!(
+        named("use crate::daemon::sidecar::x; let y = rigsynth::model::Model;"),
+        vec!["daemon", "model"]
+    );
     assert!(named("mycrate::daemon").is_empty());
     assert!(named(&without_strings(r#"#[error("see `rigsynth::register` \" crate::daemon")] x"#)).is_empty());
 }

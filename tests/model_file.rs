@@ -6,7 +6,11 @@ use common::small_dataset;
 use rigsynth::model::{load_model, save_model, train, ModelFileError, TrainSettings};
 
 fn settings() -> TrainSettings {
-    TrainSettings { patches: 8, markers: 40, ..Default::default() }
+    TrainSettings {
+        patches: 8,
+        markers: 40,
+        ..Default::default()
+    }
 }
 
 #[test]
@@ -22,16 +26,35 @@ fn full_rank_global_model_reproduces_every_training_mesh_after_a_round_trip() {
     // The global prior chosen by leave-one-identity-out travels with the model.
     let candidates = &model.info.settings.global_prior_candidates;
     assert_eq!(model.info.global_prior_scores.len(), candidates.len());
-    assert!(model.info.global_prior_scores.iter().all(|c| c.held_out_mm.is_finite() && c.held_out_mm > 0.0));
+    assert!(model
+        .info
+        .global_prior_scores
+        .iter()
+        .all(|c| c.held_out_mm.is_finite() && c.held_out_mm > 0.0));
     let chosen = model.info.global_prior.unwrap();
-    let best = model.info.global_prior_scores.iter().min_by(|a, b| a.held_out_mm.total_cmp(&b.held_out_mm)).unwrap();
+    let best = model
+        .info
+        .global_prior_scores
+        .iter()
+        .min_by(|a, b| a.held_out_mm.total_cmp(&b.held_out_mm))
+        .unwrap();
     assert_eq!(chosen, best.prior);
-    let without = train(&ds, &TrainSettings { global_prior_folds: 0, ..settings() }).unwrap();
+    let without = train(
+        &ds,
+        &TrainSettings {
+            global_prior_folds: 0,
+            ..settings()
+        },
+    )
+    .unwrap();
     assert_eq!(without.info.global_prior, None);
     assert_eq!(loaded.template, model.template);
     assert_eq!(loaded.layout, model.layout);
     assert_eq!(loaded.markers, model.markers);
-    assert!(loaded.global.tucker.core.is_shared(), "big arrays are used in place from the file's bytes");
+    assert!(
+        loaded.global.tucker.core.is_shared(),
+        "big arrays are used in place from the file's bytes"
+    );
     // The model holds the training identities in its frame (`model::frame`).
     let mut aligned = ds.clone();
     rigsynth::model::frame::align_identities(&mut aligned, &loaded.vertex_motion);
@@ -39,7 +62,11 @@ fn full_rank_global_model_reproduces_every_training_mesh_after_a_round_trip() {
     for i in 0..ds.n_identities() {
         for e in 0..ds.n_expressions() {
             let shape = loaded.global.training_shape(i, e);
-            let worst = shape.iter().zip(ds.shape(i, e)).map(|(a, b)| (a - *b as f64).abs()).fold(0.0, f64::max);
+            let worst = shape
+                .iter()
+                .zip(ds.shape(i, e))
+                .map(|(a, b)| (a - *b as f64).abs())
+                .fold(0.0, f64::max);
             assert!(worst < 1e-3, "identity {i} expression {e}: {worst} mm");
         }
     }
@@ -53,10 +80,24 @@ fn full_rank_global_model_reproduces_every_training_mesh_after_a_round_trip() {
 #[test]
 fn exclude_leaves_identities_out() {
     let ds = small_dataset(6, 3);
-    let model = train(&ds, &TrainSettings { exclude: vec!["id02".into(), "id05".into()], ..settings() }).unwrap();
+    let model = train(
+        &ds,
+        &TrainSettings {
+            exclude: vec!["id02".into(), "id05".into()],
+            ..settings()
+        },
+    )
+    .unwrap();
     assert_eq!(model.info.identities, vec!["id00", "id01", "id03", "id04"]);
     assert_eq!(model.info.excluded_identities, vec!["id02", "id05"]);
-    assert!(train(&ds, &TrainSettings { exclude: vec!["nobody".into()], ..settings() }).is_err());
+    assert!(train(
+        &ds,
+        &TrainSettings {
+            exclude: vec!["nobody".into()],
+            ..settings()
+        }
+    )
+    .is_err());
 }
 
 #[test]
@@ -82,7 +123,10 @@ fn bad_model_files_are_refused_with_the_file_named() {
     let junk = dir.path().join("junk.rsm");
     std::fs::write(&junk, b"definitely not a model").unwrap();
     let e = load_model(&junk, false).unwrap_err();
-    assert!(matches!(e, ModelFileError::NotSafetensors { .. }) && e.to_string().contains("junk.rsm"), "{e}");
+    assert!(
+        matches!(e, ModelFileError::NotSafetensors { .. }) && e.to_string().contains("junk.rsm"),
+        "{e}"
+    );
 
     let truncated = dir.path().join("truncated.rsm");
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();

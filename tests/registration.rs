@@ -42,10 +42,30 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let ds = generate(&GeneratorConfig { identities: N_IDENTITIES, expressions: 4, vertices: 4000, seed: 3 }).unwrap();
+        let ds = generate(&GeneratorConfig {
+            identities: N_IDENTITIES,
+            expressions: 4,
+            vertices: 4000,
+            seed: 3,
+        })
+        .unwrap();
         let exclude = (HELD..N_IDENTITIES).map(|i| ds.identities[i].clone()).collect();
-        let model = train(&ds, &TrainSettings { patches: 12, exclude, ..Default::default() }).unwrap();
-        let fine = generate(&GeneratorConfig { identities: N_IDENTITIES, expressions: 2, vertices: 12000, seed: 3 }).unwrap();
+        let model = train(
+            &ds,
+            &TrainSettings {
+                patches: 12,
+                exclude,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let fine = generate(&GeneratorConfig {
+            identities: N_IDENTITIES,
+            expressions: 2,
+            vertices: 12000,
+            seed: 3,
+        })
+        .unwrap();
         Fixture { ds, model, fine }
     })
 }
@@ -64,7 +84,16 @@ fn raw_scan(fine: &Dataset, id: usize, damage: Damage, seed: u64) -> Mesh {
     let mesh = fine.template.with_points(fine.shape_points(id, 0));
     let c = mesh.points[fine.landmarks["cheek_L"] as usize];
     let hole = (damage.hole_mm > 0.0).then_some(([c[0] + 12.0, c[1] - 18.0, c[2]], damage.hole_mm));
-    simulate::raw_scan(&mesh, &simulate::RawScan { noise: damage.noise_mm, hole, extra_geometry: damage.extra, shuffle: true, seed })
+    simulate::raw_scan(
+        &mesh,
+        &simulate::RawScan {
+            noise: damage.noise_mm,
+            hole,
+            extra_geometry: damage.extra,
+            shuffle: true,
+            seed,
+        },
+    )
 }
 
 /// The model's landmarks on the held-out identity as a user would click them: the true
@@ -74,7 +103,12 @@ fn clicked_landmarks(f: &Fixture, id: usize, sigma_mm: f64, seed: u64) -> BTreeM
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, sigma_mm.max(1e-12)).unwrap();
     let truth = f.ds.shape_points(id, 0);
-    f.model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + noise.sample(&mut rng)))).collect()
+    f.model
+        .info
+        .landmarks
+        .iter()
+        .map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + noise.sample(&mut rng))))
+        .collect()
 }
 
 fn moved(mesh: &Mesh, t: &Similarity) -> Mesh {
@@ -85,7 +119,11 @@ fn moved(mesh: &Mesh, t: &Similarity) -> Mesh {
 /// scan units `scan_units`), written in `units`.
 fn sidecar(points: &BTreeMap<String, [f64; 3]>, to_scan: &Similarity, scan_units: Units, units: Units) -> Landmarks {
     let f = scan_units.to_mm() / units.to_mm();
-    Landmarks { file: None, units, points: points.iter().map(|(k, &p)| (k.clone(), to_scan.apply(p).map(|c| c * f))).collect() }
+    Landmarks {
+        file: None,
+        units,
+        points: points.iter().map(|(k, &p)| (k.clone(), to_scan.apply(p).map(|c| c * f))).collect(),
+    }
 }
 
 /// Errors (mm) over the model's face region of `result` (scan frame, mapped back into the
@@ -106,7 +144,10 @@ fn face_error(f: &Fixture, id: usize, result: &Mesh, back: &Similarity) -> (f64,
 fn registered(model: &Model, scan: &Mesh, lm: Option<&Landmarks>, s: &RegisterSettings) -> rigsynth::register::Registration {
     match register(model, scan, lm, s) {
         Ok(r) => r,
-        Err(e) => panic!("{e}\n{}", e.report().map(|r| serde_json::to_string_pretty(r).unwrap()).unwrap_or_default()),
+        Err(e) => panic!(
+            "{e}\n{}",
+            e.report().map(|r| serde_json::to_string_pretty(r).unwrap()).unwrap_or_default()
+        ),
     }
 }
 
@@ -129,8 +170,20 @@ fn a_known_identity_in_any_pose_is_recovered_within_five_hundredths_of_a_millime
         // In any of the units scanners write (within 1.5× of the template's size the alignment
         // is rigid — size is identity — and units are undone exactly, `model::frame`).
         let units = rigsynth::model::frame::UNIT_FACTORS;
-        let scale = if rng.random_range(0..4) == 0 { 1.0 } else { 1.0 / units[rng.random_range(0..units.len())] };
-        let motion = Similarity { scale, rotation: axis_angle(axis, rng.random_range(-3.1..3.1)), translation: [rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3), rng.random_range(-1e3..1e3)] };
+        let scale = if rng.random_range(0..4) == 0 {
+            1.0
+        } else {
+            1.0 / units[rng.random_range(0..units.len())]
+        };
+        let motion = Similarity {
+            scale,
+            rotation: axis_angle(axis, rng.random_range(-3.1..3.1)),
+            translation: [
+                rng.random_range(-1e3..1e3),
+                rng.random_range(-1e3..1e3),
+                rng.random_range(-1e3..1e3),
+            ],
+        };
         let scan = moved(&neutral, &motion);
         let (mesh, report) = to_template(&f.model, &scan, &path, &s).unwrap();
         assert_eq!(mesh, scan, "a template-topology scan is used as it is");
@@ -138,24 +191,54 @@ fn a_known_identity_in_any_pose_is_recovered_within_five_hundredths_of_a_millime
         assert_eq!(report.method, "similarity");
         // Into the model frame through the recovered pose: the same points as without motion.
         let to_model = similarity(&report.transform).inverse();
-        let worst = scan.points.iter().zip(&neutral.points).map(|(p, q)| norm(sub(to_model.apply(*p), to_base.apply(*q)))).fold(0.0, f64::max);
+        let worst = scan
+            .points
+            .iter()
+            .zip(&neutral.points)
+            .map(|(p, q)| norm(sub(to_model.apply(*p), to_base.apply(*q))))
+            .fold(0.0, f64::max);
         assert!(worst < 0.05, "worst {worst} mm (scale {})", motion.scale);
     }
 }
 
 fn similarity(t: &rigsynth::register::TransformReport) -> Similarity {
-    Similarity { scale: t.scale, rotation: t.rotation, translation: t.translation }
+    Similarity {
+        scale: t.scale,
+        rotation: t.rotation,
+        translation: t.translation,
+    }
 }
 
 /// Registers a damaged, remeshed scan of identity `id` (in cm, moved; a sidecar in mm) and
 /// returns (mean vertex error, worst, mean surface error), in mm.
 fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
     let f = fixture();
-    let scan_mm = raw_scan(&f.fine, id, Damage { noise_mm: 0.05, hole_mm: 14.0, extra: true }, seed);
-    let to_scan = Similarity { scale: 0.1, rotation: axis_angle([0.2, 1.0, 0.3], 0.9), translation: [3.0, -7.0, 12.0] };
+    let scan_mm = raw_scan(
+        &f.fine,
+        id,
+        Damage {
+            noise_mm: 0.05,
+            hole_mm: 14.0,
+            extra: true,
+        },
+        seed,
+    );
+    let to_scan = Similarity {
+        scale: 0.1,
+        rotation: axis_angle([0.2, 1.0, 0.3], 0.9),
+        translation: [3.0, -7.0, 12.0],
+    };
     let scan = moved(&scan_mm, &to_scan);
     let lm = sidecar(&clicked_landmarks(f, id, 0.3, seed + 1), &to_scan, Units::Cm, Units::Mm);
-    let reg = registered(&f.model, &scan, Some(&lm), &RegisterSettings { scan_units: Units::Cm, ..Default::default() });
+    let reg = registered(
+        &f.model,
+        &scan,
+        Some(&lm),
+        &RegisterSettings {
+            scan_units: Units::Cm,
+            ..Default::default()
+        },
+    );
     assert!(reg.mesh.same_topology(&f.model.template));
     assert!(reg.mesh.uvs.is_some() == f.model.template.uvs.is_some());
     let q = reg.report.quality.as_ref().unwrap();
@@ -174,8 +257,14 @@ fn remeshed_case(id: usize, seed: u64) -> (f64, f64, f64) {
 /// correspondences (what the model alone could do at best).
 fn oracle_fit_error(model: &Model, truth: &[[f64; 3]]) -> f64 {
     let space = rigsynth::register::identity::IdentitySpace::new(model);
-    let fit = rigsynth::register::identity::fit_to_points(&space, truth, &vec![1.0; truth.len()], RegisterSettings::default().model_prior, 3);
-    model.eval_vertices.iter().map(|&v| norm(sub(fit[v as usize], truth[v as usize]))).sum::<f64>() / model.eval_vertices.len() as f64
+    let fit =
+        rigsynth::register::identity::fit_to_points(&space, truth, &vec![1.0; truth.len()], RegisterSettings::default().model_prior, 3);
+    model
+        .eval_vertices
+        .iter()
+        .map(|&v| norm(sub(fit[v as usize], truth[v as usize])))
+        .sum::<f64>()
+        / model.eval_vertices.len() as f64
 }
 
 #[test]
@@ -211,27 +300,56 @@ fn held_out_identities_in_another_topology_are_recovered() {
 #[test]
 fn bad_sidecars_are_errors_naming_the_file() {
     let f = fixture();
-    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.0, hole_mm: 0.0, extra: false }, 7);
+    let scan = raw_scan(
+        &f.fine,
+        5,
+        Damage {
+            noise_mm: 0.0,
+            hole_mm: 0.0,
+            extra: false,
+        },
+        7,
+    );
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("anna.obj");
     let side = rigsynth::register::sidecar_path(&path);
     assert_eq!(side, dir.path().join("anna.obj.landmarks.json"));
     let good = clicked_landmarks(f, 5, 0.0, 1);
-    let write = |points: &BTreeMap<String, [f64; 3]>| rigsynth::register::landmarks::write_landmarks(&side, &Landmarks { file: None, units: Units::Mm, points: points.clone() }).unwrap();
+    let write = |points: &BTreeMap<String, [f64; 3]>| {
+        rigsynth::register::landmarks::write_landmarks(
+            &side,
+            &Landmarks {
+                file: None,
+                units: Units::Mm,
+                points: points.clone(),
+            },
+        )
+        .unwrap()
+    };
     let s = RegisterSettings::default();
     let mut unknown = good.clone();
     unknown.insert("earlobe_L".into(), [1.0, 2.0, 3.0]);
     write(&unknown);
     let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
     assert!(matches!(e, RegisterError::Landmarks(LandmarkError::Unknown { .. })), "{e}");
-    assert!(e.to_string().contains("anna.obj.landmarks.json") && e.to_string().contains("earlobe_L"), "{e}");
+    assert!(
+        e.to_string().contains("anna.obj.landmarks.json") && e.to_string().contains("earlobe_L"),
+        "{e}"
+    );
     let few: BTreeMap<String, [f64; 3]> = good.iter().take(3).map(|(k, v)| (k.clone(), *v)).collect();
     write(&few);
     let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
-    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::TooFew { got: 3, .. })) && e.to_string().contains("anna.obj.landmarks.json"), "{e}");
+    assert!(
+        matches!(e, RegisterError::Landmarks(LandmarkError::TooFew { got: 3, .. })) && e.to_string().contains("anna.obj.landmarks.json"),
+        "{e}"
+    );
     std::fs::write(&side, r#"{"format": "rigsynth.landmarks/1", "units": "mm", "points": {"noseTip": ["NaN", 0, 0], "chin": [0, 1, 0], "nasion": [1, 0, 0], "menton": [0, 0, 1], "glabella": [1, 1, 1]}}"#).unwrap();
     let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
-    assert!(matches!(e, RegisterError::Landmarks(LandmarkError::NonFinite { ref name, .. }) if name == "noseTip") && e.to_string().contains("anna.obj.landmarks.json"), "{e}");
+    assert!(
+        matches!(e, RegisterError::Landmarks(LandmarkError::NonFinite { ref name, .. }) if name == "noseTip")
+            && e.to_string().contains("anna.obj.landmarks.json"),
+        "{e}"
+    );
     std::fs::write(&side, "not json").unwrap();
     let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
     assert!(matches!(e, RegisterError::Landmarks(LandmarkError::Parse { .. })), "{e}");
@@ -239,7 +357,15 @@ fn bad_sidecars_are_errors_naming_the_file() {
     std::fs::remove_file(&side).unwrap();
     let elsewhere = tempfile::tempdir().unwrap();
     let target = elsewhere.path().join("x.json");
-    rigsynth::register::landmarks::write_landmarks(&target, &Landmarks { file: None, units: Units::Mm, points: good.clone() }).unwrap();
+    rigsynth::register::landmarks::write_landmarks(
+        &target,
+        &Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: good.clone(),
+        },
+    )
+    .unwrap();
     std::os::unix::fs::symlink(&target, &side).unwrap();
     let e = to_template(&f.model, &scan, &path, &s).unwrap_err();
     assert!(matches!(e, RegisterError::Landmarks(LandmarkError::NotRegular { .. })), "{e}");
@@ -284,7 +410,11 @@ fn box_mesh(w: f64, h: f64, d: f64, k: usize) -> Mesh {
     let mut key = BTreeMap::new();
     let mut vid = |p: [i64; 3], pts: &mut Vec<[f64; 3]>| -> u32 {
         *key.entry(p).or_insert_with(|| {
-            pts.push([w * (p[0] as f64 / k as f64 - 0.5), h * (p[1] as f64 / k as f64 - 0.5), d * (p[2] as f64 / k as f64 - 0.5)]);
+            pts.push([
+                w * (p[0] as f64 / k as f64 - 0.5),
+                h * (p[1] as f64 / k as f64 - 0.5),
+                d * (p[2] as f64 / k as f64 - 0.5),
+            ]);
             pts.len() as u32 - 1
         })
     };
@@ -327,11 +457,20 @@ fn a_sphere_and_a_box_are_refused() {
         let lms: BTreeMap<String, [f64; 3]> = clicked_landmarks(f, 5, 0.0, 1);
         let on: BTreeMap<String, [f64; 3]> = {
             let surf = Surface::new(&mesh, &Similarity::identity()).unwrap();
-            lms.iter().map(|(k, &p)| (k.clone(), surf.closest([p[0], p[1] + 30.0, p[2] + 40.0]).point)).collect()
+            lms.iter()
+                .map(|(k, &p)| (k.clone(), surf.closest([p[0], p[1] + 30.0, p[2] + 40.0]).point))
+                .collect()
         };
-        let lm = Landmarks { file: None, units: Units::Mm, points: on };
+        let lm = Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: on,
+        };
         match register(&f.model, &mesh, Some(&lm), &s) {
-            Ok(r) => panic!("{name} with landmarks was registered: {}", serde_json::to_string_pretty(&r.report).unwrap()),
+            Ok(r) => panic!(
+                "{name} with landmarks was registered: {}",
+                serde_json::to_string_pretty(&r.report).unwrap()
+            ),
             Err(e) => eprintln!("{name} with landmarks refused: {e}"),
         }
     }
@@ -340,32 +479,100 @@ fn a_sphere_and_a_box_are_refused() {
 #[test]
 fn landmarks_that_contradict_the_surface_are_refused() {
     let f = fixture();
-    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra: false }, 3);
+    let scan = raw_scan(
+        &f.fine,
+        5,
+        Damage {
+            noise_mm: 0.05,
+            hole_mm: 0.0,
+            extra: false,
+        },
+        3,
+    );
     let good = clicked_landmarks(f, 5, 0.3, 4);
     let s = RegisterSettings::default();
-    assert!(register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: good.clone() }), &s).is_ok());
+    assert!(register(
+        &f.model,
+        &scan,
+        Some(&Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: good.clone()
+        }),
+        &s
+    )
+    .is_ok());
     // Names shuffled among the points.
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let mut pts: Vec<[f64; 3]> = good.values().copied().collect();
     pts.shuffle(&mut rng);
     let shuffled = good.keys().cloned().zip(pts).collect();
-    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: shuffled }), &s).unwrap_err();
+    let e = register(
+        &f.model,
+        &scan,
+        Some(&Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: shuffled,
+        }),
+        &s,
+    )
+    .unwrap_err();
     eprintln!("shuffled: {e}");
     // Left and right swapped.
-    let swapped = good.iter().map(|(k, &p)| {
-        let other = if k.ends_with("_L") { k.replace("_L", "_R") } else if k.ends_with("_R") { k.replace("_R", "_L") } else { k.clone() };
-        (other, p)
-    }).collect();
-    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: swapped }), &s).unwrap_err();
+    let swapped = good
+        .iter()
+        .map(|(k, &p)| {
+            let other = if k.ends_with("_L") {
+                k.replace("_L", "_R")
+            } else if k.ends_with("_R") {
+                k.replace("_R", "_L")
+            } else {
+                k.clone()
+            };
+            (other, p)
+        })
+        .collect();
+    let e = register(
+        &f.model,
+        &scan,
+        Some(&Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: swapped,
+        }),
+        &s,
+    )
+    .unwrap_err();
     eprintln!("swapped: {e}");
     // Consistent with a face, but floating 20 mm in front of the surface.
     let floating = good.iter().map(|(k, &p)| (k.clone(), [p[0], p[1], p[2] + 20.0])).collect();
-    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: floating }), &s).unwrap_err();
+    let e = register(
+        &f.model,
+        &scan,
+        Some(&Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: floating,
+        }),
+        &s,
+    )
+    .unwrap_err();
     eprintln!("floating: {e}");
     // One landmark moved 25 mm along the surface (the nose tip onto the cheek).
     let mut moved_one = good.clone();
     moved_one.insert("noseTip".into(), good["cheek_L"]);
-    let e = register(&f.model, &scan, Some(&Landmarks { file: None, units: Units::Mm, points: moved_one }), &s).unwrap_err();
+    let e = register(
+        &f.model,
+        &scan,
+        Some(&Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: moved_one,
+        }),
+        &s,
+    )
+    .unwrap_err();
     eprintln!("nose tip on the cheek: {e}");
 }
 
@@ -373,8 +580,21 @@ fn landmarks_that_contradict_the_surface_are_refused() {
 fn without_landmarks_the_automatic_initialisation_finds_the_face() {
     let f = fixture();
     for (extra, seed) in [(false, 5), (true, 6)] {
-        let scan_mm = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 0.0, extra }, seed);
-        let to_scan = Similarity { scale: 1.0, rotation: axis_angle([1.0, -0.4, 0.7], 2.4), translation: [250.0, 40.0, -900.0] };
+        let scan_mm = raw_scan(
+            &f.fine,
+            5,
+            Damage {
+                noise_mm: 0.05,
+                hole_mm: 0.0,
+                extra,
+            },
+            seed,
+        );
+        let to_scan = Similarity {
+            scale: 1.0,
+            rotation: axis_angle([1.0, -0.4, 0.7], 2.4),
+            translation: [250.0, 40.0, -900.0],
+        };
         let scan = moved(&scan_mm, &to_scan);
         match register(&f.model, &scan, None, &RegisterSettings::default()) {
             Ok(reg) => {
@@ -389,8 +609,15 @@ fn without_landmarks_the_automatic_initialisation_finds_the_face() {
             }
             // With a neck and a plate around it, refusing for low confidence is the right answer
             // too; anything else is not.
-            Err(RegisterError::Init(InitError::LowConfidence { confidence, .. })) if extra => eprintln!("automatic with extra geometry refused: confidence {confidence:.2}"),
-            Err(e) => panic!("extra {extra}: {e}\n{}", e.report().map(|r| serde_json::to_string_pretty(&(&r.init, &r.quality, &r.nicp_levels)).unwrap()).unwrap_or_default()),
+            Err(RegisterError::Init(InitError::LowConfidence { confidence, .. })) if extra => {
+                eprintln!("automatic with extra geometry refused: confidence {confidence:.2}")
+            }
+            Err(e) => panic!(
+                "extra {extra}: {e}\n{}",
+                e.report()
+                    .map(|r| serde_json::to_string_pretty(&(&r.init, &r.quality, &r.nicp_levels)).unwrap())
+                    .unwrap_or_default()
+            ),
         }
     }
 }
@@ -406,7 +633,16 @@ fn the_register_command_and_synth_take_a_raw_scan() {
     let dir = tempfile::tempdir().unwrap();
     let model_path = dir.path().join("faces.rsm");
     rigsynth::model::save_model(&mut f.model.clone(), &model_path).unwrap();
-    let scan = raw_scan(&f.fine, 5, Damage { noise_mm: 0.05, hole_mm: 10.0, extra: true }, 21);
+    let scan = raw_scan(
+        &f.fine,
+        5,
+        Damage {
+            noise_mm: 0.05,
+            hole_mm: 10.0,
+            extra: true,
+        },
+        21,
+    );
     let scan_path = dir.path().join("anna.obj");
     rigsynth::mesh::io::obj::write_obj(&scan_path, &scan).unwrap();
     let lm = sidecar(&clicked_landmarks(f, 5, 0.3, 22), &Similarity::identity(), Units::Mm, Units::Mm);
@@ -414,12 +650,22 @@ fn the_register_command_and_synth_take_a_raw_scan() {
 
     // register: the sidecar is found beside the scan; mesh and report are written.
     let out = dir.path().join("anna.registered.obj");
-    let stdout = ok(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--out", s(&out)]);
+    let stdout = ok(&[
+        "-q",
+        "register",
+        "--model",
+        s(&model_path),
+        "--scan",
+        s(&scan_path),
+        "--out",
+        s(&out),
+    ]);
     assert!(stdout.contains("init landmarks"), "{stdout}");
     let mesh = rigsynth::mesh::io::read_mesh(&out).unwrap();
     assert_eq!(mesh.n_vertices(), f.model.n_vertices());
     assert_eq!(mesh.face_indices, f.model.template.face_indices);
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("anna.registered.obj.report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("anna.registered.obj.report.json")).unwrap()).unwrap();
     assert_eq!(report["format"], "rigsynth.registration/1");
     assert_eq!(report["method"], "nicp");
     assert_eq!(report["accepted"], true);
@@ -435,7 +681,20 @@ fn the_register_command_and_synth_take_a_raw_scan() {
 
     // synth registers the raw scan itself and records the report in the manifest.
     let caches = dir.path().join("out");
-    ok(&["-q", "synth", "--model", s(&model_path), "--neutral", s(&scan_path), "--out", s(&caches), "--formats", "obj", "--expressions", "jawOpen"]);
+    ok(&[
+        "-q",
+        "synth",
+        "--model",
+        s(&model_path),
+        "--neutral",
+        s(&scan_path),
+        "--out",
+        s(&caches),
+        "--formats",
+        "obj",
+        "--expressions",
+        "jawOpen",
+    ]);
     let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(caches.join("anna").join("manifest.json")).unwrap()).unwrap();
     assert_eq!(manifest["registration"]["method"], "nicp", "{}", manifest["registration"]);
     assert_eq!(manifest["vertices"].as_u64(), Some(f.model.n_vertices() as u64));
@@ -443,18 +702,59 @@ fn the_register_command_and_synth_take_a_raw_scan() {
     // A sphere is refused (exit 1, the reason on stderr); a bad output name is a usage error.
     let ball = dir.path().join("ball.obj");
     rigsynth::mesh::io::obj::write_obj(&ball, &sphere(95.0, 30, 60)).unwrap();
-    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&ball), "--out", s(&dir.path().join("ball.reg.obj"))]);
+    let e = rigsynth(&[
+        "-q",
+        "register",
+        "--model",
+        s(&model_path),
+        "--scan",
+        s(&ball),
+        "--out",
+        s(&dir.path().join("ball.reg.obj")),
+    ]);
     assert_eq!(e.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&e.stderr).contains("ball.obj"), "{}", String::from_utf8_lossy(&e.stderr));
+    assert!(
+        String::from_utf8_lossy(&e.stderr).contains("ball.obj"),
+        "{}",
+        String::from_utf8_lossy(&e.stderr)
+    );
     assert!(!dir.path().join("ball.reg.obj").exists());
-    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--out", s(&dir.path().join("x.glb"))]);
+    let e = rigsynth(&[
+        "-q",
+        "register",
+        "--model",
+        s(&model_path),
+        "--scan",
+        s(&scan_path),
+        "--out",
+        s(&dir.path().join("x.glb")),
+    ]);
     assert_eq!(e.status.code(), Some(2));
     // An explicit landmarks file that is broken is an error naming it.
     let bad = dir.path().join("bad.json");
-    std::fs::write(&bad, r#"{"format": "rigsynth.landmarks/1", "units": "mm", "points": {"noseTip": [0, 0, 0]}}"#).unwrap();
-    let e = rigsynth(&["-q", "register", "--model", s(&model_path), "--scan", s(&scan_path), "--landmarks", s(&bad), "--out", s(&out)]);
+    std::fs::write(
+        &bad,
+        r#"{"format": "rigsynth.landmarks/1", "units": "mm", "points": {"noseTip": [0, 0, 0]}}"#,
+    )
+    .unwrap();
+    let e = rigsynth(&[
+        "-q",
+        "register",
+        "--model",
+        s(&model_path),
+        "--scan",
+        s(&scan_path),
+        "--landmarks",
+        s(&bad),
+        "--out",
+        s(&out),
+    ]);
     assert_eq!(e.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&e.stderr).contains("bad.json"), "{}", String::from_utf8_lossy(&e.stderr));
+    assert!(
+        String::from_utf8_lossy(&e.stderr).contains("bad.json"),
+        "{}",
+        String::from_utf8_lossy(&e.stderr)
+    );
 }
 
 /// Linear subdivision: every polygon split into quads at its edge midpoints and centroid (the
@@ -502,7 +802,15 @@ fn ict_face_in_another_topology_with_landmarks() {
     // 40 training identities (the model size of the synthesis evaluation), 3 held out.
     let (n, n_held) = (43, 3);
     let ds = ict::assemble(&dir, n, &ict::DEFAULT_EXPRESSIONS[..3], 7).unwrap();
-    let model = train(&ds, &TrainSettings { patches: 12, exclude: (n - n_held..n).map(|i| ds.identities[i].clone()).collect(), ..Default::default() }).unwrap();
+    let model = train(
+        &ds,
+        &TrainSettings {
+            patches: 12,
+            exclude: (n - n_held..n).map(|i| ds.identities[i].clone()).collect(),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     // ICT's own face mask (`narrow_face_vertices`, the face without the sides of the head, the
     // ears and the neck, which the model's evaluation region [face_region_vertices] includes).
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("meta.json")).unwrap()).unwrap();
@@ -520,7 +828,12 @@ fn ict_face_in_another_topology_with_landmarks() {
         };
         let region = error(&mut model.eval_vertices.iter().map(|&v| v as usize));
         let face = error(&mut (0..=narrow_end.min(truth.len() - 1)));
-        let on = model.eval_vertices.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / model.eval_vertices.len() as f64;
+        let on = model
+            .eval_vertices
+            .iter()
+            .map(|&v| surface.closest(reg.mesh.points[v as usize]).distance)
+            .sum::<f64>()
+            / model.eval_vertices.len() as f64;
         let q = reg.report.quality.as_ref().unwrap();
         eprintln!(
             "ICT {}: {} scan vertices → {}: vertex error over the face {face:.3} mm, over the evaluation region {region:.3} mm (the identity space alone, with the true correspondences: {:.3}), \
@@ -552,7 +865,11 @@ fn ict_scan(ds: &Dataset, model: &Model, id: usize, seed: u64) -> (Mesh, Landmar
     let pts: Vec<[f64; 3]> = fine.points.iter().map(|p| p.map(|c| c + noise.sample(&mut rng))).collect();
     let hole = truth[ds.landmarks["multipie02"] as usize];
     let hole = [hole[0] * 0.8, hole[1], hole[2] + 10.0];
-    let mut faces: Vec<Vec<u32>> = fine.faces().filter(|f| f.iter().all(|&v| norm(sub(pts[v as usize], hole)) > 12.0)).map(|f| f.to_vec()).collect();
+    let mut faces: Vec<Vec<u32>> = fine
+        .faces()
+        .filter(|f| f.iter().all(|&v| norm(sub(pts[v as usize], hole)) > 12.0))
+        .map(|f| f.to_vec())
+        .collect();
     let mut order: Vec<u32> = (0..pts.len() as u32).collect();
     order.shuffle(&mut rng);
     let mut inv = vec![0u32; pts.len()];
@@ -565,7 +882,17 @@ fn ict_scan(ds: &Dataset, model: &Model, id: usize, seed: u64) -> (Mesh, Landmar
     let landmarks = Landmarks {
         file: None,
         units: Units::Mm,
-        points: model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + Normal::new(0.0, 0.3).unwrap().sample(&mut rng)))).collect(),
+        points: model
+            .info
+            .landmarks
+            .iter()
+            .map(|(k, &v)| {
+                (
+                    k.clone(),
+                    truth[v as usize].map(|c| c + Normal::new(0.0, 0.3).unwrap().sample(&mut rng)),
+                )
+            })
+            .collect(),
     };
     (scan, landmarks)
 }

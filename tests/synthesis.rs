@@ -10,7 +10,16 @@ use rigsynth::synth::{synthesize, Method, ModelContext, SynthError, SynthSetting
 
 fn setup() -> (rigsynth::dataset::Dataset, rigsynth::model::Model) {
     let ds = small_dataset(9, 5);
-    let model = train(&ds, &TrainSettings { patches: 8, markers: 40, exclude: vec!["id08".into()], ..Default::default() }).unwrap();
+    let model = train(
+        &ds,
+        &TrainSettings {
+            patches: 8,
+            markers: 40,
+            exclude: vec!["id08".into()],
+            ..Default::default()
+        },
+    )
+    .unwrap();
     (ds, model)
 }
 
@@ -21,7 +30,11 @@ fn synth_of_a_moved_neutral_is_the_moved_synth() {
     let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
     let neutral = ds.template.with_points(ds.shape_points(8, 0));
     let all: Vec<usize> = (0..model.n_expressions()).collect();
-    let motion = Similarity { scale: 0.1, rotation: axis_angle([0.3, 1.0, -0.2], 2.0), translation: [100.0, -40.0, 7.0] };
+    let motion = Similarity {
+        scale: 0.1,
+        rotation: axis_angle([0.3, 1.0, -0.2], 2.0),
+        translation: [100.0, -40.0, 7.0],
+    };
     let moved = neutral.with_points(neutral.points.iter().map(|&p| motion.apply(p)).collect());
     for method in Method::ALL {
         let a = synthesize(&ctx, &neutral, &all, method, &s).unwrap();
@@ -61,7 +74,15 @@ fn the_neutral_comes_back_unchanged_and_results_do_not_depend_on_threads() {
 #[test]
 fn training_identities_are_reproduced_closely() {
     let ds = small_dataset(9, 5);
-    let model = train(&ds, &TrainSettings { patches: 8, markers: 40, ..Default::default() }).unwrap();
+    let model = train(
+        &ds,
+        &TrainSettings {
+            patches: 8,
+            markers: 40,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let s = SynthSettings::default();
     let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
     let neutral = ds.template.with_points(ds.shape_points(3, 0));
@@ -69,10 +90,20 @@ fn training_identities_are_reproduced_closely() {
     let rig = synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &s).unwrap();
     for (e, shape) in rig.shapes.iter().enumerate() {
         let truth = ds.shape_points(3, e);
-        let mean_dist = |x: &[[f64; 3]], y: &[[f64; 3]]| x.iter().zip(y).map(|(a, b)| rigsynth::mesh::norm(rigsynth::mesh::sub(*a, *b))).sum::<f64>() / y.len() as f64;
+        let mean_dist = |x: &[[f64; 3]], y: &[[f64; 3]]| {
+            x.iter()
+                .zip(y)
+                .map(|(a, b)| rigsynth::mesh::norm(rigsynth::mesh::sub(*a, *b)))
+                .sum::<f64>()
+                / y.len() as f64
+        };
         let err = mean_dist(&shape.points, &truth);
         let motion = mean_dist(&neutral.points, &truth);
-        assert!(err <= 0.1 * motion + 1e-9, "expression {}: {err} mm for {motion} mm of motion", shape.name);
+        assert!(
+            err <= 0.1 * motion + 1e-9,
+            "expression {}: {err} mm for {motion} mm of motion",
+            shape.name
+        );
     }
 }
 
@@ -84,18 +115,30 @@ fn bad_neutrals_are_refused() {
     let good = ds.template.with_points(ds.shape_points(8, 0));
     let mut nan = good.clone();
     nan.points[17][1] = f64::NAN;
-    assert!(matches!(synthesize(&ctx, &nan, &[1], Method::GlobalLocal, &s), Err(SynthError::NonFinite(17))));
+    assert!(matches!(
+        synthesize(&ctx, &nan, &[1], Method::GlobalLocal, &s),
+        Err(SynthError::NonFinite(17))
+    ));
     let fewer = rigsynth::mesh::Mesh::from_polygons(good.points[..100].to_vec(), &[[0u32, 1, 2]]);
-    assert!(matches!(synthesize(&ctx, &fewer, &[1], Method::GlobalLocal, &s), Err(SynthError::VertexCount { .. })));
+    assert!(matches!(
+        synthesize(&ctx, &fewer, &[1], Method::GlobalLocal, &s),
+        Err(SynthError::VertexCount { .. })
+    ));
     let mut degenerate = good.clone();
     let f = degenerate.face(5).to_vec();
     for &v in &f {
         degenerate.points[v as usize] = degenerate.points[f[0] as usize];
     }
-    assert!(matches!(synthesize(&ctx, &degenerate, &[1], Method::GlobalLocal, &s), Err(SynthError::DegenerateFaces { .. })));
+    assert!(matches!(
+        synthesize(&ctx, &degenerate, &[1], Method::GlobalLocal, &s),
+        Err(SynthError::DegenerateFaces { .. })
+    ));
     let mut other = good.clone();
     other.face_indices.swap(0, 1);
-    assert!(matches!(synthesize(&ctx, &other, &[1], Method::GlobalLocal, &s), Err(SynthError::Topology)));
+    assert!(matches!(
+        synthesize(&ctx, &other, &[1], Method::GlobalLocal, &s),
+        Err(SynthError::Topology)
+    ));
 }
 
 #[test]
@@ -107,7 +150,15 @@ fn the_joint_patch_solve_recovers_an_exactly_representable_shape() {
     use rigsynth::synth::local_solve::LocalSystem;
     use rigsynth::synth::reconstruct::blend_patches;
     let ds = small_dataset(7, 4);
-    let model = train(&ds, &TrainSettings { patches: 8, markers: 40, ..Default::default() }).unwrap();
+    let model = train(
+        &ds,
+        &TrainSettings {
+            patches: 8,
+            markers: 40,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let s = SynthSettings::default();
     let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
     let (j, e) = (4, 2);
@@ -118,17 +169,36 @@ fn the_joint_patch_solve_recovers_an_exactly_representable_shape() {
     let init: Vec<_> = patches
         .iter()
         .zip(&model.layout.patches)
-        .map(|(pm, p)| procrustes(&pm.shape(&prior), &p.vertices.iter().map(|&v| truth[v as usize]).collect::<Vec<_>>(), None, Motion::Rigid).unwrap())
+        .map(|(pm, p)| {
+            procrustes(
+                &pm.shape(&prior),
+                &p.vertices.iter().map(|&v| truth[v as usize]).collect::<Vec<_>>(),
+                None,
+                Motion::Rigid,
+            )
+            .unwrap()
+        })
         .collect();
     let system = LocalSystem::new(&ctx.cache, patches, ctx.dense.clone()).unwrap();
-    let targets: Vec<Vec<[f64; 3]>> = model.layout.patches.iter().map(|p| p.vertices.iter().map(|&v| truth[v as usize]).collect()).collect();
+    let targets: Vec<Vec<[f64; 3]>> = model
+        .layout
+        .patches
+        .iter()
+        .map(|p| p.vertices.iter().map(|&v| truth[v as usize]).collect())
+        .collect();
     let mut solve = s.solve.clone();
     solve.prior_weight = 1e-9;
     solve.max_iterations = 30;
     solve.tolerance = 1e-9;
-    let sol = system.solve(&targets, &init, &vec![prior; model.layout.n_patches()], &solve).unwrap();
+    let sol = system
+        .solve(&targets, &init, &vec![prior; model.layout.n_patches()], &solve)
+        .unwrap();
     let blended = blend_patches(&model.layout, &system.pose_patches(&sol), model.n_vertices());
-    let worst = blended.iter().zip(&truth).map(|(a, b)| rigsynth::mesh::norm(rigsynth::mesh::sub(*a, *b))).fold(0.0, f64::max);
+    let worst = blended
+        .iter()
+        .zip(&truth)
+        .map(|(a, b)| rigsynth::mesh::norm(rigsynth::mesh::sub(*a, *b)))
+        .fold(0.0, f64::max);
     assert!(worst < 1e-3, "worst vertex error {worst} mm");
     // (The coefficients themselves need not be e_j: this small data set's identities vary in
     // two parameters only, so its local bases are nearly collinear.)
@@ -143,14 +213,31 @@ fn still_skin_stays_still_with_the_motion_fade() {
     use rigsynth::dataset::procedural::{generate, GeneratorConfig};
     use rigsynth::model::global_fit::pose_expression;
     use rigsynth::synth::method::{synthesize_expression, TargetContext};
-    let ds = generate(&GeneratorConfig { identities: 14, expressions: 8, vertices: 3000, seed: 5 }).unwrap();
+    let ds = generate(&GeneratorConfig {
+        identities: 14,
+        expressions: 8,
+        vertices: 3000,
+        seed: 5,
+    })
+    .unwrap();
     let held = ds.identities[13].clone();
-    let model = train(&ds, &TrainSettings { patches: 16, exclude: vec![held], ..Default::default() }).unwrap();
+    let model = train(
+        &ds,
+        &TrainSettings {
+            patches: 16,
+            exclude: vec![held],
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let neutral = ds.shape_points(13, ds.neutral);
     let mut spurious = [0.0f64; 2];
     let mut count = 0usize;
     for (slot, fade) in [(0, 0.0), (1, SynthSettings::default().motion_fade_mm)] {
-        let s = SynthSettings { motion_fade_mm: fade, ..Default::default() };
+        let s = SynthSettings {
+            motion_fade_mm: fade,
+            ..Default::default()
+        };
         let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
         let target = TargetContext::new(&ctx, &neutral, &[Method::GlobalLocal], &s).unwrap();
         for e in (0..model.n_expressions()).filter(|&e| e != model.info.neutral) {
@@ -166,11 +253,21 @@ fn still_skin_stays_still_with_the_motion_fade() {
             }
         }
     }
-    eprintln!("still vertices × expressions: {count}, spurious motion without the fade {:.2e} mm, with {:.2e} mm", spurious[0] / count as f64, spurious[1] / count as f64);
+    eprintln!(
+        "still vertices × expressions: {count}, spurious motion without the fade {:.2e} mm, with {:.2e} mm",
+        spurious[0] / count as f64,
+        spurious[1] / count as f64
+    );
     assert!(count > 1000, "the test needs still vertices, found {count}");
     let (off, on) = (spurious[0] / count as f64, spurious[1] / count as f64);
-    assert!(off > 1e-4, "without the fade the patch fits should leave some spurious motion ({off} mm)");
+    assert!(
+        off > 1e-4,
+        "without the fade the patch fits should leave some spurious motion ({off} mm)"
+    );
     // Measured: 5.5e-3 mm without, 1.0e-3 mm with (what is left leaks in from the moving
     // skin through the gradient-domain integration).
-    assert!(on < 0.3 * off, "still vertices moved {on} mm on average with the fade, {off} mm without");
+    assert!(
+        on < 0.3 * off,
+        "still vertices moved {on} mm on average with the fade, {off} mm without"
+    );
 }

@@ -13,7 +13,12 @@ use rigsynth::cache::manifest::verify_cache;
 /// Starts `rigsynth ARGS` with its stdout lines forwarded to a channel as they come.
 fn spawn_daemon(args: &[&str]) -> (std::process::Child, std::sync::mpsc::Receiver<String>, std::thread::JoinHandle<()>) {
     use std::io::BufRead;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let stdout = child.stdout.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel::<String>();
     let reader = std::thread::spawn(move || {
@@ -25,7 +30,10 @@ fn spawn_daemon(args: &[&str]) -> (std::process::Child, std::sync::mpsc::Receive
 }
 
 fn names(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     v.sort();
     v
 }
@@ -47,7 +55,22 @@ fn dropped_scans_become_caches_and_bad_ones_fail_with_a_report() {
     std::fs::create_dir_all(root.join("processing")).unwrap();
     std::fs::copy(&good[1], root.join("processing").join("crashed.obj")).unwrap();
 
-    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--exit-when-idle", "--poll-ms", "50", "--stable-ms", "200", "--listen", "off"]);
+    let run = rigsynth(&[
+        "watch",
+        "--root",
+        s(&root),
+        "--model",
+        s(&model),
+        "--formats",
+        "glb",
+        "--exit-when-idle",
+        "--poll-ms",
+        "50",
+        "--stable-ms",
+        "200",
+        "--listen",
+        "off",
+    ]);
     let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
     assert!(run.status.success(), "{stdout}\n{stderr}");
@@ -57,13 +80,17 @@ fn dropped_scans_become_caches_and_bad_ones_fail_with_a_report() {
     assert_eq!(names(&root.join("ingest")), ["late.obj.part"]);
     assert!(names(&root.join("processing")).is_empty());
     assert_eq!(names(&root.join("done")), ["crashed.obj", "id000.obj", "id001.obj", "id002.obj"]);
-    assert_eq!(names(&root.join("failed")), ["junk.obj", "junk.obj.error.json", "nan.obj", "nan.obj.error.json"]);
+    assert_eq!(
+        names(&root.join("failed")),
+        ["junk.obj", "junk.obj.error.json", "nan.obj", "nan.obj.error.json"]
+    );
     assert_eq!(names(&root.join("out")), ["crashed", "id000", "id001", "id002"]);
     for c in names(&root.join("out")) {
         verify_cache(&root.join("out").join(&c)).unwrap();
     }
     for bad in ["junk.obj", "nan.obj"] {
-        let report: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("failed").join(format!("{bad}.error.json"))).unwrap()).unwrap();
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(root.join("failed").join(format!("{bad}.error.json"))).unwrap()).unwrap();
         assert_eq!(report["format"], "rigsynth.error/1");
         assert_eq!(report["scan"], bad);
         assert!(["read", "register"].contains(&report["stage"].as_str().unwrap()), "{report}");
@@ -80,7 +107,21 @@ fn sigterm_stops_the_daemon_with_exit_0_and_a_growing_file_waits() {
     let (model, good) = model_and_scans(d.path(), 2);
     let root = d.path().join("root");
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
-        .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--poll-ms", "50", "--stable-ms", "1500", "--listen", "127.0.0.1:0"])
+        .args([
+            "watch",
+            "--root",
+            s(&root),
+            "--model",
+            s(&model),
+            "--formats",
+            "glb",
+            "--poll-ms",
+            "50",
+            "--stable-ms",
+            "1500",
+            "--listen",
+            "127.0.0.1:0",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -133,7 +174,27 @@ fn two_daemons_on_one_root_never_process_a_scan_twice() {
     let d = tempfile::tempdir().unwrap();
     let (model, good) = model_and_scans(d.path(), 6);
     let root = d.path().join("root");
-    let spawn = |node: &str| spawn_daemon(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--workers", "1", "--poll-ms", "20", "--stable-ms", "100", "--listen", "off", "--node", node]);
+    let spawn = |node: &str| {
+        spawn_daemon(&[
+            "watch",
+            "--root",
+            s(&root),
+            "--model",
+            s(&model),
+            "--formats",
+            "glb",
+            "--workers",
+            "1",
+            "--poll-ms",
+            "20",
+            "--stable-ms",
+            "100",
+            "--listen",
+            "off",
+            "--node",
+            node,
+        ])
+    };
     let (mut a, a_rx, a_reader) = spawn("node-a");
     let (mut b, b_rx, b_reader) = spawn("node-b");
     let mut lines: [Vec<String>; 2] = [Vec::new(), Vec::new()];
@@ -152,11 +213,19 @@ fn two_daemons_on_one_root_never_process_a_scan_twice() {
     }
     let t0 = Instant::now();
     while names(&root.join("done")).len() < good.len() {
-        assert!(t0.elapsed() < Duration::from_secs(120), "not all scans done: {:?}", names(&root.join("done")));
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "not all scans done: {:?}",
+            names(&root.join("done"))
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
     for child in [&a, &b] {
-        assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+        assert!(Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success());
     }
     assert_eq!(a.wait().unwrap().code(), Some(0));
     assert_eq!(b.wait().unwrap().code(), Some(0));
@@ -165,7 +234,16 @@ fn two_daemons_on_one_root_never_process_a_scan_twice() {
     lines[0].extend(a_rx.try_iter());
     lines[1].extend(b_rx.try_iter());
     let claimed = |l: &Vec<String>| -> Vec<String> {
-        l.iter().filter(|x| x.starts_with("claimed")).map(|x| Path::new(x.split_whitespace().nth(1).unwrap()).file_name().unwrap().to_string_lossy().into_owned()).collect()
+        l.iter()
+            .filter(|x| x.starts_with("claimed"))
+            .map(|x| {
+                Path::new(x.split_whitespace().nth(1).unwrap())
+                    .file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect()
     };
     let mut all: Vec<String> = claimed(&lines[0]).into_iter().chain(claimed(&lines[1])).collect();
     all.sort();
@@ -190,12 +268,34 @@ fn kill_9_then_restart_gives_every_scan_exactly_one_cache() {
         for g in &good {
             std::fs::copy(g, ingest.join(g.file_name().unwrap())).unwrap();
         }
-        let args = ["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb,usda", "--workers", "2", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off"];
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+        let args = [
+            "watch",
+            "--root",
+            s(&root),
+            "--model",
+            s(&model),
+            "--formats",
+            "glb,usda",
+            "--workers",
+            "2",
+            "--poll-ms",
+            "20",
+            "--stable-ms",
+            "50",
+            "--listen",
+            "off",
+        ];
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
         let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
         loop {
             let line = lines.next().expect("daemon output").unwrap();
-            if line.starts_with(moment) || (moment != "claimed" && moment != "done" && line.starts_with("stage") && line.ends_with(moment)) {
+            if line.starts_with(moment) || (moment != "claimed" && moment != "done" && line.starts_with("stage") && line.ends_with(moment))
+            {
                 break;
             }
         }
@@ -203,7 +303,11 @@ fn kill_9_then_restart_gives_every_scan_exactly_one_cache() {
         child.wait().unwrap();
         let again = rigsynth(&[&args[..], &["--exit-when-idle"]].concat());
         let stdout = String::from_utf8_lossy(&again.stdout).into_owned();
-        assert!(again.status.success(), "{moment}: {stdout}\n{}", String::from_utf8_lossy(&again.stderr));
+        assert!(
+            again.status.success(),
+            "{moment}: {stdout}\n{}",
+            String::from_utf8_lossy(&again.stderr)
+        );
         let want: Vec<String> = (0..good.len()).map(|i| format!("id{i:03}")).collect();
         // A write cut by the kill may leave a dotted temporary (`.id001.tmp-<pid>`), never a
         // cache; the restart sweeps it.
@@ -214,7 +318,10 @@ fn kill_9_then_restart_gives_every_scan_exactly_one_cache() {
         }
         let done: Vec<String> = want.iter().map(|n| format!("{n}.obj")).collect();
         assert_eq!(names(&root.join("done")), done, "{moment}");
-        assert!(names(&root.join("processing")).is_empty() && names(&root.join("ingest")).is_empty() && names(&root.join("failed")).is_empty(), "{moment}");
+        assert!(
+            names(&root.join("processing")).is_empty() && names(&root.join("ingest")).is_empty() && names(&root.join("failed")).is_empty(),
+            "{moment}"
+        );
     }
 }
 
@@ -232,7 +339,9 @@ fn http_get(addr: &str, path: &str) -> (u16, String) {
 
 /// Where the Python checks pick up the daemon's files (metrics, journal, reports).
 fn python_out(name: &str) -> Option<std::path::PathBuf> {
-    let d = std::path::PathBuf::from(std::env::var("RIGSYNTH_CACHE_TEST_OUT").ok()?).join("daemon").join(name);
+    let d = std::path::PathBuf::from(std::env::var("RIGSYNTH_CACHE_TEST_OUT").ok()?)
+        .join("daemon")
+        .join(name);
     std::fs::create_dir_all(&d).unwrap();
     Some(d)
 }
@@ -262,13 +371,29 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
         std::fs::copy(&good[i % good.len()], dir.join(format!("scan{i:02}.obj"))).unwrap();
     }
     // A job sidecar: only jawOpen, as usda.
-    let expressions: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("faces").join("dataset.json")).unwrap()).unwrap();
-    let one = expressions["expressions"].as_array().unwrap().iter().map(|e| e.as_str().unwrap()).find(|e| *e != "neutral").unwrap().to_string();
-    std::fs::write(ingest.join("scan03.obj.job.json"), format!(r#"{{"format": "rigsynth.job/1", "expressions": ["{one}"], "formats": ["usda"]}}"#)).unwrap();
+    let expressions: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path().join("faces").join("dataset.json")).unwrap()).unwrap();
+    let one = expressions["expressions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e.as_str().unwrap())
+        .find(|e| *e != "neutral")
+        .unwrap()
+        .to_string();
+    std::fs::write(
+        ingest.join("scan03.obj.job.json"),
+        format!(r#"{{"format": "rigsynth.job/1", "expressions": ["{one}"], "formats": ["usda"]}}"#),
+    )
+    .unwrap();
     junk(&ingest.join("bad-junk.obj"));
     nan_copy(&good[0], &ingest.join("bad-nan.obj"));
     std::fs::copy(&good[1], ingest.join("bad-sidecar.obj")).unwrap();
-    std::fs::write(ingest.join("bad-sidecar.obj.job.json"), br#"{"format": "rigsynth.job/1", "formats": ["fbx"]}"#).unwrap();
+    std::fs::write(
+        ingest.join("bad-sidecar.obj.job.json"),
+        br#"{"format": "rigsynth.job/1", "formats": ["fbx"]}"#,
+    )
+    .unwrap();
     std::fs::copy(&good[2], ingest.join("bad-escape.obj")).unwrap();
     let secret = d.path().join("secret.json");
     std::fs::write(&secret, br#"{"format": "rigsynth.job/1"}"#).unwrap();
@@ -283,8 +408,16 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
     // Backpressure: never more claimed than the pipeline holds (2 per worker and stage: 14).
     let mut most_claimed = 0;
     let t0 = Instant::now();
-    while names(&root.join("done")).iter().filter(|n| n.ends_with(".obj")).count() + names(&root.join("failed")).iter().filter(|n| n.ends_with(".obj")).count() < 20 {
-        assert!(t0.elapsed() < Duration::from_secs(240), "not finished: done {:?} failed {:?}", names(&root.join("done")), names(&root.join("failed")));
+    while names(&root.join("done")).iter().filter(|n| n.ends_with(".obj")).count()
+        + names(&root.join("failed")).iter().filter(|n| n.ends_with(".obj")).count()
+        < 20
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(240),
+            "not finished: done {:?} failed {:?}",
+            names(&root.join("done")),
+            names(&root.join("failed"))
+        );
         most_claimed = most_claimed.max(names(&root.join("processing")).iter().filter(|n| n.ends_with(".obj")).count());
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -302,10 +435,17 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
     let (code, jobs) = http_get(&addr, "/jobs");
     assert_eq!(code, 200);
     let jobs: serde_json::Value = serde_json::from_str(&jobs).unwrap();
-    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
     assert_eq!(child.wait().unwrap().code(), Some(0));
     reader.join().unwrap();
-    let lines: Vec<serde_json::Value> = rx.try_iter().map(|l| serde_json::from_str(&l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect();
+    let lines: Vec<serde_json::Value> = rx
+        .try_iter()
+        .map(|l| serde_json::from_str(&l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
     let last = lines.last().unwrap();
     assert_eq!(last["state"], "stopped");
     assert_eq!((last["done"].as_u64(), last["failed"].as_u64()), (Some(16), Some(4)), "{last}");
@@ -318,7 +458,8 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
     }
     assert!(names(&root.join("processing")).is_empty() && names(&ingest).is_empty() && names(&preview).is_empty());
     for bad in ["bad-junk", "bad-nan", "bad-sidecar", "bad-escape"] {
-        let report: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("failed").join(format!("{bad}.obj.error.json"))).unwrap()).unwrap();
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(root.join("failed").join(format!("{bad}.obj.error.json"))).unwrap()).unwrap();
         let error = report["error"].as_str().unwrap();
         let why = match bad {
             "bad-sidecar" => "fbx",
@@ -327,13 +468,20 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
             _ => "not a valid OBJ",
         };
         assert!(error.contains(why), "{bad}: {report}");
-        assert!(lines.iter().any(|l| l["state"] == "failed" && l["scan"].as_str().unwrap().ends_with(&format!("{bad}.obj")) && l["error"].as_str().unwrap().contains(why)), "{bad}");
+        assert!(
+            lines.iter().any(|l| l["state"] == "failed"
+                && l["scan"].as_str().unwrap().ends_with(&format!("{bad}.obj"))
+                && l["error"].as_str().unwrap().contains(why)),
+            "{bad}"
+        );
     }
     // The sidecars travelled with their scans.
     assert!(root.join("done").join("scan03.obj.job.json").exists());
     assert!(root.join("failed").join("bad-sidecar.obj.job.json").exists());
     // Per-folder and per-scan options.
-    let manifest = |c: &str| -> serde_json::Value { serde_json::from_slice(&std::fs::read(root.join("out").join(c).join("manifest.json")).unwrap()).unwrap() };
+    let manifest = |c: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(root.join("out").join(c).join("manifest.json")).unwrap()).unwrap()
+    };
     let m3 = manifest("scan03");
     assert_eq!(m3["expressions"].as_array().unwrap().len(), 1, "{m3}");
     assert!(root.join("out/scan03/scan03.usda").exists() && !root.join("out/scan03/scan03.glb").exists());
@@ -343,14 +491,28 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
     // One log line per state change, naming the scan.
     for i in 0..16 {
         let scan = format!("scan{i:02}.obj");
-        let states: Vec<&str> = lines.iter().filter(|l| l["scan"].as_str().is_some_and(|p| p.ends_with(&scan))).map(|l| l["state"].as_str().unwrap()).collect();
+        let states: Vec<&str> = lines
+            .iter()
+            .filter(|l| l["scan"].as_str().is_some_and(|p| p.ends_with(&scan)))
+            .map(|l| l["state"].as_str().unwrap())
+            .collect();
         assert_eq!(states.first(), Some(&"claimed"), "{scan}: {states:?}");
         assert_eq!(states.last(), Some(&"done"), "{scan}: {states:?}");
-        assert_eq!(states.iter().filter(|s| **s == "running").count(), 6, "{scan}: a line per stage: {states:?}");
+        assert_eq!(
+            states.iter().filter(|s| **s == "running").count(),
+            6,
+            "{scan}: a line per stage: {states:?}"
+        );
     }
     // The status endpoint: every job, Prometheus text.
     assert_eq!(jobs["jobs"].as_array().unwrap().len(), 20, "{jobs}");
-    for needle in ["rigsynth_jobs_finished_total{state=\"done\"} 16", "rigsynth_jobs_finished_total{state=\"failed\"} 4", "rigsynth_stage_seconds_bucket{", "rigsynth_stage_queue_depth{stage=\"export\"} 0", "# EOF"] {
+    for needle in [
+        "rigsynth_jobs_finished_total{state=\"done\"} 16",
+        "rigsynth_jobs_finished_total{state=\"failed\"} 4",
+        "rigsynth_stage_seconds_bucket{",
+        "rigsynth_stage_queue_depth{stage=\"export\"} 0",
+        "# EOF",
+    ] {
         assert!(metrics.contains(needle), "{needle} not in\n{metrics}");
     }
     for line in metrics.lines().filter(|l| !l.starts_with('#')) {
@@ -365,7 +527,11 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
         std::fs::copy(root.join("journal").join("t20.json"), py.join("journal.json")).unwrap();
         std::fs::copy(root.join("done").join("scan03.obj.job.json"), py.join("scan03.job.json")).unwrap();
         for bad in ["bad-junk", "bad-nan", "bad-sidecar", "bad-escape"] {
-            std::fs::copy(root.join("failed").join(format!("{bad}.obj.error.json")), py.join(format!("{bad}.obj.error.json"))).unwrap();
+            std::fs::copy(
+                root.join("failed").join(format!("{bad}.obj.error.json")),
+                py.join(format!("{bad}.obj.error.json")),
+            )
+            .unwrap();
         }
     }
 }
@@ -380,7 +546,10 @@ fn a_restart_leaves_a_live_peers_scans_alone_and_takes_over_a_dead_ones() {
     }
     std::fs::copy(&good[0], root.join("processing").join("alive.obj")).unwrap();
     std::fs::copy(&good[1], root.join("processing").join("dead.obj")).unwrap();
-    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs();
     let journal = |node: &str, scan: &str, heartbeat: u64| {
         let j = serde_json::json!({
             "format": "rigsynth.journal/1", "node": node, "pid": 1, "rigsynth_version": "0.1.0", "heartbeat": heartbeat,
@@ -390,22 +559,61 @@ fn a_restart_leaves_a_live_peers_scans_alone_and_takes_over_a_dead_ones() {
     };
     journal("peer-alive", "alive.obj", now + 3600);
     journal("peer-dead", "dead.obj", now - 3600);
-    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--exit-when-idle", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off", "--node", "me"]);
+    let run = rigsynth(&[
+        "watch",
+        "--root",
+        s(&root),
+        "--model",
+        s(&model),
+        "--formats",
+        "glb",
+        "--exit-when-idle",
+        "--poll-ms",
+        "20",
+        "--stable-ms",
+        "50",
+        "--listen",
+        "off",
+        "--node",
+        "me",
+    ]);
     let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
     assert!(run.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
     assert!(stdout.contains("takeover") && stdout.contains("peer-dead"), "{stdout}");
-    assert_eq!(names(&root.join("processing")), ["alive.obj"], "a live peer's scan is left alone:\n{stdout}");
+    assert_eq!(
+        names(&root.join("processing")),
+        ["alive.obj"],
+        "a live peer's scan is left alone:\n{stdout}"
+    );
     assert_eq!(names(&root.join("done")), ["dead.obj"]);
     assert_eq!(names(&root.join("out")), ["dead"]);
     let mine: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("journal").join("me.json")).unwrap()).unwrap();
     assert_eq!(mine["format"], "rigsynth.journal/1");
     assert!(mine["jobs"].as_object().unwrap().is_empty(), "{mine}");
     // A second daemon under the same node name is refused.
-    let lock = std::fs::File::options().write(true).open(root.join("journal").join("me.lock")).unwrap();
+    let lock = std::fs::File::options()
+        .write(true)
+        .open(root.join("journal").join("me.lock"))
+        .unwrap();
     lock.lock().unwrap();
-    let twin = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--exit-when-idle", "--listen", "off", "--node", "me"]);
+    let twin = rigsynth(&[
+        "watch",
+        "--root",
+        s(&root),
+        "--model",
+        s(&model),
+        "--exit-when-idle",
+        "--listen",
+        "off",
+        "--node",
+        "me",
+    ]);
     assert_eq!(twin.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&twin.stderr).contains("another daemon with node name \"me\""), "{}", String::from_utf8_lossy(&twin.stderr));
+    assert!(
+        String::from_utf8_lossy(&twin.stderr).contains("another daemon with node name \"me\""),
+        "{}",
+        String::from_utf8_lossy(&twin.stderr)
+    );
 }
 
 #[test]
@@ -415,7 +623,23 @@ fn file_system_events_pick_up_a_scan_long_before_the_next_poll() {
     let root = d.path().join("root");
     // A one-minute poll: only inotify events can make this quick.
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
-        .args(["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--poll-ms", "60000", "--stable-ms", "300", "--listen", "off", "--node", "events"])
+        .args([
+            "watch",
+            "--root",
+            s(&root),
+            "--model",
+            s(&model),
+            "--formats",
+            "glb",
+            "--poll-ms",
+            "60000",
+            "--stable-ms",
+            "300",
+            "--listen",
+            "off",
+            "--node",
+            "events",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -439,7 +663,11 @@ fn file_system_events_pick_up_a_scan_long_before_the_next_poll() {
     std::fs::remove_dir_all(root.join("ingest")).unwrap();
     std::thread::sleep(Duration::from_millis(300));
     assert!(child.try_wait().unwrap().is_none(), "the daemon stopped when ingest/ vanished");
-    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    assert!(Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
     assert_eq!(child.wait().unwrap().code(), Some(0), "SIGINT exits 0 too");
 }
 
@@ -449,7 +677,21 @@ fn a_raw_scan_with_its_landmarks_sidecar_is_registered_in_the_register_stage() {
     let (model, _) = model_and_scans(d.path(), 4);
     // The same procedural people at another resolution: another topology.
     let fine = d.path().join("fine");
-    common::cli::ok(&["-q", "dataset", "synth", "--out", s(&fine), "--identities", "4", "--expressions", "2", "--vertices", "2600", "--seed", "5"]);
+    common::cli::ok(&[
+        "-q",
+        "dataset",
+        "synth",
+        "--out",
+        s(&fine),
+        "--identities",
+        "4",
+        "--expressions",
+        "2",
+        "--vertices",
+        "2600",
+        "--seed",
+        "5",
+    ]);
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(fine.join("dataset.json")).unwrap()).unwrap();
     let text = std::fs::read_to_string(fine.join("id002").join("neutral.obj")).unwrap();
     let points: Vec<[f64; 3]> = text
@@ -463,15 +705,49 @@ fn a_raw_scan_with_its_landmarks_sidecar_is_registered_in_the_register_stage() {
     let root = d.path().join("root");
     let ingest = root.join("ingest");
     std::fs::create_dir_all(&ingest).unwrap();
-    let lms: serde_json::Map<String, serde_json::Value> = meta["landmarks"].as_object().unwrap().iter().map(|(k, v)| (k.clone(), serde_json::json!(points[v.as_u64().unwrap() as usize]))).collect();
-    std::fs::write(ingest.join("raw.obj.landmarks.json"), serde_json::json!({"format": "rigsynth.landmarks/1", "units": "mm", "points": lms}).to_string()).unwrap();
+    let lms: serde_json::Map<String, serde_json::Value> = meta["landmarks"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), serde_json::json!(points[v.as_u64().unwrap() as usize])))
+        .collect();
+    std::fs::write(
+        ingest.join("raw.obj.landmarks.json"),
+        serde_json::json!({"format": "rigsynth.landmarks/1", "units": "mm", "points": lms}).to_string(),
+    )
+    .unwrap();
     std::fs::copy(fine.join("id002").join("neutral.obj"), ingest.join("raw.obj")).unwrap();
-    std::fs::write(ingest.join("tetra.obj"), "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n").unwrap();
-    let run = rigsynth(&["watch", "--root", s(&root), "--model", s(&model), "--formats", "glb", "--exit-when-idle", "--poll-ms", "20", "--stable-ms", "50", "--listen", "off", "--node", "reg"]);
+    std::fs::write(
+        ingest.join("tetra.obj"),
+        "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n",
+    )
+    .unwrap();
+    let run = rigsynth(&[
+        "watch",
+        "--root",
+        s(&root),
+        "--model",
+        s(&model),
+        "--formats",
+        "glb",
+        "--exit-when-idle",
+        "--poll-ms",
+        "20",
+        "--stable-ms",
+        "50",
+        "--listen",
+        "off",
+        "--node",
+        "reg",
+    ]);
     let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
     assert!(run.status.success(), "{stdout}\n{stderr}");
-    assert_eq!(names(&root.join("done")), ["raw.obj", "raw.obj.landmarks.json"], "{stdout}\n{stderr}");
+    assert_eq!(
+        names(&root.join("done")),
+        ["raw.obj", "raw.obj.landmarks.json"],
+        "{stdout}\n{stderr}"
+    );
     let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("out/raw/manifest.json")).unwrap()).unwrap();
     assert!(manifest["registration"].is_object(), "{manifest}");
     verify_cache(&root.join("out/raw")).unwrap();

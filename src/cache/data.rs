@@ -26,7 +26,12 @@ pub enum DataError {
     #[error("the rig has no shapes")]
     NoShapes,
     #[error("shape {index} ({name:?}) has {got} points, the neutral has {want}")]
-    PointCount { index: usize, name: String, got: usize, want: usize },
+    PointCount {
+        index: usize,
+        name: String,
+        got: usize,
+        want: usize,
+    },
     #[error("shape {index} ({name:?}): vertex {vertex} has a NaN or infinite coordinate")]
     NonFinite { index: usize, name: String, vertex: usize },
     #[error("the rig has {0} vertices; caches support at most 2^31 − 1")]
@@ -63,10 +68,19 @@ impl<'a> CacheData<'a> {
         }
         for (index, s) in rig.shapes.iter().enumerate() {
             if s.points.len() != nv {
-                return Err(DataError::PointCount { index, name: s.name.clone(), got: s.points.len(), want: nv });
+                return Err(DataError::PointCount {
+                    index,
+                    name: s.name.clone(),
+                    got: s.points.len(),
+                    want: nv,
+                });
             }
             if let Some(vertex) = s.points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-                return Err(DataError::NonFinite { index, name: s.name.clone(), vertex });
+                return Err(DataError::NonFinite {
+                    index,
+                    name: s.name.clone(),
+                    vertex,
+                });
             }
         }
         let neutral_normals: Vec<[f64; 3]> = vertex_normals_for(mesh, &mesh.points)
@@ -84,7 +98,13 @@ impl<'a> CacheData<'a> {
                     .collect()
             })
             .collect();
-        Ok(CacheData { rig, units, names: rig.shapes.iter().map(|s| s.name.clone()).collect(), neutral_normals, shape_normals })
+        Ok(CacheData {
+            rig,
+            units,
+            names: rig.shapes.iter().map(|s| s.name.clone()).collect(),
+            neutral_normals,
+            shape_normals,
+        })
     }
 
     /// The neutral mesh (topology, UVs, points in `units`).

@@ -24,7 +24,9 @@
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
-use exr::prelude::{AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, Text, WritableImage};
+use exr::prelude::{
+    AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, Text, WritableImage,
+};
 
 use super::data::CacheData;
 use super::uv_raster::UvRaster;
@@ -34,9 +36,17 @@ use crate::atomic;
 #[derive(Debug, thiserror::Error)]
 pub enum ExrError {
     #[error("{file}: cannot write: {source}")]
-    Io { file: PathBuf, #[source] source: std::io::Error },
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: cannot encode the EXR image: {source}")]
-    Encode { file: PathBuf, #[source] source: exr::error::Error },
+    Encode {
+        file: PathBuf,
+        #[source]
+        source: exr::error::Error,
+    },
     #[error("{file}: the image would be {width} × {height} pixels, too large (use a smaller UV map size)")]
     TooLarge { file: PathBuf, width: usize, height: usize },
     #[error("{file}: UV map size {size} is out of range (1 … 8192)")]
@@ -116,11 +126,15 @@ fn attributes(data: &CacheData<'_>, kind: &str) -> LayerAttributes {
         software_name: Some(Text::from(format!("rigsynth {}", env!("CARGO_PKG_VERSION")).as_str())),
         ..LayerAttributes::default()
     };
-    a.other.insert(Text::from("rigsynthFormat"), AttributeValue::Text(Text::from(super::CACHE_FORMAT)));
+    a.other
+        .insert(Text::from("rigsynthFormat"), AttributeValue::Text(Text::from(super::CACHE_FORMAT)));
     a.other.insert(Text::from("rigsynthKind"), AttributeValue::Text(Text::from(kind)));
-    a.other.insert(Text::from("rigsynthUnits"), AttributeValue::Text(Text::from(data.units.as_str())));
-    a.other.insert(Text::from("rigsynthVertices"), AttributeValue::I32(data.n_vertices() as i32));
-    a.other.insert(Text::from("rigsynthExpressions"), AttributeValue::I32(data.n_shapes() as i32));
+    a.other
+        .insert(Text::from("rigsynthUnits"), AttributeValue::Text(Text::from(data.units.as_str())));
+    a.other
+        .insert(Text::from("rigsynthVertices"), AttributeValue::I32(data.n_vertices() as i32));
+    a.other
+        .insert(Text::from("rigsynthExpressions"), AttributeValue::I32(data.n_shapes() as i32));
     let names: Option<Vec<Text>> = data.names.iter().map(Text::new_or_none).collect();
     if let Some(names) = names {
         a.other.insert(Text::from("rigsynthNames"), AttributeValue::TextVector(names));
@@ -134,9 +148,15 @@ fn write_layer(path: &Path, layer: Layer<AnyChannels<FlatSamples>>) -> Result<u6
     Image::from_layer(layer)
         .write()
         .to_buffered(&mut bytes)
-        .map_err(|source| ExrError::Encode { file: path.to_path_buf(), source })?;
+        .map_err(|source| ExrError::Encode {
+            file: path.to_path_buf(),
+            source,
+        })?;
     let bytes = bytes.into_inner();
-    atomic::write_file(path, &bytes).map_err(|source| ExrError::Io { file: path.to_path_buf(), source })?;
+    atomic::write_file(path, &bytes).map_err(|source| ExrError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
     Ok(bytes.len() as u64)
 }
 
@@ -180,7 +200,9 @@ pub fn write_vat(path: &Path, data: &CacheData<'_>) -> Result<VatLayout, ExrErro
         channel("normal.B", nz),
     ]));
     let mut attrs = attributes(data, "vat");
-    attrs.other.insert(Text::from("rigsynthRowsPerExpr"), AttributeValue::I32(rows as i32));
+    attrs
+        .other
+        .insert(Text::from("rigsynthRowsPerExpr"), AttributeValue::I32(rows as i32));
     let layer = Layer::new((width, height), attrs, Encoding::SMALL_LOSSLESS, channels);
     write_layer(path, layer)?;
     Ok(VatLayout {
@@ -201,7 +223,10 @@ pub fn write_vat(path: &Path, data: &CacheData<'_>) -> Result<VatLayout, ExrErro
 /// `Ok(None)`, writing nothing, when the template has no UVs.
 pub fn write_uv_maps(path: &Path, data: &CacheData<'_>, size: usize) -> Result<Option<UvMapLayout>, ExrError> {
     if !(1..=8192).contains(&size) {
-        return Err(ExrError::BadSize { file: path.to_path_buf(), size });
+        return Err(ExrError::BadSize {
+            file: path.to_path_buf(),
+            size,
+        });
     }
     if data.mesh().uvs.is_none() {
         return Ok(None);
@@ -210,8 +235,14 @@ pub fn write_uv_maps(path: &Path, data: &CacheData<'_>, size: usize) -> Result<O
     let height = size
         .checked_mul(ns)
         .filter(|&h| h <= MAX_SIDE && h.saturating_mul(size) <= MAX_UV_MAP_PIXELS)
-        .ok_or(ExrError::TooLarge { file: path.to_path_buf(), width: size, height: size.saturating_mul(ns) })?;
-    let Some(raster) = UvRaster::new(data.mesh(), size) else { return Ok(None) };
+        .ok_or(ExrError::TooLarge {
+            file: path.to_path_buf(),
+            width: size,
+            height: size.saturating_mul(ns),
+        })?;
+    let Some(raster) = UvRaster::new(data.mesh(), size) else {
+        return Ok(None);
+    };
     let tile = size * size;
     let mut rgb = [vec![0f32; tile * ns], vec![0f32; tile * ns], vec![0f32; tile * ns]];
     let coverage = raster.coverage();
@@ -226,8 +257,12 @@ pub fn write_uv_maps(path: &Path, data: &CacheData<'_>, size: usize) -> Result<O
         alpha.extend_from_slice(&coverage);
     }
     let [r, g, b] = rgb;
-    let channels =
-        AnyChannels::sort(SmallVec::from_vec(vec![channel("R", r), channel("G", g), channel("B", b), channel("A", alpha)]));
+    let channels = AnyChannels::sort(SmallVec::from_vec(vec![
+        channel("R", r),
+        channel("G", g),
+        channel("B", b),
+        channel("A", alpha),
+    ]));
     let mut attrs = attributes(data, "uvmaps");
     attrs.other.insert(Text::from("rigsynthTileSize"), AttributeValue::I32(size as i32));
     let layer = Layer::new((size, height), attrs, Encoding::SMALL_LOSSLESS, channels);

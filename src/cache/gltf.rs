@@ -39,11 +39,19 @@ use crate::mesh::triangulate::{triangulate_with, TriangulationRule};
 #[derive(Debug, thiserror::Error)]
 pub enum GltfError {
     #[error("{file}: cannot write: {source}")]
-    Io { file: PathBuf, #[source] source: std::io::Error },
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: the binary buffer would be {bytes} bytes, more than a GLB file can hold (4 GiB)")]
     TooLarge { file: PathBuf, bytes: usize },
     #[error("{file}: cannot encode the glTF JSON: {source}")]
-    Json { file: PathBuf, #[source] source: serde_json::Error },
+    Json {
+        file: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
 }
 
 /// What was written, for the manifest and for readers.
@@ -76,7 +84,10 @@ const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 pub fn write_glb(path: &Path, data: &CacheData<'_>, name: &str) -> Result<GltfLayout, GltfError> {
     let (doc, bin, layout) = build(data, name, None);
     let bytes = glb_bytes(&doc, &bin).map_err(|e| e.at(path))?;
-    atomic::write_file(path, &bytes).map_err(|source| GltfError::Io { file: path.to_path_buf(), source })?;
+    atomic::write_file(path, &bytes).map_err(|source| GltfError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
     Ok(layout)
 }
 
@@ -86,9 +97,18 @@ pub fn write_gltf(path: &Path, data: &CacheData<'_>, name: &str) -> Result<(Gltf
     let bin_path = path.with_extension("bin");
     let bin_name = bin_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let (doc, bin, layout) = build(data, name, Some(&uri_encode(&bin_name)));
-    let text = serde_json::to_vec(&doc).map_err(|source| GltfError::Json { file: path.to_path_buf(), source })?;
-    atomic::write_file(&bin_path, &bin).map_err(|source| GltfError::Io { file: bin_path.clone(), source })?;
-    atomic::write_file(path, &text).map_err(|source| GltfError::Io { file: path.to_path_buf(), source })?;
+    let text = serde_json::to_vec(&doc).map_err(|source| GltfError::Json {
+        file: path.to_path_buf(),
+        source,
+    })?;
+    atomic::write_file(&bin_path, &bin).map_err(|source| GltfError::Io {
+        file: bin_path.clone(),
+        source,
+    })?;
+    atomic::write_file(path, &text).map_err(|source| GltfError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
     Ok((layout, bin_path))
 }
 
@@ -101,8 +121,14 @@ enum GlbError {
 impl GlbError {
     fn at(self, path: &Path) -> GltfError {
         match self {
-            GlbError::TooLarge(bytes) => GltfError::TooLarge { file: path.to_path_buf(), bytes },
-            GlbError::Json(source) => GltfError::Json { file: path.to_path_buf(), source },
+            GlbError::TooLarge(bytes) => GltfError::TooLarge {
+                file: path.to_path_buf(),
+                bytes,
+            },
+            GlbError::Json(source) => GltfError::Json {
+                file: path.to_path_buf(),
+                source,
+            },
         }
     }
 }
@@ -264,7 +290,9 @@ fn vec3_bytes(values: &[[f32; 3]]) -> Vec<u8> {
 
 /// Component-wise min and max (`[0; 3]` twice for no values).
 fn min_max(values: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let Some(&first) = values.first() else { return ([0.0; 3], [0.0; 3]) };
+    let Some(&first) = values.first() else {
+        return ([0.0; 3], [0.0; 3]);
+    };
     values.iter().fold((first, first), |(mut lo, mut hi), p| {
         for k in 0..3 {
             lo[k] = lo[k].min(p[k]);
@@ -281,17 +309,31 @@ fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec
     let n = split.source.len();
     let mpu = data.meters_per_unit();
     let mesh = data.mesh();
-    let mut bin = Bin { data: Vec::new(), views: Vec::new(), accessors: Vec::new() };
+    let mut bin = Bin {
+        data: Vec::new(),
+        views: Vec::new(),
+        accessors: Vec::new(),
+    };
 
-    let positions: Vec<[f32; 3]> =
-        split.source.iter().map(|&v| mesh.points[v as usize].map(|c| (c * mpu) as f32)).collect();
-    let normals: Vec<[f32; 3]> = split.source.iter().map(|&v| data.neutral_normals[v as usize].map(|c| c as f32)).collect();
+    let positions: Vec<[f32; 3]> = split
+        .source
+        .iter()
+        .map(|&v| mesh.points[v as usize].map(|c| (c * mpu) as f32))
+        .collect();
+    let normals: Vec<[f32; 3]> = split
+        .source
+        .iter()
+        .map(|&v| data.neutral_normals[v as usize].map(|c| c as f32))
+        .collect();
     let mut attributes = serde_json::Map::new();
     attributes.insert("POSITION".into(), json!(bin.vec3(&positions, true)));
     attributes.insert("NORMAL".into(), json!(bin.vec3(&normals, false)));
     if let Some(uv) = &split.uv {
-        let bytes: Vec<u8> =
-            uv.iter().flat_map(|c| [c[0] as f32, (1.0 - c[1]) as f32]).flat_map(|c| c.to_le_bytes()).collect();
+        let bytes: Vec<u8> = uv
+            .iter()
+            .flat_map(|c| [c[0] as f32, (1.0 - c[1]) as f32])
+            .flat_map(|c| c.to_le_bytes())
+            .collect();
         let view = bin.view(&bytes, Some(ARRAY_BUFFER));
         let a = bin.accessor(json!({"bufferView": view, "componentType": FLOAT, "count": n, "type": "VEC2"}));
         attributes.insert("TEXCOORD_0".into(), json!(a));
@@ -300,17 +342,18 @@ fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec
     // attribute, so readers that refuse unknown attribute semantics still load the file).
     let source_bytes: Vec<u8> = split.source.iter().flat_map(|&v| v.to_le_bytes()).collect();
     let source_view = bin.view(&source_bytes, None);
-    let source_accessor =
-        bin.accessor(json!({"bufferView": source_view, "componentType": UNSIGNED_INT, "count": n, "type": "SCALAR"}));
+    let source_accessor = bin.accessor(json!({"bufferView": source_view, "componentType": UNSIGNED_INT, "count": n, "type": "SCALAR"}));
     let (index_bytes, index_type): (Vec<u8>, u32) = if n < u16::MAX as usize {
-        (split.indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect(), UNSIGNED_SHORT)
+        (
+            split.indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect(),
+            UNSIGNED_SHORT,
+        )
     } else {
         (split.indices.iter().flat_map(|&i| i.to_le_bytes()).collect(), UNSIGNED_INT)
     };
     let index_view = bin.view(&index_bytes, Some(ELEMENT_ARRAY_BUFFER));
-    let indices = bin.accessor(
-        json!({"bufferView": index_view, "componentType": index_type, "count": split.indices.len(), "type": "SCALAR"}),
-    );
+    let indices =
+        bin.accessor(json!({"bufferView": index_view, "componentType": index_type, "count": split.indices.len(), "type": "SCALAR"}));
 
     let mut targets = Vec::with_capacity(data.n_shapes());
     let mut sparse_attributes = 0;

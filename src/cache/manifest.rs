@@ -20,13 +20,29 @@ use crate::atomic;
 #[derive(Debug, thiserror::Error)]
 pub enum ManifestError {
     #[error("{file}: cannot read: {source}")]
-    Read { file: PathBuf, #[source] source: io::Error },
+    Read {
+        file: PathBuf,
+        #[source]
+        source: io::Error,
+    },
     #[error("{file}: cannot write: {source}")]
-    Write { file: PathBuf, #[source] source: io::Error },
+    Write {
+        file: PathBuf,
+        #[source]
+        source: io::Error,
+    },
     #[error("{file}: not a valid cache manifest: {source}")]
-    Parse { file: PathBuf, #[source] source: serde_json::Error },
+    Parse {
+        file: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error("{file}: format is {found:?}, expected {expected:?}")]
-    Format { file: PathBuf, found: String, expected: &'static str },
+    Format {
+        file: PathBuf,
+        found: String,
+        expected: &'static str,
+    },
     #[error("{file}: {what}")]
     Mismatch { file: PathBuf, what: String },
 }
@@ -164,7 +180,10 @@ pub struct Manifest {
 
 /// Size and SHA-256 (lowercase hex) of a file, streamed.
 pub fn sha256_file(path: &Path) -> Result<(u64, String), ManifestError> {
-    let read = |source| ManifestError::Read { file: path.to_path_buf(), source };
+    let read = |source| ManifestError::Read {
+        file: path.to_path_buf(),
+        source,
+    };
     let (mut f, _) = crate::confine::open_regular(path).map_err(read)?;
     let mut hasher = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];
@@ -182,19 +201,33 @@ pub fn sha256_file(path: &Path) -> Result<(u64, String), ManifestError> {
 
 /// Writes `manifest` as pretty JSON to `path`, atomically.
 pub fn write_manifest(path: &Path, manifest: &Manifest) -> Result<(), ManifestError> {
-    let mut text = serde_json::to_vec_pretty(manifest)
-        .map_err(|e| ManifestError::Write { file: path.to_path_buf(), source: io::Error::other(e) })?;
+    let mut text = serde_json::to_vec_pretty(manifest).map_err(|e| ManifestError::Write {
+        file: path.to_path_buf(),
+        source: io::Error::other(e),
+    })?;
     text.push(b'\n');
-    atomic::write_file(path, &text).map_err(|source| ManifestError::Write { file: path.to_path_buf(), source })
+    atomic::write_file(path, &text).map_err(|source| ManifestError::Write {
+        file: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Reads a manifest and checks its format tag.
 pub fn read_manifest(path: &Path) -> Result<Manifest, ManifestError> {
-    let bytes = crate::confine::read_regular(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| ManifestError::Read { file: path.to_path_buf(), source })?;
-    let m: Manifest =
-        serde_json::from_slice(&bytes).map_err(|source| ManifestError::Parse { file: path.to_path_buf(), source })?;
+    let bytes = crate::confine::read_regular(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| ManifestError::Read {
+        file: path.to_path_buf(),
+        source,
+    })?;
+    let m: Manifest = serde_json::from_slice(&bytes).map_err(|source| ManifestError::Parse {
+        file: path.to_path_buf(),
+        source,
+    })?;
     if m.format != super::CACHE_FORMAT {
-        return Err(ManifestError::Format { file: path.to_path_buf(), found: m.format, expected: super::CACHE_FORMAT });
+        return Err(ManifestError::Format {
+            file: path.to_path_buf(),
+            found: m.format,
+            expected: super::CACHE_FORMAT,
+        });
     }
     Ok(m)
 }
@@ -206,14 +239,20 @@ pub fn verify_cache(dir: &Path) -> Result<Manifest, ManifestError> {
     let mut listed = std::collections::BTreeSet::new();
     for out in &m.outputs {
         if out.path.split('/').any(|c| c.is_empty() || c == "." || c == "..") {
-            return Err(ManifestError::Mismatch { file: dir.join("manifest.json"), what: format!("bad output path {:?}", out.path) });
+            return Err(ManifestError::Mismatch {
+                file: dir.join("manifest.json"),
+                what: format!("bad output path {:?}", out.path),
+            });
         }
         let file = dir.join(&out.path);
         let (bytes, sha) = sha256_file(&file)?;
         if bytes != out.bytes || sha != out.sha256 {
             return Err(ManifestError::Mismatch {
                 file,
-                what: format!("is {bytes} bytes with SHA-256 {sha}, the manifest says {} bytes, {}", out.bytes, out.sha256),
+                what: format!(
+                    "is {bytes} bytes with SHA-256 {sha}, the manifest says {} bytes, {}",
+                    out.bytes, out.sha256
+                ),
             });
         }
         listed.insert(file);
@@ -226,7 +265,10 @@ pub fn verify_cache(dir: &Path) -> Result<Manifest, ManifestError> {
             if p.is_dir() {
                 stack.push(p);
             } else if p != dir.join("manifest.json") && !listed.contains(&p) {
-                return Err(ManifestError::Mismatch { file: p, what: "is not listed in the manifest".into() });
+                return Err(ManifestError::Mismatch {
+                    file: p,
+                    what: "is not listed in the manifest".into(),
+                });
             }
         }
     }

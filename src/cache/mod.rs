@@ -71,8 +71,14 @@ pub enum CacheFormat {
 
 impl CacheFormat {
     /// Every format.
-    pub const ALL: [CacheFormat; 6] =
-        [CacheFormat::Glb, CacheFormat::Gltf, CacheFormat::Usda, CacheFormat::Exr, CacheFormat::Obj, CacheFormat::Preview];
+    pub const ALL: [CacheFormat; 6] = [
+        CacheFormat::Glb,
+        CacheFormat::Gltf,
+        CacheFormat::Usda,
+        CacheFormat::Exr,
+        CacheFormat::Obj,
+        CacheFormat::Preview,
+    ];
 
     /// The name used in lists: `glb`, `gltf`, `usda`, `exr`, `obj`, `preview`.
     pub fn name(self) -> &'static str {
@@ -101,7 +107,9 @@ impl CacheFormat {
 
     /// The default set: glb, usda, exr, preview (and the manifest, always).
     pub fn default_set() -> BTreeSet<CacheFormat> {
-        [CacheFormat::Glb, CacheFormat::Usda, CacheFormat::Exr, CacheFormat::Preview].into_iter().collect()
+        [CacheFormat::Glb, CacheFormat::Usda, CacheFormat::Exr, CacheFormat::Preview]
+            .into_iter()
+            .collect()
     }
 
     /// Parses a comma-separated list such as `glb,usda,obj`. Blanks around items and empty
@@ -204,7 +212,12 @@ pub enum CacheError {
     #[error(transparent)]
     Obj(#[from] MeshError),
     #[error("{path}: {what}: {source}")]
-    Io { path: PathBuf, what: &'static str, #[source] source: std::io::Error },
+    Io {
+        path: PathBuf,
+        what: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 fn io_err(path: &Path, what: &'static str) -> impl FnOnce(std::io::Error) -> CacheError {
@@ -215,7 +228,10 @@ fn io_err(path: &Path, what: &'static str) -> impl FnOnce(std::io::Error) -> Cac
 /// Writes the cache of `rig` described by `req` to `out_dir/<req.name>` (see the module
 /// documentation). `out_dir` is created if needed.
 pub fn write_cache(out_dir: &Path, rig: &Rig, req: &CacheRequest) -> Result<CacheOutput, CacheError> {
-    names::check_cache_name(&req.name).map_err(|why| CacheError::InvalidName { name: req.name.clone(), why })?;
+    names::check_cache_name(&req.name).map_err(|why| CacheError::InvalidName {
+        name: req.name.clone(),
+        why,
+    })?;
     let data = CacheData::new(rig, req.units)?;
     fs::create_dir_all(out_dir).map_err(io_err(out_dir, "cannot create the output folder"))?;
     let final_dir = out_dir.join(&req.name);
@@ -262,7 +278,11 @@ fn install(tmp: &Path, final_dir: &Path) -> Result<(), CacheError> {
     fs::rename(final_dir, &old).map_err(io_err(final_dir, "cannot move the existing cache away"))?;
     if let Err(source) = fs::rename(tmp, final_dir) {
         let _ = fs::rename(&old, final_dir);
-        return Err(CacheError::Io { path: final_dir.to_path_buf(), what: "cannot move the cache into place", source });
+        return Err(CacheError::Io {
+            path: final_dir.to_path_buf(),
+            what: "cannot move the cache into place",
+            source,
+        });
     }
     atomic::sync_parent(final_dir).map_err(io_err(final_dir, "cannot sync the output folder"))?;
     if let Err(e) = fs::remove_dir_all(&old) {
@@ -361,7 +381,12 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
     let mut outputs = Vec::with_capacity(files.len());
     for (path, kind) in files {
         let (bytes, sha256) = manifest::sha256_file(&dir.join(&path))?;
-        outputs.push(OutputFile { path, kind: kind.to_string(), bytes, sha256 });
+        outputs.push(OutputFile {
+            path,
+            kind: kind.to_string(),
+            bytes,
+            sha256,
+        });
     }
     timed("hash", t);
     seconds.insert("cache.total".into(), t_all.elapsed().as_secs_f64());
@@ -391,7 +416,10 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
         rigsynth_version: env!("CARGO_PKG_VERSION").to_string(),
         name: name.clone(),
         input,
-        model: ModelInfo { id: req.model_id.clone(), hash: req.model_hash.clone() },
+        model: ModelInfo {
+            id: req.model_id.clone(),
+            hash: req.model_hash.clone(),
+        },
         method: rig.method.name().to_string(),
         units: req.units.as_str().to_string(),
         meters_per_unit: data.meters_per_unit(),
@@ -417,7 +445,12 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
             alignment_rms_mm: finite_or_zero(rig.alignment_rms_mm),
             global_fit_rms_mm: finite_or_zero(rig.global_fit_rms_mm),
             solves,
-            fold_guard: rig.shapes.iter().filter(|s| s.fold_guard_triangles > 0).map(|s| (s.name.clone(), s.fold_guard_triangles)).collect(),
+            fold_guard: rig
+                .shapes
+                .iter()
+                .filter(|s| s.fold_guard_triangles > 0)
+                .map(|s| (s.name.clone(), s.fold_guard_triangles))
+                .collect(),
             extra: req.extra.clone(),
         },
         registration: req.extra.get("registration").cloned(),
@@ -447,11 +480,17 @@ mod tests {
 
     #[test]
     fn format_lists() {
-        assert_eq!(CacheFormat::parse_list("glb, usda,exr").unwrap(), [CacheFormat::Glb, CacheFormat::Usda, CacheFormat::Exr].into());
+        assert_eq!(
+            CacheFormat::parse_list("glb, usda,exr").unwrap(),
+            [CacheFormat::Glb, CacheFormat::Usda, CacheFormat::Exr].into()
+        );
         assert_eq!(CacheFormat::parse_list("default").unwrap(), CacheFormat::default_set());
         assert_eq!(CacheFormat::parse_list("manifest").unwrap(), BTreeSet::new());
         assert_eq!(CacheFormat::parse_list("all").unwrap().len(), 6);
-        assert_eq!(CacheFormat::parse_list("GLB,,png").unwrap(), [CacheFormat::Glb, CacheFormat::Preview].into());
+        assert_eq!(
+            CacheFormat::parse_list("GLB,,png").unwrap(),
+            [CacheFormat::Glb, CacheFormat::Preview].into()
+        );
         assert!(matches!(CacheFormat::parse_list("glb,fbx"), Err(CacheError::UnknownFormat(f)) if f == "fbx"));
         for f in CacheFormat::ALL {
             assert_eq!(f.name().parse::<CacheFormat>().unwrap(), f);

@@ -83,7 +83,10 @@ mod tests {
 
     #[test]
     fn file_stems_are_safe_and_unique() {
-        let names: Vec<String> = ["jawOpen", "a/b", "A_B", "", ".x", "JAWOPEN"].iter().map(|s| s.to_string()).collect();
+        let names: Vec<String> = ["jawOpen", "a/b", "A_B", "", ".x", "JAWOPEN"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
         assert_eq!(unique_file_stems(&names), ["jawOpen", "a_b", "A_B_2", "_", "_x", "JAWOPEN_2"]);
         assert!(file_stem(&"é".repeat(300)).len() <= MAX_NAME_BYTES);
     }

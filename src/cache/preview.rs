@@ -20,9 +20,17 @@ use crate::mesh::triangulate::triangulate;
 #[derive(Debug, thiserror::Error)]
 pub enum PreviewError {
     #[error("{file}: cannot write: {source}")]
-    Io { file: PathBuf, #[source] source: std::io::Error },
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: cannot encode the PNG: {source}")]
-    Encode { file: PathBuf, #[source] source: png::EncodingError },
+    Encode {
+        file: PathBuf,
+        #[source]
+        source: png::EncodingError,
+    },
     #[error("{file}: the contact sheet would be {width} × {height} pixels, too large")]
     TooLarge { file: PathBuf, width: usize, height: usize },
 }
@@ -58,7 +66,11 @@ pub fn write_preview(path: &Path, data: &CacheData<'_>) -> Result<PreviewLayout,
     let rows = count.div_ceil(columns);
     let (width, height) = (columns * TILE, rows * (TILE + LABEL));
     if width > MAX_SIDE || height > MAX_SIDE {
-        return Err(PreviewError::TooLarge { file: path.to_path_buf(), width, height });
+        return Err(PreviewError::TooLarge {
+            file: path.to_path_buf(),
+            width,
+            height,
+        });
     }
     let triangles = triangulate(data.mesh());
     let (lo, hi) = data.extent();
@@ -97,14 +109,26 @@ pub fn write_preview(path: &Path, data: &CacheData<'_>) -> Result<PreviewLayout,
         let mut enc = png::Encoder::new(&mut png_bytes, width as u32, height as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let encode = |e| PreviewError::Encode { file: path.to_path_buf(), source: e };
+        let encode = |e| PreviewError::Encode {
+            file: path.to_path_buf(),
+            source: e,
+        };
         let mut w = enc.write_header().map_err(encode)?;
         let flat: Vec<u8> = image.iter().flatten().copied().collect();
         w.write_image_data(&flat).map_err(encode)?;
         w.finish().map_err(encode)?;
     }
-    atomic::write_file(path, &png_bytes).map_err(|source| PreviewError::Io { file: path.to_path_buf(), source })?;
-    Ok(PreviewLayout { width, height, tile: TILE, columns, labels })
+    atomic::write_file(path, &png_bytes).map_err(|source| PreviewError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
+    Ok(PreviewLayout {
+        width,
+        height,
+        tile: TILE,
+        columns,
+        labels,
+    })
 }
 
 /// `label`, cut to at most `max_width` pixels (ending in `..` when cut).
@@ -132,14 +156,22 @@ impl View {
         let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
         View {
             size,
-            scale: if span > 0.0 && span.is_finite() { (size as f64 * 0.9) / span } else { 1.0 },
+            scale: if span > 0.0 && span.is_finite() {
+                (size as f64 * 0.9) / span
+            } else {
+                1.0
+            },
             centre: [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
         }
     }
 
     fn project(&self, p: [f64; 3]) -> [f64; 3] {
         let h = self.size as f64 / 2.0;
-        [h + (p[0] - self.centre[0]) * self.scale, h - (p[1] - self.centre[1]) * self.scale, p[2]]
+        [
+            h + (p[0] - self.centre[0]) * self.scale,
+            h - (p[1] - self.centre[1]) * self.scale,
+            p[2],
+        ]
     }
 }
 
@@ -149,7 +181,10 @@ pub(crate) enum Paint<'a> {
     Lit { normals: &'a [[f64; 3]] },
     /// Unshaded: a per-vertex scalar, interpolated per pixel, through `map` (so the colours
     /// match a colour bar exactly).
-    Scalar { values: &'a [f64], map: &'a (dyn Fn(f64) -> [u8; 3] + Sync) },
+    Scalar {
+        values: &'a [f64],
+        map: &'a (dyn Fn(f64) -> [u8; 3] + Sync),
+    },
 }
 
 /// Renders one shape into a `TILE × TILE` RGB tile with the preview's shading.
@@ -178,8 +213,18 @@ pub(crate) fn rasterize(points: &[[f64; 3]], triangles: &[[u32; 3]], view: &View
         }
         let lo_x = p.iter().map(|q| q[0]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
         let lo_y = p.iter().map(|q| q[1]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
-        let hi_x = p.iter().map(|q| q[0]).fold(f64::NEG_INFINITY, f64::max).ceil().min(size as f64 - 1.0);
-        let hi_y = p.iter().map(|q| q[1]).fold(f64::NEG_INFINITY, f64::max).ceil().min(size as f64 - 1.0);
+        let hi_x = p
+            .iter()
+            .map(|q| q[0])
+            .fold(f64::NEG_INFINITY, f64::max)
+            .ceil()
+            .min(size as f64 - 1.0);
+        let hi_y = p
+            .iter()
+            .map(|q| q[1])
+            .fold(f64::NEG_INFINITY, f64::max)
+            .ceil()
+            .min(size as f64 - 1.0);
         if hi_x < 0.0 || hi_y < 0.0 {
             continue;
         }
@@ -207,7 +252,11 @@ pub(crate) fn rasterize(points: &[[f64; 3]], triangles: &[[u32; 3]], view: &View
                             }
                         }
                         let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                        let lambert = if len > 0.0 { ((n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len).max(0.0) } else { 0.0 };
+                        let lambert = if len > 0.0 {
+                            ((n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len).max(0.0)
+                        } else {
+                            0.0
+                        };
                         let shade = 0.18 + 0.82 * lambert;
                         ALBEDO.map(|a| (a * shade * 255.0).round().clamp(0.0, 255.0) as u8)
                     }
@@ -234,7 +283,11 @@ mod tests {
 
     #[test]
     fn front_facing_triangle_is_shaded_back_facing_culled() {
-        let view = View { size: TILE, scale: 100.0, centre: [0.0, 0.0] };
+        let view = View {
+            size: TILE,
+            scale: 100.0,
+            centre: [0.0, 0.0],
+        };
         let points = vec![[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.5, 0.0]];
         let normals = vec![[0.0, 0.0, 1.0]; 3];
         let front = render_tile(&points, &normals, &[[0, 1, 2]], &view);

@@ -44,7 +44,11 @@ use crate::atomic;
 #[derive(Debug, thiserror::Error)]
 pub enum UsdError {
     #[error("{file}: cannot write: {source}")]
-    Io { file: PathBuf, #[source] source: io::Error },
+    Io {
+        file: PathBuf,
+        #[source]
+        source: io::Error,
+    },
 }
 
 /// What was written, for the manifest.
@@ -69,7 +73,10 @@ pub struct UsdLayout {
 /// `name` as a USD identifier: `[A-Za-z_][A-Za-z0-9_]*`, other characters replaced by `_`,
 /// a leading digit prefixed with `_`, the empty string → `_`.
 pub fn usd_identifier(name: &str) -> String {
-    let mut out: String = name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' }).collect();
+    let mut out: String = name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' })
+        .collect();
     if out.is_empty() || out.starts_with(|c: char| c.is_ascii_digit()) {
         out.insert(0, '_');
     }
@@ -116,7 +123,13 @@ fn usd_string(s: &str) -> String {
 }
 
 /// Writes `items` as a USD array, `per_line` items per line.
-fn write_array<W: Write, T>(w: &mut W, items: &[T], per_line: usize, indent: &str, mut item: impl FnMut(&mut W, &T) -> io::Result<()>) -> io::Result<()> {
+fn write_array<W: Write, T>(
+    w: &mut W,
+    items: &[T],
+    per_line: usize,
+    indent: &str,
+    mut item: impl FnMut(&mut W, &T) -> io::Result<()>,
+) -> io::Result<()> {
     w.write_all(b"[")?;
     for (i, x) in items.iter().enumerate() {
         if i > 0 {
@@ -144,15 +157,22 @@ pub fn write_usda(path: &Path, data: &CacheData<'_>, name: &str) -> Result<UsdLa
         layout = Some(write_stage(w, data, name)?);
         Ok(())
     })
-    .map_err(|source| UsdError::Io { file: path.to_path_buf(), source })?;
-    layout.ok_or_else(|| UsdError::Io { file: path.to_path_buf(), source: io::Error::other("nothing was written") })
+    .map_err(|source| UsdError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
+    layout.ok_or_else(|| UsdError::Io {
+        file: path.to_path_buf(),
+        source: io::Error::other("nothing was written"),
+    })
 }
 
 /// Whether shape `s` is written sparse, and the vertices it lists (all when dense).
 fn shape_vertices(data: &CacheData<'_>, s: usize) -> (bool, Vec<usize>) {
     let nv = data.n_vertices();
-    let moved: Vec<usize> =
-        (0..nv).filter(|&v| data.delta_f32(s, v) != [0.0; 3] || data.normal_delta_f32(s, v) != [0.0; 3]).collect();
+    let moved: Vec<usize> = (0..nv)
+        .filter(|&v| data.delta_f32(s, v) != [0.0; 3] || data.normal_delta_f32(s, v) != [0.0; 3])
+        .collect();
     // Dense: 24 bytes per vertex (offset + normal offset); sparse: 28 per listed vertex.
     if 28 * moved.len().max(1) < 24 * nv {
         (true, if moved.is_empty() { vec![0] } else { moved })
@@ -167,19 +187,30 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
     let root = usd_identifier(name);
     let shapes = usd_identifiers(&data.names);
     let mpu = data.meters_per_unit();
-    let (root_path, skel_path, anim_path, mesh_path) =
-        (format!("/{root}"), format!("/{root}/Skel"), format!("/{root}/Anim"), format!("/{root}/Face"));
+    let (root_path, skel_path, anim_path, mesh_path) = (
+        format!("/{root}"),
+        format!("/{root}/Skel"),
+        format!("/{root}/Anim"),
+        format!("/{root}/Face"),
+    );
 
     writeln!(w, "#usda 1.0")?;
     writeln!(w, "(")?;
     writeln!(w, "    customLayerData = {{")?;
-    writeln!(w, "        string generator = {}", usd_string(&format!("rigsynth {}", env!("CARGO_PKG_VERSION"))))?;
+    writeln!(
+        w,
+        "        string generator = {}",
+        usd_string(&format!("rigsynth {}", env!("CARGO_PKG_VERSION")))
+    )?;
     writeln!(w, "        string rigsynthFormat = {}", usd_string(super::CACHE_FORMAT))?;
     writeln!(w, "        string rigsynthName = {}", usd_string(name))?;
     writeln!(w, "        string rigsynthUnits = {}", usd_string(data.units.as_str()))?;
     writeln!(w, "    }}")?;
     writeln!(w, "    defaultPrim = {}", usd_string(&root))?;
-    writeln!(w, "    doc = \"Blendshape rig: one BlendShape per expression; time code k shows shape k.\"")?;
+    writeln!(
+        w,
+        "    doc = \"Blendshape rig: one BlendShape per expression; time code k shows shape k.\""
+    )?;
     writeln!(w, "    endTimeCode = {}", ns.saturating_sub(1))?;
     writeln!(w, "    framesPerSecond = 24")?;
     writeln!(w, "    metersPerUnit = {mpu:?}")?;
@@ -257,8 +288,14 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
         writeln!(w)?;
     }
     writeln!(w, "{ind}matrix4d primvars:skel:geomBindTransform = {IDENTITY}")?;
-    writeln!(w, "{ind}int[] primvars:skel:jointIndices = [0] (\n{ind}    elementSize = 1\n{ind}    interpolation = \"constant\"\n{ind})")?;
-    writeln!(w, "{ind}float[] primvars:skel:jointWeights = [1] (\n{ind}    elementSize = 1\n{ind}    interpolation = \"constant\"\n{ind})")?;
+    writeln!(
+        w,
+        "{ind}int[] primvars:skel:jointIndices = [0] (\n{ind}    elementSize = 1\n{ind}    interpolation = \"constant\"\n{ind})"
+    )?;
+    writeln!(
+        w,
+        "{ind}float[] primvars:skel:jointWeights = [1] (\n{ind}    elementSize = 1\n{ind}    interpolation = \"constant\"\n{ind})"
+    )?;
     write!(w, "{ind}uniform token[] skel:blendShapes = ")?;
     write_array(w, &shapes, 8, ind, |w, s| w.write_all(usd_string(s).as_bytes()))?;
     writeln!(w)?;
@@ -320,10 +357,15 @@ mod tests {
 
     #[test]
     fn identifiers_are_valid_and_unique() {
-        let names: Vec<String> =
-            ["jawOpen", "mouth smile-L", "3d", "", "mouth_smile_L", "mouth_smile_L", "é"].iter().map(|s| s.to_string()).collect();
+        let names: Vec<String> = ["jawOpen", "mouth smile-L", "3d", "", "mouth_smile_L", "mouth_smile_L", "é"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
         let ids = usd_identifiers(&names);
-        assert_eq!(ids, ["jawOpen", "mouth_smile_L", "_3d", "_", "mouth_smile_L_2", "mouth_smile_L_3", "__2"]);
+        assert_eq!(
+            ids,
+            ["jawOpen", "mouth_smile_L", "_3d", "_", "mouth_smile_L_2", "mouth_smile_L_3", "__2"]
+        );
         let set: HashSet<&String> = ids.iter().collect();
         assert_eq!(set.len(), ids.len());
         for id in &ids {

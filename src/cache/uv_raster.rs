@@ -63,7 +63,10 @@ impl UvRaster {
                     let q = [x as f64 + 0.5, y as f64 + 0.5];
                     let w = [edge(p[1], p[2], q) / area, edge(p[2], p[0], q) / area, edge(p[0], p[1], q) / area];
                     if w.iter().all(|&wk| wk >= -1e-9) {
-                        samples[y * size + x] = Some(UvSample { vertices: t.vertices, weights: w });
+                        samples[y * size + x] = Some(UvSample {
+                            vertices: t.vertices,
+                            weights: w,
+                        });
                     }
                 }
             }
@@ -117,7 +120,10 @@ mod tests {
             vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
             &[[0u32, 1, 2, 3]],
         );
-        m.uvs = Some(Uvs { coords: vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], corner_indices: vec![0, 1, 2, 3] });
+        m.uvs = Some(Uvs {
+            coords: vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+            corner_indices: vec![0, 1, 2, 3],
+        });
         m
     }
 

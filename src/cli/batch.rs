@@ -52,7 +52,10 @@ pub fn run(a: BatchArgs, quiet: bool) -> anyhow::Result<bool> {
     let job = a.job.job_settings(&model)?;
     let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let pipeline = PipelineSettings { workers: StageCounts::all(a.workers), ..PipelineSettings::default() };
+    let pipeline = PipelineSettings {
+        workers: StageCounts::all(a.workers),
+        ..PipelineSettings::default()
+    };
     let summary = run_batch(&ctx, &scans, shard, &a.out, &pipeline, &job, |o| match &o.outcome {
         Outcome::Done { dir } => {
             if !quiet {
@@ -66,7 +69,11 @@ pub fn run(a: BatchArgs, quiet: bool) -> anyhow::Result<bool> {
         }
         Outcome::Failed { stage, error } => eprintln!("failed   {} [{}]: {error}", o.scan.display(), stage.name()),
     });
-    let shard_note = if shard.count > 1 { format!(" (shard {}/{} of {} inputs)", shard.index, shard.count, scans.len()) } else { String::new() };
+    let shard_note = if shard.count > 1 {
+        format!(" (shard {}/{} of {} inputs)", shard.index, shard.count, scans.len())
+    } else {
+        String::new()
+    };
     println!("{summary}{shard_note} in {:.1} s", t0.elapsed().as_secs_f64());
     Ok(summary.failed == 0)
 }

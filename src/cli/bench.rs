@@ -97,14 +97,24 @@ pub struct BenchArgs {
 fn peak_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|k| k.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|k| k.parse::<f64>().ok())
+        })
         .map_or(0.0, |kib| kib / 1024.0)
 }
 
 fn current_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|k| k.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|k| k.parse::<f64>().ok())
+        })
         .map_or(0.0, |kib| kib / 1024.0)
 }
 
@@ -127,9 +137,23 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
     let exe = std::env::current_exe()?;
     let mut rows = Vec::new();
     for &v in &a.vertices {
-        eprintln!("bench {kind}: {v} vertices, {} identities × {} expressions ...", a.identities, a.expressions);
+        eprintln!(
+            "bench {kind}: {v} vertices, {} identities × {} expressions ...",
+            a.identities, a.expressions
+        );
         let out = Command::new(&exe)
-            .args(["-q", "bench", kind, "--child", "--vertices", &v.to_string(), "--identities", &a.identities.to_string(), "--expressions", &a.expressions.to_string()])
+            .args([
+                "-q",
+                "bench",
+                kind,
+                "--child",
+                "--vertices",
+                &v.to_string(),
+                "--identities",
+                &a.identities.to_string(),
+                "--expressions",
+                &a.expressions.to_string(),
+            ])
             .output()?;
         if !out.status.success() {
             bail!("the {v}-vertex run failed: {}", String::from_utf8_lossy(&out.stderr));
@@ -146,7 +170,12 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
 
 fn child_train(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     let t0 = Instant::now();
-    let ds = generate(&GeneratorConfig { identities: ni, expressions: ne, vertices: v, seed: 1 })?;
+    let ds = generate(&GeneratorConfig {
+        identities: ni,
+        expressions: ne,
+        vertices: v,
+        seed: 1,
+    })?;
     let gen_s = t0.elapsed().as_secs_f64();
     let before = current_rss_mib();
     let t1 = Instant::now();
@@ -162,9 +191,20 @@ fn child_train(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
 }
 
 fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
-    let ds = generate(&GeneratorConfig { identities: ni, expressions: ne, vertices: v, seed: 1 })?;
+    let ds = generate(&GeneratorConfig {
+        identities: ni,
+        expressions: ne,
+        vertices: v,
+        seed: 1,
+    })?;
     let held = ds.identities[ni - 1].clone();
-    let model = train(&ds, &TrainSettings { exclude: vec![held], ..Default::default() })?;
+    let model = train(
+        &ds,
+        &TrainSettings {
+            exclude: vec![held],
+            ..Default::default()
+        },
+    )?;
     let s = SynthSettings::default();
     let t0 = Instant::now();
     let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
@@ -175,13 +215,23 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     for m in [Method::GlobalLocal, Method::Global, Method::Transfer] {
         let t = Instant::now();
         let rig = synthesize(&ctx, &neutral, &all, m, &s)?;
-        methods.insert(m.name().to_string(), serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}));
+        methods.insert(
+            m.name().to_string(),
+            serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}),
+        );
     }
     // What the motion fade and the fold guard cost, in the same process.
-    let plain = SynthSettings { motion_fade_mm: 0.0, fold_guard_rounds: 0, ..s.clone() };
+    let plain = SynthSettings {
+        motion_fade_mm: 0.0,
+        fold_guard_rounds: 0,
+        ..s.clone()
+    };
     let t = Instant::now();
     let rig = synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &plain)?;
-    methods.insert("global-local, fade and guard off".to_string(), serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}));
+    methods.insert(
+        "global-local, fade and guard off".to_string(),
+        serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}),
+    );
     Ok(serde_json::to_string(&serde_json::json!({
         "vertices": ds.n_vertices(), "identities": ni - 1, "expressions": ne, "model_context_s": ctx_s,
         "methods": methods, "peak_rss_mib": peak_rss_mib(), "threads": rayon::current_num_threads(),
@@ -191,7 +241,11 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
 /// Peak resident memory (VmHWM, MiB) of process `pid`, while it runs.
 fn peak_rss_of(pid: u32) -> Option<f64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|k| k.parse::<f64>().ok()).map(|kib| kib / 1024.0)
+    s.lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|k| k.parse::<f64>().ok())
+        .map(|kib| kib / 1024.0)
 }
 
 /// Trains a procedural model, drops `scans` neutrals into a fresh root's ingest/ and times a
@@ -199,10 +253,27 @@ fn peak_rss_of(pid: u32) -> Option<f64> {
 fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
     let tmp = tempfile_dir(a.dir.as_deref())?;
     let work = tmp.path.clone();
-    eprintln!("bench watch: training a {}-vertex model ({} × {}) in {} ...", a.vertices, a.identities, a.expressions, work.display());
-    let ds = generate(&GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: 1 })?;
+    eprintln!(
+        "bench watch: training a {}-vertex model ({} × {}) in {} ...",
+        a.vertices,
+        a.identities,
+        a.expressions,
+        work.display()
+    );
+    let ds = generate(&GeneratorConfig {
+        identities: a.identities,
+        expressions: a.expressions,
+        vertices: a.vertices,
+        seed: 1,
+    })?;
     let held: Vec<String> = ds.identities.iter().rev().take(10.min(a.identities - 1)).cloned().collect();
-    let mut model = train(&ds, &TrainSettings { exclude: held.clone(), ..Default::default() })?;
+    let mut model = train(
+        &ds,
+        &TrainSettings {
+            exclude: held.clone(),
+            ..Default::default()
+        },
+    )?;
     let model_path = work.join("bench.rsm");
     rigsynth::model::save_model(&mut model, &model_path)?;
     let exe = std::env::current_exe()?;
@@ -224,7 +295,21 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
             .arg(&root)
             .arg("--model")
             .arg(&model_path)
-            .args(["--exit-when-idle", "--listen", "off", "--poll-ms", "100", "--stable-ms", "0", "--workers", &w.to_string(), "--formats", &a.formats, "--node", "bench"])
+            .args([
+                "--exit-when-idle",
+                "--listen",
+                "off",
+                "--poll-ms",
+                "100",
+                "--stable-ms",
+                "0",
+                "--workers",
+                &w.to_string(),
+                "--formats",
+                &a.formats,
+                "--node",
+                "bench",
+            ])
             .stdout(std::process::Stdio::piped())
             .spawn()?;
         // The JSON log lines; the last one ("stopped") holds the mean seconds per stage.
@@ -243,7 +328,15 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
             bail!("the daemon failed ({status})");
         }
         let log = lines.join().unwrap_or_default();
-        let stopped: serde_json::Value = log.lines().rev().find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok().filter(|v| v["state"] == "stopped")).unwrap_or_default();
+        let stopped: serde_json::Value = log
+            .lines()
+            .rev()
+            .find_map(|l| {
+                serde_json::from_str::<serde_json::Value>(l)
+                    .ok()
+                    .filter(|v| v["state"] == "stopped")
+            })
+            .unwrap_or_default();
         let done = std::fs::read_dir(root.join("done"))?.count();
         let caches = std::fs::read_dir(root.join("out"))?.count();
         if done != a.scans || caches != a.scans {
@@ -283,7 +376,10 @@ fn tempfile_dir(dir: Option<&std::path::Path>) -> anyhow::Result<WorkDir> {
     match dir {
         Some(d) => {
             std::fs::create_dir_all(d)?;
-            Ok(WorkDir { path: d.to_path_buf(), remove: false })
+            Ok(WorkDir {
+                path: d.to_path_buf(),
+                remove: false,
+            })
         }
         None => {
             let p = std::env::temp_dir().join(format!("rigsynth-bench-watch-{}", std::process::id()));
@@ -309,22 +405,56 @@ fn bench_register(a: &RegisterBenchArgs) -> anyhow::Result<bool> {
         bail!("--identities must be at least 3");
     }
     let t = Instant::now();
-    let ds = generate(&GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.template_vertices, seed: 1 })?;
-    let model = train(&ds, &TrainSettings { exclude: vec![ds.identities[0].clone()], ..Default::default() })?;
-    let fine = generate(&GeneratorConfig { identities: 1, expressions: 2, vertices: a.scan_vertices, seed: 1 })?;
+    let ds = generate(&GeneratorConfig {
+        identities: a.identities,
+        expressions: a.expressions,
+        vertices: a.template_vertices,
+        seed: 1,
+    })?;
+    let model = train(
+        &ds,
+        &TrainSettings {
+            exclude: vec![ds.identities[0].clone()],
+            ..Default::default()
+        },
+    )?;
+    let fine = generate(&GeneratorConfig {
+        identities: 1,
+        expressions: 2,
+        vertices: a.scan_vertices,
+        seed: 1,
+    })?;
     let clean = fine.template.with_points(fine.shape_points(0, 0));
     let c = clean.points[fine.landmarks["cheek_L"] as usize];
-    let scan = raw_scan(&clean, &RawScan { noise: 0.05, hole: Some(([c[0] + 12.0, c[1] - 18.0, c[2]], 12.0)), extra_geometry: true, shuffle: true, seed: 2 });
+    let scan = raw_scan(
+        &clean,
+        &RawScan {
+            noise: 0.05,
+            hole: Some(([c[0] + 12.0, c[1] - 18.0, c[2]], 12.0)),
+            extra_geometry: true,
+            shuffle: true,
+            seed: 2,
+        },
+    );
     let truth = ds.shape_points(0, 0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let click = Normal::new(0.0, 0.3)?;
     let landmarks = Landmarks {
         file: None,
         units: rigsynth::dataset::Units::Mm,
-        points: model.info.landmarks.iter().map(|(k, &v)| (k.clone(), truth[v as usize].map(|x| x + click.sample(&mut rng)))).collect(),
+        points: model
+            .info
+            .landmarks
+            .iter()
+            .map(|(k, &v)| (k.clone(), truth[v as usize].map(|x| x + click.sample(&mut rng))))
+            .collect(),
     };
     let setup_s = t.elapsed().as_secs_f64();
-    eprintln!("bench register: {} scan vertices onto a {}-vertex template (setup {setup_s:.1} s) ...", scan.n_vertices(), model.n_vertices());
+    eprintln!(
+        "bench register: {} scan vertices onto a {}-vertex template (setup {setup_s:.1} s) ...",
+        scan.n_vertices(),
+        model.n_vertices()
+    );
     let settings = RegisterSettings::default();
     let mut best: Option<rigsynth::register::Registration> = None;
     let mut totals = Vec::new();
@@ -340,8 +470,16 @@ fn bench_register(a: &RegisterBenchArgs) -> anyhow::Result<bool> {
     let reg = best.context("no registration")?;
     let face = &model.eval_vertices;
     let surface = Surface::new(&ds.template.with_points(truth.clone()), &Similarity::identity()).context("empty truth")?;
-    let vertex_err = face.iter().map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize]))).sum::<f64>() / face.len() as f64;
-    let surface_err = face.iter().map(|&v| surface.closest(reg.mesh.points[v as usize]).distance).sum::<f64>() / face.len() as f64;
+    let vertex_err = face
+        .iter()
+        .map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize])))
+        .sum::<f64>()
+        / face.len() as f64;
+    let surface_err = face
+        .iter()
+        .map(|&v| surface.closest(reg.mesh.points[v as usize]).distance)
+        .sum::<f64>()
+        / face.len() as f64;
     let row = serde_json::json!({
         "scan_vertices": scan.n_vertices(), "scan_faces": scan.n_faces(), "template_vertices": model.n_vertices(),
         "total_s": totals, "stages_s": reg.report.stages, "levels": reg.report.nicp_levels,

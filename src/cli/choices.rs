@@ -9,7 +9,13 @@ pub fn choice_lines(model: &Model) -> Vec<String> {
     let info = &model.info;
     match &info.validation {
         Some(v) => {
-            out.push(format!("default method: {} (held-out validation over {} identities × {} expressions: {})", v.method, v.identities.len(), v.expressions.len(), v.expressions.join(", ")));
+            out.push(format!(
+                "default method: {} (held-out validation over {} identities × {} expressions: {})",
+                v.method,
+                v.identities.len(),
+                v.expressions.len(),
+                v.expressions.join(", ")
+            ));
             let t = &v.tuned;
             let f = |x: Option<f64>| x.map_or("default".to_string(), |x| format!("{x}"));
             out.push(format!(
@@ -40,10 +46,16 @@ pub fn choice_lines(model: &Model) -> Vec<String> {
                 } else {
                     String::new()
                 };
-                out.push(format!("  {:<17} {:.4} mm {:.3}° score {:.3}{}", c.method, c.position_error_mm, c.normal_error_deg, c.score, desc));
+                out.push(format!(
+                    "  {:<17} {:.4} mm {:.3}° score {:.3}{}",
+                    c.method, c.position_error_mm, c.normal_error_deg, c.score, desc
+                ));
             }
         }
-        None => out.push(format!("default method: {} (no validation at training)", rigsynth::synth::Method::default_for(model).name())),
+        None => out.push(format!(
+            "default method: {} (no validation at training)",
+            rigsynth::synth::Method::default_for(model).name()
+        )),
     }
     if let Some(r) = &info.regression {
         out.push(format!(
@@ -59,7 +71,16 @@ pub fn choice_lines(model: &Model) -> Vec<String> {
     if !expected.is_empty() {
         let mut worst: Vec<(&String, &rigsynth::model::expected::ExpectedError)> = expected.iter().collect();
         worst.sort_by(|a, b| b.1.position_mean_mm.total_cmp(&a.1.position_mean_mm));
-        let list: Vec<String> = worst.iter().take(5).map(|(n, e)| format!("{n} {:.3} mm (p95 {:.3}) {:.2}°", e.position_mean_mm, e.position_p95_mm, e.normal_mean_deg)).collect();
+        let list: Vec<String> = worst
+            .iter()
+            .take(5)
+            .map(|(n, e)| {
+                format!(
+                    "{n} {:.3} mm (p95 {:.3}) {:.2}°",
+                    e.position_mean_mm, e.position_p95_mm, e.normal_mean_deg
+                )
+            })
+            .collect();
         out.push(format!("expected error, worst expressions: {}", list.join("; ")));
     }
     out

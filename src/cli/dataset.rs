@@ -7,8 +7,8 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use crate::cli::progress::spinner;
-use rigsynth::dataset::stats::{expression_identity_variation_mm, expression_motion_mm, identity_spread_mm};
 use rigsynth::dataset::procedural::{generate, GeneratorConfig};
+use rigsynth::dataset::stats::{expression_identity_variation_mm, expression_motion_mm, identity_spread_mm};
 use rigsynth::dataset::{check_dataset, write_dataset};
 
 #[derive(Debug, Subcommand)]
@@ -70,7 +70,12 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
     match cmd {
         DatasetCommand::Synth(a) => {
             let t0 = Instant::now();
-            let cfg = GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: a.seed };
+            let cfg = GeneratorConfig {
+                identities: a.identities,
+                expressions: a.expressions,
+                vertices: a.vertices,
+                seed: a.seed,
+            };
             let bar = spinner("generating faces", quiet);
             let ds = generate(&cfg).context("cannot generate the dataset")?;
             bar.set_message(format!("writing {} meshes", ds.n_identities() * ds.n_expressions()));
@@ -89,13 +94,23 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
         }
         DatasetCommand::Ict(a) => {
             if !rigsynth::dataset::ict::available(&a.ict) {
-                anyhow::bail!("{}: no ICT-FaceKit data (template.obj, meta.json, identity_modes_skin_f32.bin, expression_deltas_skin_f32.bin)", a.ict.display());
+                anyhow::bail!(
+                    "{}: no ICT-FaceKit data (template.obj, meta.json, identity_modes_skin_f32.bin, expression_deltas_skin_f32.bin)",
+                    a.ict.display()
+                );
             }
             let bar = spinner("assembling", quiet);
-            let ds = rigsynth::dataset::ict::assemble_with(&a.ict, a.identities, &rigsynth::dataset::ict::DEFAULT_EXPRESSIONS, a.seed, a.law)?;
+            let ds =
+                rigsynth::dataset::ict::assemble_with(&a.ict, a.identities, &rigsynth::dataset::ict::DEFAULT_EXPRESSIONS, a.seed, a.law)?;
             write_dataset(&ds, &a.out)?;
             bar.finish_and_clear();
-            println!("wrote {}: {} identities × {} expressions, {} vertices (ICT-FaceKit skin, mm)", a.out.display(), ds.n_identities(), ds.n_expressions(), ds.n_vertices());
+            println!(
+                "wrote {}: {} identities × {} expressions, {} vertices (ICT-FaceKit skin, mm)",
+                a.out.display(),
+                ds.n_identities(),
+                ds.n_expressions(),
+                ds.n_vertices()
+            );
             Ok(true)
         }
         DatasetCommand::Check(a) => {
@@ -105,12 +120,30 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
             if let Some(ds) = &out.dataset {
                 println!("dataset {}", a.dir.display());
                 println!("  units on disk: {} (shown in mm)", ds.units.as_str());
-                println!("  identities: {}   expressions: {} (neutral: {})", ds.n_identities(), ds.n_expressions(), ds.expressions.get(ds.neutral).map_or("(not found)", String::as_str));
-                println!("  template: {} vertices, {} faces, UVs: {}", ds.n_vertices(), ds.template.n_faces(), if ds.template.uvs.is_some() { "yes" } else { "no" });
+                println!(
+                    "  identities: {}   expressions: {} (neutral: {})",
+                    ds.n_identities(),
+                    ds.n_expressions(),
+                    ds.expressions.get(ds.neutral).map_or("(not found)", String::as_str)
+                );
+                println!(
+                    "  template: {} vertices, {} faces, UVs: {}",
+                    ds.n_vertices(),
+                    ds.template.n_faces(),
+                    if ds.template.uvs.is_some() { "yes" } else { "no" }
+                );
                 if let Some((lo, hi)) = ds.template.bounding_box() {
                     println!(
                         "  bounding box: [{:.1}, {:.1}, {:.1}] – [{:.1}, {:.1}, {:.1}] mm (size {:.1} × {:.1} × {:.1})",
-                        lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]
+                        lo[0],
+                        lo[1],
+                        lo[2],
+                        hi[0],
+                        hi[1],
+                        hi[2],
+                        hi[0] - lo[0],
+                        hi[1] - lo[1],
+                        hi[2] - lo[2]
                     );
                 }
                 println!(
@@ -118,7 +151,10 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
                     ds.landmarks.len(),
                     ds.markers.as_ref().map_or("automatic".to_string(), |m| m.len().to_string()),
                     ds.eval_vertices.as_ref().map_or("all".to_string(), |m| m.len().to_string()),
-                    ds.patches.as_ref().map_or("automatic".to_string(), |p| format!("{} patches", p.iter().max().map_or(0, |m| m + 1)))
+                    ds.patches.as_ref().map_or("automatic".to_string(), |p| format!(
+                        "{} patches",
+                        p.iter().max().map_or(0, |m| m + 1)
+                    ))
                 );
                 if out.problems.is_empty() {
                     println!("  identity spread (RMS from the mean neutral): {:.2} mm", identity_spread_mm(ds));

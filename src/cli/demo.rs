@@ -9,12 +9,12 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::cli::progress::spinner;
-use rigsynth::pipeline::job::diagnostics;
 use rigsynth::cache::{write_cache, CacheRequest};
 use rigsynth::dataset::procedural::{generate, GeneratorConfig};
 use rigsynth::dataset::write_dataset;
 use rigsynth::eval::evaluate;
 use rigsynth::model::{save_model, train, TrainSettings};
+use rigsynth::pipeline::job::diagnostics;
 use rigsynth::synth::rig::expression_indices;
 use rigsynth::synth::{synthesize, Method, ModelContext, SynthSettings};
 
@@ -41,7 +41,12 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     let t0 = Instant::now();
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
     let bar = spinner("generating procedural faces", quiet);
-    let ds = generate(&GeneratorConfig { identities: a.identities, expressions: a.expressions, vertices: a.vertices, seed: 1 })?;
+    let ds = generate(&GeneratorConfig {
+        identities: a.identities,
+        expressions: a.expressions,
+        vertices: a.vertices,
+        seed: 1,
+    })?;
     let ds_dir = a.out.join("dataset");
     if !ds_dir.exists() {
         bar.set_message("writing the dataset");
@@ -49,7 +54,13 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     }
     let held: Vec<String> = ds.identities[ds.n_identities() - 4..].to_vec();
     bar.set_message("training the global-local model");
-    let mut model = train(&ds, &TrainSettings { exclude: held.clone(), ..Default::default() })?;
+    let mut model = train(
+        &ds,
+        &TrainSettings {
+            exclude: held.clone(),
+            ..Default::default()
+        },
+    )?;
     let model_path = a.out.join("model.rsm");
     save_model(&mut model, &model_path)?;
     bar.set_message("evaluating on held-out identities");
@@ -67,7 +78,13 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     let ctx = ModelContext::new(&model, &settings.solve, settings.coarse_weight);
     let i = ds.identities.iter().position(|x| *x == held[0]).context("held-out identity")?;
     let neutral = ds.template.with_points(ds.shape_points(i, ds.neutral));
-    let rig = synthesize(&ctx, &neutral, &expression_indices(&model, &[])?, Method::default_for(&model), &settings)?;
+    let rig = synthesize(
+        &ctx,
+        &neutral,
+        &expression_indices(&model, &[])?,
+        Method::default_for(&model),
+        &settings,
+    )?;
     let rigs = a.out.join("rigs");
     std::fs::create_dir_all(&rigs)?;
     let request = CacheRequest {
@@ -80,17 +97,41 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     let cache = write_cache(&rigs, &rig, &request)?;
     bar.finish_and_clear();
 
-    println!("rigsynth demo — {} identities × {} expressions × {} vertices (procedural), {} held out", ds.n_identities(), ds.n_expressions(), ds.n_vertices(), held.len());
+    println!(
+        "rigsynth demo — {} identities × {} expressions × {} vertices (procedural), {} held out",
+        ds.n_identities(),
+        ds.n_expressions(),
+        ds.n_vertices(),
+        held.len()
+    );
     println!("  dataset: {}", ds_dir.display());
     println!("  model:   {} ({})", model_path.display(), model.info.id());
-    println!("  rig of {}: {} ({} shapes: glb, usda, vat.exr, preview.png, manifest.json)", held[0], cache.dir.display(), rig.shapes.len());
+    println!(
+        "  rig of {}: {} ({} shapes: glb, usda, vat.exr, preview.png, manifest.json)",
+        held[0],
+        cache.dir.display(),
+        rig.shapes.len()
+    );
     println!("  report:  {}", report_path.display());
     println!();
-    println!("  held-out errors over {} identities × {} expressions:", held.len(), report.expressions.len());
-    println!("  {:<18} {:>14} {:>14} {:>10}", "method", "position (mm)", "normal (deg)", "flipped");
+    println!(
+        "  held-out errors over {} identities × {} expressions:",
+        held.len(),
+        report.expressions.len()
+    );
+    println!(
+        "  {:<18} {:>14} {:>14} {:>10}",
+        "method", "position (mm)", "normal (deg)", "flipped"
+    );
     for &m in &methods {
         let r = &report.methods[m.name()];
-        println!("  {:<18} {:>14.3} {:>14.2} {:>10}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles);
+        println!(
+            "  {:<18} {:>14.3} {:>14.2} {:>10}",
+            m.name(),
+            r.position_error_mm,
+            r.normal_error_deg,
+            r.flipped_triangles
+        );
     }
     println!();
     println!("  done in {:.1} s", t0.elapsed().as_secs_f64());

@@ -42,21 +42,39 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     let t0 = Instant::now();
     a.tuning.settings()?;
     // Fail now, not after the evaluation, if the report cannot be written.
-    let parent = a.report.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    let parent = a
+        .report
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(std::path::Path::new("."));
     if !parent.is_dir() {
-        anyhow::bail!("{}: cannot write the report: folder {} does not exist", a.report.display(), parent.display());
+        anyhow::bail!(
+            "{}: cannot write the report: folder {} does not exist",
+            a.report.display(),
+            parent.display()
+        );
     }
     let bar = spinner("loading", quiet);
     let model = load_model(&a.model, true)?;
     let ds = load_dataset(&a.dataset)?;
-    let methods = if a.methods.is_empty() { Method::available_for(&model) } else { a.methods.clone() };
+    let methods = if a.methods.is_empty() {
+        Method::available_for(&model)
+    } else {
+        a.methods.clone()
+    };
     bar.set_message(format!("evaluating {} identities", a.identities.len()));
     let settings = a.tuning.settings_for(&model)?;
     // Heatmaps of the first identity's jawOpen / mouthSmile_L / browInnerUp (else its first
     // three evaluated expressions).
     let keep = match &a.plots {
         Some(_) => {
-            let evaluated: Vec<String> = ds.expressions.iter().enumerate().filter(|(e, n)| *e != ds.neutral && model.info.expressions.get(model.info.neutral) != Some(*n)).map(|(_, n)| n.clone()).collect();
+            let evaluated: Vec<String> = ds
+                .expressions
+                .iter()
+                .enumerate()
+                .filter(|(e, n)| *e != ds.neutral && model.info.expressions.get(model.info.neutral) != Some(*n))
+                .map(|(_, n)| n.clone())
+                .collect();
             default_heatmap_pairs(&a.identities, &evaluated)
         }
         None => Vec::new(),
@@ -70,7 +88,10 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
         std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: cannot create the plots folder: {e}", dir.display()))?;
         let mut files = write_report_plots(dir, &report)?;
         for k in &kept {
-            let results: Vec<(&str, Vec<[f64; 3]>)> = PLOT_METHODS.iter().filter_map(|m| k.results.iter().find(|(n, _)| n == m).map(|(n, p)| (n.as_str(), p.clone()))).collect();
+            let results: Vec<(&str, Vec<[f64; 3]>)> = PLOT_METHODS
+                .iter()
+                .filter_map(|m| k.results.iter().find(|(n, _)| n == m).map(|(n, p)| (n.as_str(), p.clone())))
+                .collect();
             if results.is_empty() {
                 continue;
             }
@@ -84,10 +105,20 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     for w in &report.warnings {
         eprintln!("WARNING: {w}");
     }
-    println!("{:<28} {:>12} {:>12} {:>8} {:>11}", "method", "position mm", "normal deg", "flipped", "introduced");
+    println!(
+        "{:<28} {:>12} {:>12} {:>8} {:>11}",
+        "method", "position mm", "normal deg", "flipped", "introduced"
+    );
     for m in &methods {
         if let Some(r) = report.methods.get(m.name()) {
-            println!("{:<28} {:>12.3} {:>12.2} {:>8} {:>11}", m.name(), r.position_error_mm, r.normal_error_deg, r.flipped_triangles, r.introduced_flips);
+            println!(
+                "{:<28} {:>12.3} {:>12.2} {:>8} {:>11}",
+                m.name(),
+                r.position_error_mm,
+                r.normal_error_deg,
+                r.flipped_triangles,
+                r.introduced_flips
+            );
         }
     }
     if let Some((n, dir)) = plot_files {

@@ -33,11 +33,30 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
     }
     let g = &model.global.tucker;
     println!("model {} ({})", a.model.display(), model.info.id());
-    println!("  format {}, trained by rigsynth {}", model.info.format, model.info.rigsynth_version);
-    println!("  {} vertices, {} faces, UVs: {}", model.n_vertices(), model.template.n_faces(), if model.template.uvs.is_some() { "yes" } else { "no" });
-    println!("  {} identities × {} expressions (neutral: {})", model.n_identities(), model.n_expressions(), model.info.expressions[model.info.neutral]);
+    println!(
+        "  format {}, trained by rigsynth {}",
+        model.info.format, model.info.rigsynth_version
+    );
+    println!(
+        "  {} vertices, {} faces, UVs: {}",
+        model.n_vertices(),
+        model.template.n_faces(),
+        if model.template.uvs.is_some() { "yes" } else { "no" }
+    );
+    println!(
+        "  {} identities × {} expressions (neutral: {})",
+        model.n_identities(),
+        model.n_expressions(),
+        model.info.expressions[model.info.neutral]
+    );
     println!("  global ranks: identity {}, expression {}", g.rank_identity(), g.rank_expression());
-    println!("  {} patches ({}), {} markers ({})", model.layout.n_patches(), model.info.patch_source, model.markers.len(), model.info.marker_source);
+    println!(
+        "  {} patches ({}), {} markers ({})",
+        model.layout.n_patches(),
+        model.info.patch_source,
+        model.markers.len(),
+        model.info.marker_source
+    );
     if !model.info.excluded_identities.is_empty() {
         println!("  held out: {}", model.info.excluded_identities.join(", "));
     }
@@ -47,14 +66,26 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
         None => println!("  global prior: not chosen at training (synthesis uses its default)"),
     }
     match &model.info.training_folds {
-        Some(f) => println!("  training folds: {} triangle folds over {} expressions (kept by the fold guard)", f.values().map(Vec::len).sum::<usize>(), f.values().filter(|v| !v.is_empty()).count()),
+        Some(f) => println!(
+            "  training folds: {} triangle folds over {} expressions (kept by the fold guard)",
+            f.values().map(Vec::len).sum::<usize>(),
+            f.values().filter(|v| !v.is_empty()).count()
+        ),
         None => println!("  training folds: not recorded (model from before the fold guard; the guard is off)"),
     }
     for line in crate::cli::choices::choice_lines(&model) {
         println!("  {line}");
     }
     let landmarks: Vec<&str> = model.info.landmarks.keys().map(|k| k.as_str()).collect();
-    println!("  landmarks ({}, the names a <scan>.landmarks.json may use): {}", landmarks.len(), if landmarks.is_empty() { "none".to_string() } else { landmarks.join(", ") });
+    println!(
+        "  landmarks ({}, the names a <scan>.landmarks.json may use): {}",
+        landmarks.len(),
+        if landmarks.is_empty() {
+            "none".to_string()
+        } else {
+            landmarks.join(", ")
+        }
+    );
     if a.verify {
         println!("  content hash verified: {}", model.info.content_hash);
     }

@@ -13,7 +13,9 @@ use rigsynth::dataset::Units;
 use rigsynth::mesh::io::ply::write_ply;
 use rigsynth::mesh::io::{read_mesh, write_mesh, MeshFormat};
 use rigsynth::model::load_model;
-use rigsynth::register::{read_landmarks, register, sidecar_landmarks, similarity_report, RegisterError, RegisterSettings, RegistrationReport};
+use rigsynth::register::{
+    read_landmarks, register, sidecar_landmarks, similarity_report, RegisterError, RegisterSettings, RegistrationReport,
+};
 
 #[derive(Debug, Args)]
 pub struct RegisterArgs {
@@ -64,7 +66,10 @@ pub fn run(a: RegisterArgs, quiet: bool) -> anyhow::Result<bool> {
         Some(p) => Some(read_landmarks(p)?),
         None => sidecar_landmarks(&a.scan)?,
     };
-    let settings = RegisterSettings { scan_units: a.units, ..Default::default() };
+    let settings = RegisterSettings {
+        scan_units: a.units,
+        ..Default::default()
+    };
     let report_file = report_path(&a.out);
     bar.set_message("registering");
     let (mesh, report) = if scan.same_topology(&model.template) {
@@ -102,7 +107,12 @@ pub fn run(a: RegisterArgs, quiet: bool) -> anyhow::Result<bool> {
             report_file.display(),
             t0.elapsed().as_secs_f64()
         ),
-        None => println!("wrote {} (already in the template's topology; similarity only) and {} in {:.2} s", a.out.display(), report_file.display(), t0.elapsed().as_secs_f64()),
+        None => println!(
+            "wrote {} (already in the template's topology; similarity only) and {} in {:.2} s",
+            a.out.display(),
+            report_file.display(),
+            t0.elapsed().as_secs_f64()
+        ),
     }
     Ok(true)
 }

@@ -74,7 +74,9 @@ impl JobFlags {
 
     /// The job settings for `model` (resolves the expression names).
     pub fn job_settings(&self, model: &rigsynth::model::Model) -> anyhow::Result<JobSettings> {
-        Ok(self.options().settings(model, &self.tuning.settings_for(model)?, std::path::Path::new("the command line"))?)
+        Ok(self
+            .options()
+            .settings(model, &self.tuning.settings_for(model)?, std::path::Path::new("the command line"))?)
     }
 }
 
@@ -177,8 +179,16 @@ impl SynthFlags {
         s.coarse_weight = self.coarse_weight.unwrap_or(s.coarse_weight);
         s.motion_fade_mm = self.motion_fade.unwrap_or(s.motion_fade_mm);
         s.fold_guard_rounds = self.fold_guard;
-        s.expression_form = if self.expression_form == "absolute" { ExpressionForm::Absolute } else { ExpressionForm::Motion };
-        s.identity_form = if self.identity_form == "absolute" { IdentityForm::Absolute } else { IdentityForm::Motion };
+        s.expression_form = if self.expression_form == "absolute" {
+            ExpressionForm::Absolute
+        } else {
+            ExpressionForm::Motion
+        };
+        s.identity_form = if self.identity_form == "absolute" {
+            IdentityForm::Absolute
+        } else {
+            IdentityForm::Motion
+        };
         Ok(s)
     }
 }
@@ -220,6 +230,12 @@ pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     let cache = run_job(&ctx, &a.neutral, &a.out, &job)?;
     let dir = cache.dir;
     bar.finish_and_clear();
-    println!("wrote {} shapes to {} ({:.2} s, method {})", cache.manifest.expressions.len(), dir.display(), t0.elapsed().as_secs_f64(), job.method.name());
+    println!(
+        "wrote {} shapes to {} ({:.2} s, method {})",
+        cache.manifest.expressions.len(),
+        dir.display(),
+        t0.elapsed().as_secs_f64(),
+        job.method.name()
+    );
     Ok(true)
 }

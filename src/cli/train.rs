@@ -7,8 +7,8 @@ use clap::Args;
 
 use crate::cli::progress::spinner;
 use rigsynth::dataset::load_dataset;
-use rigsynth::model::tucker::Truncation;
 use rigsynth::eval::validate::train_validated;
+use rigsynth::model::tucker::Truncation;
 use rigsynth::model::{save_model, TrainSettings};
 
 #[derive(Debug, Args)]
@@ -93,8 +93,14 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
         patches: a.patches,
         markers: a.markers,
         overlap: a.overlap,
-        global_truncation: Truncation { identity_energy: a.global_energy, expression_energy: a.global_energy },
-        local_truncation: Truncation { identity_energy: a.local_energy, expression_energy: a.local_energy },
+        global_truncation: Truncation {
+            identity_energy: a.global_energy,
+            expression_energy: a.global_energy,
+        },
+        local_truncation: Truncation {
+            identity_energy: a.local_energy,
+            expression_energy: a.local_energy,
+        },
         exclude: a.exclude.clone(),
         global_prior_folds: a.prior_folds,
         ..TrainSettings::default()
@@ -130,8 +136,16 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
         println!("held out: {}", a.exclude.join(", "));
     }
     if let Some(p) = model.info.global_prior {
-        let scores: Vec<String> = model.info.global_prior_scores.iter().map(|c| format!("{}: {:.3} mm", c.prior, c.held_out_mm)).collect();
-        println!("global prior {p} (leave-one-identity-out coarse-motion error: {})", scores.join(", "));
+        let scores: Vec<String> = model
+            .info
+            .global_prior_scores
+            .iter()
+            .map(|c| format!("{}: {:.3} mm", c.prior, c.held_out_mm))
+            .collect();
+        println!(
+            "global prior {p} (leave-one-identity-out coarse-motion error: {})",
+            scores.join(", ")
+        );
     }
     for line in crate::cli::choices::choice_lines(&model) {
         println!("{line}");

@@ -119,7 +119,12 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
         stable: Duration::from_millis(config.stable_ms),
         notify: config.notify,
         lease: Duration::from_secs(config.lease_s),
-        pipeline: PipelineSettings { workers: config.workers, retries: config.retries, retry_delay: Duration::from_millis(config.retry_delay_ms), one_scan_per_cache: true },
+        pipeline: PipelineSettings {
+            workers: config.workers,
+            retries: config.retries,
+            retry_delay: Duration::from_millis(config.retry_delay_ms),
+            one_scan_per_cache: true,
+        },
         options: config.ingest.iter().map(|f| config.job.overlay(&f.job)).collect(),
         synth,
         overrides: a.job.tuning.overrides(),
@@ -128,7 +133,8 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     };
     // Every folder's options must resolve against the model before anything is claimed.
     for (f, o) in config.ingest.iter().zip(&settings.options) {
-        o.settings(&model, &settings.synth, &source).map_err(|e| anyhow::anyhow!("ingest folder {}: {e}", f.path.display()))?;
+        o.settings(&model, &settings.synth, &source)
+            .map_err(|e| anyhow::anyhow!("ingest folder {}: {e}", f.path.display()))?;
     }
     let load = Arc::new(StageLoad::default());
     let status = Arc::new(Status::new(&node, &root.dir.display().to_string(), Arc::clone(&load)));
@@ -140,18 +146,29 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
         let w = config.workers;
         let workers = [w.ingest, w.register, w.global_fit, w.local_expression, w.local_identity, w.export];
         if json {
-            println!("{}", serde_json::json!({"state": "watching", "node": node, "ingest": folders, "workers": workers, "status": server.addr.map(|a| format!("http://{a}"))}));
+            println!(
+                "{}",
+                serde_json::json!({"state": "watching", "node": node, "ingest": folders, "workers": workers, "status": server.addr.map(|a| format!("http://{a}"))})
+            );
         } else {
             let listen = server.addr.map(|a| format!(", status on http://{a}")).unwrap_or_default();
-            println!("watching {} (node {node}, workers per stage {workers:?}{listen})", folders.join(", "));
+            println!(
+                "watching {} (node {node}, workers per stage {workers:?}{listen})",
+                folders.join(", ")
+            );
         }
     }
-    let summary = watch(model, &root, &settings, &stop, wake, &status, &load, |e| log_event(e, &node, quiet, json));
+    let summary = watch(model, &root, &settings, &stop, wake, &status, &load, |e| {
+        log_event(e, &node, quiet, json)
+    });
     server.shutdown();
     if !quiet {
         match (&summary, json) {
             (Ok(s), false) => println!("stopped: {} done, {} failed", s.done, s.failed),
-            (Ok(s), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "done": s.done, "failed": s.failed, "stage_seconds_mean": status.stage_means()})),
+            (Ok(s), true) => println!(
+                "{}",
+                serde_json::json!({"state": "stopped", "node": node, "done": s.done, "failed": s.failed, "stage_seconds_mean": status.stage_means()})
+            ),
             (Err(_), false) => println!("stopped on an error"),
             (Err(e), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "error": e.to_string()})),
         }
@@ -199,14 +216,32 @@ fn log_event(e: &Event, node: &str, quiet: bool, json: bool) {
         Event::Blocked { scan, error } => eprintln!("blocked  {}: {error}", scan.display()),
         Event::ModelRefused { model, error } => eprintln!("model    {} refused: {error}", model.display()),
         _ if quiet => {}
-        Event::Claimed { scan, recovered } => println!("claimed  {}{}", scan.display(), if *recovered { " (left in processing by an earlier run)" } else { "" }),
+        Event::Claimed { scan, recovered } => println!(
+            "claimed  {}{}",
+            scan.display(),
+            if *recovered {
+                " (left in processing by an earlier run)"
+            } else {
+                ""
+            }
+        ),
         Event::Stage { scan, stage } => println!("stage    {} {}", scan.display(), stage.name()),
         Event::Retrying { scan, attempt, error } => println!("retrying {} (attempt {attempt}): {error}", scan.display()),
-        Event::Done { scan, cache, skipped } => println!("done     {} → {}{}", scan.display(), cache.display(), if *skipped { " (already up to date)" } else { "" }),
+        Event::Done { scan, cache, skipped } => println!(
+            "done     {} → {}{}",
+            scan.display(),
+            cache.display(),
+            if *skipped { " (already up to date)" } else { "" }
+        ),
         Event::Returned { scan } => println!("returned {} (not started; back in its ingest folder)", scan.display()),
-        Event::TakenOver { scan, from } => println!("takeover {} (claimed by {from}, whose heartbeat stopped; back in its ingest folder)", scan.display()),
+        Event::TakenOver { scan, from } => println!(
+            "takeover {} (claimed by {from}, whose heartbeat stopped; back in its ingest folder)",
+            scan.display()
+        ),
         Event::Vanished { scan } => println!("vanished {} (deleted after its claim; nothing to process)", scan.display()),
         Event::Swept { path } => println!("swept    {} (a temporary of a dead process)", path.display()),
-        Event::ModelReloaded { model, from, to } => println!("model    {} reloaded: {from} → {to} (used from the next job on)", model.display()),
+        Event::ModelReloaded { model, from, to } => {
+            println!("model    {} reloaded: {from} → {to} (used from the next job on)", model.display())
+        }
     }
 }

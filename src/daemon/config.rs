@@ -97,7 +97,10 @@ impl Default for WatchConfig {
             lease_s: 30,
             workers: StageCounts::default(),
             job: JobOptions::default(),
-            ingest: vec![IngestFolder { path: PathBuf::from("ingest"), job: JobOptions::default() }],
+            ingest: vec![IngestFolder {
+                path: PathBuf::from("ingest"),
+                job: JobOptions::default(),
+            }],
         }
     }
 }
@@ -106,7 +109,11 @@ impl Default for WatchConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{file}: cannot read the config file: {source}")]
-    Read { file: PathBuf, #[source] source: std::io::Error },
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: not a valid rigsynth watch config: {message}")]
     Parse { file: PathBuf, message: String },
     #[error("{file}: {what}")]
@@ -116,7 +123,10 @@ pub enum ConfigError {
 impl WatchConfig {
     /// Reads `file`; relative `root` and `model` paths are taken relative to its folder.
     pub fn load(file: &Path) -> Result<WatchConfig, ConfigError> {
-        let text = crate::confine::read_text(file, crate::confine::MAX_SMALL_BYTES).map_err(|source| ConfigError::Read { file: file.to_path_buf(), source })?;
+        let text = crate::confine::read_text(file, crate::confine::MAX_SMALL_BYTES).map_err(|source| ConfigError::Read {
+            file: file.to_path_buf(),
+            source,
+        })?;
         let mut c = WatchConfig::parse(&text, file)?;
         let base = file.parent().unwrap_or(Path::new(""));
         if c.root.is_relative() {
@@ -133,12 +143,18 @@ impl WatchConfig {
 
     /// Parses config text (not yet validated, paths as written); `file` names it in errors.
     pub fn parse(text: &str, file: &Path) -> Result<WatchConfig, ConfigError> {
-        toml::from_str(text).map_err(|e| ConfigError::Parse { file: file.to_path_buf(), message: e.to_string() })
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string(),
+        })
     }
 
     /// Checks the values (`file` names the source in errors).
     pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
-        let invalid = |what: String| ConfigError::Invalid { file: file.to_path_buf(), what };
+        let invalid = |what: String| ConfigError::Invalid {
+            file: file.to_path_buf(),
+            what,
+        };
         self.workers.validate().map_err(|w| invalid(format!("[workers]: {w}")))?;
         if self.poll_ms == 0 {
             return Err(invalid("poll_ms must be at least 1".into()));
@@ -157,15 +173,30 @@ impl WatchConfig {
         self.job.validate(file).map_err(|e| invalid(format!("[job]: {e}")))?;
         let mut seen = std::collections::BTreeSet::new();
         for f in &self.ingest {
-            let rel = inside_root(&f.path).ok_or_else(|| invalid(format!("ingest folder {}: must be a relative path inside the root (no '..')", f.path.display())))?;
-            let first = rel.components().next().and_then(|c| c.as_os_str().to_str()).unwrap_or_default().to_string();
+            let rel = inside_root(&f.path).ok_or_else(|| {
+                invalid(format!(
+                    "ingest folder {}: must be a relative path inside the root (no '..')",
+                    f.path.display()
+                ))
+            })?;
+            let first = rel
+                .components()
+                .next()
+                .and_then(|c| c.as_os_str().to_str())
+                .unwrap_or_default()
+                .to_string();
             if ["processing", "done", "failed", "out", "journal"].contains(&first.as_str()) {
-                return Err(invalid(format!("ingest folder {}: {first}/ is the daemon's own folder", f.path.display())));
+                return Err(invalid(format!(
+                    "ingest folder {}: {first}/ is the daemon's own folder",
+                    f.path.display()
+                )));
             }
             if !seen.insert(rel.clone()) {
                 return Err(invalid(format!("ingest folder {} is listed twice", f.path.display())));
             }
-            f.job.validate(file).map_err(|e| invalid(format!("ingest folder {}: {e}", f.path.display())))?;
+            f.job
+                .validate(file)
+                .map_err(|e| invalid(format!("ingest folder {}: {e}", f.path.display())))?;
         }
         Ok(())
     }
@@ -186,8 +217,15 @@ pub fn inside_root(path: &Path) -> Option<PathBuf> {
 
 /// This machine's host name (for the default node name), or "node".
 pub fn host_name() -> String {
-    let raw = std::fs::read_to_string("/proc/sys/kernel/hostname").ok().or_else(|| std::env::var("HOSTNAME").ok()).unwrap_or_default();
-    let clean: String = raw.trim().chars().filter(|c| c.is_ascii_alphanumeric() || "-_.".contains(*c)).collect();
+    let raw = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .unwrap_or_default();
+    let clean: String = raw
+        .trim()
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || "-_.".contains(*c))
+        .collect();
     if clean.is_empty() || clean.starts_with('.') {
         "node".to_string()
     } else {
@@ -207,7 +245,11 @@ fn schema_of(schema: schemars::Schema, file: &str, description: &str) -> serde_j
 
 /// The JSON Schema of the config file, as committed in `schemas/watch-config.schema.json`.
 pub fn schema() -> serde_json::Value {
-    schema_of(schemars::schema_for!(WatchConfig), "watch-config.schema.json", "The `rigsynth watch --config FILE` configuration (TOML; this schema describes its data model). Every setting is optional.")
+    schema_of(
+        schemars::schema_for!(WatchConfig),
+        "watch-config.schema.json",
+        "The `rigsynth watch --config FILE` configuration (TOML; this schema describes its data model). Every setting is optional.",
+    )
 }
 
 /// The daemon's generated schemas: (file name in `schemas/`, schema).
@@ -226,7 +268,13 @@ mod tests {
     #[test]
     fn the_documented_example_parses_and_bad_values_are_named() {
         let doc = include_str!("config.rs");
-        let example: String = doc.lines().skip_while(|l| !l.starts_with("//! ```toml")).skip(1).take_while(|l| !l.starts_with("//! ```")).map(|l| format!("{}\n", l.trim_start_matches("//!").trim_start())).collect();
+        let example: String = doc
+            .lines()
+            .skip_while(|l| !l.starts_with("//! ```toml"))
+            .skip(1)
+            .take_while(|l| !l.starts_with("//! ```"))
+            .map(|l| format!("{}\n", l.trim_start_matches("//!").trim_start()))
+            .collect();
         let c: WatchConfig = toml::from_str(&example).unwrap();
         c.validate(Path::new("x.toml")).unwrap();
         assert_eq!(c.ingest.len(), 2);
@@ -258,7 +306,10 @@ mod tests {
                 std::fs::write(&path, format!("{generated:#}\n")).unwrap();
             }
             let committed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-            assert_eq!(committed, generated, "{file} is stale: RIGSYNTH_WRITE_SCHEMAS=1 cargo test --release --lib committed_schemas");
+            assert_eq!(
+                committed, generated,
+                "{file} is stale: RIGSYNTH_WRITE_SCHEMAS=1 cargo test --release --lib committed_schemas"
+            );
         }
     }
 }

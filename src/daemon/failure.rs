@@ -11,7 +11,11 @@ use crate::pipeline::job::Stage;
 #[derive(Debug, thiserror::Error)]
 pub enum FailureError {
     #[error("{file}: cannot write the error report: {source}")]
-    Write { file: PathBuf, #[source] source: std::io::Error },
+    Write {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// What `<name>.error.json` holds.
@@ -43,7 +47,10 @@ impl ErrorReport {
 
     /// Writes the report to `path` atomically.
     pub fn write(&self, path: &Path) -> Result<(), FailureError> {
-        let write = |source| FailureError::Write { file: path.to_path_buf(), source };
+        let write = |source| FailureError::Write {
+            file: path.to_path_buf(),
+            source,
+        };
         let mut text = serde_json::to_vec_pretty(self).map_err(|e| write(std::io::Error::other(e)))?;
         text.push(b'\n');
         atomic::write_file(path, &text).map_err(write)
@@ -64,7 +71,16 @@ pub fn failed_name(name: &std::ffi::OsStr) -> String {
     if name.to_str().is_some() && lossy.len() <= MAX_FAILED_NAME {
         return lossy.into_owned();
     }
-    let clean: String = lossy.chars().map(|c| if c == char::REPLACEMENT_CHARACTER || c.is_control() { '_' } else { c }).collect();
+    let clean: String = lossy
+        .chars()
+        .map(|c| {
+            if c == char::REPLACEMENT_CHARACTER || c.is_control() {
+                '_'
+            } else {
+                c
+            }
+        })
+        .collect();
     let (stem, ext) = match clean.rsplit_once('.') {
         Some((s, e)) if !s.is_empty() && e.len() <= 8 => (s.to_string(), format!(".{e}")),
         _ => (clean.clone(), String::new()),
@@ -95,7 +111,12 @@ pub fn rfc3339(t: SystemTime) -> String {
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
-    format!("{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem / 60 % 60, rem % 60)
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
 }
 
 #[cfg(test)]
@@ -110,9 +131,16 @@ mod tests {
         assert_eq!(failed_name(OsStr::new("anna.obj")), "anna.obj");
         let long = format!("{}.obj", "é".repeat(125));
         let short = failed_name(OsStr::new(&long));
-        assert!(short.len() <= MAX_FAILED_NAME && short.ends_with(".obj") && short.contains('~'), "{short}");
+        assert!(
+            short.len() <= MAX_FAILED_NAME && short.ends_with(".obj") && short.contains('~'),
+            "{short}"
+        );
         assert!(format!(".{short}.error.json.tmp-4194304").len() <= 255);
-        assert_ne!(short, failed_name(OsStr::new(&format!("{}x.obj", "é".repeat(125)))), "distinct names stay distinct");
+        assert_ne!(
+            short,
+            failed_name(OsStr::new(&format!("{}x.obj", "é".repeat(125)))),
+            "distinct names stay distinct"
+        );
         let odd = failed_name(OsStr::from_bytes(b"bad\xff\xfe.obj"));
         assert!(odd.starts_with("bad__~") && odd.ends_with(".obj"), "{odd}");
     }
@@ -120,7 +148,10 @@ mod tests {
     #[test]
     fn rfc3339_dates() {
         assert_eq!(rfc3339(UNIX_EPOCH), "1970-01-01T00:00:00Z");
-        assert_eq!(rfc3339(UNIX_EPOCH + Duration::from_secs(951_782_400 + 3661)), "2000-02-29T01:01:01Z");
+        assert_eq!(
+            rfc3339(UNIX_EPOCH + Duration::from_secs(951_782_400 + 3661)),
+            "2000-02-29T01:01:01Z"
+        );
         assert_eq!(rfc3339(UNIX_EPOCH + Duration::from_secs(1_797_256_555)), "2026-12-14T13:55:55Z");
     }
 }

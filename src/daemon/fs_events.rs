@@ -37,7 +37,12 @@ impl FsEvents {
         };
         let mut watcher = match notify::recommended_watcher(handler) {
             Ok(w) => w,
-            Err(e) => return (FsEvents { _watcher: None }, Some(format!("file system events unavailable ({e}); polling only"))),
+            Err(e) => {
+                return (
+                    FsEvents { _watcher: None },
+                    Some(format!("file system events unavailable ({e}); polling only")),
+                )
+            }
         };
         let mut warning = None;
         for f in folders {

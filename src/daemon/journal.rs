@@ -27,9 +27,17 @@ pub const JOURNAL_FORMAT: &str = "rigsynth.journal/1";
 #[derive(Debug, thiserror::Error)]
 pub enum JournalError {
     #[error("{file}: cannot write the journal: {source}")]
-    Write { file: PathBuf, #[source] source: std::io::Error },
+    Write {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: cannot read the journal: {source}")]
-    Read { file: PathBuf, #[source] source: std::io::Error },
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: not a {JOURNAL_FORMAT} journal: {message} (move it away to start afresh; the scans in processing/ are then redone)")]
     Parse { file: PathBuf, message: String },
     #[error("{file}: another daemon with node name {node:?} is running on this root (give each daemon its own --node)")]
@@ -106,8 +114,14 @@ pub fn unix_now() -> u64 {
 
 /// Reads a journal file.
 pub fn read_journal(path: &Path) -> Result<JournalFile, JournalError> {
-    let bytes = crate::confine::read_regular(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| JournalError::Read { file: path.to_path_buf(), source })?;
-    let parse = |message: String| JournalError::Parse { file: path.to_path_buf(), message };
+    let bytes = crate::confine::read_regular(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| JournalError::Read {
+        file: path.to_path_buf(),
+        source,
+    })?;
+    let parse = |message: String| JournalError::Parse {
+        file: path.to_path_buf(),
+        message,
+    };
     let j: JournalFile = serde_json::from_slice(&bytes).map_err(|e| parse(e.to_string()))?;
     if j.format != JOURNAL_FORMAT {
         return Err(parse(format!("format is {:?}", j.format)));
@@ -119,13 +133,29 @@ impl Journal {
     /// Opens (or starts) the journal of `node` in `dir`, taking its lock. The jobs a previous
     /// run of this node left are kept: they are this run's to finish.
     pub fn open(dir: &Path, node: &str) -> Result<Journal, JournalError> {
-        std::fs::create_dir_all(dir).map_err(|source| JournalError::Write { file: dir.to_path_buf(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| JournalError::Write {
+            file: dir.to_path_buf(),
+            source,
+        })?;
         let path = dir.join(format!("{node}.json"));
         let lock_path = dir.join(format!("{node}.lock"));
-        let lock = File::options().create(true).truncate(false).write(true).open(&lock_path).map_err(|source| JournalError::Write { file: lock_path.clone(), source })?;
+        let lock = File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)
+            .map_err(|source| JournalError::Write {
+                file: lock_path.clone(),
+                source,
+            })?;
         match lock.try_lock() {
             Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => return Err(JournalError::NodeTaken { file: lock_path, node: node.to_string() }),
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(JournalError::NodeTaken {
+                    file: lock_path,
+                    node: node.to_string(),
+                })
+            }
             Err(std::fs::TryLockError::Error(source)) => return Err(JournalError::Write { file: lock_path, source }),
         }
         let (jobs, mut earlier_pids) = match std::fs::symlink_metadata(&path) {
@@ -160,7 +190,10 @@ impl Journal {
     /// Writes the journal durably (also the heartbeat).
     pub fn save(&mut self) -> Result<(), JournalError> {
         self.file.heartbeat = unix_now();
-        let write = |source| JournalError::Write { file: self.path.clone(), source };
+        let write = |source| JournalError::Write {
+            file: self.path.clone(),
+            source,
+        };
         let mut text = serde_json::to_vec_pretty(&self.file).map_err(|e| write(std::io::Error::other(e)))?;
         text.push(b'\n');
         match atomic::write_file(&self.path, &text) {
@@ -245,7 +278,8 @@ mod tests {
         let mut j = Journal::open(&dir, "node-a").unwrap();
         j.set("anna.obj", JobState::Claiming, None, Path::new("ingest")).unwrap();
         j.set("anna.obj", JobState::Claimed, None, Path::new("ingest")).unwrap();
-        j.set("anna.obj", JobState::Running, Some(Stage::GlobalFit), Path::new("ingest")).unwrap();
+        j.set("anna.obj", JobState::Running, Some(Stage::GlobalFit), Path::new("ingest"))
+            .unwrap();
         assert!(matches!(Journal::open(&dir, "node-a"), Err(JournalError::NodeTaken { .. })));
         let on_disk = read_journal(&dir.join("node-a.json")).unwrap();
         assert_eq!(on_disk.jobs["anna.obj"].stage, Some(Stage::GlobalFit));

@@ -23,7 +23,13 @@ struct Signature {
 
 fn signature(path: &Path) -> Option<Signature> {
     let m = std::fs::metadata(path).ok()?;
-    Some(Signature { dev: m.dev(), ino: m.ino(), len: m.len(), mtime: (m.mtime(), m.mtime_nsec()), ctime: (m.ctime(), m.ctime_nsec()) })
+    Some(Signature {
+        dev: m.dev(),
+        ino: m.ino(),
+        len: m.len(),
+        mtime: (m.mtime(), m.mtime_nsec()),
+        ctime: (m.ctime(), m.ctime_nsec()),
+    })
 }
 
 /// Watches one model file.
@@ -42,7 +48,13 @@ pub struct ModelWatch {
 impl ModelWatch {
     /// Watches `path`, whose current version is the one loaded.
     pub fn new(path: &Path, stable: Duration) -> ModelWatch {
-        ModelWatch { path: path.to_path_buf(), stable, current: signature(path), refused: None, settling: None }
+        ModelWatch {
+            path: path.to_path_buf(),
+            stable,
+            current: signature(path),
+            refused: None,
+            settling: None,
+        }
     }
 
     pub fn path(&self) -> &Path {

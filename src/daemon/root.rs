@@ -12,7 +12,12 @@ use crate::pipeline::inputs::is_temporary;
 #[derive(Debug, thiserror::Error)]
 pub enum RootError {
     #[error("{path}: {what}: {source}")]
-    Io { path: PathBuf, what: &'static str, #[source] source: io::Error },
+    Io {
+        path: PathBuf,
+        what: &'static str,
+        #[source]
+        source: io::Error,
+    },
 }
 
 fn io_err(path: &Path, what: &'static str) -> impl FnOnce(io::Error) -> RootError {
@@ -56,7 +61,10 @@ impl Root {
         let ingest_folders: Vec<(PathBuf, PathBuf)> = ingest.iter().map(|rel| (rel.clone(), root.join(rel))).collect();
         let r = Root {
             dir: root.to_path_buf(),
-            ingest: ingest_folders.first().map(|(_, p)| p.clone()).unwrap_or_else(|| root.join("ingest")),
+            ingest: ingest_folders
+                .first()
+                .map(|(_, p)| p.clone())
+                .unwrap_or_else(|| root.join("ingest")),
             ingest_folders,
             processing: root.join("processing"),
             done: root.join("done"),
@@ -64,7 +72,12 @@ impl Root {
             out: root.join("out"),
             journal: root.join("journal"),
         };
-        for d in r.ingest_folders.iter().map(|(_, p)| p).chain([&r.processing, &r.done, &r.failed, &r.out, &r.journal]) {
+        for d in r
+            .ingest_folders
+            .iter()
+            .map(|(_, p)| p)
+            .chain([&r.processing, &r.done, &r.failed, &r.out, &r.journal])
+        {
             fs::create_dir_all(d).map_err(io_err(d, "cannot create the folder"))?;
         }
         Ok(r)
@@ -85,7 +98,11 @@ impl Root {
 
     /// The full path of the ingest folder `rel` (the first one when `rel` is not configured).
     pub fn ingest_dir(&self, rel: &Path) -> &Path {
-        self.ingest_folders.iter().find(|(r, _)| r == rel).map(|(_, p)| p.as_path()).unwrap_or(&self.ingest)
+        self.ingest_folders
+            .iter()
+            .find(|(r, _)| r == rel)
+            .map(|(_, p)| p.as_path())
+            .unwrap_or(&self.ingest)
     }
 
     /// Every visible, non-temporary file in `dir` (scans and sidecars), sorted by path.
@@ -99,7 +116,11 @@ impl Root {
             }
             let Ok(meta) = entry.metadata() else { continue };
             if meta.is_file() {
-                out.push(Seen { path: entry.path(), bytes: meta.len(), modified: meta.modified().ok() });
+                out.push(Seen {
+                    path: entry.path(),
+                    bytes: meta.len(),
+                    modified: meta.modified().ok(),
+                });
             }
         }
         out.sort_by(|a, b| a.path.cmp(&b.path));
@@ -116,7 +137,10 @@ impl Root {
             let name = entry.file_name();
             let lossy = name.to_string_lossy();
             let path = entry.path();
-            if is_temporary(&lossy) || MeshFormat::from_path(&path).is_none() || super::sidecar::KINDS.iter().any(|k| lossy.ends_with(&format!(".{k}.json"))) {
+            if is_temporary(&lossy)
+                || MeshFormat::from_path(&path).is_none()
+                || super::sidecar::KINDS.iter().any(|k| lossy.ends_with(&format!(".{k}.json")))
+            {
                 continue;
             }
             let Ok(meta) = entry.metadata() else { continue };
@@ -125,7 +149,8 @@ impl Root {
             } else if meta.is_file() {
                 continue;
             } else if meta.file_type().is_symlink() {
-                "it is a symbolic link; the daemon takes only regular files (copy the scan into the folder instead of linking it)".to_string()
+                "it is a symbolic link; the daemon takes only regular files (copy the scan into the folder instead of linking it)"
+                    .to_string()
             } else {
                 format!("it is {}, not a scan file", crate::confine::kind_of(&meta))
             };
@@ -184,7 +209,11 @@ impl Root {
             // A file that vanished between the listing and here was claimed by someone else.
             let Ok(meta) = entry.metadata() else { continue };
             if meta.is_file() {
-                out.push(Seen { path, bytes: meta.len(), modified: meta.modified().ok() });
+                out.push(Seen {
+                    path,
+                    bytes: meta.len(),
+                    modified: meta.modified().ok(),
+                });
             }
         }
         out.sort_by(|a, b| a.path.cmp(&b.path));

@@ -63,7 +63,11 @@ pub fn raise_open_file_limit() -> std::io::Result<(u64, u64)> {
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
     #[error("cannot listen on {addr}: {source} (another daemon on this port? pick another with --listen, or --listen off)")]
-    Bind { addr: String, #[source] source: std::io::Error },
+    Bind {
+        addr: String,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("invalid --listen address {0:?} (expected host:port, e.g. 127.0.0.1:9478, or off)")]
     Address(String),
     #[error("cannot start the async runtime: {0}")]
@@ -86,12 +90,21 @@ impl Server {
             None
         } else {
             let addr: SocketAddr = listen.parse().map_err(|_| ServerError::Address(listen.to_string()))?;
-            let l = std::net::TcpListener::bind(addr).map_err(|source| ServerError::Bind { addr: listen.to_string(), source })?;
-            l.set_nonblocking(true).map_err(|source| ServerError::Bind { addr: listen.to_string(), source })?;
+            let l = std::net::TcpListener::bind(addr).map_err(|source| ServerError::Bind {
+                addr: listen.to_string(),
+                source,
+            })?;
+            l.set_nonblocking(true).map_err(|source| ServerError::Bind {
+                addr: listen.to_string(),
+                source,
+            })?;
             Some(l)
         };
         let addr = listener.as_ref().and_then(|l| l.local_addr().ok());
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(ServerError::Runtime)?;
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(ServerError::Runtime)?;
         // Install the signal handlers before returning, so no early signal kills the process.
         let signals = rt.block_on(async {
             use tokio::signal::unix::{signal, SignalKind};
@@ -145,7 +158,11 @@ impl Server {
                 });
             })
             .map_err(ServerError::Runtime)?;
-        Ok(Server { addr, shutdown: Some(tx), thread: Some(thread) })
+        Ok(Server {
+            addr,
+            shutdown: Some(tx),
+            thread: Some(thread),
+        })
     }
 
     /// Stops the endpoint and joins the thread.
@@ -191,7 +208,11 @@ async fn respond(req: Request<Incoming>, status: Arc<Status>) -> Result<Response
     }
     Ok(match req.uri().path() {
         "/healthz" => reply(200, "text/plain", "ok\n".into()),
-        "/metrics" => reply(200, "application/openmetrics-text; version=1.0.0; charset=utf-8", status.metrics_text()),
+        "/metrics" => reply(
+            200,
+            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+            status.metrics_text(),
+        ),
         "/jobs" => reply(200, "application/json", format!("{:#}\n", status.jobs_json())),
         _ => reply(404, "text/plain", "not found: try /healthz, /metrics or /jobs\n".into()),
     })

@@ -12,9 +12,9 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::dataset::Units;
 use crate::pipeline::options::JobOptions;
 use crate::synth::Method;
-use crate::dataset::Units;
 
 /// The kinds of sidecar.
 pub const KINDS: [&str; 2] = ["landmarks", "job"];
@@ -28,7 +28,11 @@ pub enum SidecarError {
     #[error("{file}: the sidecar resolves to {target}, outside the root {root}")]
     OutsideRoot { file: PathBuf, target: PathBuf, root: PathBuf },
     #[error("{file}: cannot read the sidecar: {source}")]
-    Read { file: PathBuf, #[source] source: std::io::Error },
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: not a valid job sidecar: {message}")]
     Parse { file: PathBuf, message: String },
 }
@@ -37,17 +41,31 @@ pub use crate::sidecar::sidecar_path;
 
 /// The sidecars of `scan` that exist, as (kind, path).
 pub fn sidecars_of(scan: &Path) -> Vec<(&'static str, PathBuf)> {
-    KINDS.iter().map(|&k| (k, sidecar_path(scan, k))).filter(|(_, p)| std::fs::symlink_metadata(p).is_ok()).collect()
+    KINDS
+        .iter()
+        .map(|&k| (k, sidecar_path(scan, k)))
+        .filter(|(_, p)| std::fs::symlink_metadata(p).is_ok())
+        .collect()
 }
 
 /// Refuses `file` when it resolves (through symbolic links) outside `root`.
 pub fn check_inside(file: &Path, root: &Path) -> Result<(), SidecarError> {
-    let target = std::fs::canonicalize(file).map_err(|source| SidecarError::Read { file: file.to_path_buf(), source })?;
-    let root_c = std::fs::canonicalize(root).map_err(|source| SidecarError::Read { file: root.to_path_buf(), source })?;
+    let target = std::fs::canonicalize(file).map_err(|source| SidecarError::Read {
+        file: file.to_path_buf(),
+        source,
+    })?;
+    let root_c = std::fs::canonicalize(root).map_err(|source| SidecarError::Read {
+        file: root.to_path_buf(),
+        source,
+    })?;
     if target.starts_with(&root_c) {
         Ok(())
     } else {
-        Err(SidecarError::OutsideRoot { file: file.to_path_buf(), target, root: root_c })
+        Err(SidecarError::OutsideRoot {
+            file: file.to_path_buf(),
+            target,
+            root: root_c,
+        })
     }
 }
 
@@ -74,18 +92,29 @@ pub struct JobSidecar {
 /// Reads the job sidecar `file` (checked to lie inside `root`).
 pub fn read_job(file: &Path, root: &Path) -> Result<JobOptions, SidecarError> {
     check_inside(file, root)?;
-    let bytes = crate::confine::read_regular(file, crate::confine::MAX_SMALL_BYTES).map_err(|source| SidecarError::Read { file: file.to_path_buf(), source })?;
+    let bytes = crate::confine::read_regular(file, crate::confine::MAX_SMALL_BYTES).map_err(|source| SidecarError::Read {
+        file: file.to_path_buf(),
+        source,
+    })?;
     parse_job(&bytes, file)
 }
 
 /// Parses and checks job sidecar bytes; `file` is only used in errors.
 pub fn parse_job(bytes: &[u8], file: &Path) -> Result<JobOptions, SidecarError> {
-    let parse = |message: String| SidecarError::Parse { file: file.to_path_buf(), message };
+    let parse = |message: String| SidecarError::Parse {
+        file: file.to_path_buf(),
+        message,
+    };
     let j: JobSidecar = serde_json::from_slice(bytes).map_err(|e| parse(e.to_string()))?;
     if j.format != JOB_FORMAT {
         return Err(parse(format!("format is {:?}, expected {JOB_FORMAT:?}", j.format)));
     }
-    let options = JobOptions { method: j.method, expressions: j.expressions, formats: j.formats, units: j.units };
+    let options = JobOptions {
+        method: j.method,
+        expressions: j.expressions,
+        formats: j.formats,
+        units: j.units,
+    };
     options.validate(file).map_err(|e| parse(e.to_string()))?;
     Ok(options)
 }

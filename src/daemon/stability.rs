@@ -17,7 +17,10 @@ pub struct Stability {
 
 impl Stability {
     pub fn new(period: Duration) -> Stability {
-        Stability { period, state: HashMap::new() }
+        Stability {
+            period,
+            state: HashMap::new(),
+        }
     }
 
     /// Records a listing made at `now`; returns the files unchanged for the period, in the
@@ -50,12 +53,21 @@ mod tests {
     fn a_growing_file_is_not_ready() {
         let mut st = Stability::new(Duration::from_millis(100));
         let t0 = Instant::now();
-        let seen = |bytes| vec![Seen { path: PathBuf::from("a.obj"), bytes, modified: None }];
+        let seen = |bytes| {
+            vec![Seen {
+                path: PathBuf::from("a.obj"),
+                bytes,
+                modified: None,
+            }]
+        };
         assert!(st.observe(&seen(10), t0).is_empty());
         assert!(st.observe(&seen(20), t0 + Duration::from_millis(150)).is_empty(), "grew");
         assert!(st.observe(&seen(20), t0 + Duration::from_millis(200)).is_empty(), "not yet stable");
         assert_eq!(st.observe(&seen(20), t0 + Duration::from_millis(260)), vec![PathBuf::from("a.obj")]);
         assert!(st.observe(&[], t0 + Duration::from_millis(300)).is_empty());
-        assert!(st.observe(&seen(20), t0 + Duration::from_millis(500)).is_empty(), "forgotten, seen anew");
+        assert!(
+            st.observe(&seen(20), t0 + Duration::from_millis(500)).is_empty(),
+            "forgotten, seen anew"
+        );
     }
 }

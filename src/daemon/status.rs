@@ -91,21 +91,55 @@ impl Status {
         let waiting = Gauge::<i64, AtomicI64>::default();
         let heartbeat = Gauge::<i64, AtomicI64>::default();
         let retries = Counter::<u64, AtomicU64>::default();
-        registry.register("jobs_finished", "Jobs finished since start, by outcome (done, skipped, failed, returned)", finished.clone());
-        registry.register("jobs", "Jobs claimed by this daemon now, by state (claimed = waiting for the pipeline; else the stage)", current.clone());
+        registry.register(
+            "jobs_finished",
+            "Jobs finished since start, by outcome (done, skipped, failed, returned)",
+            finished.clone(),
+        );
+        registry.register(
+            "jobs",
+            "Jobs claimed by this daemon now, by state (claimed = waiting for the pipeline; else the stage)",
+            current.clone(),
+        );
         registry.register("stage_seconds", "Time a job spends in each pipeline stage", stage_seconds.clone());
         registry.register("stage_queue_depth", "Jobs waiting for a worker of each stage", queued.clone());
         registry.register("stage_busy_workers", "Workers of each stage working on a job", busy.clone());
-        registry.register("ingest_waiting_scans", "Scans in the ingest folders not claimed yet", waiting.clone());
-        registry.register("heartbeat_unixtime", "When the daemon last wrote its journal (seconds since 1970)", heartbeat.clone());
+        registry.register(
+            "ingest_waiting_scans",
+            "Scans in the ingest folders not claimed yet",
+            waiting.clone(),
+        );
+        registry.register(
+            "heartbeat_unixtime",
+            "When the daemon last wrote its journal (seconds since 1970)",
+            heartbeat.clone(),
+        );
         registry.register("retries", "Transient failures retried", retries.clone());
         for state in ["done", "skipped", "failed", "returned"] {
             let _ = finished.get_or_create(&StateLabel { state: state.into() });
         }
         for stage in Stage::PIPELINE {
-            let _ = stage_seconds.get_or_create(&StageLabel { stage: stage.name().into() });
+            let _ = stage_seconds.get_or_create(&StageLabel {
+                stage: stage.name().into(),
+            });
         }
-        Status { registry, finished, current, stage_seconds, queued, busy, waiting, heartbeat, retries, load, jobs: Mutex::new(BTreeMap::new()), stage_totals: Mutex::new(BTreeMap::new()), model: Mutex::new((String::new(), String::new())), node: node.into(), root: root.into() }
+        Status {
+            registry,
+            finished,
+            current,
+            stage_seconds,
+            queued,
+            busy,
+            waiting,
+            heartbeat,
+            retries,
+            load,
+            jobs: Mutex::new(BTreeMap::new()),
+            stage_totals: Mutex::new(BTreeMap::new()),
+            model: Mutex::new((String::new(), String::new())),
+            node: node.into(),
+            root: root.into(),
+        }
     }
 
     fn jobs(&self) -> std::sync::MutexGuard<'_, BTreeMap<u64, JobView>> {
@@ -128,7 +162,11 @@ impl Status {
         }
         jobs.insert(view.id, view);
         if finished {
-            let done: Vec<u64> = jobs.iter().filter(|(_, v)| matches!(v.state.as_str(), "done" | "skipped" | "failed" | "returned")).map(|(&id, _)| id).collect();
+            let done: Vec<u64> = jobs
+                .iter()
+                .filter(|(_, v)| matches!(v.state.as_str(), "done" | "skipped" | "failed" | "returned"))
+                .map(|(&id, _)| id)
+                .collect();
             for id in done.iter().take(done.len().saturating_sub(KEEP_FINISHED)) {
                 jobs.remove(id);
             }
@@ -170,7 +208,10 @@ impl Status {
 
     /// `/metrics`: the text exposition.
     pub fn metrics_text(&self) -> String {
-        let mut by_state: BTreeMap<String, i64> = std::iter::once("claimed").chain(Stage::PIPELINE.iter().map(|s| s.name())).map(|s| (s.to_string(), 0)).collect();
+        let mut by_state: BTreeMap<String, i64> = std::iter::once("claimed")
+            .chain(Stage::PIPELINE.iter().map(|s| s.name()))
+            .map(|s| (s.to_string(), 0))
+            .collect();
         for v in self.jobs().values() {
             match v.state.as_str() {
                 "claimed" => *by_state.entry("claimed".into()).or_default() += 1,
@@ -182,7 +223,9 @@ impl Status {
             self.current.get_or_create(&StateLabel { state }).set(n);
         }
         for stage in Stage::PIPELINE {
-            let l = StageLabel { stage: stage.name().into() };
+            let l = StageLabel {
+                stage: stage.name().into(),
+            };
             self.queued.get_or_create(&l).set(self.load.queued(stage) as i64);
             self.busy.get_or_create(&l).set(self.load.busy(stage) as i64);
         }
@@ -195,6 +238,11 @@ impl Status {
 
     /// Mean seconds per stage over the finished jobs that went through it.
     pub fn stage_means(&self) -> BTreeMap<String, f64> {
-        self.stage_totals.lock().unwrap_or_else(PoisonError::into_inner).iter().map(|(k, &(s, n))| (k.clone(), s / n.max(1) as f64)).collect()
+        self.stage_totals
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .iter()
+            .map(|(k, &(s, n))| (k.clone(), s / n.max(1) as f64))
+            .collect()
     }
 }

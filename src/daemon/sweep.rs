@@ -112,12 +112,24 @@ mod tests {
         let (removed, left) = sweep(&root, "n1", &BTreeSet::from([dead]));
         assert_eq!(removed.len(), 4, "{removed:?}");
         assert!(left.is_empty());
-        let names = |p: &Path| -> Vec<String> { std::fs::read_dir(p).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect() };
+        let names = |p: &Path| -> Vec<String> {
+            std::fs::read_dir(p)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect()
+        };
         let mut out = names(&root.out);
         out.sort();
-        assert_eq!(out, [format!(".carl.tmp-{live}"), ".dora.tmp-999999999".to_string()], "a live pid's and another node's stay");
+        assert_eq!(
+            out,
+            [format!(".carl.tmp-{live}"), ".dora.tmp-999999999".to_string()],
+            "a live pid's and another node's stay"
+        );
         assert!(names(&root.failed).is_empty());
-        assert_eq!(names(&root.journal).iter().filter(|n| n.contains(".tmp-")).collect::<Vec<_>>(), [".n2.json.tmp-999999998"]);
+        assert_eq!(
+            names(&root.journal).iter().filter(|n| n.contains(".tmp-")).collect::<Vec<_>>(),
+            [".n2.json.tmp-999999998"]
+        );
         assert_eq!(names(&root.ingest).len(), 1, "ingest folders are never swept");
     }
 }

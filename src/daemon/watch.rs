@@ -122,7 +122,15 @@ impl Event {
     /// The scan (or file) the event is about.
     pub fn scan(&self) -> &Path {
         match self {
-            Event::Claimed { scan, .. } | Event::Stage { scan, .. } | Event::Retrying { scan, .. } | Event::Done { scan, .. } | Event::Failed { scan, .. } | Event::Returned { scan } | Event::TakenOver { scan, .. } | Event::Blocked { scan, .. } | Event::Vanished { scan } => scan,
+            Event::Claimed { scan, .. }
+            | Event::Stage { scan, .. }
+            | Event::Retrying { scan, .. }
+            | Event::Done { scan, .. }
+            | Event::Failed { scan, .. }
+            | Event::Returned { scan }
+            | Event::TakenOver { scan, .. }
+            | Event::Blocked { scan, .. }
+            | Event::Vanished { scan } => scan,
             Event::Swept { path } => path,
             Event::ModelReloaded { model, .. } | Event::ModelRefused { model, .. } => model,
         }
@@ -192,9 +200,32 @@ struct LoopState {
 /// Runs the daemon on `root` with `model` until `stop` is set (then in-flight scans finish and
 /// claimed, unstarted ones go back to their ingest folder) or, with `exit_when_idle`, until
 /// there is nothing to do. `wake` interrupts the loop's waits (signals send on it).
-pub fn watch(model: Model, root: &Root, settings: &WatchSettings, stop: &AtomicBool, wake: (crossbeam_channel::Sender<()>, Receiver<()>), status: &Status, load: &Arc<StageLoad>, log: impl FnMut(&Event)) -> Result<WatchSummary, WatchError> {
+pub fn watch(
+    model: Model,
+    root: &Root,
+    settings: &WatchSettings,
+    stop: &AtomicBool,
+    wake: (crossbeam_channel::Sender<()>, Receiver<()>),
+    status: &Status,
+    load: &Arc<StageLoad>,
+    log: impl FnMut(&Event),
+) -> Result<WatchSummary, WatchError> {
     let journal = Journal::open(&root.journal, &settings.node)?;
-    let mut d = Daemon { root, settings, synth: settings.synth.clone(), status, journal, claims: HashMap::new(), next_id: 0, summary: WatchSummary::default(), log, warned: HashMap::new(), blocked: HashMap::new(), blocked_said: HashMap::new(), unlisted: BTreeSet::new() };
+    let mut d = Daemon {
+        root,
+        settings,
+        synth: settings.synth.clone(),
+        status,
+        journal,
+        claims: HashMap::new(),
+        next_id: 0,
+        summary: WatchSummary::default(),
+        log,
+        warned: HashMap::new(),
+        blocked: HashMap::new(),
+        blocked_said: HashMap::new(),
+        unlisted: BTreeSet::new(),
+    };
     d.sweep();
     let (wake_tx, wake_rx) = wake;
     let folders: Vec<PathBuf> = root.ingest_folders.iter().map(|(_, p)| p.clone()).collect();
@@ -216,7 +247,10 @@ pub fn watch(model: Model, root: &Root, settings: &WatchSettings, stop: &AtomicB
         model_watch: settings.model_path.as_deref().map(|p| ModelWatch::new(p, settings.stable)),
     };
     let mut model = model;
-    status.set_model(&settings.model_path.as_deref().map(|p| p.display().to_string()).unwrap_or_default(), &model.info.content_hash);
+    status.set_model(
+        &settings.model_path.as_deref().map(|p| p.display().to_string()).unwrap_or_default(),
+        &model.info.content_hash,
+    );
     let result = loop {
         let ctx = ModelContext::new(&model, &d.synth.solve, d.synth.coarse_weight);
         let next = d.generation(&ctx, &mut st, stop, &wake_rx, load);
@@ -224,8 +258,15 @@ pub fn watch(model: Model, root: &Root, settings: &WatchSettings, stop: &AtomicB
         match next {
             Some(new) => {
                 let path = settings.model_path.clone().unwrap_or_default();
-                (d.log)(&Event::ModelReloaded { model: path, from: model.info.id(), to: new.info.id() });
-                status.set_model(&settings.model_path.as_deref().map(|p| p.display().to_string()).unwrap_or_default(), &new.info.content_hash);
+                (d.log)(&Event::ModelReloaded {
+                    model: path,
+                    from: model.info.id(),
+                    to: new.info.id(),
+                });
+                status.set_model(
+                    &settings.model_path.as_deref().map(|p| p.display().to_string()).unwrap_or_default(),
+                    &new.info.content_hash,
+                );
                 d.synth = settings.synth.retuned_for(&new, &settings.overrides);
                 model = new;
             }
@@ -320,7 +361,14 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
 
     /// One pipeline generation on `ctx`'s model: until stopped (`None`) or until a new model is
     /// loaded and the pipeline has drained (`Some`, to be run next).
-    fn generation(&mut self, ctx: &ModelContext<'_>, st: &mut LoopState, stop: &AtomicBool, wake_rx: &Receiver<()>, load: &Arc<StageLoad>) -> Option<Model> {
+    fn generation(
+        &mut self,
+        ctx: &ModelContext<'_>,
+        st: &mut LoopState,
+        stop: &AtomicBool,
+        wake_rx: &Receiver<()>,
+        load: &Arc<StageLoad>,
+    ) -> Option<Model> {
         let settings = self.settings;
         let root = self.root;
         let capacity = settings.pipeline.workers.capacity();
@@ -398,7 +446,9 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                         continue;
                     }
                     // Sidecars being written must have settled too (links are checked later).
-                    let settling = sidecar::sidecars_of(scan).iter().any(|(_, side)| listing.iter().any(|f| &f.path == side) && !ready.contains(side));
+                    let settling = sidecar::sidecars_of(scan)
+                        .iter()
+                        .any(|(_, side)| listing.iter().any(|f| &f.path == side) && !ready.contains(side));
                     if settling {
                         continue;
                     }
@@ -430,12 +480,18 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                                 Ok(()) => next_model = Some(m),
                                 Err(error) => {
                                     let model = mw.path().to_path_buf();
-                                    (self.log)(&Event::ModelRefused { model, error: format!("{error}; still using {}", ctx.model.info.id()) });
+                                    (self.log)(&Event::ModelRefused {
+                                        model,
+                                        error: format!("{error}; still using {}", ctx.model.info.id()),
+                                    });
                                 }
                             },
                             Some(Err(e)) => {
                                 let model = mw.path().to_path_buf();
-                                (self.log)(&Event::ModelRefused { model, error: format!("{e}; still using {}", ctx.model.info.id()) });
+                                (self.log)(&Event::ModelRefused {
+                                    model,
+                                    error: format!("{e}; still using {}", ctx.model.info.id()),
+                                });
                             }
                             None => {}
                         }
@@ -447,7 +503,10 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                 // Wait for the next thing to do: a pipeline event, a file system event or
                 // signal, a file becoming stable, or the poll period.
                 let mut deadline = now + settings.poll;
-                for t in [st.tracker.next_deadline(), st.model_watch.as_ref().and_then(|m| m.next_deadline())].into_iter().flatten() {
+                for t in [st.tracker.next_deadline(), st.model_watch.as_ref().and_then(|m| m.next_deadline())]
+                    .into_iter()
+                    .flatten()
+                {
                     if t > now {
                         deadline = deadline.min(t + Duration::from_millis(5));
                     }
@@ -478,7 +537,8 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
     fn check_options(&self, model: &Model) -> Result<(), String> {
         let synth = self.settings.synth.retuned_for(model, &self.settings.overrides);
         for ((rel, _), o) in self.root.ingest_folders.iter().zip(&self.settings.options) {
-            o.settings(model, &synth, rel).map_err(|e| format!("ingest folder {}: {e}", rel.display()))?;
+            o.settings(model, &synth, rel)
+                .map_err(|e| format!("ingest folder {}: {e}", rel.display()))?;
         }
         Ok(())
     }
@@ -495,12 +555,15 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
         let to_name = to.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let error = format!("{}: {why}", path.display());
         let report_path = self.root.failed.join(format!("{to_name}.error.json"));
-        let moved = ErrorReport::new(&to_name, Stage::Ingest, &error).write(&report_path).map_err(|e| e.to_string()).and_then(|()| {
-            Root::move_to(path, &to).and_then(|()| Root::move_sidecars(path, &to)).map_err(|e| {
-                let _ = std::fs::remove_file(&report_path);
-                e.to_string()
-            })
-        });
+        let moved = ErrorReport::new(&to_name, Stage::Ingest, &error)
+            .write(&report_path)
+            .map_err(|e| e.to_string())
+            .and_then(|()| {
+                Root::move_to(path, &to).and_then(|()| Root::move_sidecars(path, &to)).map_err(|e| {
+                    let _ = std::fs::remove_file(&report_path);
+                    e.to_string()
+                })
+            });
         match moved {
             Ok(()) => {
                 self.blocked_said.remove(path);
@@ -508,12 +571,27 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                 let id = self.next_id;
                 self.next_id += 1;
                 let now = rfc3339(SystemTime::now());
-                let mut v = JobView { id, scan: to_name, origin: String::new(), state: "failed".into(), stage: Some(Stage::Ingest), claimed: now.clone(), updated: now, cache: None, error: Some(error.clone()), seconds: Default::default() };
+                let mut v = JobView {
+                    id,
+                    scan: to_name,
+                    origin: String::new(),
+                    state: "failed".into(),
+                    stage: Some(Stage::Ingest),
+                    claimed: now.clone(),
+                    updated: now,
+                    cache: None,
+                    error: Some(error.clone()),
+                    seconds: Default::default(),
+                };
                 if let Some((rel, _)) = self.root.ingest_folders.iter().find(|(_, p)| Some(p.as_path()) == path.parent()) {
                     v.origin = rel.display().to_string();
                 }
                 self.status.upsert(v);
-                (self.log)(&Event::Failed { scan: to, stage: Stage::Ingest, error });
+                (self.log)(&Event::Failed {
+                    scan: to,
+                    stage: Stage::Ingest,
+                    error,
+                });
             }
             Err(more) => self.block(path, format!("{error}; and it cannot be moved to failed/: {more}")),
         }
@@ -522,12 +600,16 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
     /// `path` cannot be claimed or moved now: tried again after a while; the reason is logged
     /// when it is new for that path.
     fn block(&mut self, path: &Path, error: String) {
-        self.blocked.insert(path.to_path_buf(), Instant::now() + blocked_retry(self.settings.poll));
+        self.blocked
+            .insert(path.to_path_buf(), Instant::now() + blocked_retry(self.settings.poll));
         // The retry delay in the message is not part of what makes it new.
         let key = error.split("; left in its folder").next().unwrap_or(&error).to_string();
         if self.blocked_said.get(path) != Some(&key) {
             self.blocked_said.insert(path.to_path_buf(), key);
-            (self.log)(&Event::Blocked { scan: path.to_path_buf(), error });
+            (self.log)(&Event::Blocked {
+                scan: path.to_path_buf(),
+                error,
+            });
         }
     }
 
@@ -537,7 +619,12 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
         self.journal_set(&name, JobState::Claimed, None, &origin);
         let id = self.next_id;
         self.next_id += 1;
-        let claim = Claim { path: path.clone(), name, origin, claimed: rfc3339(SystemTime::now()) };
+        let claim = Claim {
+            path: path.clone(),
+            name,
+            origin,
+            claimed: rfc3339(SystemTime::now()),
+        };
         self.status.upsert(view(id, &claim, "claimed", None));
         self.claims.insert(id, claim);
         (self.log)(&Event::Claimed { scan: path, recovered });
@@ -599,14 +686,20 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                 continue;
             }
             let owner = peers.iter().find(|p| p.jobs.contains_key(&name));
-            let origin = owner.and_then(|p| p.jobs.get(&name)).map(|r| r.origin.clone()).unwrap_or_else(|| self.root.ingest_folders[0].0.clone());
+            let origin = owner
+                .and_then(|p| p.jobs.get(&name))
+                .map(|r| r.origin.clone())
+                .unwrap_or_else(|| self.root.ingest_folders[0].0.clone());
             match owner {
                 Some(p) if alive(p) => continue,
                 None if !any_alive => ids.push(self.add(s.path.clone(), origin, true)),
                 None => {
                     // Perhaps a peer's claim that is being journalled right now: only once it
                     // is older than the lease.
-                    let age = s.modified.and_then(|m| SystemTime::now().duration_since(m).ok()).unwrap_or_default();
+                    let age = s
+                        .modified
+                        .and_then(|m| SystemTime::now().duration_since(m).ok())
+                        .unwrap_or_default();
                     let ctime_age = ctime_age(&s.path).unwrap_or(age);
                     if ctime_age > self.settings.lease {
                         self.take_over(&s.path, &origin, "nobody");
@@ -626,7 +719,10 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
         match Root::put_back(path, &dir) {
             Ok(true) => {
                 let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                (self.log)(&Event::TakenOver { scan: dir.join(name), from: from.to_string() });
+                (self.log)(&Event::TakenOver {
+                    scan: dir.join(name),
+                    from: from.to_string(),
+                });
             }
             Ok(false) => {}
             Err(e) => self.warn("takeover", format!("{e} (tried again with the next orphan check)")),
@@ -639,7 +735,13 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
     /// tried again after a while.
     fn claim(&mut self, scan: &Path) -> Option<u64> {
         let name = scan.file_name().map(|n| n.to_string_lossy().into_owned())?;
-        let origin = self.root.ingest_folders.iter().find(|(_, p)| Some(p.as_path()) == scan.parent()).map(|(r, _)| r.clone()).unwrap_or_default();
+        let origin = self
+            .root
+            .ingest_folders
+            .iter()
+            .find(|(_, p)| Some(p.as_path()) == scan.parent())
+            .map(|(r, _)| r.clone())
+            .unwrap_or_default();
         if self.journal.file.jobs.contains_key(&name) {
             return None;
         }
@@ -665,7 +767,13 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
             }
             Err(e) => {
                 self.journal_remove(&name);
-                block(self, format!("{e}; left in its folder, tried again in {} s", blocked_retry(self.settings.poll).as_secs()));
+                block(
+                    self,
+                    format!(
+                        "{e}; left in its folder, tried again in {} s",
+                        blocked_retry(self.settings.poll).as_secs()
+                    ),
+                );
                 None
             }
         }
@@ -690,12 +798,26 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                     _ => check_inside(&side, &self.root.dir).map_err(|e| e.to_string())?,
                 }
             }
-            options.settings(ctx.model, &self.synth, &sidecar::sidecar_path(&c.path, "job")).map_err(|e| e.to_string())
+            options
+                .settings(ctx.model, &self.synth, &sidecar::sidecar_path(&c.path, "job"))
+                .map_err(|e| e.to_string())
         })();
         match settings {
-            Ok(settings) => Some(JobInput { id, scan: c.path.clone(), out: self.root.out.clone(), settings }),
+            Ok(settings) => Some(JobInput {
+                id,
+                scan: c.path.clone(),
+                out: self.root.out.clone(),
+                settings,
+            }),
             Err(error) => {
-                self.finish(id, Outcome::Failed { stage: Stage::Ingest, error }, Vec::new());
+                self.finish(
+                    id,
+                    Outcome::Failed {
+                        stage: Stage::Ingest,
+                        error,
+                    },
+                    Vec::new(),
+                );
                 None
             }
         }
@@ -713,7 +835,11 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
             PipelineEvent::Retrying { id, attempt, error } => {
                 if let Some(c) = self.claims.get(&id) {
                     self.status.retried();
-                    (self.log)(&Event::Retrying { scan: c.path.clone(), attempt, error });
+                    (self.log)(&Event::Retrying {
+                        scan: c.path.clone(),
+                        attempt,
+                        error,
+                    });
                 }
             }
             PipelineEvent::Finished { id, outcome, seconds } => {
@@ -728,7 +854,10 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
     fn vanished(&mut self, id: u64) {
         let Some(c) = self.claims.remove(&id) else { return };
         for (kind, side) in sidecar::sidecars_of(&c.path) {
-            let to = Root::free_name(&self.root.failed, &format!("{}.{kind}.json", failed_name(std::ffi::OsStr::new(&c.name))));
+            let to = Root::free_name(
+                &self.root.failed,
+                &format!("{}.{kind}.json", failed_name(std::ffi::OsStr::new(&c.name))),
+            );
             if let Err(e) = Root::move_to(&side, &to) {
                 tracing::warn!("{e}");
             }
@@ -759,7 +888,11 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                         self.summary.done += 1;
                         v.state = if skipped { "skipped" } else { "done" }.into();
                         v.cache = Some(dir.display().to_string());
-                        Event::Done { scan: to, cache: dir, skipped }
+                        Event::Done {
+                            scan: to,
+                            cache: dir,
+                            skipped,
+                        }
                     }
                     Err(e) => {
                         // The cache is complete; the scan stays in processing/ and the journal,
@@ -767,7 +900,11 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                         v.state = "failed".into();
                         v.error = Some(e.to_string());
                         self.status.upsert(v);
-                        (self.log)(&Event::Failed { scan: c.path.clone(), stage: Stage::Export, error: e.to_string() });
+                        (self.log)(&Event::Failed {
+                            scan: c.path.clone(),
+                            stage: Stage::Export,
+                            error: e.to_string(),
+                        });
                         return;
                     }
                 }
@@ -780,7 +917,11 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                 // The report first: after a crash between the two steps the scan is still in
                 // processing/ and is redone, rewriting the report.
                 let report = ErrorReport::new(&to_name, stage, &error).write(&self.root.failed.join(format!("{to_name}.error.json")));
-                let moved = report.map_err(|e| e.to_string()).and_then(|()| Root::move_to(&c.path, &to).and_then(|()| Root::move_sidecars(&c.path, &to)).map_err(|e| e.to_string()));
+                let moved = report.map_err(|e| e.to_string()).and_then(|()| {
+                    Root::move_to(&c.path, &to)
+                        .and_then(|()| Root::move_sidecars(&c.path, &to))
+                        .map_err(|e| e.to_string())
+                });
                 self.summary.failed += 1;
                 v.state = "failed".into();
                 v.stage = Some(stage);
@@ -793,7 +934,11 @@ impl<L: FnMut(&Event)> Daemon<'_, L> {
                         let error = format!("{error}; and then: {more}");
                         v.error = Some(error.clone());
                         self.status.upsert(v);
-                        (self.log)(&Event::Failed { scan: c.path.clone(), stage, error });
+                        (self.log)(&Event::Failed {
+                            scan: c.path.clone(),
+                            stage,
+                            error,
+                        });
                         return;
                     }
                 }

@@ -74,14 +74,21 @@ pub fn decimate(ds: &Dataset, max_vertices: usize) -> Result<(Dataset, Vec<u32>)
     }
     let keep = used(&simplified);
     if simplified.len() < 3 || keep.len() < 4 {
-        return Err(DecimateError::Degenerate { from: nv, target: max_vertices, kept: simplified.len() / 3 });
+        return Err(DecimateError::Degenerate {
+            from: nv,
+            target: max_vertices,
+            kept: simplified.len() / 3,
+        });
     }
     let mut new_of = vec![u32::MAX; nv];
     for (n, &v) in keep.iter().enumerate() {
         new_of[v as usize] = n as u32;
     }
     let remap = |v: u32| new_of.get(v as usize).copied().filter(|&n| n != u32::MAX);
-    let polygons: Vec<[u32; 3]> = simplified.chunks_exact(3).map(|t| [new_of[t[0] as usize], new_of[t[1] as usize], new_of[t[2] as usize]]).collect();
+    let polygons: Vec<[u32; 3]> = simplified
+        .chunks_exact(3)
+        .map(|t| [new_of[t[0] as usize], new_of[t[1] as usize], new_of[t[2] as usize]])
+        .collect();
     let points: Vec<[f64; 3]> = keep.iter().map(|&v| ds.template.points[v as usize]).collect();
     let template = Mesh::from_polygons(points, &polygons);
     let mut shapes = Vec::with_capacity(ds.n_identities() * ds.n_expressions() * 3 * keep.len());
@@ -94,7 +101,9 @@ pub fn decimate(ds: &Dataset, max_vertices: usize) -> Result<(Dataset, Vec<u32>)
         }
     }
     let subset = |list: &Option<Vec<u32>>| -> Option<Vec<u32>> {
-        list.as_ref().map(|l| l.iter().filter_map(|&v| remap(v)).collect::<Vec<u32>>()).filter(|l| !l.is_empty())
+        list.as_ref()
+            .map(|l| l.iter().filter_map(|&v| remap(v)).collect::<Vec<u32>>())
+            .filter(|l| !l.is_empty())
     };
     let landmarks: BTreeMap<String, u32> = ds.landmarks.iter().filter_map(|(k, &v)| remap(v).map(|n| (k.clone(), n))).collect();
     let out = Dataset {
@@ -116,9 +125,19 @@ mod tests {
 
     #[test]
     fn keeps_original_vertices_locks_and_data() {
-        let ds = generate(&GeneratorConfig { identities: 4, expressions: 3, vertices: 3000, ..GeneratorConfig::default() }).unwrap();
+        let ds = generate(&GeneratorConfig {
+            identities: 4,
+            expressions: 3,
+            vertices: 3000,
+            ..GeneratorConfig::default()
+        })
+        .unwrap();
         let (small, keep) = decimate(&ds, 800).unwrap();
-        assert!(small.n_vertices() <= 880 && small.n_vertices() >= 400, "{} vertices", small.n_vertices());
+        assert!(
+            small.n_vertices() <= 880 && small.n_vertices() >= 400,
+            "{} vertices",
+            small.n_vertices()
+        );
         assert_eq!(keep.len(), small.n_vertices());
         assert!(keep.windows(2).all(|w| w[0] < w[1]));
         for (name, &v) in &ds.landmarks {
@@ -127,11 +146,17 @@ mod tests {
         for i in 0..ds.n_identities() {
             for e in 0..ds.n_expressions() {
                 for (n, &v) in keep.iter().enumerate() {
-                    assert_eq!(&small.shape(i, e)[3 * n..3 * n + 3], &ds.shape(i, e)[3 * v as usize..3 * v as usize + 3]);
+                    assert_eq!(
+                        &small.shape(i, e)[3 * n..3 * n + 3],
+                        &ds.shape(i, e)[3 * v as usize..3 * v as usize + 3]
+                    );
                 }
             }
         }
-        assert!(small.template.faces().all(|f| f.len() == 3 && f.iter().all(|&v| (v as usize) < small.n_vertices())));
+        assert!(small
+            .template
+            .faces()
+            .all(|f| f.len() == 3 && f.iter().all(|&v| (v as usize) < small.n_vertices())));
         let (same, all) = decimate(&ds, 5000).unwrap();
         assert_eq!(same.n_vertices(), ds.n_vertices());
         assert_eq!(all.len(), ds.n_vertices());

@@ -38,9 +38,29 @@ use crate::mesh::normals::vertex_normals_for;
 
 /// The expressions used by default (ARKit names from ICT's `meta.json`), the paper's 24 in count.
 pub const DEFAULT_EXPRESSIONS: [&str; 23] = [
-    "jawOpen", "mouthSmile_L", "mouthSmile_R", "mouthPucker", "mouthFunnel", "browInnerUp_L", "browInnerUp_R", "browDown_L", "browDown_R",
-    "eyeBlink_L", "eyeBlink_R", "cheekPuff_L", "cheekPuff_R", "noseSneer_L", "noseSneer_R", "mouthFrown_L", "mouthFrown_R", "mouthStretch_L",
-    "mouthStretch_R", "jawLeft", "jawRight", "browOuterUp_L", "eyeSquint_R",
+    "jawOpen",
+    "mouthSmile_L",
+    "mouthSmile_R",
+    "mouthPucker",
+    "mouthFunnel",
+    "browInnerUp_L",
+    "browInnerUp_R",
+    "browDown_L",
+    "browDown_R",
+    "eyeBlink_L",
+    "eyeBlink_R",
+    "cheekPuff_L",
+    "cheekPuff_R",
+    "noseSneer_L",
+    "noseSneer_R",
+    "mouthFrown_L",
+    "mouthFrown_R",
+    "mouthStretch_L",
+    "mouthStretch_R",
+    "jawLeft",
+    "jawRight",
+    "browOuterUp_L",
+    "eyeSquint_R",
 ];
 
 /// Errors of assembling the ICT dataset.
@@ -61,15 +81,28 @@ pub fn default_dir() -> PathBuf {
 
 /// True when the ICT files are present in `dir`.
 pub fn available(dir: &Path) -> bool {
-    ["template.obj", "meta.json", "identity_modes_skin_f32.bin", "expression_deltas_skin_f32.bin"].iter().all(|f| dir.join(f).is_file())
+    [
+        "template.obj",
+        "meta.json",
+        "identity_modes_skin_f32.bin",
+        "expression_deltas_skin_f32.bin",
+    ]
+    .iter()
+    .all(|f| dir.join(f).is_file())
 }
 
 fn read_f32(path: &Path, count: usize) -> Result<Vec<f32>, IctError> {
     let bytes = std::fs::read(path).map_err(|e| IctError::Io(path.to_path_buf(), e))?;
     if bytes.len() != 4 * count {
-        return Err(IctError::Invalid(path.to_path_buf(), format!("expected {} bytes, found {}", 4 * count, bytes.len())));
+        return Err(IctError::Invalid(
+            path.to_path_buf(),
+            format!("expected {} bytes, found {}", 4 * count, bytes.len()),
+        ));
     }
-    Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    Ok(bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
 }
 
 /// Assembles `n_identities` random identities (seeded) × (neutral + `expressions`) by the
@@ -84,10 +117,17 @@ pub fn assemble_with(dir: &Path, n_identities: usize, expressions: &[&str], seed
     let mut template = read_mesh(&dir.join("template.obj"))?;
     let nv = template.n_vertices();
     let meta_path = dir.join("meta.json");
-    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&meta_path).map_err(|e| IctError::Io(meta_path.clone(), e))?)
-        .map_err(|e| IctError::Invalid(meta_path.clone(), e.to_string()))?;
-    let names: Vec<String> = meta["expression_names"].as_array().map(|a| a.iter().filter_map(|x| x.as_str().map(String::from)).collect()).unwrap_or_default();
-    let lms: Vec<u32> = meta["landmarks_multipie68"].as_array().map(|a| a.iter().filter_map(|x| x.as_u64().map(|v| v as u32)).collect()).unwrap_or_default();
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta_path).map_err(|e| IctError::Io(meta_path.clone(), e))?)
+            .map_err(|e| IctError::Invalid(meta_path.clone(), e.to_string()))?;
+    let names: Vec<String> = meta["expression_names"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|x| x.as_str().map(String::from)).collect())
+        .unwrap_or_default();
+    let lms: Vec<u32> = meta["landmarks_multipie68"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|x| x.as_u64().map(|v| v as u32)).collect())
+        .unwrap_or_default();
     let face_end = meta["face_region_vertices"][1].as_u64().unwrap_or(nv as u64 - 1) as usize;
     if lms.len() != 68 || names.len() != 53 {
         return Err(IctError::Invalid(meta_path, "expected 68 landmarks and 53 expression names".into()));
@@ -96,7 +136,12 @@ pub fn assemble_with(dir: &Path, n_identities: usize, expressions: &[&str], seed
     let deltas = read_f32(&dir.join("expression_deltas_skin_f32.bin"), 53 * nv * 3)?;
     let expr_idx: Vec<usize> = expressions
         .iter()
-        .map(|e| names.iter().position(|n| n == e).ok_or_else(|| IctError::Invalid(meta_path.clone(), format!("no expression {e}"))))
+        .map(|e| {
+            names
+                .iter()
+                .position(|n| n == e)
+                .ok_or_else(|| IctError::Invalid(meta_path.clone(), format!("no expression {e}")))
+        })
         .collect::<Result<_, _>>()?;
     // Everything in mm.
     for p in &mut template.points {
@@ -106,7 +151,12 @@ pub fn assemble_with(dir: &Path, n_identities: usize, expressions: &[&str], seed
     let adj = vertex_adjacency(&template);
     let two_rings: Vec<Vec<u32>> = (0..nv)
         .map(|v| {
-            let mut ring: Vec<u32> = adj.neighbors(v).iter().flat_map(|&w| std::iter::once(w).chain(adj.neighbors(w as usize).iter().copied())).filter(|&w| w as usize != v).collect();
+            let mut ring: Vec<u32> = adj
+                .neighbors(v)
+                .iter()
+                .flat_map(|&w| std::iter::once(w).chain(adj.neighbors(w as usize).iter().copied()))
+                .filter(|&w| w as usize != v)
+                .collect();
             ring.sort_unstable();
             ring.dedup();
             ring
@@ -118,7 +168,10 @@ pub fn assemble_with(dir: &Path, n_identities: usize, expressions: &[&str], seed
         generic
             .iter()
             .map(|p| {
-                let d = pts.iter().map(|q| crate::mesh::norm(crate::mesh::sub(*p, *q))).fold(f64::INFINITY, f64::min);
+                let d = pts
+                    .iter()
+                    .map(|q| crate::mesh::norm(crate::mesh::sub(*p, *q)))
+                    .fold(f64::INFINITY, f64::min);
                 (-(d / radius).powi(2)).exp()
             })
             .collect()
@@ -140,22 +193,35 @@ pub fn assemble_with(dir: &Path, n_identities: usize, expressions: &[&str], seed
             }
         }
         let normals = vertex_normals_for(&template, &neutral);
-        let amp: Vec<f64> = (0..nv).map(|v| 1.0 + (0..3).map(|r| 0.3 * w[r].tanh() * masks[r][v]).sum::<f64>()).collect();
+        let amp: Vec<f64> = (0..nv)
+            .map(|v| 1.0 + (0..3).map(|r| 0.3 * w[r].tanh() * masks[r][v]).sum::<f64>())
+            .collect();
         let kappa = 0.15 * w[3].tanh();
-        let jac: Vec<[[f64; 3]; 3]> = (0..nv).map(|v| clamp_stretch(local_gradient(&generic, &neutral, &two_rings[v], v), MAX_STRETCH)).collect();
+        let jac: Vec<[[f64; 3]; 3]> = (0..nv)
+            .map(|v| clamp_stretch(local_gradient(&generic, &neutral, &two_rings[v], v), MAX_STRETCH))
+            .collect();
         let base = (i * ne) * 3 * nv;
         for v in 0..nv {
             for k in 0..3 {
                 shapes[base + 3 * v + k] = neutral[v][k] as f32;
             }
         }
-        let shape_of = IdentityShape { generic: &generic, neutral: &neutral, normals: &normals, generic_normals: &generic_normals, two_rings: &two_rings, landmarks: &lms };
+        let shape_of = IdentityShape {
+            generic: &generic,
+            neutral: &neutral,
+            normals: &normals,
+            generic_normals: &generic_normals,
+            two_rings: &two_rings,
+            landmarks: &lms,
+        };
         let thickness = (law == IctLaw::Tissue).then(|| tissue_thickness(&shape_of));
         let mech = (law == IctLaw::Mechanics).then(|| mechanics(&shape_of));
         for (slot, &e) in expr_idx.iter().enumerate() {
             let d = &deltas[e * nv * 3..(e + 1) * nv * 3];
             let o = base + (slot + 1) * 3 * nv;
-            let raw: Vec<[f64; 3]> = (0..nv).map(|v| [10.0 * d[3 * v] as f64, 10.0 * d[3 * v + 1] as f64, 10.0 * d[3 * v + 2] as f64]).collect();
+            let raw: Vec<[f64; 3]> = (0..nv)
+                .map(|v| [10.0 * d[3 * v] as f64, 10.0 * d[3 * v + 1] as f64, 10.0 * d[3 * v + 2] as f64])
+                .collect();
             let mapped = |v: usize| -> [f64; 3] {
                 let (j, de) = (&jac[v], raw[v]);
                 [0, 1, 2].map(|k| j[k][0] * de[0] + j[k][1] * de[1] + j[k][2] * de[2])
@@ -225,7 +291,9 @@ fn bulge_mm(m2: f64) -> f64 {
 /// `J V diag(clamp(σ)/σ) Vᵀ`, `JᵀJ = V diag(σ²) Vᵀ`. `J` itself when the decomposition fails.
 fn clamp_stretch(j: [[f64; 3]; 3], max: f64) -> [[f64; 3]; 3] {
     let jtj = faer::Mat::<f64>::from_fn(3, 3, |r, c| (0..3).map(|k| j[k][r] * j[k][c]).sum());
-    let Ok(evd) = jtj.self_adjoint_eigen(faer::Side::Lower) else { return j };
+    let Ok(evd) = jtj.self_adjoint_eigen(faer::Side::Lower) else {
+        return j;
+    };
     let (s, v) = (evd.S().column_vector(), evd.U());
     let f: Vec<f64> = (0..3)
         .map(|k| {

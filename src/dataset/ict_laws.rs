@@ -56,7 +56,9 @@ pub struct IdentityShape<'a> {
 /// identity's offset from the generic neutral along the generic normal, averaged over the
 /// two-ring.
 pub fn tissue_thickness(s: &IdentityShape<'_>) -> Vec<f64> {
-    let h: Vec<f64> = (0..s.neutral.len()).map(|v| dot(sub(s.neutral[v], s.generic[v]), s.generic_normals[v])).collect();
+    let h: Vec<f64> = (0..s.neutral.len())
+        .map(|v| dot(sub(s.neutral[v], s.generic[v]), s.generic_normals[v]))
+        .collect();
     (0..h.len())
         .map(|v| {
             let ring = &s.two_rings[v];
@@ -88,7 +90,11 @@ pub fn tissue_shape(s: &IdentityShape<'_>, thickness: &[f64], de: &[[f64; 3]]) -
                 0.0
             };
             let p = s.neutral[v];
-            [p[0] + moved * d[0] + (bulge + ripple) * n[0], p[1] + moved * d[1] + (bulge + ripple) * n[1], p[2] + moved * d[2] + (bulge + ripple) * n[2]]
+            [
+                p[0] + moved * d[0] + (bulge + ripple) * n[0],
+                p[1] + moved * d[1] + (bulge + ripple) * n[1],
+                p[2] + moved * d[2] + (bulge + ripple) * n[2],
+            ]
         })
         .collect()
 }
@@ -127,7 +133,12 @@ pub fn mechanics(s: &IdentityShape<'_>) -> Mechanics {
         })
         .collect();
     let g = lip_thickness(s.generic, s.landmarks).max(1e-6);
-    Mechanics { hinge: hinge(s.neutral, s.landmarks), generic_hinge: hinge(s.generic, s.landmarks), lip_ratio: lip_thickness(s.neutral, s.landmarks) / g, lip_mask }
+    Mechanics {
+        hinge: hinge(s.neutral, s.landmarks),
+        generic_hinge: hinge(s.generic, s.landmarks),
+        lip_ratio: lip_thickness(s.neutral, s.landmarks) / g,
+        lip_mask,
+    }
 }
 
 /// Rotation of `x` about unit `axis` by `angle` (Rodrigues).

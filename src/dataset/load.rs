@@ -46,7 +46,10 @@ pub fn load_dataset(dir: &Path) -> Result<Dataset, DatasetError> {
     let out = check_dataset(dir);
     match (out.dataset, out.problems.is_empty()) {
         (Some(ds), true) => Ok(ds),
-        (_, _) => Err(DatasetError::Invalid { dir: dir.to_path_buf(), problems: out.problems }),
+        (_, _) => Err(DatasetError::Invalid {
+            dir: dir.to_path_buf(),
+            problems: out.problems,
+        }),
     }
 }
 
@@ -68,7 +71,12 @@ pub fn shape_path(dir: &Path, identity: &str, expression: &str) -> PathBuf {
 pub fn check_dataset(dir: &Path) -> CheckOutcome {
     let mut problems = Vec::new();
     let json_path = dir.join("dataset.json");
-    let mut fail = |file: &Path, message: String| problems.push(Problem { file: file.to_path_buf(), message });
+    let mut fail = |file: &Path, message: String| {
+        problems.push(Problem {
+            file: file.to_path_buf(),
+            message,
+        })
+    };
     let text = match std::fs::read_to_string(&json_path) {
         Ok(t) => t,
         Err(e) => {
@@ -106,7 +114,10 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
     }
     let neutral = meta.expressions.iter().position(|e| *e == meta.neutral);
     if neutral.is_none() {
-        fail(&json_path, format!("the neutral expression {:?} is not among the expressions", meta.neutral));
+        fail(
+            &json_path,
+            format!("the neutral expression {:?} is not among the expressions", meta.neutral),
+        );
     }
     let scale = units.unwrap_or(Units::Mm).to_mm();
 
@@ -147,16 +158,27 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
         }
     }
 
-    let mut fail = |file: &Path, message: String| problems.push(Problem { file: file.to_path_buf(), message });
+    let mut fail = |file: &Path, message: String| {
+        problems.push(Problem {
+            file: file.to_path_buf(),
+            message,
+        })
+    };
     let check_ids = |name: &str, ids: &[u32], fail: &mut dyn FnMut(&Path, String)| {
         if let Some(&bad) = ids.iter().find(|&&v| v as usize >= nv) {
-            fail(&json_path, format!("{name} refers to vertex {bad}, but the template has {nv} vertices"));
+            fail(
+                &json_path,
+                format!("{name} refers to vertex {bad}, but the template has {nv} vertices"),
+            );
         }
     };
     let landmarks: BTreeMap<String, u32> = meta.landmarks.clone().unwrap_or_default();
     for (name, &v) in &landmarks {
         if v as usize >= nv {
-            fail(&json_path, format!("landmark {name:?} refers to vertex {v}, but the template has {nv} vertices"));
+            fail(
+                &json_path,
+                format!("landmark {name:?} refers to vertex {v}, but the template has {nv} vertices"),
+            );
         }
     }
     if let Some(m) = &meta.markers {
@@ -188,21 +210,35 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
         markers: meta.markers.clone(),
         eval_vertices: meta.eval_vertices.clone(),
     };
-    CheckOutcome { dataset: Some(dataset), problems }
+    CheckOutcome {
+        dataset: Some(dataset),
+        problems,
+    }
 }
 
 /// Reads one shape and checks it against the template: same vertex count, same faces.
 fn read_shape(path: &Path, template: &Mesh, scale: f64) -> Result<Vec<f32>, Problem> {
-    let problem = |message: String| Problem { file: path.to_path_buf(), message };
+    let problem = |message: String| Problem {
+        file: path.to_path_buf(),
+        message,
+    };
     if !path.exists() {
         return Err(problem("missing file".into()));
     }
     let mesh = read_mesh(path).map_err(|e| problem(strip_file_prefix(&e.to_string(), path)))?;
     if mesh.n_vertices() != template.n_vertices() {
-        return Err(problem(format!("has {} vertices, the template {}", mesh.n_vertices(), template.n_vertices())));
+        return Err(problem(format!(
+            "has {} vertices, the template {}",
+            mesh.n_vertices(),
+            template.n_vertices()
+        )));
     }
     if mesh.face_offsets != template.face_offsets || mesh.face_indices != template.face_indices {
-        return Err(problem(format!("its faces differ from the template's ({} vs {} faces)", mesh.n_faces(), template.n_faces())));
+        return Err(problem(format!(
+            "its faces differ from the template's ({} vs {} faces)",
+            mesh.n_faces(),
+            template.n_faces()
+        )));
     }
     Ok(mesh.points.iter().flat_map(|p| p.map(|c| (c * scale) as f32)).collect())
 }
@@ -224,7 +260,9 @@ pub fn read_patches(path: &Path, n_vertices: usize) -> Result<Vec<u32>, String> 
         return Err(format!("has {} labels, the template {} vertices", p.labels.len(), n_vertices));
     }
     if let Some(&bad) = p.labels.iter().find(|&&l| l as usize >= p.labels.len()) {
-        return Err(format!("patch id {bad} is not below the vertex count {n_vertices}; ids must be 0..n with none missing"));
+        return Err(format!(
+            "patch id {bad} is not below the vertex count {n_vertices}; ids must be 0..n with none missing"
+        ));
     }
     let n = p.labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
     let mut used = vec![false; n];

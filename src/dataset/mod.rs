@@ -8,8 +8,8 @@ pub mod format;
 pub mod ict;
 pub mod ict_laws;
 pub mod load;
-pub mod stats;
 pub mod procedural;
+pub mod stats;
 pub mod write;
 
 pub use load::{check_dataset, load_dataset, DatasetError, Problem};
@@ -115,7 +115,10 @@ impl Dataset {
     }
     /// Shape of identity `i`, expression `e` as `#V` points in f64 mm.
     pub fn shape_points(&self, i: usize, e: usize) -> Vec<[f64; 3]> {
-        self.shape(i, e).chunks_exact(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect()
+        self.shape(i, e)
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect()
     }
 
     /// Every field but the (large) shape array, which is left empty.

@@ -45,5 +45,8 @@ pub fn identity_spread_mm(ds: &Dataset) -> f64 {
 }
 
 fn dist(a: &[f32], b: &[f32], v: usize) -> f64 {
-    (0..3).map(|k| (a[3 * v + k] as f64 - b[3 * v + k] as f64).powi(2)).sum::<f64>().sqrt()
+    (0..3)
+        .map(|k| (a[3 * v + k] as f64 - b[3 * v + k] as f64).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }

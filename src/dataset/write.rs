@@ -25,7 +25,10 @@ pub fn write_dataset(ds: &Dataset, dir: &Path) -> Result<(), WriteError> {
     if dir.exists() && fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(true) {
         return Err(WriteError::Exists(dir.to_path_buf()));
     }
-    let io = |file: &Path, e: &dyn std::fmt::Display| WriteError::Io { file: file.to_path_buf(), message: e.to_string() };
+    let io = |file: &Path, e: &dyn std::fmt::Display| WriteError::Io {
+        file: file.to_path_buf(),
+        message: e.to_string(),
+    };
     let tmp = crate::atomic::temp_sibling(dir);
     if tmp.exists() {
         fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, &e))?;
@@ -55,7 +58,11 @@ pub fn write_dataset(ds: &Dataset, dir: &Path) -> Result<(), WriteError> {
             eval_vertices: ds.eval_vertices.clone(),
         };
         if let Some(labels) = &ds.patches {
-            let p = PatchesJson { format: PATCHES_FORMAT.to_string(), labels: labels.clone(), names: None };
+            let p = PatchesJson {
+                format: PATCHES_FORMAT.to_string(),
+                labels: labels.clone(),
+                names: None,
+            };
             let path = tmp.join("patches.json");
             crate::atomic::write_file(&path, &serde_json::to_vec(&p).map_err(|e| io(&path, &e))?).map_err(|e| io(&path, &e))?;
             meta.patches = Some("patches.json".to_string());

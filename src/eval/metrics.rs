@@ -29,17 +29,35 @@ pub struct Evaluator<'m> {
 impl<'m> Evaluator<'m> {
     /// `mesh`: the topology; `vertices`: the evaluated vertices (all when empty).
     pub fn new(mesh: &'m Mesh, vertices: &[u32]) -> Evaluator<'m> {
-        let vertices = if vertices.is_empty() { (0..mesh.n_vertices() as u32).collect() } else { vertices.to_vec() };
-        Evaluator { mesh, triangles: triangulate(mesh), vertices }
+        let vertices = if vertices.is_empty() {
+            (0..mesh.n_vertices() as u32).collect()
+        } else {
+            vertices.to_vec()
+        };
+        Evaluator {
+            mesh,
+            triangles: triangulate(mesh),
+            vertices,
+        }
     }
 
     /// Errors of `result` against `truth` (both `#V` points, same units, mm for the report).
     pub fn errors(&self, result: &[[f64; 3]], truth: &[[f64; 3]]) -> ShapeErrors {
         let n = self.vertices.len().max(1) as f64;
-        let position = self.vertices.iter().map(|&v| norm(sub(result[v as usize], truth[v as usize]))).sum::<f64>() / n;
+        let position = self
+            .vertices
+            .iter()
+            .map(|&v| norm(sub(result[v as usize], truth[v as usize])))
+            .sum::<f64>()
+            / n;
         let nr = vertex_normals_for(self.mesh, result);
         let nt = vertex_normals_for(self.mesh, truth);
-        let normal = self.vertices.iter().map(|&v| angle_deg(nr[v as usize], nt[v as usize])).sum::<f64>() / n;
+        let normal = self
+            .vertices
+            .iter()
+            .map(|&v| angle_deg(nr[v as usize], nt[v as usize]))
+            .sum::<f64>()
+            / n;
         let flipped = self
             .triangles
             .iter()
@@ -48,7 +66,12 @@ impl<'m> Evaluator<'m> {
                 dot(tri(result), tri(truth)) < 0.0
             })
             .count();
-        ShapeErrors { position_error_mm: position, normal_error_deg: normal, flipped_triangles: flipped, introduced_flips: 0 }
+        ShapeErrors {
+            position_error_mm: position,
+            normal_error_deg: normal,
+            flipped_triangles: flipped,
+            introduced_flips: 0,
+        }
     }
 
     /// [`Evaluator::errors`] plus the flips introduced against the input `neutral` (`#V`).
@@ -62,7 +85,10 @@ impl<'m> Evaluator<'m> {
                 dot(r, tri(truth, t)) < 0.0 && dot(r, tri(neutral, t)) < 0.0
             })
             .count();
-        ShapeErrors { introduced_flips: introduced, ..self.errors(result, truth) }
+        ShapeErrors {
+            introduced_flips: introduced,
+            ..self.errors(result, truth)
+        }
     }
 
     /// Triangles of `result` turned more than 90° from those of `reference` (e.g. the neutral):

@@ -39,13 +39,26 @@ const SERIES: [[u8; 3]; 5] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [21
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
     #[error("{file}: cannot write: {source}")]
-    Io { file: PathBuf, #[source] source: std::io::Error },
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: cannot encode the PNG: {source}")]
-    Encode { file: PathBuf, #[source] source: png::EncodingError },
+    Encode {
+        file: PathBuf,
+        #[source]
+        source: png::EncodingError,
+    },
     #[error("{file}: the plot would be {width} × {height} pixels, too large")]
     TooLarge { file: PathBuf, width: usize, height: usize },
     #[error("{file}: {what} has {got} points, the mesh {want}")]
-    Points { file: PathBuf, what: String, got: usize, want: usize },
+    Points {
+        file: PathBuf,
+        what: String,
+        got: usize,
+        want: usize,
+    },
     #[error("{file}: the mesh is invalid: {reason}")]
     Mesh { file: PathBuf, reason: String },
 }
@@ -60,9 +73,17 @@ struct Image {
 impl Image {
     fn new(file: &Path, width: usize, height: usize) -> Result<Image, PlotError> {
         if width > MAX_SIDE || height > MAX_SIDE {
-            return Err(PlotError::TooLarge { file: file.to_path_buf(), width, height });
+            return Err(PlotError::TooLarge {
+                file: file.to_path_buf(),
+                width,
+                height,
+            });
         }
-        Ok(Image { width, height, pixels: vec![WHITE; width * height] })
+        Ok(Image {
+            width,
+            height,
+            pixels: vec![WHITE; width * height],
+        })
     }
 
     fn set(&mut self, x: usize, y: usize, c: [u8; 3]) {
@@ -108,13 +129,19 @@ impl Image {
             let mut enc = png::Encoder::new(&mut bytes, self.width as u32, self.height as u32);
             enc.set_color(png::ColorType::Rgb);
             enc.set_depth(png::BitDepth::Eight);
-            let encode = |e| PlotError::Encode { file: path.to_path_buf(), source: e };
+            let encode = |e| PlotError::Encode {
+                file: path.to_path_buf(),
+                source: e,
+            };
             let mut w = enc.write_header().map_err(encode)?;
             let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
             w.write_image_data(&flat).map_err(encode)?;
             w.finish().map_err(encode)?;
         }
-        atomic::write_file(path, &bytes).map_err(|source| PlotError::Io { file: path.to_path_buf(), source })
+        atomic::write_file(path, &bytes).map_err(|source| PlotError::Io {
+            file: path.to_path_buf(),
+            source,
+        })
     }
 }
 
@@ -123,7 +150,15 @@ fn tick_step(max: f64) -> f64 {
     let raw = max / 5.0;
     let mag = 10f64.powf(raw.log10().floor());
     let f = raw / mag;
-    mag * if f <= 1.0 { 1.0 } else if f <= 2.0 { 2.0 } else if f <= 5.0 { 5.0 } else { 10.0 }
+    mag * if f <= 1.0 {
+        1.0
+    } else if f <= 2.0 {
+        2.0
+    } else if f <= 5.0 {
+        5.0
+    } else {
+        10.0
+    }
 }
 
 /// `v` with as many decimals as `step` needs.
@@ -142,23 +177,50 @@ pub struct Series<'a> {
 /// values on a linear y axis from 0 labelled `y_label` (with its unit, e.g. `position error
 /// (mm)`). Negative or non-finite values draw no bar. Returns the image size in pixels
 /// (width, height).
-pub fn write_bar_chart(path: &Path, title: &str, y_label: &str, x_label: &str, groups: &[String], series: &[Series<'_>]) -> Result<(usize, usize), PlotError> {
+pub fn write_bar_chart(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    x_label: &str,
+    groups: &[String],
+    series: &[Series<'_>],
+) -> Result<(usize, usize), PlotError> {
     const BAR: usize = 12;
     const GAP: usize = 12;
     const PLOT_H: usize = 300;
     const LEFT: usize = 72;
     const RIGHT: usize = 24;
     let top = 16 + 2 * GLYPH_HEIGHT + 12 + series.len().max(1) * (GLYPH_HEIGHT + 6);
-    let labels: Vec<String> = groups.iter().map(|g| if g.chars().count() > MAX_LABEL_CHARS { fit_label(g, text_width(&"x".repeat(MAX_LABEL_CHARS), 1)) } else { g.clone() }).collect();
+    let labels: Vec<String> = groups
+        .iter()
+        .map(|g| {
+            if g.chars().count() > MAX_LABEL_CHARS {
+                fit_label(g, text_width(&"x".repeat(MAX_LABEL_CHARS), 1))
+            } else {
+                g.clone()
+            }
+        })
+        .collect();
     let group_w = series.len().max(1) * BAR + GAP;
     let rotate = labels.iter().any(|l| text_width(l, 1) + 4 > group_w);
-    let label_h = if rotate { labels.iter().map(|l| text_width(l, 1)).max().unwrap_or(0) } else { GLYPH_HEIGHT };
+    let label_h = if rotate {
+        labels.iter().map(|l| text_width(l, 1)).max().unwrap_or(0)
+    } else {
+        GLYPH_HEIGHT
+    };
     let bottom = 8 + label_h + 12 + GLYPH_HEIGHT + 8;
-    let width = (LEFT + groups.len() * group_w + GAP + RIGHT).max(LEFT + RIGHT + text_width(title, 2)).max(360);
+    let width = (LEFT + groups.len() * group_w + GAP + RIGHT)
+        .max(LEFT + RIGHT + text_width(title, 2))
+        .max(360);
     let height = top + PLOT_H + bottom;
     let mut img = Image::new(path, width, height)?;
 
-    let max = series.iter().flat_map(|s| s.values.iter()).copied().filter(|v| v.is_finite() && *v > 0.0).fold(0.0, f64::max);
+    let max = series
+        .iter()
+        .flat_map(|s| s.values.iter())
+        .copied()
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .fold(0.0, f64::max);
     let step = if max > 0.0 { tick_step(max) } else { 1.0 };
     let y_max = if max > 0.0 { (max / step).ceil() * step } else { 1.0 };
     let (x0, y0) = (LEFT, top + PLOT_H); // the axes' origin (pixel)
@@ -173,7 +235,13 @@ pub fn write_bar_chart(path: &Path, title: &str, y_label: &str, x_label: &str, g
         img.fill(x0, y, width - RIGHT, y + 1, GRID);
         img.fill(x0 - 4, y, x0, y + 1, INK);
         let l = tick_label(v, step);
-        img.text(&l, (x0 - 6).saturating_sub(text_width(&l, 1)), y.saturating_sub(GLYPH_HEIGHT / 2), 1, INK);
+        img.text(
+            &l,
+            (x0 - 6).saturating_sub(text_width(&l, 1)),
+            y.saturating_sub(GLYPH_HEIGHT / 2),
+            1,
+            INK,
+        );
     }
     img.text_up(y_label, 8, top + (PLOT_H + text_width(y_label, 1)) / 2, INK);
     // Bars.
@@ -196,7 +264,13 @@ pub fn write_bar_chart(path: &Path, title: &str, y_label: &str, x_label: &str, g
     // Axes.
     img.fill(x0, top, x0 + 1, y0 + 1, INK);
     img.fill(x0, y0, width - RIGHT, y0 + 1, INK);
-    img.text(x_label, x0 + (width - RIGHT - x0).saturating_sub(text_width(x_label, 1)) / 2, y0 + 8 + label_h + 12, 1, INK);
+    img.text(
+        x_label,
+        x0 + (width - RIGHT - x0).saturating_sub(text_width(x_label, 1)) / 2,
+        y0 + 8 + label_h + 12,
+        1,
+        INK,
+    );
     // Legend (top right, under the title).
     let legend_w = series.iter().map(|s| text_width(s.name, 1)).max().unwrap_or(0) + 18;
     let lx = (width - RIGHT).saturating_sub(legend_w);
@@ -225,7 +299,11 @@ pub fn write_report_plots(dir: &Path, report: &EvalReport) -> Result<Vec<PathBuf
     ];
     for by in ["expression", "identity"] {
         // Groups in the report's order, then any other key found in a method.
-        let mut groups: Vec<String> = if by == "expression" { report.expressions.clone() } else { report.identities.clone() };
+        let mut groups: Vec<String> = if by == "expression" {
+            report.expressions.clone()
+        } else {
+            report.identities.clone()
+        };
         for m in &methods {
             let r = &report.methods[*m];
             let map = if by == "expression" { &r.per_expression } else { &r.per_identity };
@@ -241,7 +319,10 @@ pub fn write_report_plots(dir: &Path, report: &EvalReport) -> Result<Vec<PathBuf
                 .map(|m| {
                     let r = &report.methods[*m];
                     let map = if by == "expression" { &r.per_expression } else { &r.per_identity };
-                    Series { name: m, values: groups.iter().map(|g| map.get(g).map(pick).unwrap_or(f64::NAN)).collect() }
+                    Series {
+                        name: m,
+                        values: groups.iter().map(|g| map.get(g).map(pick).unwrap_or(f64::NAN)).collect(),
+                    }
                 })
                 .collect();
             let path = dir.join(format!("{file_key}_by_{by}.png"));
@@ -297,9 +378,21 @@ const HEAT_BACKGROUND: [u8; 3] = [255, 255, 255];
 /// fixed scale `0 … max_mm` (default: the 99th percentile of all the distances), unshaded so
 /// that colours read directly off the colour bar at the right. `title` goes on top (e.g.
 /// `id016 jawOpen`). All tiles share one view framing every shape. Returns the scale used (mm).
-pub fn write_error_heatmap(path: &Path, title: &str, mesh: &Mesh, truth: &[[f64; 3]], results: &[(&str, Vec<[f64; 3]>)], max_mm: Option<f64>) -> Result<f64, PlotError> {
+pub fn write_error_heatmap(
+    path: &Path,
+    title: &str,
+    mesh: &Mesh,
+    truth: &[[f64; 3]],
+    results: &[(&str, Vec<[f64; 3]>)],
+    max_mm: Option<f64>,
+) -> Result<f64, PlotError> {
     let n = mesh.n_vertices();
-    let bad = |what: &str, got: usize| PlotError::Points { file: path.to_path_buf(), what: what.to_string(), got, want: n };
+    let bad = |what: &str, got: usize| PlotError::Points {
+        file: path.to_path_buf(),
+        what: what.to_string(),
+        got,
+        want: n,
+    };
     if truth.len() != n {
         return Err(bad("the ground truth", truth.len()));
     }
@@ -309,9 +402,15 @@ pub fn write_error_heatmap(path: &Path, title: &str, mesh: &Mesh, truth: &[[f64;
         }
     }
     if let Some(&i) = mesh.face_indices.iter().find(|&&i| i as usize >= n) {
-        return Err(PlotError::Mesh { file: path.to_path_buf(), reason: format!("face index {i} out of range ({n} vertices)") });
+        return Err(PlotError::Mesh {
+            file: path.to_path_buf(),
+            reason: format!("face index {i} out of range ({n} vertices)"),
+        });
     }
-    let errors: Vec<Vec<f64>> = results.iter().map(|(_, pts)| pts.iter().zip(truth).map(|(p, t)| norm(sub(*p, *t))).collect()).collect();
+    let errors: Vec<Vec<f64>> = results
+        .iter()
+        .map(|(_, pts)| pts.iter().zip(truth).map(|(p, t)| norm(sub(*p, *t))).collect())
+        .collect();
     let scale = match max_mm {
         Some(m) if m.is_finite() && m > 0.0 => m,
         _ => quantile(errors.iter().flatten().copied(), 0.99).filter(|m| *m > 0.0).unwrap_or(1.0),
@@ -345,7 +444,13 @@ pub fn write_error_heatmap(path: &Path, title: &str, mesh: &Mesh, truth: &[[f64;
         let ox = t * HEAT_TILE;
         img.blit(&tile, HEAT_TILE, ox, TITLE_H);
         let label = fit_label(name, HEAT_TILE - 8);
-        img.text(&label, ox + (HEAT_TILE - text_width(&label, 1)) / 2, TITLE_H + HEAT_TILE + 6, 1, INK);
+        img.text(
+            &label,
+            ox + (HEAT_TILE - text_width(&label, 1)) / 2,
+            TITLE_H + HEAT_TILE + 6,
+            1,
+            INK,
+        );
     }
     // Colour bar: low at the bottom, ticks at 0, ½ and 1 of the scale.
     let bx = results.len().max(1) * HEAT_TILE + 24;
@@ -370,15 +475,26 @@ pub fn write_error_heatmap(path: &Path, title: &str, mesh: &Mesh, truth: &[[f64;
 /// `mouthSmile_L`, `browInnerUp` where evaluated, else the first three expressions.
 pub fn default_heatmap_pairs(identities: &[String], expressions: &[String]) -> Vec<(String, String)> {
     let Some(id) = identities.first() else { return Vec::new() };
-    let preferred: Vec<&String> = ["jawOpen", "mouthSmile_L", "browInnerUp"].iter().filter_map(|p| expressions.iter().find(|e| e == p)).collect();
-    let chosen: Vec<&String> = if preferred.is_empty() { expressions.iter().take(3).collect() } else { preferred };
+    let preferred: Vec<&String> = ["jawOpen", "mouthSmile_L", "browInnerUp"]
+        .iter()
+        .filter_map(|p| expressions.iter().find(|e| e == p))
+        .collect();
+    let chosen: Vec<&String> = if preferred.is_empty() {
+        expressions.iter().take(3).collect()
+    } else {
+        preferred
+    };
     chosen.into_iter().map(|e| (id.clone(), e.clone())).collect()
 }
 
 /// File name of a heatmap: `heatmap_<identity>_<expression>.png`, characters other than ASCII
 /// letters, digits, `-`, `_` and `.` replaced by `_`.
 pub fn heatmap_file_name(identity: &str, expression: &str) -> String {
-    let clean = |s: &str| s.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' }).collect::<String>();
+    let clean = |s: &str| {
+        s.chars()
+            .map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' })
+            .collect::<String>()
+    };
     format!("heatmap_{}_{}.png", clean(identity), clean(expression))
 }
 
@@ -398,14 +514,30 @@ mod tests {
     }
 
     fn report() -> EvalReport {
-        let mut r = EvalReport { expressions: vec!["jawOpen".into(), "mouthSmile_L".into(), "aVeryLongExpressionNameIndeed".into()], identities: vec!["id1".into(), "id2".into()], ..Default::default() };
+        let mut r = EvalReport {
+            expressions: vec!["jawOpen".into(), "mouthSmile_L".into(), "aVeryLongExpressionNameIndeed".into()],
+            identities: vec!["id1".into(), "id2".into()],
+            ..Default::default()
+        };
         for (k, m) in ["global-local", "global"].iter().enumerate() {
             let mut mr = MethodReport::default();
             for (i, e) in r.expressions.iter().enumerate() {
-                mr.per_expression.insert(e.clone(), GroupErrors { position_error_mm: 1.0 + i as f64 + k as f64, normal_error_deg: 3.0 * (1 + k) as f64 });
+                mr.per_expression.insert(
+                    e.clone(),
+                    GroupErrors {
+                        position_error_mm: 1.0 + i as f64 + k as f64,
+                        normal_error_deg: 3.0 * (1 + k) as f64,
+                    },
+                );
             }
             for id in &r.identities {
-                mr.per_identity.insert(id.clone(), GroupErrors { position_error_mm: 0.5 + k as f64, normal_error_deg: 2.0 });
+                mr.per_identity.insert(
+                    id.clone(),
+                    GroupErrors {
+                        position_error_mm: 0.5 + k as f64,
+                        normal_error_deg: 2.0,
+                    },
+                );
             }
             r.methods.insert(m.to_string(), mr);
         }
@@ -417,10 +549,30 @@ mod tests {
     fn bar_charts_are_valid_pngs_with_bars() {
         let d = tempfile::tempdir().unwrap();
         let files = write_report_plots(d.path(), &report()).unwrap();
-        let names: Vec<String> = files.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect();
-        assert_eq!(names, ["position_by_expression.png", "normal_by_expression.png", "position_by_identity.png", "normal_by_identity.png"]);
+        let names: Vec<String> = files
+            .iter()
+            .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "position_by_expression.png",
+                "normal_by_expression.png",
+                "position_by_identity.png",
+                "normal_by_identity.png"
+            ]
+        );
         let groups: Vec<String> = report().expressions;
-        let series = [Series { name: "global-local", values: vec![1.0, 2.0, 3.0] }, Series { name: "global", values: vec![2.0, f64::NAN, 4.0] }];
+        let series = [
+            Series {
+                name: "global-local",
+                values: vec![1.0, 2.0, 3.0],
+            },
+            Series {
+                name: "global",
+                values: vec![2.0, f64::NAN, 4.0],
+            },
+        ];
         let p = d.path().join("chart.png");
         let (w, h) = write_bar_chart(&p, "t", "position error (mm)", "expression", &groups, &series).unwrap();
         let (dw, dh, px) = decode(&p);
@@ -442,7 +594,10 @@ mod tests {
         let mesh = grid(4);
         let truth = mesh.points.clone();
         let p = d.path().join("heat.png");
-        let results = [("global-local", truth.clone()), ("global", truth.iter().map(|q| [q[0], q[1], q[2] + q[0]]).collect())];
+        let results = [
+            ("global-local", truth.clone()),
+            ("global", truth.iter().map(|q| [q[0], q[1], q[2] + q[0]]).collect()),
+        ];
         let scale = write_error_heatmap(&p, "zero", &mesh, &truth, &results[..1], Some(2.0)).unwrap();
         assert_eq!(scale, 2.0);
         let (w, h, px) = decode(&p);
@@ -471,7 +626,14 @@ mod tests {
         let truth = mesh.points.clone();
         let r = write_error_heatmap(&missing.join("h.png"), "x", &mesh, &truth, &[("global", truth.clone())], None);
         assert!(matches!(r, Err(PlotError::Io { .. })));
-        let r = write_error_heatmap(&d.path().join("h.png"), "x", &mesh, &truth, &[("global", truth[1..].to_vec())], None);
+        let r = write_error_heatmap(
+            &d.path().join("h.png"),
+            "x",
+            &mesh,
+            &truth,
+            &[("global", truth[1..].to_vec())],
+            None,
+        );
         assert!(matches!(r, Err(PlotError::Points { .. })));
         // A report with none of the plotted methods writes nothing.
         assert!(write_report_plots(d.path(), &EvalReport::default()).unwrap().is_empty());
@@ -484,7 +646,10 @@ mod tests {
         assert_eq!(tick_label(0.4, 0.2), "0.4");
         assert_eq!(quantile([3.0, 1.0, f64::NAN, 2.0].into_iter(), 0.99), Some(3.0));
         let ex: Vec<String> = ["a", "jawOpen", "b"].iter().map(|s| s.to_string()).collect();
-        assert_eq!(default_heatmap_pairs(&["i".into()], &ex), [("i".to_string(), "jawOpen".to_string())]);
+        assert_eq!(
+            default_heatmap_pairs(&["i".into()], &ex),
+            [("i".to_string(), "jawOpen".to_string())]
+        );
         assert_eq!(default_heatmap_pairs(&["i".into()], &ex[..1]).len(), 1);
         assert_eq!(heatmap_file_name("id 1", "a/b"), "heatmap_id_1_a_b.png");
     }

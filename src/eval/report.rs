@@ -60,7 +60,12 @@ pub struct Accumulator {
 
 impl Accumulator {
     pub fn add(&mut self, identity: &str, expression: &str, e: &crate::eval::metrics::ShapeErrors) {
-        self.pos.push((identity.to_string(), expression.to_string(), e.position_error_mm, e.normal_error_deg));
+        self.pos.push((
+            identity.to_string(),
+            expression.to_string(),
+            e.position_error_mm,
+            e.normal_error_deg,
+        ));
         self.flipped += e.flipped_triangles;
         self.introduced += e.introduced_flips;
     }
@@ -74,14 +79,21 @@ impl Accumulator {
                 c += 1;
             }
             let c = c.max(1) as f64;
-            GroupErrors { position_error_mm: p / c, normal_error_deg: n / c }
+            GroupErrors {
+                position_error_mm: p / c,
+                normal_error_deg: n / c,
+            }
         };
         let all = mean(&mut self.pos.iter());
         let mut per_expression = BTreeMap::new();
         let mut per_identity = BTreeMap::new();
         for (id, ex, _, _) in &self.pos {
-            per_expression.entry(ex.clone()).or_insert_with(|| mean(&mut self.pos.iter().filter(|x| &x.1 == ex)));
-            per_identity.entry(id.clone()).or_insert_with(|| mean(&mut self.pos.iter().filter(|x| &x.0 == id)));
+            per_expression
+                .entry(ex.clone())
+                .or_insert_with(|| mean(&mut self.pos.iter().filter(|x| &x.1 == ex)));
+            per_identity
+                .entry(id.clone())
+                .or_insert_with(|| mean(&mut self.pos.iter().filter(|x| &x.0 == id)));
         }
         MethodReport {
             position_error_mm: all.position_error_mm,

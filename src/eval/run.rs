@@ -27,7 +27,11 @@ pub enum EvalError {
     #[error("no identities to evaluate")]
     NoIdentities,
     #[error("identity {identity}: {source}")]
-    Synth { identity: String, #[source] source: SynthError },
+    Synth {
+        identity: String,
+        #[source]
+        source: SynthError,
+    },
 }
 
 /// One identity's raw results: per method, per expression errors.
@@ -46,28 +50,57 @@ pub struct KeptShapes {
 }
 
 /// Evaluates `methods` on `identities` of `ds` with `model`.
-pub fn evaluate(model: &Model, ds: &Dataset, identities: &[String], methods: &[Method], settings: &SynthSettings) -> Result<EvalReport, EvalError> {
+pub fn evaluate(
+    model: &Model,
+    ds: &Dataset,
+    identities: &[String],
+    methods: &[Method],
+    settings: &SynthSettings,
+) -> Result<EvalReport, EvalError> {
     evaluate_keeping(model, ds, identities, methods, settings, &[]).map(|(r, _)| r)
 }
 
 /// As [`evaluate`], also keeping the synthesized shapes of the `keep` (identity, expression)
 /// pairs (pairs not evaluated are ignored), in the order of `keep`.
-pub fn evaluate_keeping(model: &Model, ds: &Dataset, identities: &[String], methods: &[Method], settings: &SynthSettings, keep: &[(String, String)]) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
+pub fn evaluate_keeping(
+    model: &Model,
+    ds: &Dataset,
+    identities: &[String],
+    methods: &[Method],
+    settings: &SynthSettings,
+    keep: &[(String, String)],
+) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
     if identities.is_empty() {
         return Err(EvalError::NoIdentities);
     }
     if ds.n_vertices() != model.n_vertices() {
-        return Err(EvalError::Topology { dataset: ds.n_vertices(), model: model.n_vertices() });
+        return Err(EvalError::Topology {
+            dataset: ds.n_vertices(),
+            model: model.n_vertices(),
+        });
     }
     if ds.template.face_indices != model.template.face_indices || ds.template.face_offsets != model.template.face_offsets {
         return Err(EvalError::Faces);
     }
     let mut expr_map = Vec::new();
     for (de, name) in ds.expressions.iter().enumerate() {
-        let me = model.info.expressions.iter().position(|e| e == name).ok_or_else(|| EvalError::UnknownExpression(name.clone()))?;
+        let me = model
+            .info
+            .expressions
+            .iter()
+            .position(|e| e == name)
+            .ok_or_else(|| EvalError::UnknownExpression(name.clone()))?;
         expr_map.push((de, me));
     }
-    let id_idx: Vec<usize> = identities.iter().map(|id| ds.identities.iter().position(|x| x == id).ok_or_else(|| EvalError::UnknownIdentity(id.clone()))).collect::<Result<_, _>>()?;
+    let id_idx: Vec<usize> = identities
+        .iter()
+        .map(|id| {
+            ds.identities
+                .iter()
+                .position(|x| x == id)
+                .ok_or_else(|| EvalError::UnknownIdentity(id.clone()))
+        })
+        .collect::<Result<_, _>>()?;
     let mut warnings = Vec::new();
     for id in identities {
         if model.info.identities.contains(id) {
@@ -90,11 +123,17 @@ pub fn evaluate_keeping(model: &Model, ds: &Dataset, identities: &[String], meth
     for (id, &i) in identities.iter().zip(&id_idx) {
         let t0 = Instant::now();
         let neutral = ds.shape_points(i, ds.neutral);
-        let target = TargetContext::new(&ctx, &neutral, methods, settings).map_err(|source| EvalError::Synth { identity: id.clone(), source })?;
+        let target = TargetContext::new(&ctx, &neutral, methods, settings).map_err(|source| EvalError::Synth {
+            identity: id.clone(),
+            source,
+        })?;
         for (stage, s) in &target.seconds {
             *seconds.entry(stage.clone()).or_default() += s;
         }
-        let jobs: Vec<(Method, usize, usize, String)> = methods.iter().flat_map(|&m| evaluated_expressions.iter().map(move |(de, me, n)| (m, *de, *me, n.clone()))).collect();
+        let jobs: Vec<(Method, usize, usize, String)> = methods
+            .iter()
+            .flat_map(|&m| evaluated_expressions.iter().map(move |(de, me, n)| (m, *de, *me, n.clone())))
+            .collect();
         type JobResult = (Method, String, ShapeErrors, Vec<(String, f64)>, Option<Vec<[f64; 3]>>);
         let results: Vec<JobResult> = jobs
             .par_iter()
@@ -107,7 +146,10 @@ pub fn evaluate_keeping(model: &Model, ds: &Dataset, identities: &[String], meth
                 Ok((*m, name.clone(), e, r.seconds, keep_it.then_some(out)))
             })
             .collect::<Result<_, SynthError>>()
-            .map_err(|source| EvalError::Synth { identity: id.clone(), source })?;
+            .map_err(|source| EvalError::Synth {
+                identity: id.clone(),
+                source,
+            })?;
         for (m, name, e, secs, out) in results {
             if let Some(a) = acc.get_mut(&m) {
                 a.add(id, &name, &e);
@@ -117,7 +159,12 @@ pub fn evaluate_keeping(model: &Model, ds: &Dataset, identities: &[String], meth
                     Some(k) => k,
                     None => {
                         let de = evaluated_expressions.iter().find(|x| x.2 == name).map_or(ds.neutral, |x| x.0);
-                        kept.push(KeptShapes { identity: id.clone(), expression: name.clone(), truth: ds.shape_points(i, de), results: Vec::new() });
+                        kept.push(KeptShapes {
+                            identity: id.clone(),
+                            expression: name.clone(),
+                            truth: ds.shape_points(i, de),
+                            results: Vec::new(),
+                        });
                         kept.len() - 1
                     }
                 };

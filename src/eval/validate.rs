@@ -23,7 +23,11 @@ use crate::synth::{Method, SynthSettings};
 #[derive(Debug, thiserror::Error)]
 pub enum ValidateError {
     #[error("validation: training without {identity}: {source}")]
-    Train { identity: String, #[source] source: TrainError },
+    Train {
+        identity: String,
+        #[source]
+        source: TrainError,
+    },
     #[error("validation: {0}")]
     Eval(#[from] EvalError),
     #[error("validation: simplifying the training set: {0}")]
@@ -39,12 +43,20 @@ pub enum ValidateError {
 /// regression chosen, at full resolution. `docs/results.md` shows that the simplified scores
 /// rank global-local's candidates as the full ones do.
 pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, ValidateError> {
-    let trained = |ds: &Dataset, s: &TrainSettings| train(ds, s).map_err(|source| ValidateError::Train { identity: "(none)".into(), source });
+    let trained = |ds: &Dataset, s: &TrainSettings| {
+        train(ds, s).map_err(|source| ValidateError::Train {
+            identity: "(none)".into(),
+            source,
+        })
+    };
     let subset;
     let train_ds = if settings.exclude.is_empty() {
         ds
     } else {
-        subset = without_identities(ds, &settings.exclude).map_err(|source| ValidateError::Train { identity: "(none)".into(), source })?;
+        subset = without_identities(ds, &settings.exclude).map_err(|source| ValidateError::Train {
+            identity: "(none)".into(),
+            source,
+        })?;
         &subset
     };
     let validating = settings.validation.folds > 0 && train_ds.n_identities() >= 4;
@@ -65,8 +77,15 @@ pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, 
     let mut model = trained(ds, settings)?;
     let t0 = Instant::now();
     let (small_ds, _) = decimate(train_ds, max_v)?;
-    tracing::info!(from = train_ds.n_vertices(), to = small_ds.n_vertices(), "validating on a simplified copy of the training set");
-    let mut small_settings = TrainSettings { exclude: Vec::new(), ..settings.clone() };
+    tracing::info!(
+        from = train_ds.n_vertices(),
+        to = small_ds.n_vertices(),
+        "validating on a simplified copy of the training set"
+    );
+    let mut small_settings = TrainSettings {
+        exclude: Vec::new(),
+        ..settings.clone()
+    };
     small_settings.regression.expected = false;
     let small = trained(&small_ds, &small_settings)?;
     let mut info = validate(&small_ds, &small, &small_settings)?;
@@ -79,7 +98,9 @@ pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, 
 
 /// The dataset with only the neutral and `keep` expressions (names).
 fn with_expressions(ds: &Dataset, keep: &[String]) -> Dataset {
-    let idx: Vec<usize> = (0..ds.n_expressions()).filter(|&e| e == ds.neutral || keep.contains(&ds.expressions[e])).collect();
+    let idx: Vec<usize> = (0..ds.n_expressions())
+        .filter(|&e| e == ds.neutral || keep.contains(&ds.expressions[e]))
+        .collect();
     let mut shapes = Vec::with_capacity(ds.n_identities() * idx.len() * 3 * ds.n_vertices());
     for i in 0..ds.n_identities() {
         for &e in &idx {
@@ -102,16 +123,29 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         .filter(|&e| e != ds.neutral)
         .map(|e| {
             let m: f64 = (0..ds.n_identities().min(8))
-                .map(|i| ds.shape(i, e).iter().zip(ds.shape(i, ds.neutral)).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>())
+                .map(|i| {
+                    ds.shape(i, e)
+                        .iter()
+                        .zip(ds.shape(i, ds.neutral))
+                        .map(|(x, y)| ((x - y) as f64).powi(2))
+                        .sum::<f64>()
+                })
                 .sum();
             (e, m)
         })
         .collect();
     motion.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    let mut expressions: Vec<String> = motion.iter().take(v.max_expressions.max(1)).map(|x| ds.expressions[x.0].clone()).collect();
+    let mut expressions: Vec<String> = motion
+        .iter()
+        .take(v.max_expressions.max(1))
+        .map(|x| ds.expressions[x.0].clone())
+        .collect();
     expressions.sort();
     let scored = with_expressions(ds, &expressions);
-    let held: Vec<String> = spread(ds.n_identities(), v.folds).into_iter().map(|i| ds.identities[i].clone()).collect();
+    let held: Vec<String> = spread(ds.n_identities(), v.folds)
+        .into_iter()
+        .map(|i| ds.identities[i].clone())
+        .collect();
 
     // One model per held-out identity, the regression fixed to the full model's choice.
     let mut fold_settings = settings.clone();
@@ -128,8 +162,14 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     let mut folds = Vec::with_capacity(held.len());
     for h in &held {
         tracing::info!(identity = %h, "validation: training without it");
-        let sub = without_identities(ds, std::slice::from_ref(h)).map_err(|source| ValidateError::Train { identity: h.clone(), source })?;
-        folds.push(train(&sub, &fold_settings).map_err(|source| ValidateError::Train { identity: h.clone(), source })?);
+        let sub = without_identities(ds, std::slice::from_ref(h)).map_err(|source| ValidateError::Train {
+            identity: h.clone(),
+            source,
+        })?;
+        folds.push(train(&sub, &fold_settings).map_err(|source| ValidateError::Train {
+            identity: h.clone(),
+            source,
+        })?);
     }
 
     // Per fold, per method: (position, normal), and per expression per fold.
@@ -143,7 +183,11 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
                     acc[k].0 += r.position_error_mm / held.len() as f64;
                     acc[k].1 += r.normal_error_deg / held.len() as f64;
                     for (e, g) in &r.per_expression {
-                        acc[k].2.entry(e.clone()).or_default().push((g.position_error_mm, g.normal_error_deg));
+                        acc[k]
+                            .2
+                            .entry(e.clone())
+                            .or_default()
+                            .push((g.position_error_mm, g.normal_error_deg));
                     }
                 }
             }
@@ -169,14 +213,32 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     let base = run(&first, &tuned_settings(&current))?;
     let (cp, cn) = (base[0].0.max(1e-12), base[0].1.max(1e-12));
     let score = |p: f64, n: f64| p / cp + n / cn;
-    let mut candidates = vec![ValidationCandidate { method: Method::CopyDelta.name().into(), settings: Tuned::default(), position_error_mm: cp, normal_error_deg: cn, score: 2.0 }];
+    let mut candidates = vec![ValidationCandidate {
+        method: Method::CopyDelta.name().into(),
+        settings: Tuned::default(),
+        position_error_mm: cp,
+        normal_error_deg: cn,
+        score: 2.0,
+    }];
     if has_regression {
         let r = &base[2];
-        candidates.push(ValidationCandidate { method: Method::LocalRegression.name().into(), settings: Tuned::default(), position_error_mm: r.0, normal_error_deg: r.1, score: score(r.0, r.1) });
+        candidates.push(ValidationCandidate {
+            method: Method::LocalRegression.name().into(),
+            settings: Tuned::default(),
+            position_error_mm: r.0,
+            normal_error_deg: r.1,
+            score: score(r.0, r.1),
+        });
     }
     let mut best_score = score(base[1].0, base[1].1);
     let mut best_per_expression = base[1].2.clone();
-    candidates.push(ValidationCandidate { method: Method::GlobalLocal.name().into(), settings: current.clone(), position_error_mm: base[1].0, normal_error_deg: base[1].1, score: best_score });
+    candidates.push(ValidationCandidate {
+        method: Method::GlobalLocal.name().into(),
+        settings: current.clone(),
+        position_error_mm: base[1].0,
+        normal_error_deg: base[1].1,
+        score: best_score,
+    });
     type Field = fn(&mut Tuned) -> &mut Option<f64>;
     let fields: [(Field, &Vec<f64>); 6] = [
         (|t| &mut t.global_prior, &v.global_prior),
@@ -197,7 +259,13 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
             let r = run(&[Method::GlobalLocal], &tuned_settings(&t))?;
             let s = score(r[0].0, r[0].1);
             tracing::debug!(?t, position_mm = r[0].0, normal_deg = r[0].1, score = s, "validation candidate");
-            candidates.push(ValidationCandidate { method: Method::GlobalLocal.name().into(), settings: t, position_error_mm: r[0].0, normal_error_deg: r[0].1, score: s });
+            candidates.push(ValidationCandidate {
+                method: Method::GlobalLocal.name().into(),
+                settings: t,
+                position_error_mm: r[0].0,
+                normal_error_deg: r[0].1,
+                score: s,
+            });
             if s < best_score {
                 best_score = s;
                 best_value = Some(x);
@@ -214,13 +282,25 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         t.vt02_prior = Some(x);
         let r = run(&[Method::Global], &tuned_settings(&t))?;
         let sc = score(r[0].0, r[0].1);
-        candidates.push(ValidationCandidate { method: Method::Global.name().into(), settings: Tuned { vt02_prior: Some(x), ..Tuned::default() }, position_error_mm: r[0].0, normal_error_deg: r[0].1, score: sc });
+        candidates.push(ValidationCandidate {
+            method: Method::Global.name().into(),
+            settings: Tuned {
+                vt02_prior: Some(x),
+                ..Tuned::default()
+            },
+            position_error_mm: r[0].0,
+            normal_error_deg: r[0].1,
+            score: sc,
+        });
         if vt02_best.is_none_or(|(_, b)| sc < b) {
             vt02_best = Some((x, sc));
         }
     }
     current.vt02_prior = vt02_best.map(|b| b.0);
-    let regression_score = candidates.iter().find(|c| c.method == Method::LocalRegression.name()).map(|c| c.score);
+    let regression_score = candidates
+        .iter()
+        .find(|c| c.method == Method::LocalRegression.name())
+        .map(|c| c.score);
     let method = match regression_score {
         Some(r) if r <= best_score => Method::LocalRegression,
         _ => Method::GlobalLocal,
@@ -231,7 +311,10 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         tuned: current,
         method: method.name().into(),
         candidates,
-        global_local_expected_error: best_per_expression.iter().map(|(e, x)| (e.clone(), ExpectedError::from_errors(x))).collect(),
+        global_local_expected_error: best_per_expression
+            .iter()
+            .map(|(e, x)| (e.clone(), ExpectedError::from_errors(x)))
+            .collect(),
         seconds: t0.elapsed().as_secs_f64(),
         vertices: None,
     })

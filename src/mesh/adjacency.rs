@@ -95,7 +95,9 @@ pub fn vertex_adjacency(mesh: &Mesh) -> VertexAdjacency {
 /// Vertex–face incidence: for each of the `#V` vertices, the sorted indices of the polygons
 /// using it (each polygon once, even if it repeats the vertex).
 pub fn vertex_faces(mesh: &Mesh) -> VertexFaces {
-    let pairs = (0..mesh.n_faces()).flat_map(|f| mesh.face(f).iter().map(move |&v| (v, f as u32))).collect();
+    let pairs = (0..mesh.n_faces())
+        .flat_map(|f| mesh.face(f).iter().map(move |&v| (v, f as u32)))
+        .collect();
     let (offsets, faces) = csr_from_pairs(mesh.n_vertices(), pairs);
     VertexFaces { offsets, faces }
 }
@@ -122,7 +124,11 @@ pub fn edges(mesh: &Mesh) -> Vec<[u32; 2]> {
 
 /// Boundary edges (used by exactly one polygon side), `[a, b]` with `a < b`, sorted.
 pub fn boundary_edges(mesh: &Mesh) -> Vec<[u32; 2]> {
-    edges_with_face_counts(mesh).into_iter().filter(|&(_, c)| c == 1).map(|(e, _)| e).collect()
+    edges_with_face_counts(mesh)
+        .into_iter()
+        .filter(|&(_, c)| c == 1)
+        .map(|(e, _)| e)
+        .collect()
 }
 
 /// Vertices on a boundary edge, sorted, without duplicates.
@@ -147,7 +153,11 @@ mod tests {
         let mesh = grid(2);
         let adj = vertex_adjacency(&mesh);
         assert_eq!(adj.n_vertices(), 9);
-        assert_eq!(adj.neighbors(4), &[1, 3, 5, 7], "the centre sees its 4 axis neighbours, no diagonals");
+        assert_eq!(
+            adj.neighbors(4),
+            &[1, 3, 5, 7],
+            "the centre sees its 4 axis neighbours, no diagonals"
+        );
         assert_eq!(adj.neighbors(0), &[1, 3]);
         assert_eq!(adj.neighbors(1), &[0, 2, 4]);
         assert_eq!(adj.degree(8), 2);

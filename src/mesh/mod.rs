@@ -47,7 +47,12 @@ impl Mesh {
             face_indices.extend_from_slice(p.as_ref());
             face_offsets.push(face_indices.len() as u32);
         }
-        Mesh { points, face_offsets, face_indices, uvs: None }
+        Mesh {
+            points,
+            face_offsets,
+            face_indices,
+            uvs: None,
+        }
     }
 
     /// A flat grid of `cells × cells` unit quads in the z = 0 plane, facing +z (counter-clockwise),
@@ -93,9 +98,7 @@ impl Mesh {
 
     /// True when `other` has the same vertex count and the same polygons (same order).
     pub fn same_topology(&self, other: &Mesh) -> bool {
-        self.points.len() == other.points.len()
-            && self.face_offsets == other.face_offsets
-            && self.face_indices == other.face_indices
+        self.points.len() == other.points.len() && self.face_offsets == other.face_offsets && self.face_indices == other.face_indices
     }
 
     /// Same topology and UVs as `self`, other points. `points` must have `#V` entries.
@@ -133,34 +136,55 @@ impl Mesh {
         if let Some(v) = self.points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(MeshError::NonFinite { file, vertex: v });
         }
-        if self.face_offsets.first() != Some(&0)
-            || *self.face_offsets.last().unwrap() as usize != self.face_indices.len()
-        {
-            return Err(MeshError::Malformed { file, what: "face offsets do not cover the index list".into() });
+        if self.face_offsets.first() != Some(&0) || *self.face_offsets.last().unwrap() as usize != self.face_indices.len() {
+            return Err(MeshError::Malformed {
+                file,
+                what: "face offsets do not cover the index list".into(),
+            });
         }
         if self.face_offsets.windows(2).any(|w| w[0] > w[1]) {
-            return Err(MeshError::Malformed { file, what: "face offsets are not ascending".into() });
+            return Err(MeshError::Malformed {
+                file,
+                what: "face offsets are not ascending".into(),
+            });
         }
         let nv = self.points.len() as u32;
         for f in 0..self.n_faces() {
             let face = self.face(f);
             if face.len() < 3 {
-                return Err(MeshError::Malformed { file, what: format!("face {f} has {} corners (needs ≥ 3)", face.len()) });
+                return Err(MeshError::Malformed {
+                    file,
+                    what: format!("face {f} has {} corners (needs ≥ 3)", face.len()),
+                });
             }
             if let Some(&i) = face.iter().find(|&&i| i >= nv) {
-                return Err(MeshError::IndexOutOfRange { file, face: f, index: i as usize, count: nv as usize });
+                return Err(MeshError::IndexOutOfRange {
+                    file,
+                    face: f,
+                    index: i as usize,
+                    count: nv as usize,
+                });
             }
         }
         if let Some(uv) = &self.uvs {
             if uv.corner_indices.len() != self.face_indices.len() {
-                return Err(MeshError::Malformed { file, what: "UV corner count differs from face corner count".into() });
+                return Err(MeshError::Malformed {
+                    file,
+                    what: "UV corner count differs from face corner count".into(),
+                });
             }
             let n = uv.coords.len() as u32;
             if let Some(c) = uv.corner_indices.iter().position(|&i| i >= n) {
-                return Err(MeshError::Malformed { file, what: format!("UV index {} out of range ({} UVs)", uv.corner_indices[c], n) });
+                return Err(MeshError::Malformed {
+                    file,
+                    what: format!("UV index {} out of range ({} UVs)", uv.corner_indices[c], n),
+                });
             }
             if uv.coords.iter().any(|c| !c[0].is_finite() || !c[1].is_finite()) {
-                return Err(MeshError::Malformed { file, what: "non-finite texture coordinate".into() });
+                return Err(MeshError::Malformed {
+                    file,
+                    what: "non-finite texture coordinate".into(),
+                });
             }
         }
         Ok(())
@@ -213,5 +237,9 @@ pub fn mat3_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 /// Transpose of a 3 × 3 matrix.
 #[inline]
 pub fn mat3_transpose(a: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    [[a[0][0], a[1][0], a[2][0]], [a[0][1], a[1][1], a[2][1]], [a[0][2], a[1][2], a[2][2]]]
+    [
+        [a[0][0], a[1][0], a[2][0]],
+        [a[0][1], a[1][1], a[2][1]],
+        [a[0][2], a[1][2], a[2][2]],
+    ]
 }

@@ -20,7 +20,9 @@ use super::{add, cross, norm, scale, sub, Mesh};
 /// Twice the vector area of `polygon` (vertex indices into `points`), by Newell's method.
 /// Length: 2 × area (units²); `[0, 0, 0]` for fewer than 3 corners.
 pub fn polygon_area_vector(points: &[[f64; 3]], polygon: &[u32]) -> [f64; 3] {
-    let Some((&first, rest)) = polygon.split_first() else { return [0.0; 3] };
+    let Some((&first, rest)) = polygon.split_first() else {
+        return [0.0; 3];
+    };
     let p0 = points[first as usize];
     let mut n = [0.0; 3];
     for w in rest.windows(2) {
@@ -77,7 +79,13 @@ pub fn vertex_normals_for(mesh: &Mesh, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
 pub fn vertex_normals_at(mesh: &Mesh, vf: &crate::mesh::adjacency::VertexFaces, points: &[[f64; 3]], vertices: &[u32]) -> Vec<[f64; 3]> {
     vertices
         .iter()
-        .map(|&v| normalized(vf.faces(v as usize).iter().fold([0.0; 3], |acc, &f| add(acc, polygon_area_vector(points, mesh.face(f as usize))))))
+        .map(|&v| {
+            normalized(
+                vf.faces(v as usize)
+                    .iter()
+                    .fold([0.0; 3], |acc, &f| add(acc, polygon_area_vector(points, mesh.face(f as usize)))),
+            )
+        })
         .collect()
 }
 
@@ -152,10 +160,18 @@ mod tests {
 
     #[test]
     fn cube_corner_normals_point_outwards_and_other_shapes_work() {
-        let points: Vec<[f64; 3]> =
-            (0..8).map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64]).collect();
+        let points: Vec<[f64; 3]> = (0..8)
+            .map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64])
+            .collect();
         // Counter-clockwise seen from outside.
-        let faces = [[0u32, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+        let faces = [
+            [0u32, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
         let cube = Mesh::from_polygons(points.clone(), &faces);
         let vn = vertex_normals(&cube);
         let c = 1.0 / 3f64.sqrt();

@@ -23,7 +23,11 @@ impl Default for Similarity {
 impl Similarity {
     /// The identity transform.
     pub fn identity() -> Similarity {
-        Similarity { scale: 1.0, rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation: [0.0; 3] }
+        Similarity {
+            scale: 1.0,
+            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            translation: [0.0; 3],
+        }
     }
 
     /// `R · x` (no scale, no translation): for directions and normals.
@@ -75,10 +79,21 @@ impl Similarity {
     /// The inverse transform `y ↦ R^T (y − t) / s`.
     pub fn inverse(&self) -> Similarity {
         let r = &self.rotation;
-        let rt = [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]];
-        let inv = Similarity { scale: 1.0 / self.scale, rotation: rt, translation: [0.0; 3] };
+        let rt = [
+            [r[0][0], r[1][0], r[2][0]],
+            [r[0][1], r[1][1], r[2][1]],
+            [r[0][2], r[1][2], r[2][2]],
+        ];
+        let inv = Similarity {
+            scale: 1.0 / self.scale,
+            rotation: rt,
+            translation: [0.0; 3],
+        };
         let t = inv.apply_vector(self.translation);
-        Similarity { translation: [-t[0], -t[1], -t[2]], ..inv }
+        Similarity {
+            translation: [-t[0], -t[1], -t[2]],
+            ..inv
+        }
     }
 
     /// `self ∘ other`: first `other`, then `self`.
@@ -89,7 +104,11 @@ impl Similarity {
                 rot[i][j] = (0..3).map(|k| self.rotation[i][k] * other.rotation[k][j]).sum();
             }
         }
-        Similarity { scale: self.scale * other.scale, rotation: rot, translation: self.apply(other.translation) }
+        Similarity {
+            scale: self.scale * other.scale,
+            rotation: rot,
+            translation: self.apply(other.translation),
+        }
     }
 
     /// Rotation angle of `R` in radians.
@@ -124,14 +143,12 @@ pub enum ProcrustesError {
 /// Weighted Procrustes (Umeyama 1991): the transform `T` minimising `Σ_j w_j ‖T(src_j) − dst_j‖²`.
 ///
 /// `src`, `dst`: `#P` by 3 points; `weights`: `#P` non-negative weights, or `None` for all ones.
-pub fn procrustes(
-    src: &[[f64; 3]],
-    dst: &[[f64; 3]],
-    weights: Option<&[f64]>,
-    motion: Motion,
-) -> Result<Similarity, ProcrustesError> {
+pub fn procrustes(src: &[[f64; 3]], dst: &[[f64; 3]], weights: Option<&[f64]>, motion: Motion) -> Result<Similarity, ProcrustesError> {
     if src.len() != dst.len() || weights.is_some_and(|w| w.len() != src.len()) {
-        return Err(ProcrustesError::SizeMismatch { src: src.len(), dst: dst.len() });
+        return Err(ProcrustesError::SizeMismatch {
+            src: src.len(),
+            dst: dst.len(),
+        });
     }
     let w = |j: usize| weights.map_or(1.0, |w| w[j].max(0.0));
     let active = (0..src.len()).filter(|&j| w(j) > 0.0).count();
@@ -178,7 +195,11 @@ pub fn procrustes(
         Motion::Rigid => 1.0,
         Motion::Similarity => (trace_ds / var_src).max(f64::MIN_POSITIVE),
     };
-    let mut t = Similarity { scale, rotation, translation: [0.0; 3] };
+    let mut t = Similarity {
+        scale,
+        rotation,
+        translation: [0.0; 3],
+    };
     let rc = t.apply_vector(cs);
     t.translation = [cd[0] - rc[0], cd[1] - rc[1], cd[2] - rc[2]];
     Ok(t)
@@ -273,7 +294,12 @@ pub fn robust_procrustes(
         let p = transform.apply(src[j]);
         residuals[j] = ((p[0] - dst[j][0]).powi(2) + (p[1] - dst[j][1]).powi(2) + (p[2] - dst[j][2]).powi(2)).sqrt();
     }
-    Ok(RobustAlignment { transform, weights, residuals, sigma })
+    Ok(RobustAlignment {
+        transform,
+        weights,
+        residuals,
+        sigma,
+    })
 }
 
 fn bbox_diagonal(p: &[[f64; 3]]) -> f64 {
@@ -334,7 +360,11 @@ pub fn generalized_procrustes(
         // Fix the gauge: rigidly (no scale, so the mean cannot shrink) onto the reference.
         let g = procrustes(&new_mean, reference, weights, Motion::Rigid)?;
         let new_mean: Vec<[f64; 3]> = new_mean.iter().map(|&p| g.apply(p)).collect();
-        let moved = new_mean.iter().zip(&mean).map(|(a, b)| crate::mesh::norm(crate::mesh::sub(*a, *b))).fold(0.0, f64::max);
+        let moved = new_mean
+            .iter()
+            .zip(&mean)
+            .map(|(a, b)| crate::mesh::norm(crate::mesh::sub(*a, *b)))
+            .fold(0.0, f64::max);
         mean = new_mean;
         if moved < 1e-9 * size {
             break;
@@ -370,12 +400,24 @@ mod tests {
         Similarity {
             scale: rng.random_range(0.2..5.0),
             rotation: axis_angle(axis, rng.random_range(-3.1..3.1)),
-            translation: [rng.random_range(-500.0..500.0), rng.random_range(-500.0..500.0), rng.random_range(-500.0..500.0)],
+            translation: [
+                rng.random_range(-500.0..500.0),
+                rng.random_range(-500.0..500.0),
+                rng.random_range(-500.0..500.0),
+            ],
         }
     }
 
     fn random_points(rng: &mut ChaCha8Rng, n: usize) -> Vec<[f64; 3]> {
-        (0..n).map(|_| [rng.random_range(-100.0..100.0), rng.random_range(-80.0..80.0), rng.random_range(-30.0..30.0)]).collect()
+        (0..n)
+            .map(|_| {
+                [
+                    rng.random_range(-100.0..100.0),
+                    rng.random_range(-80.0..80.0),
+                    rng.random_range(-30.0..30.0),
+                ]
+            })
+            .collect()
     }
 
     #[test]
@@ -404,7 +446,10 @@ mod tests {
     #[test]
     fn rigid_keeps_unit_scale_and_proper_rotation() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let truth = Similarity { scale: 1.0, ..random_similarity(&mut rng) };
+        let truth = Similarity {
+            scale: 1.0,
+            ..random_similarity(&mut rng)
+        };
         let src = random_points(&mut rng, 50);
         // A mirrored target must still give a proper rotation (det = +1).
         let dst: Vec<_> = src.iter().map(|&p| truth.apply([p[0], p[1], -p[2]])).collect();
@@ -438,7 +483,13 @@ mod tests {
         }
         let plain = procrustes(&src, &dst, None, Motion::Similarity).unwrap();
         let robust = robust_procrustes(&src, &dst, None, Motion::Similarity, 10).unwrap();
-        let err = |t: &Similarity| src[80..].iter().zip(&dst[80..]).map(|(&a, &b)| crate::mesh::norm(crate::mesh::sub(t.apply(a), b))).fold(0.0, f64::max);
+        let err = |t: &Similarity| {
+            src[80..]
+                .iter()
+                .zip(&dst[80..])
+                .map(|(&a, &b)| crate::mesh::norm(crate::mesh::sub(t.apply(a), b)))
+                .fold(0.0, f64::max)
+        };
         assert!(err(&plain) > 1.0);
         assert!(err(&robust.transform) < 1e-6, "robust error {}", err(&robust.transform));
         assert!(robust.weights[..80].iter().all(|&w| w == 0.0));
@@ -448,8 +499,14 @@ mod tests {
     fn refuses_degenerate_input() {
         let p = vec![[1.0, 1.0, 1.0]; 5];
         assert_eq!(procrustes(&p, &p, None, Motion::Rigid), Err(ProcrustesError::Degenerate));
-        assert_eq!(procrustes(&p[..2], &p[..2], None, Motion::Rigid), Err(ProcrustesError::TooFewPoints(2)));
-        assert!(matches!(procrustes(&p, &p[..2], None, Motion::Rigid), Err(ProcrustesError::SizeMismatch { .. })));
+        assert_eq!(
+            procrustes(&p[..2], &p[..2], None, Motion::Rigid),
+            Err(ProcrustesError::TooFewPoints(2))
+        );
+        assert!(matches!(
+            procrustes(&p, &p[..2], None, Motion::Rigid),
+            Err(ProcrustesError::SizeMismatch { .. })
+        ));
     }
     #[test]
     fn generalized_procrustes_undoes_random_similarities() {

@@ -41,7 +41,10 @@ pub fn triangle_count(mesh: &Mesh) -> usize {
 
 /// `#T` triangles (vertex index triples) by the fan rule.
 pub fn triangulate(mesh: &Mesh) -> Vec<[u32; 3]> {
-    triangulate_with(mesh, TriangulationRule::Fan).into_iter().map(|t| t.vertices).collect()
+    triangulate_with(mesh, TriangulationRule::Fan)
+        .into_iter()
+        .map(|t| t.vertices)
+        .collect()
 }
 
 /// `#T` triangles by `rule`, each with its source polygon and corners. Triangles are grouped
@@ -62,7 +65,11 @@ pub fn triangulate_with(mesh: &Mesh, rule: TriangulationRule) -> Vec<Triangle> {
         let apex = if split_other_diagonal { 1 } else { 0 };
         for i in 1..n.saturating_sub(1) {
             let corners = [c0 + apex, c0 + (apex + i) % n, c0 + (apex + i + 1) % n];
-            out.push(Triangle { vertices: corners.map(|c| mesh.face_indices[c as usize]), face: f as u32, corners });
+            out.push(Triangle {
+                vertices: corners.map(|c| mesh.face_indices[c as usize]),
+                face: f as u32,
+                corners,
+            });
         }
     }
     out

@@ -54,7 +54,11 @@ pub struct Floats(Repr);
 enum Repr {
     Owned(Arc<Vec<f32>>),
     /// `len` floats from word `start` of the file's bytes.
-    Shared { bytes: Arc<ModelBytes>, start: usize, len: usize },
+    Shared {
+        bytes: Arc<ModelBytes>,
+        start: usize,
+        len: usize,
+    },
 }
 
 impl Floats {
@@ -70,7 +74,11 @@ impl Floats {
         if end > bytes.len() || !offset.is_multiple_of(4) || !cfg!(target_endian = "little") {
             return None;
         }
-        Some(Floats(Repr::Shared { bytes, start: offset / 4, len }))
+        Some(Floats(Repr::Shared {
+            bytes,
+            start: offset / 4,
+            len,
+        }))
     }
 
     /// True when the data is used in place from the model file's bytes (not copied).

@@ -33,12 +33,18 @@ const META_KEY: &str = "rigsynth";
 #[derive(Debug, thiserror::Error)]
 pub enum ModelFileError {
     #[error("{file}: cannot access the model file: {source}")]
-    Io { file: PathBuf, #[source] source: std::io::Error },
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: not a rigsynth model (not a safetensors file: {detail})")]
     NotSafetensors { file: PathBuf, detail: String },
     #[error("{file}: not a rigsynth model (no \"rigsynth\" metadata)")]
     NoMetadata { file: PathBuf },
-    #[error("{file}: model format {found:?} is not supported by this rigsynth (reads {MODEL_FORMAT:?}); retrain the model with this version")]
+    #[error(
+        "{file}: model format {found:?} is not supported by this rigsynth (reads {MODEL_FORMAT:?}); retrain the model with this version"
+    )]
     Version { file: PathBuf, found: String },
     #[error("{file}: corrupt model: {what}")]
     Corrupt { file: PathBuf, what: String },
@@ -54,13 +60,25 @@ struct Array {
 }
 
 fn f32s(shape: Vec<usize>, v: &[f32]) -> Array {
-    Array { dtype: Dtype::F32, shape, bytes: bytemuck::cast_slice(v).to_vec() }
+    Array {
+        dtype: Dtype::F32,
+        shape,
+        bytes: bytemuck::cast_slice(v).to_vec(),
+    }
 }
 fn f64s(shape: Vec<usize>, v: &[f64]) -> Array {
-    Array { dtype: Dtype::F64, shape, bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect() }
+    Array {
+        dtype: Dtype::F64,
+        shape,
+        bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    }
 }
 fn u32s(shape: Vec<usize>, v: &[u32]) -> Array {
-    Array { dtype: Dtype::U32, shape, bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect() }
+    Array {
+        dtype: Dtype::U32,
+        shape,
+        bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    }
 }
 fn mat_rows(m: &Mat<f64>) -> Vec<f64> {
     (0..m.nrows()).flat_map(|r| (0..m.ncols()).map(move |c| m[(r, c)])).collect()
@@ -78,12 +96,24 @@ fn arrays(model: &Model) -> Vec<(String, Array)> {
     if let Some(uv) = &t.uvs {
         let c: Vec<f32> = uv.coords.iter().flat_map(|p| p.map(|x| x as f32)).collect();
         a.push(("template.uv_coords".into(), f32s(vec![uv.coords.len(), 2], &c)));
-        a.push(("template.uv_indices".into(), u32s(vec![uv.corner_indices.len()], &uv.corner_indices)));
+        a.push((
+            "template.uv_indices".into(),
+            u32s(vec![uv.corner_indices.len()], &uv.corner_indices),
+        ));
     }
     a.push(("global.mean".into(), f64s(vec![3 * nv], &model.global.mean)));
-    a.push(("global.core".into(), f32s(vec![g.rank_identity(), g.rank_expression(), g.n_features], &g.core)));
-    a.push(("global.u_identity".into(), f64s(vec![g.u_identity.nrows(), g.u_identity.ncols()], &mat_rows(&g.u_identity))));
-    a.push(("global.u_expression".into(), f64s(vec![g.u_expression.nrows(), g.u_expression.ncols()], &mat_rows(&g.u_expression))));
+    a.push((
+        "global.core".into(),
+        f32s(vec![g.rank_identity(), g.rank_expression(), g.n_features], &g.core),
+    ));
+    a.push((
+        "global.u_identity".into(),
+        f64s(vec![g.u_identity.nrows(), g.u_identity.ncols()], &mat_rows(&g.u_identity)),
+    ));
+    a.push((
+        "global.u_expression".into(),
+        f64s(vec![g.u_expression.nrows(), g.u_expression.ncols()], &mat_rows(&g.u_expression)),
+    ));
     a.push(("global.sv_identity".into(), f64s(vec![g.sv_identity.len()], &g.sv_identity)));
     a.push(("global.sv_expression".into(), f64s(vec![g.sv_expression.len()], &g.sv_expression)));
     a.push(("vertex_motion".into(), f32s(vec![nv], &model.vertex_motion)));
@@ -110,7 +140,10 @@ fn arrays(model: &Model) -> Vec<(String, Array)> {
     let tensors: Vec<f32> = model.local.iter().flat_map(|m| m.tensor.iter().copied()).collect();
     a.push(("local.means".into(), f32s(vec![means.len()], &means)));
     a.push(("local.tensors".into(), f32s(vec![tensors.len()], &tensors)));
-    a.push(("local.energy".into(), f64s(vec![model.local.len()], &model.local.iter().map(|m| m.energy).collect::<Vec<_>>())));
+    a.push((
+        "local.energy".into(),
+        f64s(vec![model.local.len()], &model.local.iter().map(|m| m.energy).collect::<Vec<_>>()),
+    ));
     a
 }
 
@@ -154,9 +187,17 @@ fn hash_with<'a>(info_bytes: &[u8], arrays: impl Iterator<Item = (&'a str, Dtype
 /// Writes `model` to `path` atomically (temporary sibling, fsync, rename) and returns the
 /// content hash, which is also stored in `model.info`.
 pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileError> {
-    let io = |source| ModelFileError::Io { file: path.to_path_buf(), source };
+    let io = |source| ModelFileError::Io {
+        file: path.to_path_buf(),
+        source,
+    };
     let arrays = arrays(model);
-    let hash = content_hash(&serde_json::to_value(&model.info).unwrap_or_default(), arrays.iter().map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes.as_slice())));
+    let hash = content_hash(
+        &serde_json::to_value(&model.info).unwrap_or_default(),
+        arrays
+            .iter()
+            .map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes.as_slice())),
+    );
     model.info.content_hash = hash.clone();
     let meta = serde_json::to_string(&model.info).map_err(|e| io(std::io::Error::other(e)))?;
     let views: Vec<(String, TensorView<'_>)> = arrays
@@ -176,7 +217,10 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
 /// the content hash is recomputed over what was read (about a second per GB) and a mismatch
 /// refuses the file.
 pub fn load_model(path: &Path, verify: bool) -> Result<Model, ModelFileError> {
-    let io = |source| ModelFileError::Io { file: path.to_path_buf(), source };
+    let io = |source| ModelFileError::Io {
+        file: path.to_path_buf(),
+        source,
+    };
     let (f, len) = crate::confine::open_regular(path).map_err(io)?;
     let len = usize::try_from(len).map_err(|_| io(std::io::Error::other("the file is too large for this machine")))?;
     let bytes = ModelBytes::read_from(std::io::BufReader::with_capacity(1 << 20, f), len).map_err(io)?;
@@ -191,10 +235,16 @@ pub fn parse_model(bytes: &[u8], verify: bool, path: &Path) -> Result<Model, Mod
 fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<Model, ModelFileError> {
     let file = path.to_path_buf();
     let corrupt = |what: String| ModelFileError::Corrupt { file: file.clone(), what };
-    let (header_len, meta) = safetensors::SafeTensors::read_metadata(&map[..])
-        .map_err(|e| ModelFileError::NotSafetensors { file: file.clone(), detail: e.to_string() })?;
+    let (header_len, meta) = safetensors::SafeTensors::read_metadata(&map[..]).map_err(|e| ModelFileError::NotSafetensors {
+        file: file.clone(),
+        detail: e.to_string(),
+    })?;
     let data_start = 8 + header_len;
-    let info_json = meta.metadata().as_ref().and_then(|m| m.get(META_KEY)).ok_or(ModelFileError::NoMetadata { file: file.clone() })?;
+    let info_json = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(META_KEY))
+        .ok_or(ModelFileError::NoMetadata { file: file.clone() })?;
     let raw: serde_json::Value = serde_json::from_str(info_json).map_err(|e| corrupt(format!("metadata is not JSON: {e}")))?;
     let found = raw.get("format").and_then(|f| f.as_str()).unwrap_or("(none)").to_string();
     if found != MODEL_FORMAT {
@@ -216,17 +266,31 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
     };
     let u32v = |name: &str| -> Result<Vec<u32>, ModelFileError> {
         let (_, r) = get(name, Dtype::U32)?;
-        Ok(map[r].chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+        Ok(map[r]
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
     };
     let f64v = |name: &str| -> Result<(Vec<usize>, Vec<f64>), ModelFileError> {
         let (s, r) = get(name, Dtype::F64)?;
-        Ok((s.to_vec(), map[r].chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect()))
+        Ok((
+            s.to_vec(),
+            map[r]
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                .collect(),
+        ))
     };
     let f32v = |name: &str| -> Result<Floats, ModelFileError> {
         let (_, r) = get(name, Dtype::F32)?;
         let len = (r.end - r.start) / 4;
         Ok(Floats::shared(map.clone(), r.start, len).unwrap_or_else(|| {
-            Floats::owned(map[r].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+            Floats::owned(
+                map[r]
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+            )
         }))
     };
     if verify {
@@ -241,9 +305,20 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
         let computed = content_hash(&raw, list.iter().copied());
         // Models saved before the hash was taken over sorted keys: the stored text itself
         // with the hash emptied.
-        let legacy = || hash_with(info_json.replace(&format!("\"content_hash\":\"{}\"", info.content_hash), "\"content_hash\":\"\"").as_bytes(), list.iter().copied());
+        let legacy = || {
+            hash_with(
+                info_json
+                    .replace(&format!("\"content_hash\":\"{}\"", info.content_hash), "\"content_hash\":\"\"")
+                    .as_bytes(),
+                list.iter().copied(),
+            )
+        };
         if computed != info.content_hash && legacy() != info.content_hash {
-            return Err(ModelFileError::Hash { file, stored: info.content_hash.clone(), computed });
+            return Err(ModelFileError::Hash {
+                file,
+                stored: info.content_hash.clone(),
+                computed,
+            });
         }
     }
 
@@ -251,7 +326,12 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
     let pts = f32v("template.points")?;
     let nv = pts.len() / 3;
     let points: Vec<[f64; 3]> = pts.chunks_exact(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect();
-    let mut template = Mesh { points, face_offsets: u32v("template.face_offsets")?, face_indices: u32v("template.face_indices")?, uvs: None };
+    let mut template = Mesh {
+        points,
+        face_offsets: u32v("template.face_offsets")?,
+        face_indices: u32v("template.face_indices")?,
+        uvs: None,
+    };
     if tensors.contains_key("template.uv_coords") {
         let c = f32v("template.uv_coords")?;
         template.uvs = Some(Uvs {
@@ -269,10 +349,20 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
     let core = f32v("global.core")?;
     let (cs, _) = get("global.core", Dtype::F32)?;
     if ni < 2 || ne < 1 {
-        return Err(corrupt(format!("{ni} identities and {ne} expressions (a model needs at least 2 and 1)")));
+        return Err(corrupt(format!(
+            "{ni} identities and {ne} expressions (a model needs at least 2 and 1)"
+        )));
     }
-    if mean.len() != 3 * nv || su.len() != 2 || se.len() != 2 || su[0] != ni || se[0] != ne || cs != [su[1], se[1], 3 * nv]
-        || su[1] == 0 || su[1] > su[0] || se[1] == 0 || se[1] > se[0]
+    if mean.len() != 3 * nv
+        || su.len() != 2
+        || se.len() != 2
+        || su[0] != ni
+        || se[0] != ne
+        || cs != [su[1], se[1], 3 * nv]
+        || su[1] == 0
+        || su[1] > su[0]
+        || se[1] == 0
+        || se[1] > se[0]
     {
         return Err(corrupt("global model arrays have inconsistent shapes".into()));
     }
@@ -290,8 +380,12 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
     let offsets = u32v("patches.offsets")?;
     let verts = u32v("patches.vertices")?;
     let weights = f32v("patches.weights")?;
-    if labels.len() != nv || offsets.first() != Some(&0) || offsets.last().map(|&o| o as usize) != Some(verts.len()) || weights.len() != verts.len()
-        || offsets.windows(2).any(|w| w[0] > w[1]) || verts.iter().any(|&v| v as usize >= nv)
+    if labels.len() != nv
+        || offsets.first() != Some(&0)
+        || offsets.last().map(|&o| o as usize) != Some(verts.len())
+        || weights.len() != verts.len()
+        || offsets.windows(2).any(|w| w[0] > w[1])
+        || verts.iter().any(|&v| v as usize >= nv)
     {
         return Err(corrupt("patch arrays are inconsistent".into()));
     }
@@ -302,7 +396,10 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
     let patches: Vec<Patch> = (0..np)
         .map(|p| {
             let r = offsets[p] as usize..offsets[p + 1] as usize;
-            Patch { vertices: verts[r.clone()].to_vec(), weights: weights[r].to_vec() }
+            Patch {
+                vertices: verts[r.clone()].to_vec(),
+                weights: weights[r].to_vec(),
+            }
         })
         .collect();
     let mut covered = vec![false; nv];
@@ -311,7 +408,9 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
             && patch.vertices.windows(2).all(|w| w[0] < w[1])
             && patch.weights.iter().all(|w| w.is_finite() && *w > 0.0);
         if !ok {
-            return Err(corrupt(format!("patch {p} is malformed (fewer than 4 vertices, unsorted vertices or bad weights)")));
+            return Err(corrupt(format!(
+                "patch {p} is malformed (fewer than 4 vertices, unsorted vertices or bad weights)"
+            )));
         }
         patch.vertices.iter().for_each(|&v| covered[v as usize] = true);
     }

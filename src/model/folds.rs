@@ -13,7 +13,10 @@ use crate::mesh::{cross, dot, sub};
 /// Per expression name (the neutral's list is empty), the ascending indices into `triangles`
 /// (the template's fan triangulation) of the triangles some identity of `ds` folds in it.
 pub fn training_folds(ds: &Dataset, triangles: &[[u32; 3]]) -> BTreeMap<String, Vec<u32>> {
-    training_fold_counts(ds, triangles).into_iter().map(|(name, list)| (name, list.into_iter().map(|(t, _)| t).collect())).collect()
+    training_fold_counts(ds, triangles)
+        .into_iter()
+        .map(|(name, list)| (name, list.into_iter().map(|(t, _)| t).collect()))
+        .collect()
 }
 
 /// As [`training_folds`], each triangle with the number of training identities that fold it.
@@ -21,13 +24,24 @@ pub fn training_fold_counts(ds: &Dataset, triangles: &[[u32; 3]]) -> BTreeMap<St
     let normals = |i: usize, e: usize| -> Vec<[f64; 3]> {
         let s = ds.shape(i, e);
         let p = |v: u32| [s[3 * v as usize] as f64, s[3 * v as usize + 1] as f64, s[3 * v as usize + 2] as f64];
-        triangles.iter().map(|t| cross(sub(p(t[1]), p(t[0])), sub(p(t[2]), p(t[0])))).collect()
+        triangles
+            .iter()
+            .map(|t| cross(sub(p(t[1]), p(t[0])), sub(p(t[2]), p(t[0]))))
+            .collect()
     };
     let per_identity: Vec<Vec<Vec<bool>>> = (0..ds.n_identities())
         .into_par_iter()
         .map(|i| {
             let n = normals(i, ds.neutral);
-            (0..ds.n_expressions()).map(|e| if e == ds.neutral { Vec::new() } else { normals(i, e).iter().zip(&n).map(|(a, b)| dot(*a, *b) < 0.0).collect() }).collect()
+            (0..ds.n_expressions())
+                .map(|e| {
+                    if e == ds.neutral {
+                        Vec::new()
+                    } else {
+                        normals(i, e).iter().zip(&n).map(|(a, b)| dot(*a, *b) < 0.0).collect()
+                    }
+                })
+                .collect()
         })
         .collect();
     ds.expressions

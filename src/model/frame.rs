@@ -40,7 +40,11 @@ pub fn align_onto_template(points: &[[f64; 3]], template: &[[f64; 3]], weights: 
     if within(s) {
         return robust_procrustes(points, template, Some(weights), Motion::Rigid, 10);
     }
-    let unit = UNIT_FACTORS.iter().copied().filter(|&f| within(s / f)).min_by(|a, b| (s / a).ln().abs().total_cmp(&(s / b).ln().abs()));
+    let unit = UNIT_FACTORS
+        .iter()
+        .copied()
+        .filter(|&f| within(s / f))
+        .min_by(|a, b| (s / a).ln().abs().total_cmp(&(s / b).ln().abs()));
     match unit {
         Some(f) => {
             let scaled: Vec<[f64; 3]> = points.iter().map(|p| [p[0] * f, p[1] * f, p[2] * f]).collect();
@@ -65,7 +69,9 @@ pub fn align_identities(ds: &mut Dataset, motion: &[f32]) -> Vec<f64> {
     for i in 0..ds.n_identities() {
         let neutral: Vec<[f64; 3]> = {
             let s = ds.shape(i, ds.neutral);
-            (0..nv).map(|v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64]).collect()
+            (0..nv)
+                .map(|v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64])
+                .collect()
         };
         let Ok(a) = align_onto_template(&neutral, &template, &weights) else {
             moved.push(0.0);
@@ -76,7 +82,11 @@ pub fn align_identities(ds: &mut Dataset, motion: &[f32]) -> Vec<f64> {
         for e in 0..ne {
             let o = (i * ne + e) * 3 * nv;
             for v in 0..nv {
-                let p = [ds.shapes[o + 3 * v] as f64, ds.shapes[o + 3 * v + 1] as f64, ds.shapes[o + 3 * v + 2] as f64];
+                let p = [
+                    ds.shapes[o + 3 * v] as f64,
+                    ds.shapes[o + 3 * v + 1] as f64,
+                    ds.shapes[o + 3 * v + 2] as f64,
+                ];
                 let q = t.apply(p);
                 if e == ds.neutral {
                     sq += (0..3).map(|k| (q[k] - p[k]).powi(2)).sum::<f64>();
@@ -97,10 +107,12 @@ mod tests {
     use crate::mesh::procrustes::{axis_angle, Similarity};
 
     fn cloud() -> Vec<[f64; 3]> {
-        (0..60).map(|i| {
-            let t = i as f64 * 0.37;
-            [40.0 * t.sin(), 30.0 * (1.3 * t).cos(), 20.0 * (0.7 * t).sin() + 0.5 * t]
-        }).collect()
+        (0..60)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                [40.0 * t.sin(), 30.0 * (1.3 * t).cos(), 20.0 * (0.7 * t).sin() + 0.5 * t]
+            })
+            .collect()
     }
 
     #[test]
@@ -108,17 +120,29 @@ mod tests {
         let template = cloud();
         let w = vec![1.0; template.len()];
         for (scale, expect_rigid) in [(1.2, true), (0.8, true), (4.0, false), (0.02, false)] {
-            let m = Similarity { scale, rotation: axis_angle([0.2, 1.0, 0.1], 0.7), translation: [5.0, -3.0, 40.0] };
+            let m = Similarity {
+                scale,
+                rotation: axis_angle([0.2, 1.0, 0.1], 0.7),
+                translation: [5.0, -3.0, 40.0],
+            };
             let moved: Vec<[f64; 3]> = template.iter().map(|&p| m.apply(p)).collect();
             let a = align_onto_template(&moved, &template, &w).unwrap();
             if expect_rigid {
                 assert!((a.transform.scale - 1.0).abs() < 1e-12, "scale {scale}: rigid expected");
             } else {
-                assert!((a.transform.scale * scale - 1.0).abs() < 1e-6, "scale {scale}: similarity expected, got {}", a.transform.scale);
+                assert!(
+                    (a.transform.scale * scale - 1.0).abs() < 1e-6,
+                    "scale {scale}: similarity expected, got {}",
+                    a.transform.scale
+                );
             }
         }
         // A face 1.2× the template's size written in cm comes back 1.2× the template's size.
-        let m = Similarity { scale: 0.12, rotation: axis_angle([1.0, 0.2, 0.0], -1.1), translation: [1.0, 2.0, 3.0] };
+        let m = Similarity {
+            scale: 0.12,
+            rotation: axis_angle([1.0, 0.2, 0.0], -1.1),
+            translation: [1.0, 2.0, 3.0],
+        };
         let moved: Vec<[f64; 3]> = template.iter().map(|&p| m.apply(p)).collect();
         let a = align_onto_template(&moved, &template, &w).unwrap();
         assert_eq!(a.transform.scale, 10.0);

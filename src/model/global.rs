@@ -21,7 +21,13 @@ impl GlobalModel {
 
     /// [`GlobalModel::train`] on a raw tensor: `shapes` holds `n_identities × n_expressions`
     /// shapes of `3 · n_vertices` values (identity-major, as [`Dataset::shapes`]).
-    pub fn from_shapes(shapes: &[f32], n_vertices: usize, n_identities: usize, n_expressions: usize, truncation: Truncation) -> Result<GlobalModel, TuckerError> {
+    pub fn from_shapes(
+        shapes: &[f32],
+        n_vertices: usize,
+        n_identities: usize,
+        n_expressions: usize,
+        truncation: Truncation,
+    ) -> Result<GlobalModel, TuckerError> {
         let f = 3 * n_vertices;
         let count = n_identities * n_expressions;
         let mut mean = vec![0.0f64; f];

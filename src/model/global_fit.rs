@@ -46,13 +46,18 @@ pub fn fit_identity(model: &Model, target: &[[f64; 3]], prior: f64) -> Result<Gl
 pub fn fit_identity_in(global: &GlobalModel, neutral: usize, target: &[[f64; 3]], prior: f64) -> Result<GlobalFit, GlobalFitError> {
     let nv = global.mean.len() / 3;
     if target.len() != nv {
-        return Err(GlobalFitError::VertexCount { got: target.len(), want: nv });
+        return Err(GlobalFitError::VertexCount {
+            got: target.len(),
+            want: nv,
+        });
     }
     let t = &global.tucker;
     let a = t.contract_expression(&t.expression_row(neutral));
     let r = t.rank_identity();
     let ni = t.u_identity.nrows();
-    let u_bar: Vec<f64> = (0..r).map(|c| (0..ni).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64).collect();
+    let u_bar: Vec<f64> = (0..r)
+        .map(|c| (0..ni).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64)
+        .collect();
     let mut rhs = Mat::<f64>::zeros(3 * nv, 1);
     for v in 0..nv {
         for k in 0..3 {
@@ -77,7 +82,11 @@ pub fn fit_identity_in(global: &GlobalModel, neutral: usize, target: &[[f64; 3]]
             acc += (fitted[3 * v + k] - target[v][k]).powi(2);
         }
     }
-    Ok(GlobalFit { u_identity, rms_residual_mm: (acc / nv as f64).sqrt(), identity_core })
+    Ok(GlobalFit {
+        u_identity,
+        rms_residual_mm: (acc / nv as f64).sqrt(),
+        identity_core,
+    })
 }
 
 /// `Σ_a u_a W[a]`: the core contracted with the identity coefficients (`3#V × r_exp`).
@@ -115,5 +124,8 @@ pub fn pose_expression(model: &Model, fit: &GlobalFit, e: usize) -> Vec<[f64; 3]
 
 /// [`pose_expression`] in a global model alone.
 pub fn pose_expression_in(global: &GlobalModel, fit: &GlobalFit, e: usize) -> Vec<[f64; 3]> {
-    pose_with(global, &fit.identity_core, e).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    pose_with(global, &fit.identity_core, e)
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect()
 }

@@ -46,9 +46,17 @@ pub struct LocalModel {
 #[derive(Debug, thiserror::Error)]
 pub enum LocalModelError {
     #[error("patch {patch}: Procrustes alignment failed: {source}")]
-    Align { patch: usize, #[source] source: ProcrustesError },
+    Align {
+        patch: usize,
+        #[source]
+        source: ProcrustesError,
+    },
     #[error("patch {patch}: {source}")]
-    Tucker { patch: usize, #[source] source: TuckerError },
+    Tucker {
+        patch: usize,
+        #[source]
+        source: TuckerError,
+    },
 }
 
 impl LocalModel {
@@ -72,17 +80,26 @@ pub fn train_local_models(ds: &Dataset, layout: &PatchLayout, truncation: Trunca
         .collect()
 }
 
-fn train_patch(ds: &Dataset, template: &[[f64; 3]], verts: &[u32], patch: usize, truncation: Truncation) -> Result<LocalModel, LocalModelError> {
+fn train_patch(
+    ds: &Dataset,
+    template: &[[f64; 3]],
+    verts: &[u32],
+    patch: usize,
+    truncation: Truncation,
+) -> Result<LocalModel, LocalModelError> {
     let (ni, ne) = (ds.n_identities(), ds.n_expressions());
     let nvp = verts.len();
     let f = 3 * nvp;
     let instances: Vec<Vec<[f64; 3]>> = (0..ni * ne)
         .map(|c| {
             let s = ds.shape(c / ne, c % ne);
-            verts.iter().map(|&v| {
-                let v = v as usize;
-                [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64]
-            }).collect()
+            verts
+                .iter()
+                .map(|&v| {
+                    let v = v as usize;
+                    [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64]
+                })
+                .collect()
         })
         .collect();
     let reference: Vec<[f64; 3]> = verts.iter().map(|&v| template[v as usize]).collect();
@@ -105,7 +122,11 @@ fn train_patch(ds: &Dataset, template: &[[f64; 3]], verts: &[u32], patch: usize,
     let total: f64 = tucker.sv_identity.iter().map(|s| s * s).sum();
     let kept_id: f64 = tucker.sv_identity.iter().take(tucker.rank_identity()).map(|s| s * s).sum();
     let kept_exp: f64 = tucker.sv_expression.iter().take(tucker.rank_expression()).map(|s| s * s).sum();
-    let energy = if total > 0.0 { (kept_id / total).min(kept_exp / total) } else { 1.0 };
+    let energy = if total > 0.0 {
+        (kept_id / total).min(kept_exp / total)
+    } else {
+        1.0
+    };
     // Expression-major P_i. At full rank the projection is the identity: keep the data itself.
     let mut tensor = vec![0f32; f * ni * ne];
     for e in 0..ne {

@@ -26,7 +26,9 @@ pub fn choose_markers(points: &[[f64; 3]], motion: &[f64], candidates: Option<&[
     let weight: Vec<f64> = cand.iter().map(|&v| MOTION_FLOOR + motion[v] / max_motion).collect();
     let mut dist = vec![f64::INFINITY; cand.len()];
     let mut chosen = Vec::with_capacity(count.min(cand.len()));
-    let mut next = (0..cand.len()).max_by(|&a, &b| weight[a].total_cmp(&weight[b]).then(b.cmp(&a))).unwrap();
+    let mut next = (0..cand.len())
+        .max_by(|&a, &b| weight[a].total_cmp(&weight[b]).then(b.cmp(&a)))
+        .unwrap();
     while chosen.len() < count.min(cand.len()) {
         chosen.push(cand[next] as u32);
         let p = points[cand[next]];

@@ -76,7 +76,10 @@ impl PatchLayout {
     pub fn from_labels(mesh: &Mesh, labels: &[u32], overlap: f64) -> Result<PatchLayout, PatchError> {
         let nv = mesh.n_vertices();
         if labels.len() != nv {
-            return Err(PatchError::LabelCount { got: labels.len(), want: nv });
+            return Err(PatchError::LabelCount {
+                got: labels.len(),
+                want: nv,
+            });
         }
         if let Some(&id) = labels.iter().find(|&&l| l as usize >= nv) {
             return Err(PatchError::LabelRange { id, vertices: nv });
@@ -90,7 +93,10 @@ impl PatchLayout {
             return Err(PatchError::MissingPatch { missing, count: n });
         }
         if let Some(patch) = cores.iter().position(|c| c.len() < 4) {
-            return Err(PatchError::TooSmall { patch, count: cores[patch].len() });
+            return Err(PatchError::TooSmall {
+                patch,
+                count: cores[patch].len(),
+            });
         }
         let adj = vertex_adjacency(mesh);
         let graph = Graph::new(&adj, &mesh.points, None);
@@ -112,7 +118,10 @@ impl PatchLayout {
                 Patch { vertices, weights }
             })
             .collect();
-        Ok(PatchLayout { labels: labels.to_vec(), patches })
+        Ok(PatchLayout {
+            labels: labels.to_vec(),
+            patches,
+        })
     }
 
     /// Pairs of patches `(i, j)`, `i < j`, that share at least one vertex, with the shared vertices.
@@ -149,7 +158,12 @@ struct Graph<'a> {
 impl<'a> Graph<'a> {
     fn new(adj: &'a VertexAdjacency, points: &'a [[f64; 3]], density: Option<&'a [f64]>) -> Graph<'a> {
         let mut lens: Vec<f64> = (0..points.len())
-            .flat_map(|v| adj.neighbors(v).iter().filter(move |&&w| (w as usize) > v).map(move |&w| norm(sub(points[v], points[w as usize]))))
+            .flat_map(|v| {
+                adj.neighbors(v)
+                    .iter()
+                    .filter(move |&&w| (w as usize) > v)
+                    .map(move |&w| norm(sub(points[v], points[w as usize])))
+            })
             .collect();
         let median_edge = if lens.is_empty() {
             0.0
@@ -157,7 +171,12 @@ impl<'a> Graph<'a> {
             let mid = lens.len() / 2;
             *lens.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
         };
-        Graph { adj, points, density, median_edge }
+        Graph {
+            adj,
+            points,
+            density,
+            median_edge,
+        }
     }
 
     fn len(&self, a: usize, b: usize) -> f64 {
@@ -289,13 +308,19 @@ pub fn automatic_labels(mesh: &Mesh, motion: &[f64], count: usize) -> Result<Vec
 pub fn automatic_labels_from(mesh: &Mesh, motion: &[f64], count: usize, start: Option<usize>) -> Result<Vec<u32>, PatchError> {
     let nv = mesh.n_vertices();
     if motion.len() != nv {
-        return Err(PatchError::MotionCount { got: motion.len(), want: nv });
+        return Err(PatchError::MotionCount {
+            got: motion.len(),
+            want: nv,
+        });
     }
     if count == 0 {
         return Err(PatchError::ZeroPatches);
     }
     if count * 8 > nv {
-        return Err(PatchError::TooMany { asked: count, vertices: nv });
+        return Err(PatchError::TooMany {
+            asked: count,
+            vertices: nv,
+        });
     }
     let adj = vertex_adjacency(mesh);
     let max_motion = motion.iter().cloned().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
@@ -312,14 +337,23 @@ pub fn automatic_labels_from(mesh: &Mesh, motion: &[f64], count: usize, start: O
     let big: Vec<bool> = comps.iter().map(|&c| comp_size[c as usize] >= min_size).collect();
     let n_big = comp_size.iter().filter(|&&s| s >= min_size).count();
     if n_big == 0 {
-        return Err(PatchError::TooMany { asked: count, vertices: nv });
+        return Err(PatchError::TooMany {
+            asked: count,
+            vertices: nv,
+        });
     }
     if n_big > count {
-        return Err(PatchError::Components { components: n_big, asked: count });
+        return Err(PatchError::Components {
+            components: n_big,
+            asked: count,
+        });
     }
     let first = match start {
         Some(s) if s < nv && big[s] => s,
-        _ => (0..nv).filter(|&v| big[v]).max_by(|&a, &b| motion[a].total_cmp(&motion[b]).then(b.cmp(&a))).unwrap_or(0),
+        _ => (0..nv)
+            .filter(|&v| big[v])
+            .max_by(|&a, &b| motion[a].total_cmp(&motion[b]).then(b.cmp(&a)))
+            .unwrap_or(0),
     };
     let mut seeds = vec![first as u32];
     let mut dist = vec![f64::INFINITY; nv];
@@ -327,7 +361,12 @@ pub fn automatic_labels_from(mesh: &Mesh, motion: &[f64], count: usize, start: O
     graph.dijkstra(&[(first as u32, 0)], &mut dist, &mut owner, |w| big[w]);
     while seeds.len() < count {
         // Unreached large components come first (their distance is infinite).
-        let Some(far) = (0..nv).filter(|&v| big[v]).max_by(|&a, &b| dist[a].total_cmp(&dist[b]).then(b.cmp(&a))) else { break };
+        let Some(far) = (0..nv)
+            .filter(|&v| big[v])
+            .max_by(|&a, &b| dist[a].total_cmp(&dist[b]).then(b.cmp(&a)))
+        else {
+            break;
+        };
         if dist[far] == 0.0 {
             break; // every vertex is a seed already
         }
@@ -357,13 +396,21 @@ pub fn automatic_labels_from(mesh: &Mesh, motion: &[f64], count: usize, start: O
                 best[l] = (d, v as u32);
             }
         }
-        seeds = best.iter().zip(&seeds).map(|(b, &old)| if b.1 == u32::MAX { old } else { b.1 }).collect();
+        seeds = best
+            .iter()
+            .zip(&seeds)
+            .map(|(b, &old)| if b.1 == u32::MAX { old } else { b.1 })
+            .collect();
         labels = assign(&graph, &seeds, nv, &big);
     }
     // Tiny components: the label of the nearest vertex of a large one.
     let big_vertices: Vec<usize> = (0..nv).filter(|&v| big[v]).collect();
     for v in (0..nv).filter(|&v| !big[v]) {
-        let nearest = big_vertices.iter().min_by(|&&a, &&b| norm(sub(mesh.points[a], mesh.points[v])).total_cmp(&norm(sub(mesh.points[b], mesh.points[v])))).copied().unwrap_or(0);
+        let nearest = big_vertices
+            .iter()
+            .min_by(|&&a, &&b| norm(sub(mesh.points[a], mesh.points[v])).total_cmp(&norm(sub(mesh.points[b], mesh.points[v]))))
+            .copied()
+            .unwrap_or(0);
         labels[v] = labels[nearest];
     }
     // Relabel densely (a region can vanish only if two seeds coincide) and order by first vertex.
@@ -499,11 +546,20 @@ mod tests {
     #[test]
     fn bad_artist_layouts_are_refused() {
         let mesh = grid(10);
-        assert_eq!(PatchLayout::from_labels(&mesh, &[0; 5], 0.2), Err(PatchError::LabelCount { got: 5, want: 100 }));
+        assert_eq!(
+            PatchLayout::from_labels(&mesh, &[0; 5], 0.2),
+            Err(PatchError::LabelCount { got: 5, want: 100 })
+        );
         let mut labels = vec![0u32; 100];
         labels[50..].iter_mut().for_each(|l| *l = 2);
-        assert_eq!(PatchLayout::from_labels(&mesh, &labels, 0.2), Err(PatchError::MissingPatch { missing: 1, count: 3 }));
-        assert!(matches!(automatic_labels(&mesh, &vec![0.0; 100], 50), Err(PatchError::TooMany { .. })));
+        assert_eq!(
+            PatchLayout::from_labels(&mesh, &labels, 0.2),
+            Err(PatchError::MissingPatch { missing: 1, count: 3 })
+        );
+        assert!(matches!(
+            automatic_labels(&mesh, &vec![0.0; 100], 50),
+            Err(PatchError::TooMany { .. })
+        ));
     }
 
     #[test]
@@ -523,12 +579,20 @@ mod tests {
         let layout = PatchLayout::from_labels(&mesh, &labels, DEFAULT_OVERLAP).unwrap();
         assert_eq!(layout.n_patches(), 6);
         // Both components have patches of their own.
-        assert!(labels[..n as usize].iter().any(|&l| !labels[n as usize..2 * n as usize].contains(&l)));
+        assert!(labels[..n as usize]
+            .iter()
+            .any(|&l| !labels[n as usize..2 * n as usize].contains(&l)));
         // Too few patches for the parts is a clear error, not a panic.
-        assert!(matches!(automatic_labels(&mesh, &motion, 1), Err(PatchError::Components { components: 2, asked: 1 })));
+        assert!(matches!(
+            automatic_labels(&mesh, &motion, 1),
+            Err(PatchError::Components { components: 2, asked: 1 })
+        ));
         assert_eq!(automatic_labels(&mesh, &motion, 0), Err(PatchError::ZeroPatches));
         let mut bad = labels.clone();
         bad[0] = u32::MAX;
-        assert!(matches!(PatchLayout::from_labels(&mesh, &bad, 0.2), Err(PatchError::LabelRange { .. })));
+        assert!(matches!(
+            PatchLayout::from_labels(&mesh, &bad, 0.2),
+            Err(PatchError::LabelRange { .. })
+        ));
     }
 }

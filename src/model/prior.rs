@@ -16,8 +16,8 @@
 
 use crate::dataset::Dataset;
 use crate::model::global::GlobalModel;
-use crate::model::tucker::Truncation;
 use crate::model::global_fit::{fit_identity_in, pose_expression_in};
+use crate::model::tucker::Truncation;
 
 /// One candidate of the leave-one-identity-out selection.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -48,7 +48,12 @@ pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32],
     }
     // The vertices scored (and the only ones the folds' models hold).
     let stride = eval_vertices.len().div_ceil(MAX_VERTICES).max(1);
-    let verts: Vec<usize> = eval_vertices.iter().step_by(stride).map(|&v| v as usize).filter(|&v| v < ds.n_vertices()).collect();
+    let verts: Vec<usize> = eval_vertices
+        .iter()
+        .step_by(stride)
+        .map(|&v| v as usize)
+        .filter(|&v| v < ds.n_vertices())
+        .collect();
     let ns = verts.len();
     if ns == 0 {
         return Vec::new();
@@ -56,7 +61,10 @@ pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32],
     let ne = ds.n_expressions();
     let sub = |i: usize, e: usize| -> Vec<[f64; 3]> {
         let s = ds.shape(i, e);
-        verts.iter().map(|&v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64]).collect()
+        verts
+            .iter()
+            .map(|&v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64])
+            .collect()
     };
     let mut sums = vec![0.0f64; candidates.len()];
     let mut count = 0usize;
@@ -89,7 +97,11 @@ pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32],
                 let k = pose_expression_in(&global, &fit, *e);
                 let d: f64 = (0..ns)
                     .map(|v| {
-                        let g = [neutral[v][0] + k[v][0] - n_pose[v][0], neutral[v][1] + k[v][1] - n_pose[v][1], neutral[v][2] + k[v][2] - n_pose[v][2]];
+                        let g = [
+                            neutral[v][0] + k[v][0] - n_pose[v][0],
+                            neutral[v][1] + k[v][1] - n_pose[v][1],
+                            neutral[v][2] + k[v][2] - n_pose[v][2],
+                        ];
                         crate::mesh::norm(crate::mesh::sub(g, truth[v]))
                     })
                     .sum();
@@ -102,12 +114,23 @@ pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32],
     if count == 0 {
         return Vec::new();
     }
-    candidates.iter().zip(&sums).map(|(&prior, &s)| PriorCandidate { prior, held_out_mm: s / count as f64 }).collect()
+    candidates
+        .iter()
+        .zip(&sums)
+        .map(|(&prior, &s)| PriorCandidate {
+            prior,
+            held_out_mm: s / count as f64,
+        })
+        .collect()
 }
 
 /// The candidate with the lowest held-out error (`None` for an empty or all-infinite list).
 pub fn best_prior(scores: &[PriorCandidate]) -> Option<f64> {
-    scores.iter().filter(|c| c.held_out_mm.is_finite()).min_by(|a, b| a.held_out_mm.total_cmp(&b.held_out_mm)).map(|c| c.prior)
+    scores
+        .iter()
+        .filter(|c| c.held_out_mm.is_finite())
+        .min_by(|a, b| a.held_out_mm.total_cmp(&b.held_out_mm))
+        .map(|c| c.prior)
 }
 
 #[cfg(test)]

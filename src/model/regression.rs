@@ -162,7 +162,14 @@ impl Identities {
                 *x += w * b;
             }
         }
-        Identities { u, ubar, a, bn, xbar, neutral }
+        Identities {
+            u,
+            ubar,
+            a,
+            bn,
+            xbar,
+            neutral,
+        }
     }
 
     /// Number of training identities.
@@ -216,7 +223,10 @@ impl RegionSystems {
         let mut layouts = Vec::with_capacity(labels.len());
         for l in &labels {
             if l.len() != nv {
-                return Err(RegressionError::Labels(format!("a layout labels {} vertices, the model has {nv}", l.len())));
+                return Err(RegressionError::Labels(format!(
+                    "a layout labels {} vertices, the model has {nv}",
+                    l.len()
+                )));
             }
             let n_regions = l.iter().map(|&x| x as usize + 1).max().unwrap_or(0);
             if n_regions > nv {
@@ -226,7 +236,11 @@ impl RegionSystems {
             for (v, &x) in l.iter().enumerate() {
                 members[x as usize].push(v as u32);
             }
-            let regions: Vec<Region> = members.into_par_iter().filter(|m| !m.is_empty()).map(|m| region(ids, m)).collect::<Result<_, _>>()?;
+            let regions: Vec<Region> = members
+                .into_par_iter()
+                .filter(|m| !m.is_empty())
+                .map(|m| region(ids, m))
+                .collect::<Result<_, _>>()?;
             layouts.push(regions);
         }
         Ok(RegionSystems { labels, layouts })
@@ -383,7 +397,10 @@ fn loo_offsets(ids: &Identities, reg: &Region, ridge: Option<f64>) -> Vec<f64> {
     }
     let mut out = Mat::<f64>::zeros(n, r);
     matmul(out.as_mut(), Accum::Replace, w.as_ref(), ids.u.as_ref(), 1.0, Par::Seq);
-    (0..n).flat_map(|i| (0..r).map(move |c| (i, c))).map(|(i, c)| out[(i, c)] - ids.u[(i, c)]).collect()
+    (0..n)
+        .flat_map(|i| (0..r).map(move |c| (i, c)))
+        .map(|(i, c)| out[(i, c)] - ids.u[(i, c)])
+        .collect()
 }
 
 /// One scored expression: its motion basis row-major and the scored identities' true shapes.
@@ -467,17 +484,31 @@ pub struct Scorer<'a> {
 
 impl<'a> Scorer<'a> {
     /// Prepares the scoring of `expressions` × `identities` (model / training indices).
-    pub fn new(global: &GlobalModel, ids: &'a Identities, template: &'a Mesh, sample: &'a Sample, expressions: &[usize], identities: Vec<usize>) -> Scorer<'a> {
+    pub fn new(
+        global: &GlobalModel,
+        ids: &'a Identities,
+        template: &'a Mesh,
+        sample: &'a Sample,
+        expressions: &[usize],
+        identities: Vec<usize>,
+    ) -> Scorer<'a> {
         let nv = template.n_vertices();
         let r = ids.rank();
         // Only the features of the vertices the scoring reads.
-        let rows: Vec<usize> = sample.needed.iter().flat_map(|&v| (0..3).map(move |a| 3 * v as usize + a)).collect();
+        let rows: Vec<usize> = sample
+            .needed
+            .iter()
+            .flat_map(|&v| (0..3).map(move |a| 3 * v as usize + a))
+            .collect();
         let bn = Mat::from_fn(rows.len(), r, |k, c| ids.bn[(rows[k], c)]);
         let expressions = expressions
             .iter()
             .map(|&e| {
                 let dm = ids.motion_basis_rows(global, e, &rows);
-                let d: Vec<f64> = (0..dm.nrows()).flat_map(|f| (0..r).map(move |c| (f, c))).map(|(f, c)| dm[(f, c)]).collect();
+                let d: Vec<f64> = (0..dm.nrows())
+                    .flat_map(|f| (0..r).map(move |c| (f, c)))
+                    .map(|(f, c)| dm[(f, c)])
+                    .collect();
                 // `W ×₃ u_exp^e = D_e + B_n` (linear in `u_exp`): no second contraction.
                 let b = &dm + &bn;
                 let truth = identities
@@ -497,7 +528,13 @@ impl<'a> Scorer<'a> {
                 ScoredExpression { d, truth }
             })
             .collect();
-        Scorer { ids, template, sample, identities, expressions }
+        Scorer {
+            ids,
+            template,
+            sample,
+            identities,
+            expressions,
+        }
     }
 
     /// Per scored expression, per scored identity: the `(position mm, normal degrees)` error of
@@ -609,7 +646,12 @@ pub fn choose(
         .filter(|&e| e != neutral)
         .map(|e| {
             let t = &global.tucker;
-            let d: Vec<f64> = t.expression_row(e).iter().zip(&t.expression_row(neutral)).map(|(a, b)| a - b).collect();
+            let d: Vec<f64> = t
+                .expression_row(e)
+                .iter()
+                .zip(&t.expression_row(neutral))
+                .map(|(a, b)| a - b)
+                .collect();
             (e, mean_motion_energy(&g, t.rank_expression(), &d))
         })
         .collect();
@@ -654,7 +696,11 @@ pub fn choose(
     let sample = Sample::new(template, eval_vertices, settings.max_vertices);
     tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: ranked expressions");
     let scorer = Scorer::new(global, &ids, template, &sample, &scored, identities.clone());
-    tracing::debug!(seconds = t0.elapsed().as_secs_f64(), scored = sample.len(), "regression: scorer ready");
+    tracing::debug!(
+        seconds = t0.elapsed().as_secs_f64(),
+        scored = sample.len(),
+        "regression: scorer ready"
+    );
     let mut systems: std::collections::BTreeMap<usize, RegionSystems> = std::collections::BTreeMap::new();
     let system_for = |count: usize, systems: &mut std::collections::BTreeMap<usize, RegionSystems>| -> Result<(), RegressionError> {
         if let std::collections::btree_map::Entry::Vacant(slot) = systems.entry(count) {
@@ -662,16 +708,27 @@ pub fn choose(
             let labels = region_labels(template, motion, count, settings.layouts)?;
             let t2 = std::time::Instant::now();
             slot.insert(RegionSystems::new(&ids, labels)?);
-            tracing::debug!(count, labels_s = (t2 - t1).as_secs_f64(), systems_s = t2.elapsed().as_secs_f64(), "regression: region systems");
+            tracing::debug!(
+                count,
+                labels_s = (t2 - t1).as_secs_f64(),
+                systems_s = t2.elapsed().as_secs_f64(),
+                "regression: region systems"
+            );
         }
         Ok(())
     };
     let mean_of = |errs: &[Vec<(f64, f64)>]| -> (f64, f64) {
         let n = errs.iter().map(|x| x.len()).sum::<usize>().max(1) as f64;
-        (errs.iter().flatten().map(|x| x.0).sum::<f64>() / n, errs.iter().flatten().map(|x| x.1).sum::<f64>() / n)
+        (
+            errs.iter().flatten().map(|x| x.0).sum::<f64>() / n,
+            errs.iter().flatten().map(|x| x.1).sum::<f64>() / n,
+        )
     };
     let offsets_for = |sys: &RegionSystems, ridge: Option<f64>| -> Vec<Vec<Vec<f64>>> {
-        sys.layouts.iter().map(|regions| regions.par_iter().map(|reg| loo_offsets(&ids, reg, ridge)).collect()).collect()
+        sys.layouts
+            .iter()
+            .map(|regions| regions.par_iter().map(|reg| loo_offsets(&ids, reg, ridge)).collect())
+            .collect()
     };
 
     // The copy of the mean motion: the reference of the score.
@@ -681,16 +738,39 @@ pub fn choose(
     let copy_errors = scorer.errors(&systems[&start], &offsets_for(&systems[&start], None));
     let (cp, cn) = mean_of(&copy_errors);
     let (cp, cn) = (cp.max(1e-12), cn.max(1e-12));
-    let mut candidates = vec![RegressionCandidate { regions: 0, ridge: None, position_error_mm: cp, normal_error_deg: cn, score: 2.0 }];
-    let evaluate = |count: usize, ridge: f64, systems: &std::collections::BTreeMap<usize, RegionSystems>, candidates: &mut Vec<RegressionCandidate>| -> f64 {
+    let mut candidates = vec![RegressionCandidate {
+        regions: 0,
+        ridge: None,
+        position_error_mm: cp,
+        normal_error_deg: cn,
+        score: 2.0,
+    }];
+    let evaluate = |count: usize,
+                    ridge: f64,
+                    systems: &std::collections::BTreeMap<usize, RegionSystems>,
+                    candidates: &mut Vec<RegressionCandidate>|
+     -> f64 {
         if let Some(c) = candidates.iter().find(|c| c.regions == count && c.ridge == Some(ridge)) {
             return c.score;
         }
         let errs = scorer.errors(&systems[&count], &offsets_for(&systems[&count], Some(ridge)));
         let (p, n) = mean_of(&errs);
         let score = p / cp + n / cn;
-        tracing::debug!(regions = count, ridge, position_mm = p, normal_deg = n, score, "regression candidate");
-        candidates.push(RegressionCandidate { regions: count, ridge: Some(ridge), position_error_mm: p, normal_error_deg: n, score });
+        tracing::debug!(
+            regions = count,
+            ridge,
+            position_mm = p,
+            normal_deg = n,
+            score,
+            "regression candidate"
+        );
+        candidates.push(RegressionCandidate {
+            regions: count,
+            ridge: Some(ridge),
+            position_error_mm: p,
+            normal_error_deg: n,
+            score,
+        });
         score
     };
     // Coordinate search: ridge at the middle count, then the count at that ridge, then the
@@ -718,7 +798,9 @@ pub fn choose(
     // The expected error of every expression, for the chosen setting and for the copy.
     drop(scorer);
     tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: candidates scored");
-    let chosen = systems.remove(&count).ok_or_else(|| RegressionError::Labels("chosen layout vanished".into()))?;
+    let chosen = systems
+        .remove(&count)
+        .ok_or_else(|| RegressionError::Labels("chosen layout vanished".into()))?;
     // One expression at a time (the true shapes of every identity in every expression would
     // not fit beside a large model).
     let chosen_offsets = offsets_for(&chosen, Some(ridge));
@@ -731,7 +813,12 @@ pub fn choose(
         full_copy.extend(one.errors(&chosen, &copy_offsets));
     }
     let per_expression = |errs: &[Vec<(f64, f64)>]| -> std::collections::BTreeMap<String, ExpectedError> {
-        all_expressions.iter().filter(|_| settings.expected).zip(errs).map(|(&e, x)| (expressions[e].clone(), ExpectedError::from_errors(x))).collect()
+        all_expressions
+            .iter()
+            .filter(|_| settings.expected)
+            .zip(errs)
+            .map(|(&e, x)| (expressions[e].clone(), ExpectedError::from_errors(x)))
+            .collect()
     };
     tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: expected errors");
     let training_z_p95 = training_z_p95(&ids, &chosen, ridge);

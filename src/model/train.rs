@@ -8,8 +8,8 @@ use crate::dataset::Dataset;
 use crate::model::global::GlobalModel;
 use crate::model::local::{train_local_models, LocalModelError};
 use crate::model::markers::{choose_markers, DEFAULT_MARKER_COUNT};
-use crate::model::regression::{RegressionError, RegressionSettings};
 use crate::model::patches::{automatic_labels, PatchError, PatchLayout, DEFAULT_OVERLAP, DEFAULT_PATCH_COUNT};
+use crate::model::regression::{RegressionError, RegressionSettings};
 use crate::model::tucker::{Truncation, TuckerError};
 use crate::model::{Model, ModelInfo, MODEL_FORMAT};
 
@@ -108,7 +108,11 @@ pub fn without_identities(ds: &Dataset, exclude: &[String]) -> Result<Dataset, T
     for &i in &keep {
         shapes.extend_from_slice(&ds.shapes[i * n..(i + 1) * n]);
     }
-    Ok(Dataset { identities: keep.iter().map(|&i| ds.identities[i].clone()).collect(), shapes, ..ds.clone_without_shapes() })
+    Ok(Dataset {
+        identities: keep.iter().map(|&i| ds.identities[i].clone()).collect(),
+        shapes,
+        ..ds.clone_without_shapes()
+    })
 }
 
 /// Per-vertex RMS, over identities and non-neutral expressions, of the motion from the
@@ -147,7 +151,10 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         &subset
     };
     if ds.n_identities() < 2 || ds.n_expressions() < 2 {
-        return Err(TrainError::TooSmall { identities: ds.n_identities(), expressions: ds.n_expressions() });
+        return Err(TrainError::TooSmall {
+            identities: ds.n_identities(),
+            expressions: ds.n_expressions(),
+        });
     }
     let nv = ds.n_vertices();
     let motion = vertex_motion(ds);
@@ -164,7 +171,12 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         ds
     };
     lap("align_identities", &mut seconds);
-    tracing::info!(vertices = nv, identities = ds.n_identities(), expressions = ds.n_expressions(), "training the global model");
+    tracing::info!(
+        vertices = nv,
+        identities = ds.n_identities(),
+        expressions = ds.n_expressions(),
+        "training the global model"
+    );
     let global = GlobalModel::train(ds, settings.global_truncation)?;
     lap("global", &mut seconds);
 
@@ -176,10 +188,17 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     lap("patches", &mut seconds);
     tracing::info!(patches = layout.n_patches(), source = patch_source, "patch layout");
 
-    let eval_vertices: Vec<u32> = ds.eval_vertices.clone().filter(|v| !v.is_empty()).unwrap_or_else(|| (0..nv as u32).collect());
+    let eval_vertices: Vec<u32> = ds
+        .eval_vertices
+        .clone()
+        .filter(|v| !v.is_empty())
+        .unwrap_or_else(|| (0..nv as u32).collect());
     let (markers, marker_source) = match &ds.markers {
         Some(m) => (m.clone(), "dataset"),
-        None => (choose_markers(&ds.template.points, &motion, Some(&eval_vertices), settings.markers), "automatic"),
+        None => (
+            choose_markers(&ds.template.points, &motion, Some(&eval_vertices), settings.markers),
+            "automatic",
+        ),
     };
     if let Some(&marker) = markers.iter().find(|&&m| m as usize >= nv) {
         return Err(TrainError::Marker { marker, vertices: nv });
@@ -190,14 +209,31 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     let local = train_local_models(ds, &layout, settings.local_truncation)?;
     lap("local", &mut seconds);
 
-    tracing::info!(folds = settings.global_prior_folds, "choosing the global prior (leave one identity out)");
-    let global_prior_scores = crate::model::prior::score_priors(ds, settings.global_truncation, &eval_vertices, &settings.global_prior_candidates, settings.global_prior_folds);
+    tracing::info!(
+        folds = settings.global_prior_folds,
+        "choosing the global prior (leave one identity out)"
+    );
+    let global_prior_scores = crate::model::prior::score_priors(
+        ds,
+        settings.global_truncation,
+        &eval_vertices,
+        &settings.global_prior_candidates,
+        settings.global_prior_folds,
+    );
     let global_prior = crate::model::prior::best_prior(&global_prior_scores);
     lap("global_prior", &mut seconds);
 
     let (regression_labels, regression) = if settings.regression.enabled && ds.n_identities() >= 3 {
         tracing::info!("choosing the regional regression (exact leave one identity out)");
-        let (labels, info) = crate::model::regression::choose(&global, &ds.template, &motion, &eval_vertices, &ds.expressions, ds.neutral, &settings.regression)?;
+        let (labels, info) = crate::model::regression::choose(
+            &global,
+            &ds.template,
+            &motion,
+            &eval_vertices,
+            &ds.expressions,
+            ds.neutral,
+            &settings.regression,
+        )?;
         (labels, Some(info))
     } else {
         (Vec::new(), None)
@@ -205,8 +241,14 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     lap("regression", &mut seconds);
 
     let fold_counts = crate::model::folds::training_fold_counts(ds, &crate::mesh::triangulate::triangulate(&ds.template));
-    let training_folds = fold_counts.iter().map(|(k, l)| (k.clone(), l.iter().map(|x| x.0).collect())).collect();
-    let training_fold_counts = fold_counts.into_iter().map(|(k, l)| (k, l.into_iter().map(|x| x.1).collect())).collect();
+    let training_folds = fold_counts
+        .iter()
+        .map(|(k, l)| (k.clone(), l.iter().map(|x| x.0).collect()))
+        .collect();
+    let training_fold_counts = fold_counts
+        .into_iter()
+        .map(|(k, l)| (k, l.into_iter().map(|x| x.1).collect()))
+        .collect();
     lap("training_folds", &mut seconds);
 
     let info = ModelInfo {

@@ -14,9 +14,9 @@
 //!
 //! exact at full rank. Peak memory is the input plus `W` plus one block of rows.
 
-use rayon::prelude::*;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par, Side};
+use rayon::prelude::*;
 
 use crate::model::buffer::Floats;
 
@@ -35,7 +35,10 @@ pub struct Truncation {
 
 impl Default for Truncation {
     fn default() -> Self {
-        Truncation { identity_energy: 1.0, expression_energy: 1.0 }
+        Truncation {
+            identity_energy: 1.0,
+            expression_energy: 1.0,
+        }
     }
 }
 
@@ -164,7 +167,16 @@ pub fn contract_expression_rows(core: &[f32], f: usize, r_id: usize, r_exp: usiz
         .into_par_iter()
         .map(|a| {
             let block = &core[a * f * r_exp..(a + 1) * f * r_exp];
-            rows.iter().map(|&i| u_exp.iter().enumerate().take(r_exp).map(|(b, &w)| w * block[b * f + i] as f64).sum()).collect()
+            rows.iter()
+                .map(|&i| {
+                    u_exp
+                        .iter()
+                        .enumerate()
+                        .take(r_exp)
+                        .map(|(b, &w)| w * block[b * f + i] as f64)
+                        .sum()
+                })
+                .collect()
         })
         .collect();
     Mat::from_fn(rows.len(), r_id, |k, a| cols[a][k])
@@ -182,7 +194,12 @@ pub fn hosvd(
 ) -> Result<Tucker, TuckerError> {
     let (f, ni, ne) = (n_features, n_identities, n_expressions);
     if data.len() != f * ni * ne || mean.is_some_and(|m| m.len() != f) {
-        return Err(TuckerError::Shape { len: data.len(), f, i: ni, e: ne });
+        return Err(TuckerError::Shape {
+            len: data.len(),
+            f,
+            i: ni,
+            e: ne,
+        });
     }
     // 1. Gram matrices of the identity and expression unfoldings, accumulated over row blocks.
     let mut g_id = Mat::<f64>::zeros(ni, ni);
@@ -231,7 +248,14 @@ pub fn hosvd(
             }
         }
     }
-    Ok(Tucker { n_features: f, u_identity: u_id, u_expression: u_exp, sv_identity: sv_id, sv_expression: sv_exp, core: Floats::owned(core) })
+    Ok(Tucker {
+        n_features: f,
+        u_identity: u_id,
+        u_expression: u_exp,
+        sv_identity: sv_id,
+        sv_expression: sv_exp,
+        core: Floats::owned(core),
+    })
 }
 
 /// Copies rows `r0..r0+rows` of the `f × cols` column-major f32 matrix `data`, minus `mean`, into
@@ -281,7 +305,11 @@ fn leading_eigenvectors(g: &Mat<f64>, energy: f64) -> Option<(Mat<f64>, Vec<f64>
     let lambdas: Vec<f64> = order.iter().map(|&k| s[k].max(0.0)).collect();
     let total: f64 = lambdas.iter().sum();
     let max = lambdas.first().copied().unwrap_or(0.0);
-    let nonzero = lambdas.iter().take_while(|&&l| l > 1e-12 * max.max(f64::MIN_POSITIVE)).count().max(1);
+    let nonzero = lambdas
+        .iter()
+        .take_while(|&&l| l > 1e-12 * max.max(f64::MIN_POSITIVE))
+        .count()
+        .max(1);
     let mut keep = nonzero;
     if energy < 1.0 {
         let mut acc = 0.0;
@@ -363,8 +391,12 @@ mod tests {
         let (f, ni, ne) = (200, 10, 6);
         // A rank-(2, 2) tensor plus tiny noise.
         let a: Vec<Vec<f64>> = (0..4).map(|_| (0..f).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
-        let ci: Vec<[f64; 2]> = (0..ni).map(|_| [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)]).collect();
-        let ce: Vec<[f64; 2]> = (0..ne).map(|_| [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)]).collect();
+        let ci: Vec<[f64; 2]> = (0..ni)
+            .map(|_| [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)])
+            .collect();
+        let ce: Vec<[f64; 2]> = (0..ne)
+            .map(|_| [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)])
+            .collect();
         let mut data = vec![0f32; f * ni * ne];
         for i in 0..ni {
             for e in 0..ne {
@@ -379,7 +411,18 @@ mod tests {
                 }
             }
         }
-        let t = hosvd(&data, f, ni, ne, None, Truncation { identity_energy: 0.9999, expression_energy: 0.9999 }).unwrap();
+        let t = hosvd(
+            &data,
+            f,
+            ni,
+            ne,
+            None,
+            Truncation {
+                identity_energy: 0.9999,
+                expression_energy: 0.9999,
+            },
+        )
+        .unwrap();
         assert_eq!((t.rank_identity(), t.rank_expression()), (2, 2));
         let rec = t.reconstruct();
         let err = data.iter().zip(&rec).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
@@ -404,6 +447,9 @@ mod tests {
 
     #[test]
     fn refuses_wrong_shape() {
-        assert!(matches!(hosvd(&[0.0; 10], 3, 2, 2, None, Truncation::default()), Err(TuckerError::Shape { .. })));
+        assert!(matches!(
+            hosvd(&[0.0; 10], 3, 2, 2, None, Truncation::default()),
+            Err(TuckerError::Shape { .. })
+        ));
     }
 }

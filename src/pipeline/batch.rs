@@ -54,7 +54,15 @@ impl std::fmt::Display for Summary {
 ///
 /// Two scans with the same cache name (file stem) cannot both be written: over the whole list
 /// (so every shard agrees), the first in path order is processed and the others fail.
-pub fn run_batch(ctx: &ModelContext<'_>, scans: &[PathBuf], shard: Shard, out: &Path, workers: &PipelineSettings, settings: &JobSettings, mut report: impl FnMut(&ScanOutcome)) -> Summary {
+pub fn run_batch(
+    ctx: &ModelContext<'_>,
+    scans: &[PathBuf],
+    shard: Shard,
+    out: &Path,
+    workers: &PipelineSettings,
+    settings: &JobSettings,
+    mut report: impl FnMut(&ScanOutcome),
+) -> Summary {
     let mut first_of: HashMap<String, PathBuf> = HashMap::new();
     let mut jobs: Vec<JobInput> = Vec::new();
     let mut summary = Summary::default();
@@ -71,7 +79,11 @@ pub fn run_batch(ctx: &ModelContext<'_>, scans: &[PathBuf], shard: Shard, out: &
             Ok(n) => match first_of.get(&n) {
                 Some(first) => Some(Outcome::Failed {
                     stage: Stage::Ingest,
-                    error: format!("{}: its cache name {n:?} is already taken by {} (cache names are file stems)", scan.display(), first.display()),
+                    error: format!(
+                        "{}: its cache name {n:?} is already taken by {} (cache names are file stems)",
+                        scan.display(),
+                        first.display()
+                    ),
                 }),
                 None => {
                     first_of.insert(n, scan.clone());
@@ -85,8 +97,19 @@ pub fn run_batch(ctx: &ModelContext<'_>, scans: &[PathBuf], shard: Shard, out: &
             continue;
         }
         match taken {
-            Some(outcome) => count(&ScanOutcome { scan: scan.clone(), outcome }, &mut summary),
-            None => jobs.push(JobInput { id: jobs.len() as u64, scan: scan.clone(), out: out.to_path_buf(), settings: settings.clone() }),
+            Some(outcome) => count(
+                &ScanOutcome {
+                    scan: scan.clone(),
+                    outcome,
+                },
+                &mut summary,
+            ),
+            None => jobs.push(JobInput {
+                id: jobs.len() as u64,
+                scan: scan.clone(),
+                out: out.to_path_buf(),
+                settings: settings.clone(),
+            }),
         }
     }
     let names: Vec<PathBuf> = jobs.iter().map(|j| j.scan.clone()).collect();
@@ -110,7 +133,13 @@ pub fn run_batch(ctx: &ModelContext<'_>, scans: &[PathBuf], shard: Shard, out: &
                     StageOutcome::Done { dir, skipped: false } => Outcome::Done { dir },
                     StageOutcome::Failed { stage, error } => Outcome::Failed { stage, error },
                 };
-                count(&ScanOutcome { scan: names[id as usize].clone(), outcome }, &mut summary);
+                count(
+                    &ScanOutcome {
+                        scan: names[id as usize].clone(),
+                        outcome,
+                    },
+                    &mut summary,
+                );
             }
         }
     });

@@ -20,9 +20,17 @@ use crate::mesh::io::MeshFormat;
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
     #[error("{file}: cannot read the list file: {source}")]
-    List { file: PathBuf, #[source] source: std::io::Error },
+    List {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{dir}: cannot list the folder: {source}")]
-    Folder { dir: PathBuf, #[source] source: std::io::Error },
+    Folder {
+        dir: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("invalid shard {0:?}: expected I/N with 0 ≤ I < N, e.g. 0/4")]
     Shard(String),
 }
@@ -81,11 +89,19 @@ pub fn expand(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, InputError> {
 
 /// The scans of `scans` (sorted, as from [`expand`]) that belong to `shard`.
 pub fn shard(scans: &[PathBuf], shard: Shard) -> Vec<PathBuf> {
-    scans.iter().enumerate().filter(|(i, _)| shard.contains(*i)).map(|(_, p)| p.clone()).collect()
+    scans
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| shard.contains(*i))
+        .map(|(_, p)| p.clone())
+        .collect()
 }
 
 fn expand_list(list: &Path, scans: &mut Vec<PathBuf>) -> Result<(), InputError> {
-    let text = crate::confine::read_text(list, crate::confine::MAX_SMALL_BYTES).map_err(|source| InputError::List { file: list.to_path_buf(), source })?;
+    let text = crate::confine::read_text(list, crate::confine::MAX_SMALL_BYTES).map_err(|source| InputError::List {
+        file: list.to_path_buf(),
+        source,
+    })?;
     let base = list.parent().unwrap_or(Path::new(""));
     for line in text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')) {
         let p = Path::new(line);
@@ -101,7 +117,10 @@ fn expand_one(input: &Path, scans: &mut Vec<PathBuf>) -> Result<(), InputError> 
         scans.push(input.to_path_buf());
         return Ok(());
     }
-    let folder = |source| InputError::Folder { dir: input.to_path_buf(), source };
+    let folder = |source| InputError::Folder {
+        dir: input.to_path_buf(),
+        source,
+    };
     for entry in std::fs::read_dir(input).map_err(folder)? {
         let entry = entry.map_err(folder)?;
         let path = entry.path();
@@ -141,6 +160,9 @@ mod tests {
         let got = expand(&[d.path().to_path_buf(), PathBuf::from(format!("@{}", list.display()))]).unwrap();
         let want: Vec<PathBuf> = ["a.ply", "b.obj", "missing.obj"].iter().map(|f| d.path().join(f)).collect();
         assert_eq!(got, want);
-        assert!(matches!(expand(&[PathBuf::from("@/nonexistent/list.txt")]), Err(InputError::List { .. })));
+        assert!(matches!(
+            expand(&[PathBuf::from("@/nonexistent/list.txt")]),
+            Err(InputError::List { .. })
+        ));
     }
 }

@@ -52,7 +52,14 @@ pub enum Stage {
 
 impl Stage {
     /// The pipeline's stages, in order (reading belongs to the ingest worker).
-    pub const PIPELINE: [Stage; 6] = [Stage::Ingest, Stage::Register, Stage::GlobalFit, Stage::LocalExpression, Stage::LocalIdentity, Stage::Export];
+    pub const PIPELINE: [Stage; 6] = [
+        Stage::Ingest,
+        Stage::Register,
+        Stage::GlobalFit,
+        Stage::LocalExpression,
+        Stage::LocalIdentity,
+        Stage::Export,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -75,17 +82,38 @@ pub enum JobError {
     #[error("{file}: its cache {cache} belongs to the scan {owner:?} (cache names are file stems; rename this scan, or remove {cache} for it to be replaced)")]
     Taken { file: PathBuf, cache: PathBuf, owner: String },
     #[error("{file}: {source}")]
-    Hash { file: PathBuf, #[source] source: ManifestError },
+    Hash {
+        file: PathBuf,
+        #[source]
+        source: ManifestError,
+    },
     #[error("{file}: cannot read the mesh: {source}")]
-    Read { file: PathBuf, #[source] source: MeshError },
+    Read {
+        file: PathBuf,
+        #[source]
+        source: MeshError,
+    },
     #[error("{file}: {what}")]
     Options { file: PathBuf, what: String },
     #[error("{file}: registration onto the template failed: {source}")]
-    Register { file: PathBuf, #[source] source: RegisterError },
+    Register {
+        file: PathBuf,
+        #[source]
+        source: RegisterError,
+    },
     #[error("{file}: cannot synthesize: {source}")]
-    Synth { file: PathBuf, stage: Stage, #[source] source: SynthError },
+    Synth {
+        file: PathBuf,
+        stage: Stage,
+        #[source]
+        source: SynthError,
+    },
     #[error("{file}: cannot write the cache: {source}")]
-    Export { file: PathBuf, #[source] source: CacheError },
+    Export {
+        file: PathBuf,
+        #[source]
+        source: CacheError,
+    },
 }
 
 impl JobError {
@@ -105,11 +133,27 @@ impl JobError {
     pub fn is_transient(&self) -> bool {
         let transient = |e: &std::io::Error| {
             use std::io::ErrorKind::*;
-            matches!(e.kind(), NotFound | Interrupted | WouldBlock | TimedOut | ConnectionReset | ConnectionAborted | StaleNetworkFileHandle | ResourceBusy)
+            matches!(
+                e.kind(),
+                NotFound
+                    | Interrupted
+                    | WouldBlock
+                    | TimedOut
+                    | ConnectionReset
+                    | ConnectionAborted
+                    | StaleNetworkFileHandle
+                    | ResourceBusy
+            )
         };
         match self {
-            JobError::Read { source: MeshError::Io { source, .. }, .. } => transient(source),
-            JobError::Hash { source: ManifestError::Read { source, .. }, .. } => transient(source),
+            JobError::Read {
+                source: MeshError::Io { source, .. },
+                ..
+            } => transient(source),
+            JobError::Hash {
+                source: ManifestError::Read { source, .. },
+                ..
+            } => transient(source),
             _ => false,
         }
     }
@@ -135,8 +179,17 @@ pub fn load(scan: &Path) -> Result<Loaded, JobError> {
     let name = cache_name(scan)?;
     check_scan_file(scan)?;
     let sha256 = input_sha256(scan)?;
-    let mesh = read_mesh(scan).map_err(|source| JobError::Read { file: scan.to_path_buf(), source })?;
-    Ok(Loaded { scan: scan.to_path_buf(), name, sha256, mesh, registration: None })
+    let mesh = read_mesh(scan).map_err(|source| JobError::Read {
+        file: scan.to_path_buf(),
+        source,
+    })?;
+    Ok(Loaded {
+        scan: scan.to_path_buf(),
+        name,
+        sha256,
+        mesh,
+        registration: None,
+    })
 }
 
 /// Stage "register": the scan as a neutral in the model template's topology. A scan already in
@@ -145,26 +198,53 @@ pub fn load(scan: &Path) -> Result<Loaded, JobError> {
 /// `<scan>.landmarks.json` sidecar when present). The result is checked (vertex count, faces,
 /// finite coordinates, no degenerate faces).
 pub fn register(ctx: &ModelContext<'_>, loaded: Loaded, units: Units) -> Result<Loaded, JobError> {
-    let settings = RegisterSettings { scan_units: units, ..Default::default() };
-    let (mesh, registration) = to_template(ctx.model, &loaded.mesh, &loaded.scan, &settings).map_err(|source| JobError::Register { file: loaded.scan.clone(), source })?;
-    check_neutral(ctx.model, &mesh).map_err(|source| JobError::Synth { file: loaded.scan.clone(), stage: Stage::Register, source })?;
-    Ok(Loaded { mesh, registration, ..loaded })
+    let settings = RegisterSettings {
+        scan_units: units,
+        ..Default::default()
+    };
+    let (mesh, registration) = to_template(ctx.model, &loaded.mesh, &loaded.scan, &settings).map_err(|source| JobError::Register {
+        file: loaded.scan.clone(),
+        source,
+    })?;
+    check_neutral(ctx.model, &mesh).map_err(|source| JobError::Synth {
+        file: loaded.scan.clone(),
+        stage: Stage::Register,
+        source,
+    })?;
+    Ok(Loaded {
+        mesh,
+        registration,
+        ..loaded
+    })
 }
 
 /// Stage "global fit": starts the rig of a registered scan.
 pub fn global_fit<'c>(ctx: &'c ModelContext<'_>, loaded: &Loaded, settings: &JobSettings) -> Result<RigJob<'c>, JobError> {
-    RigJob::global_fit(ctx, loaded.mesh.clone(), &settings.expressions, settings.method, &settings.synth)
-        .map_err(|source| JobError::Synth { file: loaded.scan.clone(), stage: Stage::GlobalFit, source })
+    RigJob::global_fit(ctx, loaded.mesh.clone(), &settings.expressions, settings.method, &settings.synth).map_err(|source| {
+        JobError::Synth {
+            file: loaded.scan.clone(),
+            stage: Stage::GlobalFit,
+            source,
+        }
+    })
 }
 
 /// Stage "local expression".
 pub fn local_expression<'c>(ctx: &'c ModelContext<'_>, scan: &Path, rig: &mut RigJob<'c>, settings: &JobSettings) -> Result<(), JobError> {
-    rig.local_expression(ctx, &settings.synth).map_err(|source| JobError::Synth { file: scan.to_path_buf(), stage: Stage::LocalExpression, source })
+    rig.local_expression(ctx, &settings.synth).map_err(|source| JobError::Synth {
+        file: scan.to_path_buf(),
+        stage: Stage::LocalExpression,
+        source,
+    })
 }
 
 /// Stage "local identity".
 pub fn local_identity<'c>(ctx: &'c ModelContext<'_>, scan: &Path, rig: &mut RigJob<'c>, settings: &JobSettings) -> Result<(), JobError> {
-    rig.local_identity(ctx, &settings.synth).map_err(|source| JobError::Synth { file: scan.to_path_buf(), stage: Stage::LocalIdentity, source })
+    rig.local_identity(ctx, &settings.synth).map_err(|source| JobError::Synth {
+        file: scan.to_path_buf(),
+        stage: Stage::LocalIdentity,
+        source,
+    })
 }
 
 /// Stage "export": writes the cache `out/<name>` with the input and model hashes.
@@ -179,13 +259,19 @@ pub fn export(ctx: &ModelContext<'_>, loaded: &Loaded, rig: &Rig, out: &Path, se
         extra: with_registration(diagnostics(rig), loaded.registration.as_ref()),
         ..CacheRequest::new(&loaded.name)
     };
-    write_cache(out, rig, &request).map_err(|source| JobError::Export { file: loaded.scan.clone(), source })
+    write_cache(out, rig, &request).map_err(|source| JobError::Export {
+        file: loaded.scan.clone(),
+        source,
+    })
 }
 
 /// The cache name of a scan: its file stem (`scans/anna.obj` → `anna`).
 pub fn cache_name(scan: &Path) -> Result<String, JobError> {
     let name = scan.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    check_cache_name(&name).map_err(|why| JobError::Name { file: scan.to_path_buf(), why })?;
+    check_cache_name(&name).map_err(|why| JobError::Name {
+        file: scan.to_path_buf(),
+        why,
+    })?;
     Ok(name)
 }
 
@@ -193,10 +279,16 @@ pub fn cache_name(scan: &Path) -> Result<String, JobError> {
 /// stem: `anna.ply` after `anna.obj`). A missing or unreadable manifest is no cache.
 pub fn check_cache_owner(out: &Path, name: &str, scan: &Path) -> Result<(), JobError> {
     let cache = out.join(name);
-    let Ok(m) = read_manifest(&cache.join("manifest.json")) else { return Ok(()) };
+    let Ok(m) = read_manifest(&cache.join("manifest.json")) else {
+        return Ok(());
+    };
     let file = scan.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     match m.input {
-        Some(i) if i.file != file => Err(JobError::Taken { file: scan.to_path_buf(), cache, owner: i.file }),
+        Some(i) if i.file != file => Err(JobError::Taken {
+            file: scan.to_path_buf(),
+            cache,
+            owner: i.file,
+        }),
         _ => Ok(()),
     }
 }
@@ -214,18 +306,30 @@ pub fn cached(out: &Path, name: &str, input_sha256: &str, model_hash: &str) -> b
 /// Checks `scan` is a regular file of at most [`crate::confine::MAX_MESH_BYTES`] before it is
 /// hashed or read (a FIFO would block, a huge sparse file would take minutes to hash).
 pub fn check_scan_file(scan: &Path) -> Result<(), JobError> {
-    let io = |source| JobError::Read { file: scan.to_path_buf(), source: MeshError::Io { file: scan.to_path_buf(), source } };
+    let io = |source| JobError::Read {
+        file: scan.to_path_buf(),
+        source: MeshError::Io {
+            file: scan.to_path_buf(),
+            source,
+        },
+    };
     let (_, len) = crate::confine::open_regular(scan).map_err(io)?;
     let limit = crate::confine::MAX_MESH_BYTES;
     if len > limit {
-        return Err(io(std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("it holds {len} bytes, more than the {limit} rigsynth reads"))));
+        return Err(io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("it holds {len} bytes, more than the {limit} rigsynth reads"),
+        )));
     }
     Ok(())
 }
 
 /// SHA-256 (lowercase hex) of a scan file.
 pub fn input_sha256(scan: &Path) -> Result<String, JobError> {
-    sha256_file(scan).map(|(_, sha)| sha).map_err(|source| JobError::Hash { file: scan.to_path_buf(), source })
+    sha256_file(scan).map(|(_, sha)| sha).map_err(|source| JobError::Hash {
+        file: scan.to_path_buf(),
+        source,
+    })
 }
 
 /// Reads `scan`, synthesizes its rig and writes the cache `out/<name>`: every stage in a row.

@@ -33,7 +33,10 @@ impl NameLocks {
             held = self.freed.wait(held).unwrap_or_else(PoisonError::into_inner);
         }
         held.insert(name.to_string());
-        NameGuard { locks: self, name: name.to_string() }
+        NameGuard {
+            locks: self,
+            name: name.to_string(),
+        }
     }
 }
 

@@ -54,7 +54,10 @@ impl JobOptions {
     pub fn format_set(&self, source_of: &Path) -> Result<BTreeSet<CacheFormat>, OptionsError> {
         match &self.formats {
             None => Ok(CacheFormat::default_set()),
-            Some(list) => CacheFormat::parse_list(&list.join(",")).map_err(|e| OptionsError::Invalid { source_of: source_of.to_path_buf(), what: e.to_string() }),
+            Some(list) => CacheFormat::parse_list(&list.join(",")).map_err(|e| OptionsError::Invalid {
+                source_of: source_of.to_path_buf(),
+                what: e.to_string(),
+            }),
         }
     }
 
@@ -66,12 +69,20 @@ impl JobOptions {
     /// The job settings for `model`; `source_of` names the file (or flag) the options came from
     /// in errors.
     pub fn settings(&self, model: &Model, synth: &SynthSettings, source_of: &Path) -> Result<JobSettings, OptionsError> {
-        let invalid = |what: String| OptionsError::Invalid { source_of: source_of.to_path_buf(), what };
+        let invalid = |what: String| OptionsError::Invalid {
+            source_of: source_of.to_path_buf(),
+            what,
+        };
         let names = self.expressions.clone().unwrap_or_default();
         Ok(JobSettings {
             expressions: expression_indices(model, &names).map_err(|e| invalid(e.to_string()))?,
             method: match self.method {
-                Some(m) if !m.available(model) => return Err(invalid(format!("method {} is not available with this model (it has no regional regression; retrain it)", m.name()))),
+                Some(m) if !m.available(model) => {
+                    return Err(invalid(format!(
+                        "method {} is not available with this model (it has no regional regression; retrain it)",
+                        m.name()
+                    )))
+                }
                 Some(m) => m,
                 None => Method::default_for(model),
             },

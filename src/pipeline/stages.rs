@@ -47,14 +47,28 @@ pub struct StageCounts {
 
 impl Default for StageCounts {
     fn default() -> Self {
-        StageCounts { ingest: 1, register: 1, global_fit: 1, local_expression: 1, local_identity: 1, export: 1 }
+        StageCounts {
+            ingest: 1,
+            register: 1,
+            global_fit: 1,
+            local_expression: 1,
+            local_identity: 1,
+            export: 1,
+        }
     }
 }
 
 impl StageCounts {
     /// Every stage with `n` workers.
     pub fn all(n: usize) -> StageCounts {
-        StageCounts { ingest: n, register: n, global_fit: n, local_expression: n, local_identity: n, export: n }
+        StageCounts {
+            ingest: n,
+            register: n,
+            global_fit: n,
+            local_expression: n,
+            local_identity: n,
+            export: n,
+        }
     }
 
     /// The workers of `stage` (reading is part of ingest).
@@ -99,7 +113,12 @@ pub struct PipelineSettings {
 
 impl Default for PipelineSettings {
     fn default() -> Self {
-        PipelineSettings { workers: StageCounts::default(), retries: 2, retry_delay: Duration::from_millis(500), one_scan_per_cache: false }
+        PipelineSettings {
+            workers: StageCounts::default(),
+            retries: 2,
+            retry_delay: Duration::from_millis(500),
+            one_scan_per_cache: false,
+        }
     }
 }
 
@@ -131,7 +150,11 @@ pub enum PipelineEvent {
     /// Job `id` failed transiently and is tried again (`attempt` counts from 2).
     Retrying { id: u64, attempt: u32, error: String },
     /// Job `id` ended; seconds spent in each stage it went through.
-    Finished { id: u64, outcome: Outcome, seconds: Vec<(Stage, f64)> },
+    Finished {
+        id: u64,
+        outcome: Outcome,
+        seconds: Vec<(Stage, f64)>,
+    },
 }
 
 /// Jobs waiting in each stage's input channel and workers busy in it (for `/metrics`).
@@ -177,7 +200,13 @@ enum Step {
 
 /// Runs jobs from `jobs` through the stages until `jobs` is closed and every job has finished;
 /// reports to `events`. `load` is updated as jobs move.
-pub fn run_pipeline(ctx: &ModelContext<'_>, settings: &PipelineSettings, jobs: Receiver<JobInput>, events: Sender<PipelineEvent>, load: &StageLoad) {
+pub fn run_pipeline(
+    ctx: &ModelContext<'_>,
+    settings: &PipelineSettings,
+    jobs: Receiver<JobInput>,
+    events: Sender<PipelineEvent>,
+    load: &StageLoad,
+) {
     let locks = NameLocks::new();
     let locks = &locks;
     std::thread::scope(|s| {
@@ -187,10 +216,23 @@ pub fn run_pipeline(ctx: &ModelContext<'_>, settings: &PipelineSettings, jobs: R
             s.spawn(move || {
                 for input in jobs {
                     let id = input.id;
-                    let work = Work { input, _name: None, loaded: None, rig: None, seconds: Vec::new() };
+                    let work = Work {
+                        input,
+                        _name: None,
+                        loaded: None,
+                        rig: None,
+                        seconds: Vec::new(),
+                    };
                     load.queued[0].fetch_add(1, Ordering::Relaxed);
                     if tx.send(work).is_err() {
-                        let _ = events.send(PipelineEvent::Finished { id, outcome: Outcome::Failed { stage: Stage::Ingest, error: "the pipeline stopped".into() }, seconds: Vec::new() });
+                        let _ = events.send(PipelineEvent::Finished {
+                            id,
+                            outcome: Outcome::Failed {
+                                stage: Stage::Ingest,
+                                error: "the pipeline stopped".into(),
+                            },
+                            seconds: Vec::new(),
+                        });
                     }
                 }
             });
@@ -218,16 +260,31 @@ pub fn run_pipeline(ctx: &ModelContext<'_>, settings: &PipelineSettings, jobs: R
                                     Ok(()) => continue,
                                     Err(back) => {
                                         load.queued[k + 1].fetch_sub(1, Ordering::Relaxed);
-                                        (back.0, Outcome::Failed { stage, error: "the pipeline stopped".into() })
+                                        (
+                                            back.0,
+                                            Outcome::Failed {
+                                                stage,
+                                                error: "the pipeline stopped".into(),
+                                            },
+                                        )
                                     }
                                 }
                             }
                             Ok(Step::Next) => {
-                                let dir = work.input.out.join(&work.loaded.as_ref().map(|l| l.name.clone()).unwrap_or_default());
+                                let dir = work
+                                    .input
+                                    .out
+                                    .join(&work.loaded.as_ref().map(|l| l.name.clone()).unwrap_or_default());
                                 (work, Outcome::Done { dir, skipped: false })
                             }
                             Ok(Step::Finished(outcome)) => (work, outcome),
-                            Err(e) => (work, Outcome::Failed { stage: e.stage(), error: e.to_string() }),
+                            Err(e) => (
+                                work,
+                                Outcome::Failed {
+                                    stage: e.stage(),
+                                    error: e.to_string(),
+                                },
+                            ),
                         };
                         let (work, outcome) = finished;
                         let seconds = work.seconds.clone();
@@ -247,9 +304,19 @@ pub fn run_pipeline(ctx: &ModelContext<'_>, settings: &PipelineSettings, jobs: R
 }
 
 /// One stage of one job.
-fn run_stage<'s>(ctx: &'s ModelContext<'_>, settings: &PipelineSettings, locks: &'s NameLocks, stage: Stage, work: &mut Work<'s>, events: &Sender<PipelineEvent>) -> Result<Step, JobError> {
+fn run_stage<'s>(
+    ctx: &'s ModelContext<'_>,
+    settings: &PipelineSettings,
+    locks: &'s NameLocks,
+    stage: Stage,
+    work: &mut Work<'s>,
+    events: &Sender<PipelineEvent>,
+) -> Result<Step, JobError> {
     let scan = work.input.scan.clone();
-    let missing = |what: &'static str| JobError::Options { file: scan.clone(), what: format!("internal: {what} missing at stage {}", stage.name()) };
+    let missing = |what: &'static str| JobError::Options {
+        file: scan.clone(),
+        what: format!("internal: {what} missing at stage {}", stage.name()),
+    };
     match stage {
         Stage::Ingest | Stage::Read => {
             let name = job::cache_name(&scan)?;
@@ -267,14 +334,23 @@ fn run_stage<'s>(ctx: &'s ModelContext<'_>, settings: &PipelineSettings, locks: 
                     }
                 });
                 match tried {
-                    Ok(None) => return Ok(Step::Finished(Outcome::Done { dir: work.input.out.join(&name), skipped: true })),
+                    Ok(None) => {
+                        return Ok(Step::Finished(Outcome::Done {
+                            dir: work.input.out.join(&name),
+                            skipped: true,
+                        }))
+                    }
                     Ok(Some(loaded)) => {
                         work.loaded = Some(loaded);
                         return Ok(Step::Next);
                     }
                     Err(e) if e.is_transient() && attempt <= settings.retries => {
                         attempt += 1;
-                        let _ = events.send(PipelineEvent::Retrying { id: work.input.id, attempt, error: e.to_string() });
+                        let _ = events.send(PipelineEvent::Retrying {
+                            id: work.input.id,
+                            attempt,
+                            error: e.to_string(),
+                        });
                         std::thread::sleep(settings.retry_delay * 2u32.saturating_pow(attempt - 2));
                     }
                     Err(e) => return Err(e),

@@ -12,10 +12,15 @@ use faer::Mat;
 
 use crate::mesh::adjacency::vertex_adjacency;
 use crate::mesh::Mesh;
-use crate::sparse::{SpdPattern, SparseError};
+use crate::sparse::{SparseError, SpdPattern};
 
 /// `#V` points: `registered` where `trusted`, the model fit plus the harmonic offset elsewhere.
-pub fn fill_untrusted(template: &Mesh, registered: &[[f64; 3]], model_fit: &[[f64; 3]], trusted: &[bool]) -> Result<Vec<[f64; 3]>, SparseError> {
+pub fn fill_untrusted(
+    template: &Mesh,
+    registered: &[[f64; 3]],
+    model_fit: &[[f64; 3]],
+    trusted: &[bool],
+) -> Result<Vec<[f64; 3]>, SparseError> {
     let n = template.n_vertices();
     let unknown: Vec<usize> = (0..n).filter(|&v| !trusted[v]).collect();
     let mut out = registered.to_vec();
@@ -84,7 +89,11 @@ mod tests {
         let model: Vec<[f64; 3]> = grid.points.iter().map(|p| [p[0], p[1], (p[0] * 0.3).sin()]).collect();
         // Registered = model + 2 in z everywhere, but the middle is garbage and untrusted.
         let mut reg: Vec<[f64; 3]> = model.iter().map(|p| [p[0], p[1], p[2] + 2.0]).collect();
-        let trusted: Vec<bool> = grid.points.iter().map(|p| !((3.0..=5.0).contains(&p[0]) && (3.0..=5.0).contains(&p[1]))).collect();
+        let trusted: Vec<bool> = grid
+            .points
+            .iter()
+            .map(|p| !((3.0..=5.0).contains(&p[0]) && (3.0..=5.0).contains(&p[1])))
+            .collect();
         for v in 0..n {
             if !trusted[v] {
                 reg[v][2] = 100.0;

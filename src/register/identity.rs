@@ -58,9 +58,24 @@ impl IdentitySpace {
         let a = t.contract_expression(&t.expression_row(model.info.neutral));
         let r = t.rank_identity();
         let ni = t.u_identity.nrows().max(1);
-        let u_bar: Vec<f64> = (0..r).map(|c| (0..t.u_identity.nrows()).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64).collect();
-        let u_spread = (0..r).map(|c| ((0..t.u_identity.nrows()).map(|i| (t.u_identity[(i, c)] - u_bar[c]).powi(2)).sum::<f64>() / ni as f64).sqrt()).collect();
-        IdentitySpace { a, mean: model.global.mean.clone(), u_bar, u_spread }
+        let u_bar: Vec<f64> = (0..r)
+            .map(|c| (0..t.u_identity.nrows()).map(|i| t.u_identity[(i, c)]).sum::<f64>() / ni as f64)
+            .collect();
+        let u_spread = (0..r)
+            .map(|c| {
+                ((0..t.u_identity.nrows())
+                    .map(|i| (t.u_identity[(i, c)] - u_bar[c]).powi(2))
+                    .sum::<f64>()
+                    / ni as f64)
+                    .sqrt()
+            })
+            .collect();
+        IdentitySpace {
+            a,
+            mean: model.global.mean.clone(),
+            u_bar,
+            u_spread,
+        }
     }
 
     /// `#V` points of `S(u)`.
@@ -212,7 +227,12 @@ impl IdentitySpace {
         let m = rhs.len();
         let a = Mat::<f64>::from_fn(m, cols, |i, j| data[i * cols + j]);
         let b = Mat::<f64>::from_fn(m, 1, |i, _| rhs[i]);
-        let sys = PosedSystem { ata: a.transpose() * &a, atb: a.transpose() * &b, centre: c, rows: count };
+        let sys = PosedSystem {
+            ata: a.transpose() * &a,
+            atb: a.transpose() * &b,
+            centre: c,
+            rows: count,
+        };
         sys
     }
 
@@ -249,10 +269,23 @@ impl IdentitySpace {
         let r = self.a.ncols();
         let w = [x[r + 1], x[r + 2], x[r + 3]];
         let angle = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-        let rotation = if angle > 1e-15 { axis_angle(w, angle) } else { Similarity::identity().rotation };
+        let rotation = if angle > 1e-15 {
+            axis_angle(w, angle)
+        } else {
+            Similarity::identity().rotation
+        };
         let scale = (1.0 + x[r]).clamp(0.5, 2.0);
-        let rc = Similarity { scale, rotation, translation: [0.0; 3] }.apply(c);
-        Similarity { scale, rotation, translation: [c[0] - rc[0] + x[r + 4], c[1] - rc[1] + x[r + 5], c[2] - rc[2] + x[r + 6]] }
+        let rc = Similarity {
+            scale,
+            rotation,
+            translation: [0.0; 3],
+        }
+        .apply(c);
+        Similarity {
+            scale,
+            rotation,
+            translation: [c[0] - rc[0] + x[r + 4], c[1] - rc[1] + x[r + 5], c[2] - rc[2] + x[r + 6]],
+        }
     }
 
     /// One Gauss–Newton step of the identity *and* a small similarity together under
@@ -260,7 +293,12 @@ impl IdentitySpace {
     /// `δ(x) = c + (1 + σ) R(ω) (x − c) + τ`, linearised at `δ = id` around the current shape
     /// `S(u_now)` (`c` its centroid). Returns `(u, δ)`; `None` when there are no constraints or
     /// the system is singular.
-    pub fn fit_constraints_posed(&self, constraints: &[Constraint], u_now: &[f64], prior: f64) -> Option<(Vec<f64>, crate::mesh::procrustes::Similarity)> {
+    pub fn fit_constraints_posed(
+        &self,
+        constraints: &[Constraint],
+        u_now: &[f64],
+        prior: f64,
+    ) -> Option<(Vec<f64>, crate::mesh::procrustes::Similarity)> {
         let sys = self.posed_system(constraints, u_now);
         let x = self.solve_posed(&sys, prior)?;
         Some((x[..self.a.ncols()].to_vec(), self.posed_delta(&x, sys.centre)))
@@ -271,7 +309,14 @@ impl IdentitySpace {
     /// `i mod folds`) the step is solved without the fold's landmarks and the distance of each
     /// withheld landmark from its target measured. Returns the mean withheld distance per
     /// candidate prior (model mm).
-    pub fn landmark_cv(&self, surface: &[Constraint], landmarks: &[Constraint], u_now: &[f64], candidates: &[f64], folds: usize) -> Vec<f64> {
+    pub fn landmark_cv(
+        &self,
+        surface: &[Constraint],
+        landmarks: &[Constraint],
+        u_now: &[f64],
+        candidates: &[f64],
+        folds: usize,
+    ) -> Vec<f64> {
         let base = self.posed_system(surface, u_now);
         let s0 = self.shape(u_now);
         let c = base.centre;
@@ -300,16 +345,25 @@ impl IdentitySpace {
             .map(|&prior| {
                 let (mut sum, mut count) = (0.0, 0usize);
                 for f in 0..folds {
-                    let mut sys = PosedSystem { rows: base.rows + 1, ..base.clone() };
+                    let mut sys = PosedSystem {
+                        rows: base.rows + 1,
+                        ..base.clone()
+                    };
                     for (i, t) in per.iter().enumerate() {
                         if i % folds != f {
                             sys.ata += &t.ata;
                             sys.atb += &t.atb;
                         }
                     }
-                    let Some(x) = self.solve_posed(&sys, prior) else { return f64::INFINITY };
+                    let Some(x) = self.solve_posed(&sys, prior) else {
+                        return f64::INFINITY;
+                    };
                     for t in per.iter().enumerate().filter(|(i, _)| i % folds == f).map(|(_, t)| t) {
-                        let d2: f64 = t.rows.iter().map(|(row, rhs)| (row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>() - rhs).powi(2)).sum();
+                        let d2: f64 = t
+                            .rows
+                            .iter()
+                            .map(|(row, rhs)| (row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>() - rhs).powi(2))
+                            .sum();
                         sum += d2.sqrt();
                         count += 1;
                     }
@@ -398,12 +452,19 @@ pub fn fit_to_scan(
     let total = weights.iterations + if cross_validate { weights.prior_rounds } else { 0 };
     for it in 0..total {
         // Wide acceptance first (the initial alignment may be a few mm off), then the rule's.
-        let rule = &crate::register::surface::Rejection { min_distance_mm: rule.min_distance_mm.max(8.0 * 0.6f64.powi(it as i32)), ..*rule };
+        let rule = &crate::register::surface::Rejection {
+            min_distance_mm: rule.min_distance_mm.max(8.0 * 0.6f64.powi(it as i32)),
+            ..*rule
+        };
         let placed: Vec<[f64; 3]> = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();
         let normals = crate::mesh::normals::vertex_normals_for(template, &placed);
         let corr = target.correspond(&placed, &normals, rule);
         let n_valid = corr.valid.iter().filter(|&&v| v).count();
-        let wl = if landmarks.is_empty() { 0.0 } else { weights.landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64 };
+        let wl = if landmarks.is_empty() {
+            0.0
+        } else {
+            weights.landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64
+        };
         // In the placement's frame: point-to-plane rows for the surface (tangential motion is
         // free, so the landmarks and the prior can move the face along the surface in one
         // step), a weak point-to-point pull, and the landmarks point-to-point.
@@ -415,14 +476,41 @@ pub fn fit_to_scan(
             }
             let t = inv.apply(h.point);
             let normal = (h.normal != [0.0; 3]).then(|| inv.rotate(h.normal));
-            surface.push(Constraint { vertex: v as u32, target: t, normal, weight: 1.0 });
-            surface.push(Constraint { vertex: v as u32, target: t, normal: None, weight: weights.point_weight });
+            surface.push(Constraint {
+                vertex: v as u32,
+                target: t,
+                normal,
+                weight: 1.0,
+            });
+            surface.push(Constraint {
+                vertex: v as u32,
+                target: t,
+                normal: None,
+                weight: weights.point_weight,
+            });
         }
-        let marks: Vec<Constraint> = landmarks.iter().map(|&(l, p)| Constraint { vertex: l, target: inv.apply(p), normal: None, weight: wl }).collect();
+        let marks: Vec<Constraint> = landmarks
+            .iter()
+            .map(|&(l, p)| Constraint {
+                vertex: l,
+                target: inv.apply(p),
+                normal: None,
+                weight: wl,
+            })
+            .collect();
         if cross_validate && it == weights.iterations {
             let cv = space.landmark_cv(&surface, &marks, &u, weights.prior_candidates, CV_FOLDS);
-            prior_cv = weights.prior_candidates.iter().zip(&cv).map(|(&prior, &withheld_mm)| PriorScore { prior, withheld_mm }).collect();
-            if let Some(best) = prior_cv.iter().filter(|s| s.withheld_mm.is_finite()).min_by(|a, b| a.withheld_mm.total_cmp(&b.withheld_mm)) {
+            prior_cv = weights
+                .prior_candidates
+                .iter()
+                .zip(&cv)
+                .map(|(&prior, &withheld_mm)| PriorScore { prior, withheld_mm })
+                .collect();
+            if let Some(best) = prior_cv
+                .iter()
+                .filter(|s| s.withheld_mm.is_finite())
+                .min_by(|a, b| a.withheld_mm.total_cmp(&b.withheld_mm))
+            {
                 prior = best.prior;
             }
         }
@@ -438,7 +526,14 @@ pub fn fit_to_scan(
         done += 1;
     }
     let points = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();
-    ScanFit { points, u, placement, iterations: done, prior, prior_cv }
+    ScanFit {
+        points,
+        u,
+        placement,
+        iterations: done,
+        prior,
+        prior_cv,
+    }
 }
 
 /// The identity fit of a registered shape `points` (`#V`, model frame) over the vertices with
@@ -469,8 +564,21 @@ mod tests {
     use crate::model::{train, TrainSettings};
 
     fn space() -> (Model, IdentitySpace) {
-        let ds = generate(&GeneratorConfig { identities: 8, expressions: 2, vertices: 1000, seed: 5 }).unwrap();
-        let model = train(&ds, &TrainSettings { patches: 4, ..Default::default() }).unwrap();
+        let ds = generate(&GeneratorConfig {
+            identities: 8,
+            expressions: 2,
+            vertices: 1000,
+            seed: 5,
+        })
+        .unwrap();
+        let model = train(
+            &ds,
+            &TrainSettings {
+                patches: 4,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let space = IdentitySpace::new(&model);
         (model, space)
     }
@@ -484,27 +592,59 @@ mod tests {
     fn gauss_newton_recovers_identity_and_pose() {
         let (model, space) = space();
         let u_true = training_u(&model, 3);
-        let delta = Similarity { scale: 1.02, rotation: axis_angle([0.3, 1.0, -0.2], 0.03), translation: [1.5, -0.7, 2.0] };
+        let delta = Similarity {
+            scale: 1.02,
+            rotation: axis_angle([0.3, 1.0, -0.2], 0.03),
+            translation: [1.5, -0.7, 2.0],
+        };
         let target: Vec<[f64; 3]> = space.shape(&u_true).into_iter().map(|p| delta.apply(p)).collect();
-        let cs: Vec<Constraint> = target.iter().enumerate().map(|(v, &t)| Constraint { vertex: v as u32, target: t, normal: None, weight: 1.0 }).collect();
+        let cs: Vec<Constraint> = target
+            .iter()
+            .enumerate()
+            .map(|(v, &t)| Constraint {
+                vertex: v as u32,
+                target: t,
+                normal: None,
+                weight: 1.0,
+            })
+            .collect();
         let (mut u, mut placement) = (space.mean_identity().to_vec(), Similarity::identity());
         for _ in 0..8 {
             let inv = placement.inverse();
-            let local: Vec<Constraint> = cs.iter().map(|c| Constraint { target: inv.apply(c.target), ..*c }).collect();
+            let local: Vec<Constraint> = cs
+                .iter()
+                .map(|c| Constraint {
+                    target: inv.apply(c.target),
+                    ..*c
+                })
+                .collect();
             let (nu, d) = space.fit_constraints_posed(&local, &u, 1e-9).unwrap();
             u = nu;
             placement = placement.compose(&d);
         }
-        let worst = space.shape(&u).into_iter().zip(&target).map(|(p, t)| crate::mesh::norm(crate::mesh::sub(placement.apply(p), *t))).fold(0.0, f64::max);
+        let worst = space
+            .shape(&u)
+            .into_iter()
+            .zip(&target)
+            .map(|(p, t)| crate::mesh::norm(crate::mesh::sub(placement.apply(p), *t)))
+            .fold(0.0, f64::max);
         assert!(worst < 1e-3, "worst {worst} mm");
     }
 
     #[test]
     fn plausibility_is_one_over_the_training_identities_and_grows_outside() {
         let (model, space) = space();
-        let z2: f64 = (0..model.n_identities()).map(|j| space.plausibility(&training_u(&model, j)).unwrap().powi(2)).sum::<f64>() / model.n_identities() as f64;
+        let z2: f64 = (0..model.n_identities())
+            .map(|j| space.plausibility(&training_u(&model, j)).unwrap().powi(2))
+            .sum::<f64>()
+            / model.n_identities() as f64;
         assert!((z2 - 1.0).abs() < 1e-9, "{z2}");
-        let far: Vec<f64> = space.mean_identity().iter().zip(&space.u_spread).map(|(m, s)| m + 10.0 * s).collect();
+        let far: Vec<f64> = space
+            .mean_identity()
+            .iter()
+            .zip(&space.u_spread)
+            .map(|(m, s)| m + 10.0 * s)
+            .collect();
         assert!((space.plausibility(&far).unwrap() - 10.0).abs() < 1e-9);
     }
 
@@ -514,8 +654,28 @@ mod tests {
         let (model, space) = space();
         let u_true = training_u(&model, 5);
         let truth = space.shape(&u_true);
-        let surface: Vec<Constraint> = truth.iter().enumerate().step_by(3).map(|(v, &t)| Constraint { vertex: v as u32, target: t, normal: None, weight: 1.0 }).collect();
-        let marks: Vec<Constraint> = model.info.landmarks.values().map(|&v| Constraint { vertex: v, target: truth[v as usize], normal: None, weight: 10.0 }).collect();
+        let surface: Vec<Constraint> = truth
+            .iter()
+            .enumerate()
+            .step_by(3)
+            .map(|(v, &t)| Constraint {
+                vertex: v as u32,
+                target: t,
+                normal: None,
+                weight: 1.0,
+            })
+            .collect();
+        let marks: Vec<Constraint> = model
+            .info
+            .landmarks
+            .values()
+            .map(|&v| Constraint {
+                vertex: v,
+                target: truth[v as usize],
+                normal: None,
+                weight: 10.0,
+            })
+            .collect();
         let cv = space.landmark_cv(&surface, &marks, space.mean_identity(), &[1e-4, 1e-2, 1.0], 5);
         assert!(cv[0] < cv[1] && cv[1] < cv[2], "{cv:?}");
         assert!(cv[0] < 0.05, "{cv:?}");

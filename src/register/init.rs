@@ -43,13 +43,24 @@ pub struct InitReport {
 #[derive(Debug, thiserror::Error)]
 pub enum InitError {
     #[error("the landmarks do not fit a face: their best similarity fit leaves {rms_mm:.1} mm RMS (at most {max_mm} mm), worst {worst} at {worst_mm:.1} mm (at most {max_one_mm} mm) — are some swapped or misnamed?")]
-    LandmarkFit { rms_mm: f64, max_mm: f64, worst: String, worst_mm: f64, max_one_mm: f64 },
+    LandmarkFit {
+        rms_mm: f64,
+        max_mm: f64,
+        worst: String,
+        worst_mm: f64,
+        max_one_mm: f64,
+    },
     #[error("landmark {name} is {distance_mm:.1} mm from the scan surface (at most {max_mm} mm): the landmarks contradict the surface")]
     OffSurface { name: String, distance_mm: f64, max_mm: f64 },
     #[error("cannot align the landmarks: {0}")]
     Procrustes(#[from] crate::mesh::procrustes::ProcrustesError),
     #[error("the automatic alignment is not confident: {confidence:.2} of the face lands on the scan (at least {min_confidence} needed), margin to the next orientation {margin:.2} (at least {min_margin}) — give landmarks (<scan>.landmarks.json)")]
-    LowConfidence { confidence: f64, margin: f64, min_confidence: f64, min_margin: f64 },
+    LowConfidence {
+        confidence: f64,
+        margin: f64,
+        min_confidence: f64,
+        min_margin: f64,
+    },
 }
 
 /// Limits of the initialisation.
@@ -73,7 +84,15 @@ pub struct InitSettings {
 
 impl Default for InitSettings {
     fn default() -> Self {
-        InitSettings { max_landmark_fit_mm: 12.0, max_landmark_outlier_mm: 25.0, max_landmark_surface_mm: 5.0, min_auto_confidence: 0.6, min_auto_margin: 0.05, auto_samples: 1500, auto_iterations: 24 }
+        InitSettings {
+            max_landmark_fit_mm: 12.0,
+            max_landmark_outlier_mm: 25.0,
+            max_landmark_surface_mm: 5.0,
+            min_auto_confidence: 0.6,
+            min_auto_margin: 0.05,
+            auto_samples: 1500,
+            auto_iterations: 24,
+        }
     }
 }
 
@@ -83,16 +102,35 @@ impl Default for InitSettings {
 /// Residuals are in model mm: scan distances divided by the fitted scale — but by no less than
 /// half the scale the scan's units imply (`mm_per_unit`), so landmarks that fit no face (and make
 /// the fitted similarity shrink) are reported in sensible millimetres.
-pub fn from_landmarks(face: &[[f64; 3]], landmarks: &[(String, u32, [f64; 3])], surface: &Surface, mm_per_unit: f64, s: &InitSettings) -> Result<(Similarity, InitReport), InitError> {
+pub fn from_landmarks(
+    face: &[[f64; 3]],
+    landmarks: &[(String, u32, [f64; 3])],
+    surface: &Surface,
+    mm_per_unit: f64,
+    s: &InitSettings,
+) -> Result<(Similarity, InitReport), InitError> {
     let src: Vec<[f64; 3]> = landmarks.iter().map(|(_, v, _)| face[*v as usize]).collect();
     let dst: Vec<[f64; 3]> = landmarks.iter().map(|(_, _, p)| *p).collect();
     let t = procrustes(&src, &dst, None, Motion::Similarity)?;
     let per_model_mm = t.scale.max(0.5 / mm_per_unit.max(f64::MIN_POSITIVE));
-    let res: Vec<f64> = src.iter().zip(&dst).map(|(a, b)| norm(sub(t.apply(*a), *b)) / per_model_mm).collect();
+    let res: Vec<f64> = src
+        .iter()
+        .zip(&dst)
+        .map(|(a, b)| norm(sub(t.apply(*a), *b)) / per_model_mm)
+        .collect();
     let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len().max(1) as f64).sqrt();
-    let (wi, wr) = res.iter().enumerate().fold((0, 0.0), |acc, (i, &r)| if r > acc.1 { (i, r) } else { acc });
+    let (wi, wr) = res
+        .iter()
+        .enumerate()
+        .fold((0, 0.0), |acc, (i, &r)| if r > acc.1 { (i, r) } else { acc });
     if rms > s.max_landmark_fit_mm || wr > s.max_landmark_outlier_mm {
-        return Err(InitError::LandmarkFit { rms_mm: rms, max_mm: s.max_landmark_fit_mm, worst: landmarks[wi].0.clone(), worst_mm: wr, max_one_mm: s.max_landmark_outlier_mm });
+        return Err(InitError::LandmarkFit {
+            rms_mm: rms,
+            max_mm: s.max_landmark_fit_mm,
+            worst: landmarks[wi].0.clone(),
+            worst_mm: wr,
+            max_one_mm: s.max_landmark_outlier_mm,
+        });
     }
     let mut worst = (String::new(), 0.0);
     for (name, _, p) in landmarks {
@@ -102,7 +140,11 @@ pub fn from_landmarks(face: &[[f64; 3]], landmarks: &[(String, u32, [f64; 3])], 
         }
     }
     if worst.1 > s.max_landmark_surface_mm {
-        return Err(InitError::OffSurface { name: worst.0, distance_mm: worst.1, max_mm: s.max_landmark_surface_mm });
+        return Err(InitError::OffSurface {
+            name: worst.0,
+            distance_mm: worst.1,
+            max_mm: s.max_landmark_surface_mm,
+        });
     }
     let report = InitReport {
         method: "landmarks".into(),
@@ -172,7 +214,8 @@ fn principal_frame(mesh: &Mesh, points: &[[f64; 3]]) -> ([f64; 3], [[f64; 3]; 3]
 }
 
 fn det(m: &[[f64; 3]; 3]) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
 /// The 24 proper signed permutation matrices.
@@ -201,13 +244,25 @@ struct Candidate {
 /// Automatic initialisation (no landmarks). `face`: the mean face in the template topology
 /// (model frame, mm); `region`: the template vertices to match (the face region; empty: all);
 /// `mm_per_unit`: millimetres per scan unit (the scan's declared units).
-pub fn automatic(template: &Mesh, face: &[[f64; 3]], region: &[u32], scan: &Mesh, surface: &Surface, mm_per_unit: f64, s: &InitSettings) -> Result<(Similarity, InitReport), InitError> {
+pub fn automatic(
+    template: &Mesh,
+    face: &[[f64; 3]],
+    region: &[u32],
+    scan: &Mesh,
+    surface: &Surface,
+    mm_per_unit: f64,
+    s: &InitSettings,
+) -> Result<(Similarity, InitReport), InitError> {
     let (cf, af, vf) = principal_frame(template, face);
     let (cs, as_, vs) = principal_frame(scan, &scan.points);
     let normals = vertex_normals_for(template, face);
     // A sample of the mean face's face-region vertices with a defined normal (the border band —
     // neck, sides, top of the head — is large, smooth and varies most between heads).
-    let region: Vec<usize> = if region.is_empty() { (0..face.len()).collect() } else { region.iter().map(|&v| v as usize).filter(|&v| v < face.len()).collect() };
+    let region: Vec<usize> = if region.is_empty() {
+        (0..face.len()).collect()
+    } else {
+        region.iter().map(|&v| v as usize).filter(|&v| v < face.len()).collect()
+    };
     let stride = (region.len() / s.auto_samples.max(1)).max(1);
     let sample: Vec<usize> = region.iter().copied().step_by(stride).filter(|&v| normals[v] != [0.0; 3]).collect();
     let src: Vec<[f64; 3]> = sample.iter().map(|&v| face[v]).collect();
@@ -228,16 +283,30 @@ pub fn automatic(template: &Mesh, face: &[[f64; 3]], region: &[u32], scan: &Mesh
                     r[i][j] = (0..3).map(|k| (0..3).map(|l| as_[i][k] * p[k][l] * af[j][l]).sum::<f64>()).sum();
                 }
             }
-            let mut t = Similarity { scale, rotation: r, translation: [0.0; 3] };
+            let mut t = Similarity {
+                scale,
+                rotation: r,
+                translation: [0.0; 3],
+            };
             let rc = t.apply(cf);
             t.translation = [cs[0] - rc[0], cs[1] - rc[1], cs[2] - rc[2]];
             starts.push(t);
         }
     }
-    let candidates: Vec<Candidate> = starts.par_iter().map(|t| icp(&src, &src_n, surface, *t, s.auto_iterations)).collect();
-    let best_i = (0..candidates.len()).max_by(|&a, &b| candidates[a].score.total_cmp(&candidates[b].score)).unwrap_or(0);
+    let candidates: Vec<Candidate> = starts
+        .par_iter()
+        .map(|t| icp(&src, &src_n, surface, *t, s.auto_iterations))
+        .collect();
+    let best_i = (0..candidates.len())
+        .max_by(|&a, &b| candidates[a].score.total_cmp(&candidates[b].score))
+        .unwrap_or(0);
     let Some(best) = candidates.get(best_i) else {
-        return Err(InitError::LowConfidence { confidence: 0.0, margin: 0.0, min_confidence: s.min_auto_confidence, min_margin: s.min_auto_margin });
+        return Err(InitError::LowConfidence {
+            confidence: 0.0,
+            margin: 0.0,
+            min_confidence: s.min_auto_confidence,
+            min_margin: s.min_auto_margin,
+        });
     };
     let second = candidates
         .iter()
@@ -246,7 +315,12 @@ pub fn automatic(template: &Mesh, face: &[[f64; 3]], region: &[u32], scan: &Mesh
         .fold(0.0, f64::max);
     let margin = best.score - second;
     if best.score < s.min_auto_confidence || margin < s.min_auto_margin {
-        return Err(InitError::LowConfidence { confidence: best.score, margin, min_confidence: s.min_auto_confidence, min_margin: s.min_auto_margin });
+        return Err(InitError::LowConfidence {
+            confidence: best.score,
+            margin,
+            min_confidence: s.min_auto_confidence,
+            min_margin: s.min_auto_margin,
+        });
     }
     let report = InitReport {
         method: "automatic".into(),
@@ -263,11 +337,25 @@ pub fn automatic(template: &Mesh, face: &[[f64; 3]], region: &[u32], scan: &Mesh
 /// ICP of the sample `src` (normals `src_n`) onto the scan from `t`: first half rigid, second
 /// half similarity; score = fraction of the sample within 3 mm (model) with normals within 60°.
 fn icp(src: &[[f64; 3]], src_n: &[[f64; 3]], surface: &Surface, mut t: Similarity, iterations: usize) -> Candidate {
-    let rule = Rejection { max_distance_mm: 30.0, min_distance_mm: 2.0, median_factor: 2.5, max_normal_angle_deg: 60.0 };
+    let rule = Rejection {
+        max_distance_mm: 30.0,
+        min_distance_mm: 2.0,
+        median_factor: 2.5,
+        max_normal_angle_deg: 60.0,
+    };
     let score_of = |t: &Similarity| -> f64 {
         let target = Target::new(surface, *t);
         let pts: Vec<[f64; 3]> = src.to_vec();
-        let c = target.correspond(&pts, src_n, &Rejection { max_distance_mm: 3.0, min_distance_mm: 3.0, median_factor: 1e9, max_normal_angle_deg: 60.0 });
+        let c = target.correspond(
+            &pts,
+            src_n,
+            &Rejection {
+                max_distance_mm: 3.0,
+                min_distance_mm: 3.0,
+                median_factor: 1e9,
+                max_normal_angle_deg: 60.0,
+            },
+        );
         c.valid_fraction()
     };
     for it in 0..iterations {

@@ -38,7 +38,11 @@ pub struct Landmarks {
 #[derive(Debug, thiserror::Error)]
 pub enum LandmarkError {
     #[error("{file}: cannot read the landmarks: {source}")]
-    Io { file: PathBuf, #[source] source: std::io::Error },
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}: a landmarks sidecar must be a regular file beside the scan (not a link, folder or device)")]
     NotRegular { file: PathBuf },
     #[error("{file}: not a landmarks file: {detail}")]
@@ -90,7 +94,10 @@ impl Landmarks {
     pub fn resolve(&self, model: &Model, units: Units) -> Result<Vec<(String, u32, [f64; 3])>, LandmarkError> {
         let file = self.file_name();
         if model.info.landmarks.len() < MIN_LANDMARKS {
-            return Err(LandmarkError::ModelTooFew { file, got: model.info.landmarks.len() });
+            return Err(LandmarkError::ModelTooFew {
+                file,
+                got: model.info.landmarks.len(),
+            });
         }
         let mut out = Vec::new();
         for (name, p) in self.points_in(units) {
@@ -157,24 +164,44 @@ fn collinear(points: &[[f64; 3]]) -> bool {
 /// Parses sidecar text; `file` is only used in errors.
 pub fn parse_landmarks(text: &str, file: &Path) -> Result<Landmarks, LandmarkError> {
     let f = || file.to_path_buf();
-    let repr: FileRepr = serde_json::from_str(text).map_err(|e| LandmarkError::Parse { file: f(), detail: e.to_string() })?;
+    let repr: FileRepr = serde_json::from_str(text).map_err(|e| LandmarkError::Parse {
+        file: f(),
+        detail: e.to_string(),
+    })?;
     if repr.format != LANDMARKS_FORMAT {
-        return Err(LandmarkError::Format { file: f(), found: repr.format });
+        return Err(LandmarkError::Format {
+            file: f(),
+            found: repr.format,
+        });
     }
-    let units = Units::parse(&repr.units).ok_or_else(|| LandmarkError::Units { file: f(), found: repr.units.clone() })?;
+    let units = Units::parse(&repr.units).ok_or_else(|| LandmarkError::Units {
+        file: f(),
+        found: repr.units.clone(),
+    })?;
     let mut points = BTreeMap::new();
     for (name, xyz) in repr.points {
         if xyz.len() != 3 {
-            return Err(LandmarkError::Parse { file: f(), detail: format!("landmark {name:?} has {} coordinates, expected 3", xyz.len()) });
+            return Err(LandmarkError::Parse {
+                file: f(),
+                detail: format!("landmark {name:?} has {} coordinates, expected 3", xyz.len()),
+            });
         }
         let mut p = [0.0; 3];
         for (k, c) in xyz.iter().enumerate() {
             // JSON has no NaN; accept the strings "NaN"/"inf" some writers emit, to report them.
             p[k] = match c {
                 serde_json::Value::Number(x) => x.as_f64().unwrap_or(f64::NAN),
-                serde_json::Value::String(s) => s.trim().parse::<f64>().map_err(|_| LandmarkError::Parse { file: f(), detail: format!("landmark {name:?}: coordinate {s:?} is not a number") })?,
+                serde_json::Value::String(s) => s.trim().parse::<f64>().map_err(|_| LandmarkError::Parse {
+                    file: f(),
+                    detail: format!("landmark {name:?}: coordinate {s:?} is not a number"),
+                })?,
                 serde_json::Value::Null => f64::NAN,
-                other => return Err(LandmarkError::Parse { file: f(), detail: format!("landmark {name:?}: coordinate {other} is not a number") }),
+                other => {
+                    return Err(LandmarkError::Parse {
+                        file: f(),
+                        detail: format!("landmark {name:?}: coordinate {other} is not a number"),
+                    })
+                }
             };
         }
         if !p.iter().all(|c| c.is_finite()) {
@@ -183,14 +210,24 @@ pub fn parse_landmarks(text: &str, file: &Path) -> Result<Landmarks, LandmarkErr
         points.insert(name, p);
     }
     if points.len() < MIN_LANDMARKS {
-        return Err(LandmarkError::TooFew { file: f(), got: points.len() });
+        return Err(LandmarkError::TooFew {
+            file: f(),
+            got: points.len(),
+        });
     }
-    Ok(Landmarks { file: Some(file.to_path_buf()), units, points })
+    Ok(Landmarks {
+        file: Some(file.to_path_buf()),
+        units,
+        points,
+    })
 }
 
 /// Reads a sidecar.
 pub fn read_landmarks(path: &Path) -> Result<Landmarks, LandmarkError> {
-    let text = crate::confine::read_text(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| LandmarkError::Io { file: path.to_path_buf(), source })?;
+    let text = crate::confine::read_text(path, crate::confine::MAX_SMALL_BYTES).map_err(|source| LandmarkError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
     parse_landmarks(&text, path)
 }
 
@@ -220,21 +257,38 @@ mod tests {
     #[test]
     fn bad_files_name_the_file_and_the_problem() {
         let few = parse_landmarks(&text(r#""a": [1, 2, 3]"#), Path::new("few.json")).unwrap_err();
-        assert!(matches!(few, LandmarkError::TooFew { got: 1, .. }) && few.to_string().contains("few.json"), "{few}");
-        let nan = parse_landmarks(&text(r#""a": ["NaN", 2, 3], "b": [0, 0, 1], "c": [1, 0, 0], "d": [0, 1, 0], "e": [2, 2, 2]"#), Path::new("n.json")).unwrap_err();
+        assert!(
+            matches!(few, LandmarkError::TooFew { got: 1, .. }) && few.to_string().contains("few.json"),
+            "{few}"
+        );
+        let nan = parse_landmarks(
+            &text(r#""a": ["NaN", 2, 3], "b": [0, 0, 1], "c": [1, 0, 0], "d": [0, 1, 0], "e": [2, 2, 2]"#),
+            Path::new("n.json"),
+        )
+        .unwrap_err();
         assert!(matches!(nan, LandmarkError::NonFinite { ref name, .. } if name == "a"), "{nan}");
         let fmt = parse_landmarks(r#"{"format": "x", "units": "mm", "points": {}}"#, Path::new("f.json")).unwrap_err();
         assert!(matches!(fmt, LandmarkError::Format { .. }));
-        let units = parse_landmarks(r#"{"format": "rigsynth.landmarks/1", "units": "inch", "points": {}}"#, Path::new("u.json")).unwrap_err();
+        let units = parse_landmarks(
+            r#"{"format": "rigsynth.landmarks/1", "units": "inch", "points": {}}"#,
+            Path::new("u.json"),
+        )
+        .unwrap_err();
         assert!(matches!(units, LandmarkError::Units { .. }));
         let two = parse_landmarks(&text(r#""a": [1, 2]"#), Path::new("t.json")).unwrap_err();
         assert!(matches!(two, LandmarkError::Parse { .. }));
-        assert!(matches!(parse_landmarks("{", Path::new("j.json")), Err(LandmarkError::Parse { .. })));
+        assert!(matches!(
+            parse_landmarks("{", Path::new("j.json")),
+            Err(LandmarkError::Parse { .. })
+        ));
     }
 
     #[test]
     fn sidecar_stays_beside_the_scan() {
-        assert_eq!(sidecar_path(Path::new("/a/b/anna.obj")), PathBuf::from("/a/b/anna.obj.landmarks.json"));
+        assert_eq!(
+            sidecar_path(Path::new("/a/b/anna.obj")),
+            PathBuf::from("/a/b/anna.obj.landmarks.json")
+        );
         assert_eq!(sidecar_path(Path::new("anna.ply")), PathBuf::from("anna.ply.landmarks.json"));
     }
 

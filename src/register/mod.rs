@@ -115,7 +115,11 @@ pub struct TransformReport {
 
 impl From<&Similarity> for TransformReport {
     fn from(t: &Similarity) -> Self {
-        TransformReport { scale: t.scale, rotation: t.rotation, translation: t.translation }
+        TransformReport {
+            scale: t.scale,
+            rotation: t.rotation,
+            translation: t.translation,
+        }
     }
 }
 
@@ -198,7 +202,10 @@ pub enum RegisterError {
     #[error("the non-rigid registration failed: {0}")]
     Sparse(#[from] SparseError),
     #[error("registration refused: {}", .failures.join("; "))]
-    Quality { failures: Vec<String>, report: Box<RegistrationReport> },
+    Quality {
+        failures: Vec<String>,
+        report: Box<RegistrationReport>,
+    },
 }
 
 impl RegisterError {
@@ -235,17 +242,32 @@ fn face_region(model: &Model) -> Vec<u32> {
     if model.eval_vertices.is_empty() {
         (0..model.n_vertices() as u32).collect()
     } else {
-        model.eval_vertices.iter().copied().filter(|&v| (v as usize) < model.n_vertices()).collect()
+        model
+            .eval_vertices
+            .iter()
+            .copied()
+            .filter(|&v| (v as usize) < model.n_vertices())
+            .collect()
     }
 }
 
 /// Registers `scan` (any topology, pose, scale) onto the template of `model`, guided by
 /// `landmarks` if given. Returns the mesh in template topology in the scan's frame and units.
-pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, settings: &RegisterSettings) -> Result<Registration, RegisterError> {
+pub fn register(
+    model: &Model,
+    scan: &Mesh,
+    landmarks: Option<&Landmarks>,
+    settings: &RegisterSettings,
+) -> Result<Registration, RegisterError> {
     check_scan(scan, MIN_SCAN_VERTICES)?;
     let t_all = Instant::now();
     let mut stages = Vec::new();
-    let stage = |stages: &mut Vec<StageTime>, name: &str, seconds: f64| stages.push(StageTime { stage: name.to_string(), seconds });
+    let stage = |stages: &mut Vec<StageTime>, name: &str, seconds: f64| {
+        stages.push(StageTime {
+            stage: name.to_string(),
+            seconds,
+        })
+    };
     let template = &model.template;
 
     let t = Instant::now();
@@ -260,7 +282,15 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
 
     let t = Instant::now();
     let (mut to_scan, init_report) = if resolved.is_empty() {
-        init::automatic(template, &mean_face, &face_region(model), scan, &surface, settings.scan_units.to_mm(), &settings.init)?
+        init::automatic(
+            template,
+            &mean_face,
+            &face_region(model),
+            scan,
+            &surface,
+            settings.scan_units.to_mm(),
+            &settings.init,
+        )?
     } else {
         init::from_landmarks(&mean_face, &resolved, &surface, settings.scan_units.to_mm(), &settings.init)?
     };
@@ -307,7 +337,16 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
 
     let t = Instant::now();
     let face = face_region(model);
-    let q = quality::measure(&quality::Measure { template, result: &points, trusted: &trusted, face: &face, model_fit: &model_fit, landmarks: &lm_model, target: &target, identity_z: space.plausibility(&fit.u) });
+    let q = quality::measure(&quality::Measure {
+        template,
+        result: &points,
+        trusted: &trusted,
+        face: &face,
+        model_fit: &model_fit,
+        landmarks: &lm_model,
+        target: &target,
+        identity_z: space.plausibility(&fit.u),
+    });
     let failures = settings.quality.failures(&q);
     stage(&mut stages, "quality", t.elapsed().as_secs_f64());
 
@@ -336,7 +375,10 @@ pub fn register(model: &Model, scan: &Mesh, landmarks: Option<&Landmarks>, setti
         settings: settings.clone(),
     };
     if !failures.is_empty() {
-        return Err(RegisterError::Quality { failures, report: Box::new(report) });
+        return Err(RegisterError::Quality {
+            failures,
+            report: Box::new(report),
+        });
     }
     Ok(Registration { mesh, report })
 }
@@ -347,7 +389,13 @@ pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings
     check_scan(scan, 3)?;
     let t = Instant::now();
     let a = crate::synth::align::align_to_model(model, &scan.points)?;
-    let rigid: Vec<f64> = a.residuals.iter().zip(&a.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();
+    let rigid: Vec<f64> = a
+        .residuals
+        .iter()
+        .zip(&a.weights)
+        .filter(|(_, &w)| w > 0.0)
+        .map(|(r, _)| r * r)
+        .collect();
     let to_scan = a.transform.inverse();
     let seconds = t.elapsed().as_secs_f64();
     Ok(RegistrationReport {
@@ -369,7 +417,10 @@ pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings
         iterations: 0,
         quality: None,
         failures: Vec::new(),
-        stages: vec![StageTime { stage: "similarity".into(), seconds }],
+        stages: vec![StageTime {
+            stage: "similarity".into(),
+            seconds,
+        }],
         seconds_total: seconds,
         settings: settings.clone(),
     })
@@ -391,7 +442,12 @@ pub fn sidecar_landmarks(scan_path: &Path) -> Result<Option<Landmarks>, Landmark
 /// (with the similarity's report); any other is registered, with the landmarks of its sidecar
 /// `<scan>.landmarks.json` (beside `scan_path`) when there is one. A broken sidecar is an error,
 /// not ignored.
-pub fn to_template(model: &Model, mesh: &Mesh, scan_path: &Path, settings: &RegisterSettings) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
+pub fn to_template(
+    model: &Model,
+    mesh: &Mesh,
+    scan_path: &Path,
+    settings: &RegisterSettings,
+) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
     if mesh.same_topology(&model.template) {
         return to_template_with(model, mesh, None, settings);
     }
@@ -401,7 +457,12 @@ pub fn to_template(model: &Model, mesh: &Mesh, scan_path: &Path, settings: &Regi
 
 /// [`to_template`] with the landmarks already read (e.g. by a daemon's ingest stage, with
 /// [`sidecar_landmarks`]); they are not used for a scan in the template's topology.
-pub fn to_template_with(model: &Model, mesh: &Mesh, landmarks: Option<&Landmarks>, settings: &RegisterSettings) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
+pub fn to_template_with(
+    model: &Model,
+    mesh: &Mesh,
+    landmarks: Option<&Landmarks>,
+    settings: &RegisterSettings,
+) -> Result<(Mesh, Option<RegistrationReport>), RegisterError> {
     if mesh.same_topology(&model.template) {
         let report = similarity_report(model, mesh, settings)?;
         return Ok((mesh.clone(), Some(report)));

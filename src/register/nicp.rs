@@ -28,7 +28,7 @@ use crate::mesh::adjacency::edges;
 use crate::mesh::normals::vertex_normals_for;
 use crate::mesh::{norm, sub, Mesh};
 use crate::register::surface::{Correspondences, Rejection, Target};
-use crate::sparse::{SpdPattern, SparseError};
+use crate::sparse::{SparseError, SpdPattern};
 
 /// Settings of the non-rigid ICP (defaults in `docs/method.md`).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -129,7 +129,13 @@ impl System {
             }
         }
         let pattern = SpdPattern::new(4 * n, &entries)?;
-        Ok(System { n, edges, degree, entries, pattern })
+        Ok(System {
+            n,
+            edges,
+            degree,
+            entries,
+            pattern,
+        })
     }
 }
 
@@ -152,7 +158,14 @@ fn matvec(entries: &[(usize, usize)], values: &[f64], x: &Mat<f64>) -> Mat<f64> 
 /// correspondences), from `x` (warm start). Every column separately; stops at a relative
 /// residual of `1e-10` or after `max_iterations`. Returns the iterations of the slowest column
 /// and whether every column converged.
-fn pcg(entries: &[(usize, usize)], values: &[f64], b: &Mat<f64>, pre: &crate::sparse::SpdFactor, x: &mut Mat<f64>, max_iterations: usize) -> (usize, bool) {
+fn pcg(
+    entries: &[(usize, usize)],
+    values: &[f64],
+    b: &Mat<f64>,
+    pre: &crate::sparse::SpdFactor,
+    x: &mut Mat<f64>,
+    max_iterations: usize,
+) -> (usize, bool) {
     let (n, m) = (b.nrows(), b.ncols());
     let ax = matvec(entries, values, x);
     let mut r = Mat::<f64>::from_fn(n, m, |i, k| b[(i, k)] - ax[(i, k)]);
@@ -223,12 +236,26 @@ fn normalisation(rest: &[[f64; 3]]) -> ([f64; 3], f64) {
 /// Deforms `rest` (`#V` points in the topology of `template`, model frame) onto `target`,
 /// pulled by `landmarks` (`(template vertex, model-frame point)`). `exclude`: `#V` flags of
 /// template vertices that never get a data term (or empty).
-pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: &[(u32, [f64; 3])], exclude: &[bool], settings: &NicpSettings) -> Result<NicpResult, SparseError> {
+pub fn nicp(
+    template: &Mesh,
+    rest: &[[f64; 3]],
+    target: &Target<'_>,
+    landmarks: &[(u32, [f64; 3])],
+    exclude: &[bool],
+    settings: &NicpSettings,
+) -> Result<NicpResult, SparseError> {
     let system = System::new(template)?;
     let n = system.n;
     let (c, r) = normalisation(rest);
-    let v: Vec<[f64; 4]> = rest.iter().map(|p| [(p[0] - c[0]) / r, (p[1] - c[1]) / r, (p[2] - c[2]) / r, 1.0]).collect();
-    let mut lengths: Vec<f64> = system.edges.iter().map(|&[i, j]| norm(sub(rest[i as usize], rest[j as usize])) / r).collect();
+    let v: Vec<[f64; 4]> = rest
+        .iter()
+        .map(|p| [(p[0] - c[0]) / r, (p[1] - c[1]) / r, (p[2] - c[2]) / r, 1.0])
+        .collect();
+    let mut lengths: Vec<f64> = system
+        .edges
+        .iter()
+        .map(|&[i, j]| norm(sub(rest[i as usize], rest[j as usize])) / r)
+        .collect();
     let h = if lengths.is_empty() {
         1.0
     } else {
@@ -255,7 +282,11 @@ pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: 
             })
             .collect()
     };
-    let lm_norm: Vec<(usize, [f64; 3])> = landmarks.iter().filter(|(l, _)| (*l as usize) < n).map(|&(l, p)| (l as usize, [(p[0] - c[0]) / r, (p[1] - c[1]) / r, (p[2] - c[2]) / r])).collect();
+    let lm_norm: Vec<(usize, [f64; 3])> = landmarks
+        .iter()
+        .filter(|(l, _)| (*l as usize) < n)
+        .map(|&(l, p)| (l as usize, [(p[0] - c[0]) / r, (p[1] - c[1]) / r, (p[2] - c[2]) / r]))
+        .collect();
     let s0 = settings.stiffness.first().copied().unwrap_or(1.0).max(1e-12);
     let mut levels = Vec::new();
     let (mut solve_s, mut query_s) = (0.0, 0.0);
@@ -264,10 +295,26 @@ pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: 
     for (level, &s) in settings.stiffness.iter().enumerate() {
         let t_level = Instant::now();
         // Accept farther correspondences at the stiff levels, the rule's own at the soft ones.
-        let rule = Rejection { min_distance_mm: settings.rejection.min_distance_mm.max(4.0 * 0.5f64.powi(level as i32)), ..settings.rejection };
+        let rule = Rejection {
+            min_distance_mm: settings.rejection.min_distance_mm.max(4.0 * 0.5f64.powi(level as i32)),
+            ..settings.rejection
+        };
         let alpha2 = (s / h).powi(2);
-        let beta2 = if lm_norm.is_empty() { 0.0 } else { settings.landmark_weight * n as f64 / lm_norm.len() as f64 * (s / s0).powf(settings.landmark_falloff) };
-        let mut report = LevelReport { stiffness: s, iterations: 0, valid_fraction: 0.0, mean_distance_mm: 0.0, threshold_mm: 0.0, factorizations: 0, pcg_iterations: 0, seconds: 0.0 };
+        let beta2 = if lm_norm.is_empty() {
+            0.0
+        } else {
+            settings.landmark_weight * n as f64 / lm_norm.len() as f64 * (s / s0).powf(settings.landmark_falloff)
+        };
+        let mut report = LevelReport {
+            stiffness: s,
+            iterations: 0,
+            valid_fraction: 0.0,
+            mean_distance_mm: 0.0,
+            threshold_mm: 0.0,
+            factorizations: 0,
+            pcg_iterations: 0,
+            seconds: 0.0,
+        };
         // One numeric factorisation per level; later iterations of the level, whose accepted
         // correspondences differ a little, are solved by PCG preconditioned with it.
         let mut level_factor: Option<(crate::sparse::SpdFactor, Vec<bool>)> = None;
@@ -372,5 +419,11 @@ pub fn nicp(template: &Mesh, rest: &[[f64; 3]], target: &Target<'_>, landmarks: 
     let normals = vertex_normals_for(template, &points);
     let final_correspondences = target.correspond(&points, &normals, &settings.rejection);
     query_s += tq.elapsed().as_secs_f64();
-    Ok(NicpResult { points, final_correspondences, levels, solve_seconds: solve_s, query_seconds: query_s })
+    Ok(NicpResult {
+        points,
+        final_correspondences,
+        levels,
+        solve_seconds: solve_s,
+        query_seconds: query_s,
+    })
 }

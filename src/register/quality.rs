@@ -84,20 +84,43 @@ impl QualityThresholds {
                 f.push(format!("{what} {v:.3} mm > {max} mm"));
             }
         };
-        over("mean result→scan distance", q.result_to_scan_mean_mm, self.max_result_to_scan_mean_mm);
-        over("95th-percentile result→scan distance", q.result_to_scan_p95_mm, self.max_result_to_scan_p95_mm);
-        over("mean scan→result distance", q.scan_to_result_mean_mm, self.max_scan_to_result_mean_mm);
-        over("95th-percentile scan→result distance", q.scan_to_result_p95_mm, self.max_scan_to_result_p95_mm);
+        over(
+            "mean result→scan distance",
+            q.result_to_scan_mean_mm,
+            self.max_result_to_scan_mean_mm,
+        );
+        over(
+            "95th-percentile result→scan distance",
+            q.result_to_scan_p95_mm,
+            self.max_result_to_scan_p95_mm,
+        );
+        over(
+            "mean scan→result distance",
+            q.scan_to_result_mean_mm,
+            self.max_scan_to_result_mean_mm,
+        );
+        over(
+            "95th-percentile scan→result distance",
+            q.scan_to_result_p95_mm,
+            self.max_scan_to_result_p95_mm,
+        );
         if let Some(l) = q.landmark_mean_mm {
             over("mean landmark error", l, self.max_landmark_mean_mm);
         }
         if let Some(l) = q.landmark_max_mm {
             over("largest landmark error", l, self.max_landmark_max_mm);
         }
-        over("distance to the model's identity space", q.model_residual_mm, self.max_model_residual_mm);
+        over(
+            "distance to the model's identity space",
+            q.model_residual_mm,
+            self.max_model_residual_mm,
+        );
         if let Some(z) = q.identity_z {
             if z.is_nan() || z > self.max_identity_z {
-                f.push(format!("identity {z:.2} training spreads from the mean identity > {}", self.max_identity_z));
+                f.push(format!(
+                    "identity {z:.2} training spreads from the mean identity > {}",
+                    self.max_identity_z
+                ));
             }
         }
         if q.coverage.is_nan() || q.coverage < self.min_coverage {
@@ -178,10 +201,18 @@ pub fn measure(m: &Measure<'_>) -> Quality {
         (None, None)
     } else {
         let d: Vec<f64> = m.landmarks.iter().map(|(v, p)| norm(sub(m.result[*v as usize], *p))).collect();
-        (Some(d.iter().sum::<f64>() / d.len() as f64), Some(d.iter().cloned().fold(0.0, f64::max)))
+        (
+            Some(d.iter().sum::<f64>() / d.len() as f64),
+            Some(d.iter().cloned().fold(0.0, f64::max)),
+        )
     };
     let trusted_face = m.face.iter().filter(|&&v| m.trusted[v as usize]).count();
-    let model_residual_mm = m.face.iter().map(|&v| norm(sub(m.result[v as usize], m.model_fit[v as usize]))).sum::<f64>() / m.face.len().max(1) as f64;
+    let model_residual_mm = m
+        .face
+        .iter()
+        .map(|&v| norm(sub(m.result[v as usize], m.model_fit[v as usize])))
+        .sum::<f64>()
+        / m.face.len().max(1) as f64;
     Quality {
         result_to_scan_mean_mm: r2s_mean,
         result_to_scan_p95_mm: r2s_p95,

@@ -115,7 +115,16 @@ mod tests {
     #[test]
     fn a_raw_grid_keeps_its_surface_and_loses_the_hole() {
         let grid = Mesh::quad_grid(20);
-        let raw = raw_scan(&grid, &RawScan { noise: 0.0, hole: Some(([10.0, 10.0, 0.0], 3.0)), extra_geometry: false, shuffle: true, seed: 1 });
+        let raw = raw_scan(
+            &grid,
+            &RawScan {
+                noise: 0.0,
+                hole: Some(([10.0, 10.0, 0.0], 3.0)),
+                extra_geometry: false,
+                shuffle: true,
+                seed: 1,
+            },
+        );
         assert!(raw.faces().all(|f| f.len() == 3));
         assert!(raw.n_vertices() < grid.n_vertices());
         assert!(raw.points.iter().all(|p| p[2] == 0.0 && norm(sub(*p, [10.0, 10.0, 0.0])) > 2.0));

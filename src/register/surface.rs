@@ -89,7 +89,13 @@ impl Surface {
         }
         // Coordinates are finite (validated meshes), so none equals kiddo's reserved maximum.
         let tree = ImmutableKdTree::new_from_slice(&points).ok()?;
-        Some(Surface { points, normals, border, outward, tree })
+        Some(Surface {
+            points,
+            normals,
+            border,
+            outward,
+            tree,
+        })
     }
 
     /// Number of scan vertices.
@@ -110,7 +116,13 @@ impl Surface {
         let d = sub(q, p);
         let point = if n == [0.0; 3] { p } else { sub(q, scale(n, dot(d, n))) };
         let beyond = self.border[v] && (n == [0.0; 3] || dot(d, self.outward[v]) > 1.0 || self.outward[v] == [0.0; 3]);
-        Hit { vertex: v as u32, point, distance: norm(sub(q, point)), normal: n, border: beyond }
+        Hit {
+            vertex: v as u32,
+            point,
+            distance: norm(sub(q, point)),
+            normal: n,
+            border: beyond,
+        }
     }
 
     /// Distance from `q` to the nearest scan vertex (no projection).
@@ -140,7 +152,12 @@ pub struct Rejection {
 
 impl Default for Rejection {
     fn default() -> Self {
-        Rejection { max_distance_mm: 20.0, min_distance_mm: 3.0, median_factor: 3.0, max_normal_angle_deg: 60.0 }
+        Rejection {
+            max_distance_mm: 20.0,
+            min_distance_mm: 3.0,
+            median_factor: 3.0,
+            max_normal_angle_deg: 60.0,
+        }
     }
 }
 
@@ -161,7 +178,12 @@ impl Correspondences {
     }
     /// Mean distance over the accepted queries (mm).
     pub fn mean_valid_distance(&self) -> f64 {
-        let (s, n) = self.hits.iter().zip(&self.valid).filter(|(_, &v)| v).fold((0.0, 0usize), |(s, n), (h, _)| (s + h.distance, n + 1));
+        let (s, n) = self
+            .hits
+            .iter()
+            .zip(&self.valid)
+            .filter(|(_, &v)| v)
+            .fold((0.0, 0usize), |(s, n), (h, _)| (s + h.distance, n + 1));
         if n == 0 {
             f64::NAN
         } else {
@@ -180,13 +202,22 @@ pub struct Target<'a> {
 
 impl<'a> Target<'a> {
     pub fn new(surface: &'a Surface, to_scan: Similarity) -> Target<'a> {
-        Target { surface, to_scan, to_model: to_scan.inverse() }
+        Target {
+            surface,
+            to_scan,
+            to_model: to_scan.inverse(),
+        }
     }
 
     /// The closest scan point of a model-frame query, in the model frame.
     pub fn closest(&self, q: [f64; 3]) -> Hit {
         let h = self.surface.closest(self.to_scan.apply(q));
-        Hit { point: self.to_model.apply(h.point), distance: h.distance / self.to_scan.scale, normal: self.to_model.rotate(h.normal), ..h }
+        Hit {
+            point: self.to_model.apply(h.point),
+            distance: h.distance / self.to_scan.scale,
+            normal: self.to_model.rotate(h.normal),
+            ..h
+        }
     }
 
     /// Closest points of `points` (model frame) with unit `normals` (zero: unknown, not
@@ -224,7 +255,9 @@ impl PointIndex {
         if points.is_empty() {
             return None;
         }
-        Some(PointIndex { tree: ImmutableKdTree::new_from_slice(points).ok()? })
+        Some(PointIndex {
+            tree: ImmutableKdTree::new_from_slice(points).ok()?,
+        })
     }
 
     /// `(index, distance)` of the nearest point.

@@ -33,7 +33,10 @@ pub struct FoldGuard {
 impl FoldGuard {
     /// For `mesh`'s topology (its fan triangulation, as the evaluation uses).
     pub fn new(mesh: &Mesh) -> FoldGuard {
-        FoldGuard { triangles: triangulate(mesh), adjacency: vertex_adjacency(mesh) }
+        FoldGuard {
+            triangles: triangulate(mesh),
+            adjacency: vertex_adjacency(mesh),
+        }
     }
 
     /// Number of triangles.

@@ -41,7 +41,13 @@ pub struct LocalIdentity {
 /// coefficients mean "how much of expression e's motion" and the basis has no direction that
 /// rescales the patch's identity shape (`Σ_e α_e ≠ 1` in the paper's form). Without it: the
 /// paper's Eq. 12, basis `P_i[e] u`, rest `m_i` (+ `r_i`).
-pub fn local_identity_models(model: &Model, target: &[[f64; 3]], prior: f64, keep_residual: bool, motion_form: bool) -> Result<Vec<LocalIdentity>, ProcrustesError> {
+pub fn local_identity_models(
+    model: &Model,
+    target: &[[f64; 3]],
+    prior: f64,
+    keep_residual: bool,
+    motion_form: bool,
+) -> Result<Vec<LocalIdentity>, ProcrustesError> {
     let ni = model.n_identities();
     let ne = model.n_expressions();
     let neutral = model.info.neutral;
@@ -53,12 +59,20 @@ pub fn local_identity_models(model: &Model, target: &[[f64; 3]], prior: f64, kee
         .map(|(patch, local)| {
             let nvp = patch.vertices.len();
             let f = 3 * nvp;
-            let mean: Vec<[f64; 3]> = local.mean.chunks_exact(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect();
+            let mean: Vec<[f64; 3]> = local
+                .mean
+                .chunks_exact(3)
+                .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+                .collect();
             let pts: Vec<[f64; 3]> = patch.vertices.iter().map(|&v| target[v as usize]).collect();
             // Rigidly into the local model's frame.
             let to_local = procrustes(&pts, &mean, None, Motion::Rigid)?;
             let local_pts: Vec<f64> = pts.iter().flat_map(|&p| to_local.apply(p)).collect();
-            let block = |e: usize| MatBlock { data: local.expression_block(e, ni), rows: f, cols: ni };
+            let block = |e: usize| MatBlock {
+                data: local.expression_block(e, ni),
+                rows: f,
+                cols: ni,
+            };
             // Eq. 11: min ‖P[n] u − (t − m)‖² + λ s² ‖u − ū‖².
             let a = block(neutral).to_mat();
             let mut rhs = Mat::<f64>::zeros(f, 1);
@@ -147,7 +161,12 @@ pub fn local_expression_models(model: &Model, e: usize) -> Vec<PatchModel> {
             let f = local.n_features();
             PatchModel {
                 mean: local.mean.iter().map(|&x| x as f64).collect(),
-                basis: MatBlock { data: local.expression_block(e, ni), rows: f, cols: ni }.to_mat(),
+                basis: MatBlock {
+                    data: local.expression_block(e, ni),
+                    rows: f,
+                    cols: ni,
+                }
+                .to_mat(),
             }
         })
         .collect()
@@ -168,7 +187,10 @@ pub fn local_expression_motion_models(model: &Model, e: usize, local_neutrals: &
         .map(|(local, rest)| {
             let f = local.n_features();
             let (be, bn) = (local.expression_block(e, ni), local.expression_block(n, ni));
-            PatchModel { mean: rest.clone(), basis: Mat::from_fn(f, ni, |r, c| (be[c * f + r] - bn[c * f + r]) as f64) }
+            PatchModel {
+                mean: rest.clone(),
+                basis: Mat::from_fn(f, ni, |r, c| (be[c * f + r] - bn[c * f + r]) as f64),
+            }
         })
         .collect()
 }

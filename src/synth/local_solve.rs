@@ -135,13 +135,23 @@ impl LayoutCache {
     }
 
     fn entries(&self, n: usize) -> Result<&Vec<(usize, usize)>, SparseError> {
-        let slot = self.entries.iter().find(|(k, _)| *k == n).map(|(_, s)| s).ok_or_else(|| SparseError::Pattern(format!("no pattern for blocks of {n} coefficients")))?;
+        let slot = self
+            .entries
+            .iter()
+            .find(|(k, _)| *k == n)
+            .map(|(_, s)| s)
+            .ok_or_else(|| SparseError::Pattern(format!("no pattern for blocks of {n} coefficients")))?;
         Ok(slot.get_or_init(|| block_entries(self.n_patches, n + 3, &self.pairs)))
     }
 
     fn pattern(&self, n: usize) -> Result<&SpdPattern, SparseError> {
         let entries = self.entries(n)?;
-        let slot = self.patterns.iter().find(|(k, _)| *k == n).map(|(_, s)| s).ok_or_else(|| SparseError::Pattern(format!("no pattern for blocks of {n} coefficients")))?;
+        let slot = self
+            .patterns
+            .iter()
+            .find(|(k, _)| *k == n)
+            .map(|(_, s)| s)
+            .ok_or_else(|| SparseError::Pattern(format!("no pattern for blocks of {n} coefficients")))?;
         slot.get_or_init(|| SpdPattern::new(self.n_patches * (n + 3), entries).map_err(|e| e.to_string()))
             .as_ref()
             .map_err(|e| SparseError::Pattern(e.clone()))
@@ -249,7 +259,9 @@ impl PatchConstraints {
 
 /// The `3·|locals| × n` matrix of basis rows at `locals`.
 fn gather_rows(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
-    Mat::from_fn(3 * locals.len(), basis.ncols(), |r, c| basis[(3 * locals[r / 3] as usize + r % 3, c)])
+    Mat::from_fn(3 * locals.len(), basis.ncols(), |r, c| {
+        basis[(3 * locals[r / 3] as usize + r % 3, c)]
+    })
 }
 
 /// Everything about one solve set-up that does not change with the constraint positions:
@@ -296,10 +308,18 @@ impl<'a> LocalSystem<'a> {
     /// Precomputes the rotation-free parts of the normal matrix for these bases and constraint
     /// vertex sets. All bases must have the same number of columns `n` (a block size the cache
     /// was built for).
-    pub fn new(cache: &'a LayoutCache, patches: Vec<PatchModel>, constrained: Vec<PatchConstraints>) -> Result<LocalSystem<'a>, SolveError> {
+    pub fn new(
+        cache: &'a LayoutCache,
+        patches: Vec<PatchModel>,
+        constrained: Vec<PatchConstraints>,
+    ) -> Result<LocalSystem<'a>, SolveError> {
         let n = patches.first().map_or(0, |p| p.basis.ncols());
         if let Some(p) = patches.iter().position(|p| p.basis.ncols() != n) {
-            return Err(SolveError::BasisSize { patch: p, got: patches[p].basis.ncols(), want: n });
+            return Err(SolveError::BasisSize {
+                patch: p,
+                got: patches[p].basis.ncols(),
+                want: n,
+            });
         }
         let gram: Vec<Mat<f64>> = patches
             .par_iter()
@@ -325,9 +345,16 @@ impl<'a> LocalSystem<'a> {
                 g
             })
             .collect();
-        let sum_b = patches.iter().zip(&constrained).map(|(p, c)| row_sum(&p.basis, &c.locals, Some(&c.weights))).collect();
-        let pair_rows: Vec<(Mat<f64>, Mat<f64>)> =
-            cache.pairs.par_iter().map(|q| (gather_rows(&patches[q.i].basis, &q.a), gather_rows(&patches[q.j].basis, &q.b))).collect();
+        let sum_b = patches
+            .iter()
+            .zip(&constrained)
+            .map(|(p, c)| row_sum(&p.basis, &c.locals, Some(&c.weights)))
+            .collect();
+        let pair_rows: Vec<(Mat<f64>, Mat<f64>)> = cache
+            .pairs
+            .par_iter()
+            .map(|q| (gather_rows(&patches[q.i].basis, &q.a), gather_rows(&patches[q.j].basis, &q.b)))
+            .collect();
         let pair_gram = pair_rows
             .par_iter()
             .map(|(ai, aj)| {
@@ -347,13 +374,24 @@ impl<'a> LocalSystem<'a> {
                 (0..9)
                     .map(|kl| {
                         let mut m = Mat::<f64>::zeros(n, n);
-                        matmul(m.as_mut(), Accum::Replace, aj_k[kl / 3].transpose(), ai_k[kl % 3].as_ref(), 1.0, Par::Seq);
+                        matmul(
+                            m.as_mut(),
+                            Accum::Replace,
+                            aj_k[kl / 3].transpose(),
+                            ai_k[kl % 3].as_ref(),
+                            1.0,
+                            Par::Seq,
+                        );
                         m
                     })
                     .collect()
             })
             .collect();
-        let pair_sum = cache.pairs.iter().map(|q| (row_sum(&patches[q.i].basis, &q.a, None), row_sum(&patches[q.j].basis, &q.b, None))).collect();
+        let pair_sum = cache
+            .pairs
+            .iter()
+            .map(|q| (row_sum(&patches[q.i].basis, &q.a, None), row_sum(&patches[q.j].basis, &q.b, None)))
+            .collect();
         // Scale of the prior: the mean diagonal of the position term's normal matrix (or, with no
         // constraints at all, the mean squared basis column norm per vertex).
         let diag: f64 = gram.iter().map(|g| (0..n).map(|c| g[(c, c)]).sum::<f64>()).sum();
@@ -367,15 +405,36 @@ impl<'a> LocalSystem<'a> {
                     cnt += p.basis.nrows() / 3;
                 }
             }
-            if cnt > 0 && acc > 0.0 { acc / cnt as f64 } else { 1.0 }
+            if cnt > 0 && acc > 0.0 {
+                acc / cnt as f64
+            } else {
+                1.0
+            }
         };
-        Ok(LocalSystem { cache, patches, constrained, n, gram, sum_b, pair_cross, pair_gram, pair_sum, prior_scale })
+        Ok(LocalSystem {
+            cache,
+            patches,
+            constrained,
+            n,
+            gram,
+            sum_b,
+            pair_cross,
+            pair_gram,
+            pair_sum,
+            prior_scale,
+        })
     }
 
     /// Solves for the motions and coefficients given the constraint positions (`targets[i]`
     /// parallel to `constrained[i]`, mm), initial motions `init`, and per patch prior
     /// coefficients `priors` (the start value, and the target of the weak prior pull).
-    pub fn solve(&self, targets: &[Vec<[f64; 3]>], init: &[Similarity], priors: &[Vec<f64>], s: &SolveSettings) -> Result<LocalSolution, SolveError> {
+    pub fn solve(
+        &self,
+        targets: &[Vec<[f64; 3]>],
+        init: &[Similarity],
+        priors: &[Vec<f64>],
+        s: &SolveSettings,
+    ) -> Result<LocalSolution, SolveError> {
         let np = self.patches.len();
         let n = self.n;
         let d = n + 3;
@@ -407,7 +466,10 @@ impl<'a> LocalSystem<'a> {
             shapes = self.local_shapes(&coefficients);
             let after_linear = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
             let posed: Vec<Vec<[f64; 3]>> = self.pose_overlaps(&motions, &shapes);
-            let rotated: Vec<Similarity> = (0..np).into_par_iter().map(|p| self.best_motion(p, targets, &shapes, &posed, s).unwrap_or(motions[p])).collect();
+            let rotated: Vec<Similarity> = (0..np)
+                .into_par_iter()
+                .map(|p| self.best_motion(p, targets, &shapes, &posed, s).unwrap_or(motions[p]))
+                .collect();
             let e = self.energy(targets, &rotated, &coefficients, &shapes, priors, s, eps);
             if e.total > after_linear.total {
                 energy = after_linear;
@@ -423,11 +485,24 @@ impl<'a> LocalSystem<'a> {
         if !energy.total.is_finite() {
             return Err(SolveError::NotFinite);
         }
-        Ok(LocalSolution { motions, coefficients, energy, iterations })
+        Ok(LocalSolution {
+            motions,
+            coefficients,
+            energy,
+            iterations,
+        })
     }
 
     /// Fills `values` (the block pattern) and returns the right-hand side for fixed rotations.
-    fn assemble(&self, targets: &[Vec<[f64; 3]>], motions: &[Similarity], priors: &[Vec<f64>], s: &SolveSettings, eps: f64, values: &mut [f64]) -> Mat<f64> {
+    fn assemble(
+        &self,
+        targets: &[Vec<[f64; 3]>],
+        motions: &[Similarity],
+        priors: &[Vec<f64>],
+        s: &SolveSettings,
+        eps: f64,
+        values: &mut [f64],
+    ) -> Mat<f64> {
         let np = self.patches.len();
         let n = self.n;
         let d = n + 3;
@@ -495,7 +570,7 @@ impl<'a> LocalSystem<'a> {
                 let w = lo * pair.measure / pair.a.len().max(1) as f64;
                 let (ri, rj) = (&motions[pair.i], &motions[pair.j]);
                 let qm = crate::mesh::mat3_mul(&rotation_t(rj), &ri.rotation); // R_jᵀ R_i
-                // Σ_v B_j(b_v)ᵀ Q B_i(a_v) = Σ_kl Q_kl K^{kl}.
+                                                                               // Σ_v B_j(b_v)ᵀ Q B_i(a_v) = Σ_kl Q_kl K^{kl}.
                 let mut hji = Mat::<f64>::zeros(d, d);
                 let mut aa = Mat::<f64>::zeros(n, n);
                 for (kl, km) in self.pair_cross[q].iter().enumerate() {
@@ -612,7 +687,14 @@ impl<'a> LocalSystem<'a> {
 
     /// The rigid motion of patch `p` best matching its constraints and its neighbours' current
     /// positions in the overlaps (weighted Procrustes).
-    fn best_motion(&self, p: usize, targets: &[Vec<[f64; 3]>], shapes: &[Vec<[f64; 3]>], posed: &[Vec<[f64; 3]>], s: &SolveSettings) -> Option<Similarity> {
+    fn best_motion(
+        &self,
+        p: usize,
+        targets: &[Vec<[f64; 3]>],
+        shapes: &[Vec<[f64; 3]>],
+        posed: &[Vec<[f64; 3]>],
+        s: &SolveSettings,
+    ) -> Option<Similarity> {
         let shape = &shapes[p];
         let mut src = Vec::new();
         let mut dst = Vec::new();
@@ -643,7 +725,16 @@ impl<'a> LocalSystem<'a> {
     }
 
     /// The energy terms for a state.
-    fn energy(&self, targets: &[Vec<[f64; 3]>], motions: &[Similarity], coefficients: &[Vec<f64>], shapes: &[Vec<[f64; 3]>], priors: &[Vec<f64>], s: &SolveSettings, eps: f64) -> Energy {
+    fn energy(
+        &self,
+        targets: &[Vec<[f64; 3]>],
+        motions: &[Similarity],
+        coefficients: &[Vec<f64>],
+        shapes: &[Vec<[f64; 3]>],
+        priors: &[Vec<f64>],
+        s: &SolveSettings,
+        eps: f64,
+    ) -> Energy {
         let mut e = Energy::default();
         for p in 0..self.patches.len() {
             for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
@@ -659,7 +750,13 @@ impl<'a> LocalSystem<'a> {
                 let xj = motions[pair.j].apply(shapes[pair.j][b as usize]);
                 e.overlap += w * dist2(xi, xj);
             }
-            e.consistency += s.lambda_consistency * pair.measure * coefficients[pair.i].iter().zip(&coefficients[pair.j]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+            e.consistency += s.lambda_consistency
+                * pair.measure
+                * coefficients[pair.i]
+                    .iter()
+                    .zip(&coefficients[pair.j])
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>();
         }
         e.total = e.position + e.overlap + e.consistency + e.prior;
         e
@@ -670,7 +767,13 @@ impl<'a> LocalSystem<'a> {
         self.patches
             .par_iter()
             .enumerate()
-            .map(|(p, patch)| patch.shape(&sol.coefficients[p]).into_iter().map(|x| sol.motions[p].apply(x)).collect())
+            .map(|(p, patch)| {
+                patch
+                    .shape(&sol.coefficients[p])
+                    .into_iter()
+                    .map(|x| sol.motions[p].apply(x))
+                    .collect()
+            })
             .collect()
     }
 }
@@ -703,9 +806,17 @@ mod tests {
 
     /// Two patches on a 4 × 3 grid sharing its middle column (vertices 4..8 of 0..12).
     fn case() -> (PatchLayout, Vec<[f64; 3]>, Vec<PatchModel>, Vec<Vec<[f64; 3]>>, Vec<Similarity>) {
-        let points: Vec<[f64; 3]> = (0..12).map(|k| [(k / 4) as f64 * 10.0, (k % 4) as f64 * 10.0, ((k * 7) % 5) as f64]).collect();
+        let points: Vec<[f64; 3]> = (0..12)
+            .map(|k| [(k / 4) as f64 * 10.0, (k % 4) as f64 * 10.0, ((k * 7) % 5) as f64])
+            .collect();
         let verts = [(0..8).collect::<Vec<u32>>(), (4..12).collect::<Vec<u32>>()];
-        let patches = verts.iter().map(|v| Patch { vertices: v.clone(), weights: vec![1.0; v.len()] }).collect();
+        let patches = verts
+            .iter()
+            .map(|v| Patch {
+                vertices: v.clone(),
+                weights: vec![1.0; v.len()],
+            })
+            .collect();
         let labels = (0..12).map(|k| if k < 6 { 0 } else { 1 }).collect();
         let layout = PatchLayout { labels, patches };
         let models: Vec<PatchModel> = verts
@@ -716,18 +827,43 @@ mod tests {
                 basis: Mat::from_fn(3 * v.len(), 2, |r, c| (((r * 13 + c * 7 + p * 3) % 11) as f64 - 5.0) * 0.3),
             })
             .collect();
-        let targets: Vec<Vec<[f64; 3]>> = verts.iter().map(|v| v.iter().map(|&i| { let q = points[i as usize]; [q[0] + 1.0 + 0.1 * i as f64, q[1] - 0.5, q[2] + 0.2 * (i % 3) as f64] }).collect()).collect();
+        let targets: Vec<Vec<[f64; 3]>> = verts
+            .iter()
+            .map(|v| {
+                v.iter()
+                    .map(|&i| {
+                        let q = points[i as usize];
+                        [q[0] + 1.0 + 0.1 * i as f64, q[1] - 0.5, q[2] + 0.2 * (i % 3) as f64]
+                    })
+                    .collect()
+            })
+            .collect();
         let (c, s) = (0.3f64.cos(), 0.3f64.sin());
-        let rot = Similarity { scale: 1.0, rotation: [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], translation: [0.5, 0.0, -0.2] };
+        let rot = Similarity {
+            scale: 1.0,
+            rotation: [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+            translation: [0.5, 0.0, -0.2],
+        };
         (layout, points, models, targets, vec![rot, Similarity::identity()])
     }
 
     /// Eq. 14–16 (and the small prior) term by term, straight from their definitions: every
     /// shared vertex of the overlap, `E_C` summed per shared vertex.
-    fn direct(models: &[PatchModel], layout: &PatchLayout, targets: &[Vec<[f64; 3]>], m: &[Similarity], alpha: &[Vec<f64>], priors: &[Vec<f64>], s: &SolveSettings, eps: f64) -> [f64; 4] {
+    fn direct(
+        models: &[PatchModel],
+        layout: &PatchLayout,
+        targets: &[Vec<[f64; 3]>],
+        m: &[Similarity],
+        alpha: &[Vec<f64>],
+        priors: &[Vec<f64>],
+        s: &SolveSettings,
+        eps: f64,
+    ) -> [f64; 4] {
         let x = |p: usize, local: usize| -> [f64; 3] {
             let b = &models[p].basis;
-            let y: [f64; 3] = std::array::from_fn(|a| models[p].mean[3 * local + a] + (0..b.ncols()).map(|c| b[(3 * local + a, c)] * alpha[p][c]).sum::<f64>());
+            let y: [f64; 3] = std::array::from_fn(|a| {
+                models[p].mean[3 * local + a] + (0..b.ncols()).map(|c| b[(3 * local + a, c)] * alpha[p][c]).sum::<f64>()
+            });
             m[p].apply(y)
         };
         let d2 = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
@@ -739,11 +875,16 @@ mod tests {
         }
         let (mut e_o, mut e_c) = (0.0, 0.0);
         for v in 4..8u32 {
-            let (a, b) = (layout.patches[0].vertices.binary_search(&v).unwrap(), layout.patches[1].vertices.binary_search(&v).unwrap());
+            let (a, b) = (
+                layout.patches[0].vertices.binary_search(&v).unwrap(),
+                layout.patches[1].vertices.binary_search(&v).unwrap(),
+            );
             e_o += s.lambda_overlap * d2(x(0, a), x(1, b));
             e_c += s.lambda_consistency * alpha[0].iter().zip(&alpha[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
         }
-        let prior: f64 = (0..2).map(|p| eps * alpha[p].iter().zip(&priors[p]).map(|(a, b)| (a - b).powi(2)).sum::<f64>()).sum();
+        let prior: f64 = (0..2)
+            .map(|p| eps * alpha[p].iter().zip(&priors[p]).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
+            .sum();
         [e_p, e_o, e_c, prior]
     }
 
@@ -752,7 +893,9 @@ mod tests {
         let (layout, points, models, targets, motions) = case();
         let s = SolveSettings::default();
         let cache = LayoutCache::new(&layout, &points, &s, &[2]);
-        let constrained = (0..2).map(|p| PatchConstraints::uniform((0..layout.patches[p].vertices.len() as u32).collect())).collect();
+        let constrained = (0..2)
+            .map(|p| PatchConstraints::uniform((0..layout.patches[p].vertices.len() as u32).collect()))
+            .collect();
         let sys = LocalSystem::new(&cache, models.clone(), constrained).unwrap();
         let eps = s.prior_weight * sys.prior_scale;
         let priors = vec![vec![0.1, -0.2], vec![0.0, 0.3]];
@@ -761,7 +904,12 @@ mod tests {
         let shapes = sys.local_shapes(&alpha);
         let e = sys.energy(&targets, &motions, &alpha, &shapes, &priors, &s, eps);
         let d = direct(&models, &layout, &targets, &motions, &alpha, &priors, &s, eps);
-        for (got, want, name) in [(e.position, d[0], "E_P"), (e.overlap, d[1], "E_O"), (e.consistency, d[2], "E_C"), (e.prior, d[3], "prior")] {
+        for (got, want, name) in [
+            (e.position, d[0], "E_P"),
+            (e.overlap, d[1], "E_O"),
+            (e.consistency, d[2], "E_C"),
+            (e.prior, d[3], "prior"),
+        ] {
             assert!((got - want).abs() <= 1e-9 * want.abs().max(1.0), "{name}: solver {got}, Eq. {want}");
         }
         assert!(d[1] > 0.0 && d[2] > 0.0);
@@ -771,7 +919,12 @@ mod tests {
         cache.pattern(2).unwrap().factor(&values).unwrap().solve_in_place(&mut z);
         let unpack = |z: &[f64]| -> (Vec<Vec<f64>>, Vec<Similarity>) {
             let a = (0..2).map(|p| vec![z[p * 5], z[p * 5 + 1]]).collect();
-            let m = (0..2).map(|p| Similarity { translation: [z[p * 5 + 2], z[p * 5 + 3], z[p * 5 + 4]], ..motions[p] }).collect();
+            let m = (0..2)
+                .map(|p| Similarity {
+                    translation: [z[p * 5 + 2], z[p * 5 + 3], z[p * 5 + 4]],
+                    ..motions[p]
+                })
+                .collect();
             (a, m)
         };
         let zv: Vec<f64> = (0..10).map(|r| z[(r, 0)]).collect();
@@ -779,7 +932,15 @@ mod tests {
         // (`prior_weight · #constraints`, keeping an unconstrained patch well-posed).
         let total = |z: &[f64]| -> f64 {
             let (a, m) = unpack(z);
-            let pull: f64 = (0..2).map(|p| s.prior_weight * 8.0 * (0..3).map(|k| (m[p].translation[k] - motions[p].translation[k]).powi(2)).sum::<f64>()).sum();
+            let pull: f64 = (0..2)
+                .map(|p| {
+                    s.prior_weight
+                        * 8.0
+                        * (0..3)
+                            .map(|k| (m[p].translation[k] - motions[p].translation[k]).powi(2))
+                            .sum::<f64>()
+                })
+                .sum();
             direct(&models, &layout, &targets, &m, &a, &priors, &s, eps).iter().sum::<f64>() + pull
         };
         let h = 1e-5;
@@ -794,10 +955,16 @@ mod tests {
         let scale = (0..10).map(|k| grad(&off, k).abs()).fold(0.0, f64::max);
         assert!(scale > 1.0);
         for k in 0..10 {
-            assert!(grad(&zv, k).abs() < 1e-5 * scale, "∂E/∂z[{k}] = {} at the linear step's result (scale {scale})", grad(&zv, k));
+            assert!(
+                grad(&zv, k).abs() < 1e-5 * scale,
+                "∂E/∂z[{k}] = {} at the linear step's result (scale {scale})",
+                grad(&zv, k)
+            );
         }
         // And the step lowered the direct energy from the state it started at.
-        let start: Vec<f64> = (0..2).flat_map(|p| priors[p].iter().copied().chain(motions[p].translation)).collect();
+        let start: Vec<f64> = (0..2)
+            .flat_map(|p| priors[p].iter().copied().chain(motions[p].translation))
+            .collect();
         assert!(total(&zv) < total(&start));
     }
 }

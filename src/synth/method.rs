@@ -12,17 +12,17 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use crate::mesh::procrustes::{procrustes, Motion, RobustAlignment, Similarity};
+use crate::model::global_fit::{fit_identity, pose_expression, GlobalFit};
+use crate::model::regression::{Identities, RegionSystems};
 use crate::model::Model;
 use crate::synth::align::align_to_model;
 use crate::synth::fade::motion_weights;
 use crate::synth::guard::FoldGuard;
-use crate::model::global_fit::{fit_identity, pose_expression, GlobalFit};
 use crate::synth::local_identity::{local_expression_models, local_expression_motion_models, local_identity_models, LocalIdentity};
 use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstraints, PatchModel, SolveSettings};
 use crate::synth::reconstruct::{blend_patches, Backdrop, GradientBlend};
 use crate::synth::transfer::TransferSolver;
 use crate::synth::{SynthError, SynthSettings};
-use crate::model::regression::{Identities, RegionSystems};
 use faer::Mat;
 
 /// A synthesis method.
@@ -55,7 +55,15 @@ pub enum Method {
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 7] = [Method::GlobalLocal, Method::LocalRegression, Method::Global, Method::Transfer, Method::CopyDelta, Method::SparseExpression, Method::SparseIdentity];
+    pub const ALL: [Method; 7] = [
+        Method::GlobalLocal,
+        Method::LocalRegression,
+        Method::Global,
+        Method::Transfer,
+        Method::CopyDelta,
+        Method::SparseExpression,
+        Method::SparseIdentity,
+    ];
 
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
@@ -95,7 +103,11 @@ impl Method {
             .as_deref()
             .and_then(Method::parse)
             .filter(|m| m.available(model))
-            .unwrap_or(if Method::LocalRegression.available(model) { Method::LocalRegression } else { Method::GlobalLocal })
+            .unwrap_or(if Method::LocalRegression.available(model) {
+                Method::LocalRegression
+            } else {
+                Method::GlobalLocal
+            })
     }
 }
 
@@ -173,7 +185,12 @@ impl<'m> ModelContext<'m> {
     /// The gradient-domain reconstruction's matrix is factored here; should that fail (it cannot
     /// for `μ > 0`, the matrix is `L + μI`), the position blend is used.
     pub fn new(model: &'m Model, solve: &SolveSettings, coarse_weight: f64) -> ModelContext<'m> {
-        let cache = LayoutCache::new(&model.layout, &model.template.points, solve, &[model.n_identities(), model.n_expressions()]);
+        let cache = LayoutCache::new(
+            &model.layout,
+            &model.template.points,
+            solve,
+            &[model.n_identities(), model.n_expressions()],
+        );
         let mut is_marker = vec![false; model.n_vertices()];
         for &m in &model.markers {
             is_marker[m as usize] = true;
@@ -182,7 +199,16 @@ impl<'m> ModelContext<'m> {
             .layout
             .patches
             .iter()
-            .map(|p| PatchConstraints::uniform(p.vertices.iter().enumerate().filter(|(_, &v)| is_marker[v as usize]).map(|(a, _)| a as u32).collect()))
+            .map(|p| {
+                PatchConstraints::uniform(
+                    p.vertices
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, &v)| is_marker[v as usize])
+                        .map(|(a, _)| a as u32)
+                        .collect(),
+                )
+            })
             .collect();
         let sparse = model
             .layout
@@ -191,14 +217,30 @@ impl<'m> ModelContext<'m> {
             .map(|p| {
                 if coarse_weight > 0.0 {
                     let locals: Vec<u32> = (0..p.vertices.len() as u32).collect();
-                    let weights = p.vertices.iter().map(|&v| if is_marker[v as usize] { 1.0 } else { coarse_weight }).collect();
+                    let weights = p
+                        .vertices
+                        .iter()
+                        .map(|&v| if is_marker[v as usize] { 1.0 } else { coarse_weight })
+                        .collect();
                     PatchConstraints { locals, weights }
                 } else {
-                    PatchConstraints::uniform(p.vertices.iter().enumerate().filter(|(_, &v)| is_marker[v as usize]).map(|(a, _)| a as u32).collect())
+                    PatchConstraints::uniform(
+                        p.vertices
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, &v)| is_marker[v as usize])
+                            .map(|(a, _)| a as u32)
+                            .collect(),
+                    )
                 }
             })
             .collect();
-        let dense = model.layout.patches.iter().map(|p| PatchConstraints::uniform((0..p.vertices.len() as u32).collect())).collect();
+        let dense = model
+            .layout
+            .patches
+            .iter()
+            .map(|p| PatchConstraints::uniform((0..p.vertices.len() as u32).collect()))
+            .collect();
         let gradient_blend = if solve.blend_anchor > 0.0 {
             GradientBlend::new(&model.layout, &model.template, solve.blend_anchor)
                 .map_err(|e| tracing::warn!("gradient-domain reconstruction unavailable ({e}): using the position blend"))
@@ -234,7 +276,19 @@ impl<'m> ModelContext<'m> {
         } else {
             None
         };
-        ModelContext { model, cache, sparse, markers_only, dense, solve: solve.clone(), gradient_blend, fold_guard, known_folds, identities, regression }
+        ModelContext {
+            model,
+            cache,
+            sparse,
+            markers_only,
+            dense,
+            solve: solve.clone(),
+            gradient_blend,
+            fold_guard,
+            known_folds,
+            identities,
+            regression,
+        }
     }
 
     /// One mesh from the posed patches (§6.3.4): the gradient-domain reconstruction when
@@ -304,7 +358,12 @@ pub struct ExpressionResult {
 impl<'c> TargetContext<'c> {
     /// Aligns, fits and builds the per-target systems the `methods` need: [`Self::fit`], then
     /// [`Self::prepare_expression`] and [`Self::prepare_identity`].
-    pub fn new(ctx: &'c ModelContext<'_>, input: &[[f64; 3]], methods: &[Method], settings: &SynthSettings) -> Result<TargetContext<'c>, SynthError> {
+    pub fn new(
+        ctx: &'c ModelContext<'_>,
+        input: &[[f64; 3]],
+        methods: &[Method],
+        settings: &SynthSettings,
+    ) -> Result<TargetContext<'c>, SynthError> {
         let mut target = TargetContext::fit(ctx, input, settings)?;
         target.prepare_expression(ctx, methods, settings)?;
         target.prepare_identity(ctx, methods)?;
@@ -320,7 +379,10 @@ impl<'c> TargetContext<'c> {
         let neutral: Vec<[f64; 3]> = input.iter().map(|&p| alignment.transform.apply(p)).collect();
         seconds.push(("align".to_string(), clock.elapsed().as_secs_f64()));
         clock = Instant::now();
-        let prior = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
+        let prior = settings
+            .global_prior
+            .or(model.info.global_prior)
+            .unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
         let fit = fit_identity(model, &neutral, prior)?;
         let global_neutral = pose_expression(model, &fit, model.info.neutral);
         seconds.push(("global_fit".to_string(), clock.elapsed().as_secs_f64()));
@@ -345,29 +407,51 @@ impl<'c> TargetContext<'c> {
     /// neutral patches are the rest shapes of the motion-form expression models), the sparse
     /// identity system of the ablation, the neutral's expression solve and the transfer
     /// factorisation, as far as `methods` need them.
-    pub fn prepare_expression(&mut self, ctx: &'c ModelContext<'_>, methods: &[Method], settings: &SynthSettings) -> Result<(), SynthError> {
+    pub fn prepare_expression(
+        &mut self,
+        ctx: &'c ModelContext<'_>,
+        methods: &[Method],
+        settings: &SynthSettings,
+    ) -> Result<(), SynthError> {
         let model = ctx.model;
         let wants = |m: Method| methods.contains(&m);
         let motion_form = settings.expression_form == ExpressionForm::Motion;
         let mut clock = Instant::now();
-        if self.identity.is_none() && (wants(Method::GlobalLocal) || wants(Method::SparseIdentity) || (motion_form && wants(Method::SparseExpression))) {
-            let li = local_identity_models(model, &self.neutral, settings.identity_prior, settings.keep_identity_residual, settings.identity_form == IdentityForm::Motion)?;
+        if self.identity.is_none()
+            && (wants(Method::GlobalLocal) || wants(Method::SparseIdentity) || (motion_form && wants(Method::SparseExpression)))
+        {
+            let li = local_identity_models(
+                model,
+                &self.neutral,
+                settings.identity_prior,
+                settings.keep_identity_residual,
+                settings.identity_form == IdentityForm::Motion,
+            )?;
             if wants(Method::SparseIdentity) {
                 let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
                 self.identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.markers_only.clone())?);
             }
             self.identity = Some(li);
-            self.seconds.push(("local_identity_models".to_string(), clock.elapsed().as_secs_f64()));
+            self.seconds
+                .push(("local_identity_models".to_string(), clock.elapsed().as_secs_f64()));
             clock = Instant::now();
         }
-        if self.expression_neutral.is_none() && wants(Method::GlobalLocal) && settings.dense_constraints == DenseConstraints::Motion && !motion_form {
+        if self.expression_neutral.is_none()
+            && wants(Method::GlobalLocal)
+            && settings.dense_constraints == DenseConstraints::Motion
+            && !motion_form
+        {
             let (pts, _) = self.local_expression_step(ctx, model.info.neutral, &self.global_neutral, settings)?;
             self.expression_neutral = Some(pts);
-            self.seconds.push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
+            self.seconds
+                .push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
             clock = Instant::now();
         }
         if self.vt02_fit.is_none() && wants(Method::Global) {
-            let used = settings.global_prior.or(model.info.global_prior).unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
+            let used = settings
+                .global_prior
+                .or(model.info.global_prior)
+                .unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
             if let Some(p) = settings.vt02_prior.filter(|&p| p != used) {
                 self.vt02_fit = Some(fit_identity(model, &self.neutral, p)?);
             }
@@ -398,7 +482,8 @@ impl<'c> TargetContext<'c> {
         let li = self.identity.as_ref().ok_or(SynthError::NotPrepared("local identity models"))?;
         let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
         self.identity_dense = Some(LocalSystem::new(&ctx.cache, models, ctx.dense.clone())?);
-        self.seconds.push(("local_identity_system".to_string(), clock.elapsed().as_secs_f64()));
+        self.seconds
+            .push(("local_identity_system".to_string(), clock.elapsed().as_secs_f64()));
         Ok(())
     }
 
@@ -422,7 +507,13 @@ impl<'c> TargetContext<'c> {
     /// → reconstruction, given the posed global model `global_e` in expression `e` (`#V`
     /// points, model frame). Returns the blended `#V` points and the solve's energy and
     /// iterations.
-    pub fn local_expression_step(&self, ctx: &ModelContext<'_>, e: usize, global_e: &[[f64; 3]], settings: &SynthSettings) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+    pub fn local_expression_step(
+        &self,
+        ctx: &ModelContext<'_>,
+        e: usize,
+        global_e: &[[f64; 3]],
+        settings: &SynthSettings,
+    ) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
         let model = ctx.model;
         let coarse = self.coarse(global_e);
         let patches = match (settings.expression_form, &self.identity) {
@@ -446,14 +537,28 @@ impl<'c> TargetContext<'c> {
 
     /// Step 4: a local identity solve on `system` with constraint positions `source` (`#V`),
     /// prior coefficients one-hot on expression `e`, reconstructed.
-    pub fn local_identity_step(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]]) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
+    pub fn local_identity_step(
+        &self,
+        ctx: &ModelContext<'_>,
+        system: &LocalSystem<'_>,
+        locals: &[PatchConstraints],
+        e: usize,
+        source: &[[f64; 3]],
+    ) -> Result<(Vec<[f64; 3]>, (Energy, usize)), SynthError> {
         let (posed, solve) = self.local_identity_solve(ctx, system, locals, e, source)?;
         Ok((ctx.reconstruct(&posed), solve))
     }
 
     /// [`Self::local_identity_step`] before the reconstruction: the posed patches (per patch,
     /// parallel to its vertices, mm) and the solve's energy and iterations.
-    pub fn local_identity_solve(&self, ctx: &ModelContext<'_>, system: &LocalSystem<'_>, locals: &[PatchConstraints], e: usize, source: &[[f64; 3]]) -> Result<(Vec<Vec<[f64; 3]>>, (Energy, usize)), SynthError> {
+    pub fn local_identity_solve(
+        &self,
+        ctx: &ModelContext<'_>,
+        system: &LocalSystem<'_>,
+        locals: &[PatchConstraints],
+        e: usize,
+        source: &[[f64; 3]],
+    ) -> Result<(Vec<Vec<[f64; 3]>>, (Energy, usize)), SynthError> {
         let model = ctx.model;
         let ne = model.n_expressions();
         let mut prior = vec![0.0; ne];
@@ -494,7 +599,13 @@ fn initial_motions(model: &Model, patches: &[PatchModel], prior: &[f64], guide: 
 
 /// Synthesizes expression `e` with `method` for a prepared target (model frame):
 /// [`start_expression`] then [`finish_expression`].
-pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, method: Method, settings: &SynthSettings) -> Result<ExpressionResult, SynthError> {
+pub fn synthesize_expression(
+    ctx: &ModelContext<'_>,
+    target: &TargetContext<'_>,
+    e: usize,
+    method: Method,
+    settings: &SynthSettings,
+) -> Result<ExpressionResult, SynthError> {
     let partial = start_expression(ctx, target, e, method, settings)?;
     finish_expression(ctx, target, e, method, settings, partial)
 }
@@ -502,7 +613,13 @@ pub fn synthesize_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>,
 /// Expression `e` up to the end of the pipeline stage "local expression": the whole result
 /// for every method but `global-local`, whose result then still needs the local identity
 /// step ([`finish_expression`]).
-pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, method: Method, settings: &SynthSettings) -> Result<ExpressionResult, SynthError> {
+pub fn start_expression(
+    ctx: &ModelContext<'_>,
+    target: &TargetContext<'_>,
+    e: usize,
+    method: Method,
+    settings: &SynthSettings,
+) -> Result<ExpressionResult, SynthError> {
     let model = ctx.model;
     let mut seconds = Vec::new();
     let mut solves = Vec::new();
@@ -556,12 +673,29 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
                 for (w, g) in weight.iter_mut().zip(&region) {
                     *w = 1.0 - (1.0 - *w) * (1.0 - g);
                 }
-                points = regressed.iter().zip(&copy).zip(&weight).map(|((r, c), &w)| [r[0] + w * (c[0] - r[0]), r[1] + w * (c[1] - r[1]), r[2] + w * (c[2] - r[2])]).collect();
+                points = regressed
+                    .iter()
+                    .zip(&copy)
+                    .zip(&weight)
+                    .map(|((r, c), &w)| [r[0] + w * (c[0] - r[0]), r[1] + w * (c[1] - r[1]), r[2] + w * (c[2] - r[2])])
+                    .collect();
             }
             seconds.push(("local_regression".to_string(), t0.elapsed().as_secs_f64()));
-            return check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded, global_pose: None });
+            return check_finite(
+                model,
+                e,
+                ExpressionResult {
+                    points,
+                    solves,
+                    seconds,
+                    fold_guard_triangles: guarded,
+                    global_pose: None,
+                },
+            );
         }
-        Method::SparseExpression | Method::GlobalLocal | Method::SparseIdentity if e == model.info.neutral && method != Method::SparseExpression => {
+        Method::SparseExpression | Method::GlobalLocal | Method::SparseIdentity
+            if e == model.info.neutral && method != Method::SparseExpression =>
+        {
             // The identity models reproduce the neutral exactly: it is the input.
             target.neutral.clone()
         }
@@ -577,35 +711,73 @@ pub fn start_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: u
         }
         Method::SparseIdentity => {
             let coarse = target.coarse(&pose_expression(model, &target.fit, e));
-            let system = target.identity_sparse.as_ref().ok_or(SynthError::NotPrepared("sparse identity system"))?;
+            let system = target
+                .identity_sparse
+                .as_ref()
+                .ok_or(SynthError::NotPrepared("sparse identity system"))?;
             let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.markers_only, e, &coarse)?;
             solves.push(("local_identity".to_string(), en, it));
             seconds.push(("local_identity".to_string(), t0.elapsed().as_secs_f64()));
             p
         }
     };
-    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: 0, global_pose })
+    check_finite(
+        model,
+        e,
+        ExpressionResult {
+            points,
+            solves,
+            seconds,
+            fold_guard_triangles: 0,
+            global_pose,
+        },
+    )
 }
 
 /// The pipeline stage "local identity" of expression `e` (Eq. 11–12 and the dense solve) for
 /// `global-local`; `partial` (from [`start_expression`]) passes through for other methods.
-pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: usize, method: Method, settings: &SynthSettings, partial: ExpressionResult) -> Result<ExpressionResult, SynthError> {
+pub fn finish_expression(
+    ctx: &ModelContext<'_>,
+    target: &TargetContext<'_>,
+    e: usize,
+    method: Method,
+    settings: &SynthSettings,
+    partial: ExpressionResult,
+) -> Result<ExpressionResult, SynthError> {
     let model = ctx.model;
     if method != Method::GlobalLocal || e == model.info.neutral {
         return Ok(partial);
     }
-    let ExpressionResult { points: expr, mut solves, mut seconds, global_pose, .. } = partial;
+    let ExpressionResult {
+        points: expr,
+        mut solves,
+        mut seconds,
+        global_pose,
+        ..
+    } = partial;
     let t1 = Instant::now();
     let dense: Vec<[f64; 3]> = match settings.dense_constraints {
         DenseConstraints::Positions => expr,
         // In motion form the sparse result already is the target plus a motion.
         DenseConstraints::Motion if settings.expression_form == ExpressionForm::Motion => expr,
         DenseConstraints::Motion => {
-            let n = target.expression_neutral.as_ref().ok_or(SynthError::NotPrepared("neutral expression solve"))?;
-            target.neutral.iter().zip(&expr).zip(n).map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]]).collect()
+            let n = target
+                .expression_neutral
+                .as_ref()
+                .ok_or(SynthError::NotPrepared("neutral expression solve"))?;
+            target
+                .neutral
+                .iter()
+                .zip(&expr)
+                .zip(n)
+                .map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]])
+                .collect()
         }
     };
-    let system = target.identity_dense.as_ref().ok_or(SynthError::NotPrepared("dense identity system"))?;
+    let system = target
+        .identity_dense
+        .as_ref()
+        .ok_or(SynthError::NotPrepared("dense identity system"))?;
     let (posed, (en, it)) = target.local_identity_solve(ctx, system, &ctx.dense, e, &dense)?;
     // Reconstructed over the coarse shape: the local correction fades out where the global
     // model predicts no motion (`fade`), and gives way where it folds a triangle that neither
@@ -613,7 +785,13 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
     let global_e = global_pose.unwrap_or_else(|| pose_expression(model, &target.fit, e));
     let coarse = target.coarse(&global_e);
     let mut weights = motion_weights(&global_e, &target.global_neutral, settings.motion_fade_mm);
-    let mut points = ctx.reconstruct_over(&posed, Some(&Backdrop { points: &coarse, patch_weight: &weights }));
+    let mut points = ctx.reconstruct_over(
+        &posed,
+        Some(&Backdrop {
+            points: &coarse,
+            patch_weight: &weights,
+        }),
+    );
     let mut guarded = 0usize;
     let rounds = if ctx.known_folds.is_some() { settings.fold_guard_rounds } else { 0 };
     for round in 0..rounds {
@@ -627,14 +805,30 @@ pub fn finish_expression(ctx: &ModelContext<'_>, target: &TargetContext<'_>, e: 
         for (w, g) in weights.iter_mut().zip(&region) {
             *w *= 1.0 - g;
         }
-        points = ctx.reconstruct_over(&posed, Some(&Backdrop { points: &coarse, patch_weight: &weights }));
+        points = ctx.reconstruct_over(
+            &posed,
+            Some(&Backdrop {
+                points: &coarse,
+                patch_weight: &weights,
+            }),
+        );
     }
     if guarded > 0 {
         tracing::debug!(expression = %model.info.expressions[e], triangles = guarded, "fold guard: the coarse shape stands in around folded triangles");
     }
     solves.push(("local_identity".to_string(), en, it));
     seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
-    check_finite(model, e, ExpressionResult { points, solves, seconds, fold_guard_triangles: guarded, global_pose: None })
+    check_finite(
+        model,
+        e,
+        ExpressionResult {
+            points,
+            solves,
+            seconds,
+            fold_guard_triangles: guarded,
+            global_pose: None,
+        },
+    )
 }
 
 /// The target's neutral plus the motion (`d`, `F × r`, [`Identities::motion_basis`] of the
@@ -664,7 +858,9 @@ fn regional_motion(ctx: &ModelContext<'_>, target: &TargetContext<'_>, d: &Mat<f
 
 fn check_finite(model: &Model, e: usize, r: ExpressionResult) -> Result<ExpressionResult, SynthError> {
     if r.points.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-        return Err(SynthError::NotFinite { expression: model.info.expressions[e].clone() });
+        return Err(SynthError::NotFinite {
+            expression: model.info.expressions[e].clone(),
+        });
     }
     Ok(r)
 }

@@ -120,7 +120,10 @@ impl SynthSettings {
         s.motion_fade_mm = first.motion_fade_mm.or(then.motion_fade_mm).unwrap_or(d.motion_fade_mm);
         s.coarse_weight = first.coarse_weight.or(then.coarse_weight).unwrap_or(d.coarse_weight);
         s.solve.lambda_overlap = first.lambda_overlap.or(then.lambda_overlap).unwrap_or(d.solve.lambda_overlap);
-        s.solve.lambda_consistency = first.lambda_consistency.or(then.lambda_consistency).unwrap_or(d.solve.lambda_consistency);
+        s.solve.lambda_consistency = first
+            .lambda_consistency
+            .or(then.lambda_consistency)
+            .unwrap_or(d.solve.lambda_consistency);
         s
     }
 }

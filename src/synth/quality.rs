@@ -45,8 +45,18 @@ pub struct RigQuality {
 pub fn expected_errors(model: &Model, method: Method) -> BTreeMap<String, ExpectedError> {
     match method {
         Method::LocalRegression => model.info.regression.as_ref().map(|r| r.expected_error.clone()).unwrap_or_default(),
-        Method::CopyDelta => model.info.regression.as_ref().map(|r| r.copy_expected_error.clone()).unwrap_or_default(),
-        Method::GlobalLocal => model.info.validation.as_ref().map(|v| v.global_local_expected_error.clone()).unwrap_or_default(),
+        Method::CopyDelta => model
+            .info
+            .regression
+            .as_ref()
+            .map(|r| r.copy_expected_error.clone())
+            .unwrap_or_default(),
+        Method::GlobalLocal => model
+            .info
+            .validation
+            .as_ref()
+            .map(|v| v.global_local_expected_error.clone())
+            .unwrap_or_default(),
         _ => BTreeMap::new(),
     }
 }
@@ -57,7 +67,13 @@ fn global_z(model: &Model, u: &[f64]) -> (f64, f64) {
     let uid = &model.global.tucker.u_identity;
     let (n, r) = (uid.nrows(), uid.ncols());
     let mean: Vec<f64> = (0..r).map(|c| (0..n).map(|i| uid[(i, c)]).sum::<f64>() / n.max(1) as f64).collect();
-    let sd: Vec<f64> = (0..r).map(|c| ((0..n).map(|i| (uid[(i, c)] - mean[c]).powi(2)).sum::<f64>() / n.max(1) as f64).sqrt().max(1e-12)).collect();
+    let sd: Vec<f64> = (0..r)
+        .map(|c| {
+            ((0..n).map(|i| (uid[(i, c)] - mean[c]).powi(2)).sum::<f64>() / n.max(1) as f64)
+                .sqrt()
+                .max(1e-12)
+        })
+        .collect();
     let z = |row: &dyn Fn(usize) -> f64| ((0..r).map(|c| ((row(c) - mean[c]) / sd[c]).powi(2)).sum::<f64>() / r.max(1) as f64).sqrt();
     let training: Vec<f64> = (0..n).map(|i| z(&|c| uid[(i, c)])).collect();
     (z(&|c| u.get(c).copied().unwrap_or(0.0)), percentile(&training, 0.95))
@@ -67,7 +83,10 @@ fn global_z(model: &Model, u: &[f64]) -> (f64, f64) {
 pub fn assess(ctx: &ModelContext<'_>, target: &TargetContext<'_>, method: Method, expressions: &[usize]) -> RigQuality {
     let model = ctx.model;
     let all = expected_errors(model, method);
-    let expected_error = expressions.iter().filter_map(|&e| all.get(&model.info.expressions[e]).map(|x| (model.info.expressions[e].clone(), *x))).collect();
+    let expected_error = expressions
+        .iter()
+        .filter_map(|&e| all.get(&model.info.expressions[e]).map(|x| (model.info.expressions[e].clone(), *x)))
+        .collect();
     let (identity_z, identity_z_p95) = global_z(model, &target.fit.u_identity);
     let regional_z = target.regression_z.or_else(|| {
         let sys = ctx.regression.as_ref()?;
@@ -82,10 +101,17 @@ pub fn assess(ctx: &ModelContext<'_>, target: &TargetContext<'_>, method: Method
     }
     if let (Some(z), Some(p)) = (regional_z, regional_z_p95) {
         if z > EXTRAPOLATION_FACTOR * p {
-            reasons.push(format!("its regional distance {z:.2} exceeds {EXTRAPOLATION_FACTOR} × the training identities' 95th percentile {p:.2}"));
+            reasons.push(format!(
+                "its regional distance {z:.2} exceeds {EXTRAPOLATION_FACTOR} × the training identities' 95th percentile {p:.2}"
+            ));
         }
     }
-    let warning = (!reasons.is_empty()).then(|| format!("this neutral lies outside the faces the model was trained on ({}): the expected errors do not hold for it", reasons.join("; ")));
+    let warning = (!reasons.is_empty()).then(|| {
+        format!(
+            "this neutral lies outside the faces the model was trained on ({}): the expected errors do not hold for it",
+            reasons.join("; ")
+        )
+    });
     RigQuality {
         method: method.name().into(),
         validated_method: model.info.validation.as_ref().map(|v| v.method.clone()),

@@ -124,7 +124,14 @@ impl GradientBlend {
             values.push(-1.0);
         }
         let factor = SpdPattern::new(nv, &entries)?.factor(&values)?;
-        Ok(GradientBlend { n_vertices: nv, edges, offsets, terms, anchor, factor })
+        Ok(GradientBlend {
+            n_vertices: nv,
+            edges,
+            offsets,
+            terms,
+            anchor,
+            factor,
+        })
     }
 
     /// The reconstruction from `patch_points` (as for [`blend_patches`]); returns `#V` points.
@@ -173,7 +180,9 @@ mod tests {
     fn layout(mesh: &Mesh) -> PatchLayout {
         // Four quadrant patches on a grid.
         let w = (mesh.n_vertices() as f64).sqrt() as usize;
-        let labels: Vec<u32> = (0..mesh.n_vertices()).map(|k| (2 * ((k / w) * 2 / w) + (k % w) * 2 / w) as u32).collect();
+        let labels: Vec<u32> = (0..mesh.n_vertices())
+            .map(|k| (2 * ((k / w) * 2 / w) + (k % w) * 2 / w) as u32)
+            .collect();
         PatchLayout::from_labels(mesh, &labels, 0.2).unwrap()
     }
 
@@ -186,7 +195,11 @@ mod tests {
         let mesh = Mesh::quad_grid(16);
         let layout = layout(&mesh);
         let truth: Vec<[f64; 3]> = mesh.points.iter().map(|&p| surface(p)).collect();
-        let patches: Vec<Vec<[f64; 3]>> = layout.patches.iter().map(|p| p.vertices.iter().map(|&v| truth[v as usize]).collect()).collect();
+        let patches: Vec<Vec<[f64; 3]>> = layout
+            .patches
+            .iter()
+            .map(|p| p.vertices.iter().map(|&v| truth[v as usize]).collect())
+            .collect();
         let g = GradientBlend::new(&layout, &mesh, 0.1).unwrap();
         for (a, b) in g.blend(&layout, &patches).iter().zip(&truth) {
             for k in 0..3 {
@@ -207,16 +220,38 @@ mod tests {
             .patches
             .iter()
             .enumerate()
-            .map(|(i, p)| p.vertices.iter().map(|&v| { let t = truth[v as usize]; if i == 0 { [t[0], t[1], t[2] + 0.5] } else { t } }).collect())
+            .map(|(i, p)| {
+                p.vertices
+                    .iter()
+                    .map(|&v| {
+                        let t = truth[v as usize];
+                        if i == 0 {
+                            [t[0], t[1], t[2] + 0.5]
+                        } else {
+                            t
+                        }
+                    })
+                    .collect()
+            })
             .collect();
         let edge_err = |x: &[[f64; 3]]| {
-            crate::mesh::adjacency::edges(&mesh).iter().map(|&[a, b]| {
-                let (a, b) = (a as usize, b as usize);
-                (0..3).map(|k| ((x[a][k] - x[b][k]) - (truth[a][k] - truth[b][k])).powi(2)).sum::<f64>()
-            }).sum::<f64>()
+            crate::mesh::adjacency::edges(&mesh)
+                .iter()
+                .map(|&[a, b]| {
+                    let (a, b) = (a as usize, b as usize);
+                    (0..3)
+                        .map(|k| ((x[a][k] - x[b][k]) - (truth[a][k] - truth[b][k])).powi(2))
+                        .sum::<f64>()
+                })
+                .sum::<f64>()
         };
         let positions = blend_patches(&layout, &patches, mesh.n_vertices());
         let gradient = GradientBlend::new(&layout, &mesh, 0.1).unwrap().blend(&layout, &patches);
-        assert!(edge_err(&gradient) < 0.2 * edge_err(&positions), "{} vs {}", edge_err(&gradient), edge_err(&positions));
+        assert!(
+            edge_err(&gradient) < 0.2 * edge_err(&positions),
+            "{} vs {}",
+            edge_err(&gradient),
+            edge_err(&positions)
+        );
     }
 }

@@ -50,7 +50,10 @@ pub struct Rig {
 /// Checks that `neutral` can be synthesized from with `model`.
 pub fn check_neutral(model: &Model, neutral: &Mesh) -> Result<(), SynthError> {
     if neutral.n_vertices() != model.n_vertices() {
-        return Err(SynthError::VertexCount { got: neutral.n_vertices(), want: model.n_vertices() });
+        return Err(SynthError::VertexCount {
+            got: neutral.n_vertices(),
+            want: model.n_vertices(),
+        });
     }
     if neutral.face_offsets != model.template.face_offsets || neutral.face_indices != model.template.face_indices {
         return Err(SynthError::Topology);
@@ -59,7 +62,12 @@ pub fn check_neutral(model: &Model, neutral: &Mesh) -> Result<(), SynthError> {
         return Err(SynthError::NonFinite(v));
     }
     let normals = face_normals_for(neutral, &neutral.points);
-    let bad: Vec<usize> = normals.iter().enumerate().filter(|(_, n)| !(n[0] * n[0] + n[1] * n[1] + n[2] * n[2] > 0.5)).map(|(f, _)| f).collect();
+    let bad: Vec<usize> = normals
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| !(n[0] * n[0] + n[1] * n[1] + n[2] * n[2] > 0.5))
+        .map(|(f, _)| f)
+        .collect();
     if let Some(&first) = bad.first() {
         return Err(SynthError::DegenerateFaces { count: bad.len(), first });
     }
@@ -75,7 +83,15 @@ pub fn expression_indices(model: &Model, names: &[String]) -> Result<Vec<usize>,
     let mut out: Vec<usize> = names
         .iter()
         .map(|n| {
-            model.info.expressions.iter().position(|e| e == n).ok_or_else(|| SynthError::UnknownExpression { name: n.clone(), known: model.info.expressions.join(", ") })
+            model
+                .info
+                .expressions
+                .iter()
+                .position(|e| e == n)
+                .ok_or_else(|| SynthError::UnknownExpression {
+                    name: n.clone(),
+                    known: model.info.expressions.join(", "),
+                })
         })
         .collect::<Result<_, _>>()?;
     out.sort_unstable();
@@ -86,7 +102,13 @@ pub fn expression_indices(model: &Model, names: &[String]) -> Result<Vec<usize>,
 /// Synthesizes the expressions `expressions` (model indices) of `neutral` with `method`:
 /// the stages of [`RigJob`] in a row. Expressions run in parallel; each is computed
 /// independently, so results do not depend on the thread count.
-pub fn synthesize(ctx: &ModelContext<'_>, neutral: &Mesh, expressions: &[usize], method: Method, settings: &SynthSettings) -> Result<Rig, SynthError> {
+pub fn synthesize(
+    ctx: &ModelContext<'_>,
+    neutral: &Mesh,
+    expressions: &[usize],
+    method: Method,
+    settings: &SynthSettings,
+) -> Result<Rig, SynthError> {
     let mut job = RigJob::global_fit(ctx, neutral.clone(), expressions, method, settings)?;
     job.local_expression(ctx, settings)?;
     job.local_identity(ctx, settings)?;
@@ -112,7 +134,13 @@ pub struct RigJob<'c> {
 
 impl<'c> RigJob<'c> {
     /// Checks `neutral` (template topology), aligns it and fits the global model (Eq. 4–6).
-    pub fn global_fit(ctx: &'c ModelContext<'_>, neutral: Mesh, expressions: &[usize], method: Method, settings: &SynthSettings) -> Result<RigJob<'c>, SynthError> {
+    pub fn global_fit(
+        ctx: &'c ModelContext<'_>,
+        neutral: Mesh,
+        expressions: &[usize],
+        method: Method,
+        settings: &SynthSettings,
+    ) -> Result<RigJob<'c>, SynthError> {
         check_neutral(ctx.model, &neutral)?;
         let t0 = Instant::now();
         let target = TargetContext::fit(ctx, &neutral.points, settings)?;
@@ -122,7 +150,16 @@ impl<'c> RigJob<'c> {
         }
         let mut seconds = BTreeMap::new();
         seconds.insert("total".to_string(), t0.elapsed().as_secs_f64());
-        Ok(RigJob { method, neutral, expressions: expressions.to_vec(), names: ctx.model.info.expressions.clone(), target, results: Vec::new(), seconds, quality })
+        Ok(RigJob {
+            method,
+            neutral,
+            expressions: expressions.to_vec(),
+            names: ctx.model.info.expressions.clone(),
+            target,
+            results: Vec::new(),
+            seconds,
+            quality,
+        })
     }
 
     /// The sparse samples and local expression models of every expression (Eq. 7, 10, 13–16),
@@ -132,7 +169,11 @@ impl<'c> RigJob<'c> {
         self.target.prepare_expression(ctx, &[self.method], settings)?;
         let target = &self.target;
         let method = self.method;
-        self.results = self.expressions.par_iter().map(|&e| start_expression(ctx, target, e, method, settings)).collect::<Result<_, _>>()?;
+        self.results = self
+            .expressions
+            .par_iter()
+            .map(|&e| start_expression(ctx, target, e, method, settings))
+            .collect::<Result<_, _>>()?;
         *self.seconds.entry("total".to_string()).or_default() += t0.elapsed().as_secs_f64();
         Ok(())
     }
@@ -147,14 +188,28 @@ impl<'c> RigJob<'c> {
         let target = &self.target;
         let method = self.method;
         let partial = std::mem::take(&mut self.results);
-        self.results = self.expressions.par_iter().zip(partial).map(|(&e, p)| finish_expression(ctx, target, e, method, settings, p)).collect::<Result<_, _>>()?;
+        self.results = self
+            .expressions
+            .par_iter()
+            .zip(partial)
+            .map(|(&e, p)| finish_expression(ctx, target, e, method, settings, p))
+            .collect::<Result<_, _>>()?;
         *self.seconds.entry("total".to_string()).or_default() += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
     /// The finished rig, every shape back in the input's frame and units.
     pub fn finish(self) -> Rig {
-        let RigJob { method, neutral, expressions, names, target, results, mut seconds, quality } = self;
+        let RigJob {
+            method,
+            neutral,
+            expressions,
+            names,
+            target,
+            results,
+            mut seconds,
+            quality,
+        } = self;
         for (stage, s) in &target.seconds {
             *seconds.entry(stage.clone()).or_default() += s;
         }
@@ -165,10 +220,22 @@ impl<'c> RigJob<'c> {
                 for (stage, s) in &r.seconds {
                     *seconds.entry(stage.clone()).or_default() += s;
                 }
-                RigShape { name: names[e].clone(), points: target.to_input_frame(&r.points), solves: r.solves, fold_guard_triangles: r.fold_guard_triangles }
+                RigShape {
+                    name: names[e].clone(),
+                    points: target.to_input_frame(&r.points),
+                    solves: r.solves,
+                    fold_guard_triangles: r.fold_guard_triangles,
+                }
             })
             .collect();
-        let rigid: Vec<f64> = target.alignment.residuals.iter().zip(&target.alignment.weights).filter(|(_, &w)| w > 0.0).map(|(r, _)| r * r).collect();
+        let rigid: Vec<f64> = target
+            .alignment
+            .residuals
+            .iter()
+            .zip(&target.alignment.weights)
+            .filter(|(_, &w)| w > 0.0)
+            .map(|(r, _)| r * r)
+            .collect();
         Rig {
             method,
             neutral,

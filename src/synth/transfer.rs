@@ -114,7 +114,15 @@ impl TransferSolver {
         }
         let pattern = SpdPattern::new(nv, &entries)?;
         let factor = pattern.factor(&values)?;
-        Ok(TransferSolver { triangles, grads, sqrt_area, source_inv, anchor, factor, n_vertices: nv })
+        Ok(TransferSolver {
+            triangles,
+            grads,
+            sqrt_area,
+            source_inv,
+            anchor,
+            factor,
+            n_vertices: nv,
+        })
     }
 
     /// Transfers the deformation `source neutral → deformed` (`#V` points) onto the target;
@@ -170,8 +178,20 @@ fn invert3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
     }
     let i = 1.0 / det;
     Some([
-        [(m[1][1] * m[2][2] - m[1][2] * m[2][1]) * i, (m[0][2] * m[2][1] - m[0][1] * m[2][2]) * i, (m[0][1] * m[1][2] - m[0][2] * m[1][1]) * i],
-        [(m[1][2] * m[2][0] - m[1][0] * m[2][2]) * i, (m[0][0] * m[2][2] - m[0][2] * m[2][0]) * i, (m[0][2] * m[1][0] - m[0][0] * m[1][2]) * i],
-        [(m[1][0] * m[2][1] - m[1][1] * m[2][0]) * i, (m[0][1] * m[2][0] - m[0][0] * m[2][1]) * i, (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * i],
+        [
+            (m[1][1] * m[2][2] - m[1][2] * m[2][1]) * i,
+            (m[0][2] * m[2][1] - m[0][1] * m[2][2]) * i,
+            (m[0][1] * m[1][2] - m[0][2] * m[1][1]) * i,
+        ],
+        [
+            (m[1][2] * m[2][0] - m[1][0] * m[2][2]) * i,
+            (m[0][0] * m[2][2] - m[0][2] * m[2][0]) * i,
+            (m[0][2] * m[1][0] - m[0][0] * m[1][2]) * i,
+        ],
+        [
+            (m[1][0] * m[2][1] - m[1][1] * m[2][0]) * i,
+            (m[0][1] * m[2][0] - m[0][0] * m[2][1]) * i,
+            (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * i,
+        ],
     ])
 }

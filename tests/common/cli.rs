@@ -5,13 +5,21 @@ use std::process::{Command, Output};
 
 /// Runs `rigsynth ARGS`.
 pub fn rigsynth(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rigsynth")).args(args).output().expect("run rigsynth")
+    Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+        .args(args)
+        .output()
+        .expect("run rigsynth")
 }
 
 /// Runs `rigsynth ARGS`, asserts success, returns stdout.
 pub fn ok(args: &[&str]) -> String {
     let out = rigsynth(args);
-    assert!(out.status.success(), "rigsynth {args:?} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "rigsynth {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -24,7 +32,21 @@ pub fn s(p: &Path) -> &str {
 pub fn model_and_scans(root: &Path, n: usize) -> (PathBuf, Vec<PathBuf>) {
     let ds = root.join("faces");
     let model = root.join("faces.rsm");
-    ok(&["-q", "dataset", "synth", "--out", s(&ds), "--identities", &n.to_string(), "--expressions", "4", "--vertices", "1500", "--seed", "5"]);
+    ok(&[
+        "-q",
+        "dataset",
+        "synth",
+        "--out",
+        s(&ds),
+        "--identities",
+        &n.to_string(),
+        "--expressions",
+        "4",
+        "--vertices",
+        "1500",
+        "--seed",
+        "5",
+    ]);
     ok(&["-q", "train", "--dataset", s(&ds), "--out", s(&model), "--patches", "12"]);
     let scans = root.join("scans");
     std::fs::create_dir_all(&scans).unwrap();

@@ -21,7 +21,15 @@ pub struct Daemon {
 impl Daemon {
     /// Starts `rigsynth --log-format json watch ARGS` and waits for its `watching` line.
     pub fn start(args: &[&str]) -> Daemon {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth")).arg("--log-format").arg("json").arg("watch").args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("start rigsynth watch");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+            .arg("--log-format")
+            .arg("json")
+            .arg("watch")
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start rigsynth watch");
         let stdout = child.stdout.take().unwrap();
         let stderr = child.stderr.take().unwrap();
         let (tx, rx) = channel();
@@ -35,8 +43,16 @@ impl Daemon {
             }
         });
         let stderr = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
-        let mut d = Daemon { child, lines: rx, log: Vec::new(), addr: None, stderr: Some(stderr) };
-        let first = d.wait_for(Duration::from_secs(60), |l| l["state"] == "watching").unwrap_or_else(|| panic!("the daemon did not start: {:?}", d.log));
+        let mut d = Daemon {
+            child,
+            lines: rx,
+            log: Vec::new(),
+            addr: None,
+            stderr: Some(stderr),
+        };
+        let first = d
+            .wait_for(Duration::from_secs(60), |l| l["state"] == "watching")
+            .unwrap_or_else(|| panic!("the daemon did not start: {:?}", d.log));
         d.addr = first["status"].as_str().map(|a| a.trim_start_matches("http://").to_string());
         d
     }
@@ -69,8 +85,19 @@ impl Daemon {
 
     /// Waits for the line of state `state` about a file named `name` (its last path component).
     pub fn wait_state(&mut self, state: &str, name: &str, limit: Duration) -> serde_json::Value {
-        let found = self.wait_for(limit, |l| l["state"] == state && l["scan"].as_str().is_some_and(|s| Path::new(s).file_name().is_some_and(|n| n.to_string_lossy() == name)));
-        found.unwrap_or_else(|| panic!("no {state:?} line for {name:?} within {limit:?}; alive: {}; log:\n{}", self.alive(), self.log.iter().map(|l| l.to_string()).collect::<Vec<_>>().join("\n")))
+        let found = self.wait_for(limit, |l| {
+            l["state"] == state
+                && l["scan"]
+                    .as_str()
+                    .is_some_and(|s| Path::new(s).file_name().is_some_and(|n| n.to_string_lossy() == name))
+        });
+        found.unwrap_or_else(|| {
+            panic!(
+                "no {state:?} line for {name:?} within {limit:?}; alive: {}; log:\n{}",
+                self.alive(),
+                self.log.iter().map(|l| l.to_string()).collect::<Vec<_>>().join("\n")
+            )
+        })
     }
 
     /// Whether the process still runs.
@@ -109,7 +136,9 @@ impl Drop for Daemon {
 
 /// The file names in `dir`, sorted (empty when it does not exist).
 pub fn names(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir).map(|r| r.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect()).unwrap_or_default();
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|r| r.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect())
+        .unwrap_or_default();
     v.sort();
     v
 }
@@ -126,15 +155,24 @@ pub fn drop_scan(from: &Path, dir: &Path, name: &str) -> PathBuf {
 /// The error report beside a failed scan.
 pub fn report(failed: &Path, name: &str) -> serde_json::Value {
     let p = failed.join(format!("{name}.error.json"));
-    serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}; failed/ holds {:?}", p.display(), names(failed)))).unwrap()
+    serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}; failed/ holds {:?}", p.display(), names(failed))))
+        .unwrap()
 }
 
 /// Whether this process runs as root (mounts, chattr).
 pub fn is_root() -> bool {
-    std::fs::read_to_string("/proc/self/status").map(|s| s.lines().any(|l| l.starts_with("Uid:") && l.split_whitespace().nth(1) == Some("0"))).unwrap_or(false)
+    std::fs::read_to_string("/proc/self/status")
+        .map(|s| s.lines().any(|l| l.starts_with("Uid:") && l.split_whitespace().nth(1) == Some("0")))
+        .unwrap_or(false)
 }
 
 /// Runs a command quietly; whether it succeeded.
 pub fn run_ok(cmd: &str, args: &[&str]) -> bool {
-    Command::new(cmd).args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().map(|s| s.success()).unwrap_or(false)
+    Command::new(cmd)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
 }

@@ -31,7 +31,11 @@ pub fn small_dataset(ni: usize, ne: usize) -> Dataset {
             let s = e as f64 / ne as f64;
             for p in &base {
                 let bump = b * (-(p[0] * p[0] + p[1] * p[1]) / 900.0).exp();
-                let ex = if e == 0 { 0.0 } else { 8.0 * s * ((p[0] + 10.0 * e as f64) / 20.0).sin() * (1.0 + 0.1 * b) };
+                let ex = if e == 0 {
+                    0.0
+                } else {
+                    8.0 * s * ((p[0] + 10.0 * e as f64) / 20.0).sin() * (1.0 + 0.1 * b)
+                };
                 shapes.extend_from_slice(&[(a * p[0]) as f32, (p[1] + 0.3 * ex * ex / 8.0) as f32, (p[2] + bump + ex) as f32]);
             }
         }
@@ -41,7 +45,9 @@ pub fn small_dataset(ni: usize, ne: usize) -> Dataset {
         units: Units::Mm,
         template,
         identities: (0..ni).map(|i| format!("id{i:02}")).collect(),
-        expressions: (0..ne).map(|e| if e == 0 { "neutral".to_string() } else { format!("expr{e}") }).collect(),
+        expressions: (0..ne)
+            .map(|e| if e == 0 { "neutral".to_string() } else { format!("expr{e}") })
+            .collect(),
         neutral: 0,
         shapes,
         landmarks: [("center".to_string(), 435u32)].into_iter().collect(),
@@ -50,4 +56,3 @@ pub fn small_dataset(ni: usize, ne: usize) -> Dataset {
         eval_vertices: None,
     }
 }
-

@@ -233,7 +233,14 @@ impl Deformer {
         let mut d = self.shift_no_lids(f, q, cx);
         for l in &self.lids {
             d[1] += lid_shift(f, l, q, cx.eye_upper[l.eye], |p, upper| {
-                let c = Ctx { su: cx.su, eye_upper: { let mut e = cx.eye_upper; e[l.eye] = upper; e } };
+                let c = Ctx {
+                    su: cx.su,
+                    eye_upper: {
+                        let mut e = cx.eye_upper;
+                        e[l.eye] = upper;
+                        e
+                    },
+                };
                 self.shift_no_lids(f, p, &c)[1]
             });
         }
@@ -361,13 +368,31 @@ struct B<'f, 'a> {
 impl B<'_, '_> {
     #[allow(clippy::too_many_arguments)]
     fn pull(&mut self, c: [f64; 2], dir: [f64; 2], amount: f64, ra: f64, rb: f64, rp: f64, side: Side) {
-        self.d.pulls.push(Pull { c, u: unit2(dir), amount, ra, rb, rp, side });
+        self.d.pulls.push(Pull {
+            c,
+            u: unit2(dir),
+            amount,
+            ra,
+            rb,
+            rp,
+            side,
+        });
     }
     fn line(&mut self, c: [f64; 2], rx: f64, ry: f64, k: f64, side: Side) {
-        self.d.lines.push(ToLine { c, rx, ry, k: k.clamp(0.0, 0.6), side });
+        self.d.lines.push(ToLine {
+            c,
+            rx,
+            ry,
+            k: k.clamp(0.0, 0.6),
+            side,
+        });
     }
     fn lid(&mut self, eye: usize, close: f64, raise: f64) {
-        self.d.lids.push(Lid { eye, close: close.min(1.0), raise });
+        self.d.lids.push(Lid {
+            eye,
+            close: close.min(1.0),
+            raise,
+        });
     }
     fn bump(&mut self, c: [f64; 2], rx: f64, ry: f64, h: f64, side: Side) {
         self.d.bumps.push(Bump { c, rx, ry, h, side });
@@ -381,13 +406,35 @@ impl B<'_, '_> {
 
     fn wrinkle(&mut self, shape: Shape, c: [f64; 2], rx: f64, ry: f64, wl: f64, depth: f64, phase: f64, gain: f64) {
         let seed = self.f.id.wr.seed ^ (self.d.wrinkles.len() as u64).wrapping_mul(0x9E37_79B9);
-        self.d.wrinkles.push(Wrinkle { shape, c, rx, ry, wl, depth, phase, gain, seed });
+        self.d.wrinkles.push(Wrinkle {
+            shape,
+            c,
+            rx,
+            ry,
+            wl,
+            depth,
+            phase,
+            gain,
+            seed,
+        });
     }
 
     /// Horizontal forehead lines over `[s − rx, s + rx]`.
     fn forehead_lines(&mut self, s: f64, rx: f64, gain: f64) {
         let w = self.f.id.wr.clone();
-        self.wrinkle(Shape::Lines { n: [0.0, 1.0], bend: w.forehead_bend }, [s, 70.0], rx, 24.0, w.forehead_wl, w.forehead_depth, w.forehead_phase, gain);
+        self.wrinkle(
+            Shape::Lines {
+                n: [0.0, 1.0],
+                bend: w.forehead_bend,
+            },
+            [s, 70.0],
+            rx,
+            24.0,
+            w.forehead_wl,
+            w.forehead_depth,
+            w.forehead_phase,
+            gain,
+        );
     }
 
     /// Crow's feet at the outer corner of eye `k`.
@@ -396,7 +443,16 @@ impl B<'_, '_> {
         let sg = SIDES[k];
         let (_, co) = self.f.canthi(k);
         let centre = [sg * (co[0] + 1.0), co[1]];
-        self.wrinkle(Shape::Radial { centre, rho: 12.0 }, [sg * (co[0] + 11.0), co[1] - 1.0], 12.0, 15.0, w.crow_wl, w.crow_depth, w.crow_phase, gain);
+        self.wrinkle(
+            Shape::Radial { centre, rho: 12.0 },
+            [sg * (co[0] + 11.0), co[1] - 1.0],
+            12.0,
+            15.0,
+            w.crow_wl,
+            w.crow_depth,
+            w.crow_phase,
+            gain,
+        );
     }
 
     fn finish(mut self) -> Deformer {
@@ -465,11 +521,25 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             // Longer zygomatic muscles (anchor further from the corner) pull further.
             let reach = ((anchor[0] - corner[0]).powi(2) + (anchor[1] - corner[1]).powi(2)).sqrt();
             let amt = 0.17 * reach * a;
-            b.pull([corner[0] + 2.0 * dir[0], corner[1] + 2.0 * dir[1]], dir, amt, 38.0, 30.0, 20.0, Side::Both);
+            b.pull(
+                [corner[0] + 2.0 * dir[0], corner[1] + 2.0 * dir[1]],
+                dir,
+                amt,
+                38.0,
+                30.0,
+                20.0,
+                Side::Both,
+            );
             b.pull([sg * 13.0, m0 + 4.0], [sg * 0.4, 1.0], 2.0 * a, 12.0, 14.0, 12.0, Side::Upper);
             // Cheek bulges where the pull compresses it; the nasolabial fold deepens.
             let apple = [corner[0] + 22.0 * dir[0], corner[1] + 22.0 * dir[1]];
-            b.bump(apple, 18.0, 15.0, (4.0 + 0.5 * f.id.cheek_fat) * a * (1.0 + 0.2 * st.aux), Side::Both);
+            b.bump(
+                apple,
+                18.0,
+                15.0,
+                (4.0 + 0.5 * f.id.cheek_fat) * a * (1.0 + 0.2 * st.aux),
+                Side::Both,
+            );
             b.bump([sg * 35.0, -34.0], 4.5, 13.0, -0.8 * a, Side::Both);
             b.lid(k, 0.05 * a, 1.0 * a);
             b.crows_feet(k, 0.35 * a);
@@ -486,7 +556,16 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             b.bump([0.0, m0], 22.0, 10.0, 1.5 * a, Side::Both);
             b.pull([0.0, -52.0], [0.0, 1.0], 1.5 * a, 14.0, 14.0, 16.0, Side::Both);
             let w = f.id.wr.clone();
-            b.wrinkle(Shape::Lines { n: [1.0, 0.0], bend: 0.0 }, [0.0, m0], 20.0, 12.0, w.lip_wl, w.lip_depth, 0.0, 1.0);
+            b.wrinkle(
+                Shape::Lines { n: [1.0, 0.0], bend: 0.0 },
+                [0.0, m0],
+                20.0,
+                12.0,
+                w.lip_wl,
+                w.lip_depth,
+                0.0,
+                1.0,
+            );
         }
         "mouthFunnel" => {
             for kk in 0..2 {
@@ -503,7 +582,15 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             let a = a * (1.0 + 1.5 * f.id.forehead_k);
             let st = &Style { amp: a, ..*st };
             for kk in 0..2 {
-                b.pull([SIDES[kk] * 16.0, 47.0], [SIDES[kk] * 0.05, 1.0], 7.0 * st.side_amp(kk), 34.0, 14.0, 18.0, Side::Both);
+                b.pull(
+                    [SIDES[kk] * 16.0, 47.0],
+                    [SIDES[kk] * 0.05, 1.0],
+                    7.0 * st.side_amp(kk),
+                    34.0,
+                    14.0,
+                    18.0,
+                    Side::Both,
+                );
             }
             b.pull([0.0, 50.0], [0.0, 1.0], 4.0 * a, 30.0, 12.0, 16.0, Side::Both);
             b.forehead_lines(0.0, 40.0, 1.0 * (1.0 + 0.3 * st.aux));
@@ -513,8 +600,26 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             b.bump([sg * 14.0, 43.0], 10.0, 7.0, 1.2 * a, Side::Both);
             b.lid(k, 0.12 * a, 0.0);
             let w = f.id.wr.clone();
-            b.wrinkle(Shape::Lines { n: [1.0, 0.0], bend: 0.0 }, [sg * 6.0, 41.0], 8.0, 10.0, w.glabella_wl, w.glabella_depth, 0.0, 1.0);
-            b.wrinkle(Shape::Lines { n: [0.0, 1.0], bend: 0.0 }, [0.0, 34.0], 10.0, 6.0, 4.0, 0.5 * w.glabella_depth, 0.5, 1.0);
+            b.wrinkle(
+                Shape::Lines { n: [1.0, 0.0], bend: 0.0 },
+                [sg * 6.0, 41.0],
+                8.0,
+                10.0,
+                w.glabella_wl,
+                w.glabella_depth,
+                0.0,
+                1.0,
+            );
+            b.wrinkle(
+                Shape::Lines { n: [0.0, 1.0], bend: 0.0 },
+                [0.0, 34.0],
+                10.0,
+                6.0,
+                4.0,
+                0.5 * w.glabella_depth,
+                0.5,
+                1.0,
+            );
         }
         "eyeBlink_L" | "eyeBlink_R" => {
             b.lid(k, 1.0, 1.2 * a);
@@ -529,12 +634,32 @@ pub(crate) fn build(name: &str, f: &Face, st: &Style) -> Deformer {
             b.push3([0.0, m0], 22.0, 14.0, [0.0, 0.0, 2.0 * a], Side::Both);
         }
         "noseSneer_L" | "noseSneer_R" => {
-            b.pull([sg * 15.0, -12.0], rot2([sg * 0.2, 1.0], st.turn), 5.5 * a, 26.0, 16.0, 13.0, Side::Both);
+            b.pull(
+                [sg * 15.0, -12.0],
+                rot2([sg * 0.2, 1.0], st.turn),
+                5.5 * a,
+                26.0,
+                16.0,
+                13.0,
+                Side::Both,
+            );
             b.pull([sg * 10.0, m0 + 5.0], [0.0, 1.0], 1.5 * a, 12.0, 10.0, 12.0, Side::Upper);
             b.pull([sg * 14.0, 45.0], [0.0, -1.0], 1.5 * a, 12.0, 14.0, 14.0, Side::Both);
             b.bump([sg * 22.0, -18.0], 8.0, 8.0, 1.0 * a, Side::Both);
             let w = f.id.wr.clone();
-            b.wrinkle(Shape::Lines { n: unit2([sg * 0.45, 1.0]), bend: 0.0 }, [sg * 10.0, 6.0], 9.0, 12.0, w.bunny_wl, w.bunny_depth, 0.3, 1.0);
+            b.wrinkle(
+                Shape::Lines {
+                    n: unit2([sg * 0.45, 1.0]),
+                    bend: 0.0,
+                },
+                [sg * 10.0, 6.0],
+                9.0,
+                12.0,
+                w.bunny_wl,
+                w.bunny_depth,
+                0.3,
+                1.0,
+            );
         }
         "mouthFrown_L" | "mouthFrown_R" => {
             let anchor = [sg * f.id.dao_anchor[k][0], f.id.dao_anchor[k][1]];

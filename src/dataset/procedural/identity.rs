@@ -170,7 +170,11 @@ impl Identity {
 
     fn build(z: &mut dyn FnMut() -> f64, seeds: [u64; 4], skin: f64, n_styles: usize) -> Identity {
         let size = z();
-        let scale = [1.0 + 0.035 * size + 0.025 * z(), 1.0 + 0.035 * size + 0.025 * z(), 1.0 + 0.03 * size + 0.035 * z()];
+        let scale = [
+            1.0 + 0.035 * size + 0.025 * z(),
+            1.0 + 0.035 * size + 0.025 * z(),
+            1.0 + 0.03 * size + 0.035 * z(),
+        ];
         let ell = [75.0 * (1.0 + 0.025 * z()), 135.0 * (1.0 + 0.02 * z()), 92.0 * (1.0 + 0.025 * z())];
         let forehead_k = 0.07 * z();
         let lowerface_k = 0.06 * z();
@@ -246,14 +250,21 @@ impl Identity {
             seed: seeds[1],
         };
         // Expression anatomy: the hinge follows the face's size, plus an individual offset.
-        let pivot = [0.0, -22.0 + 2.5 * z() - 20.0 * lowerface_k, -80.0 + 2.0 * z() - 0.5 * (ell[2] - 92.0)];
+        let pivot = [
+            0.0,
+            -22.0 + 2.5 * z() - 20.0 * lowerface_k,
+            -80.0 + 2.0 * z() - 0.5 * (ell[2] - 92.0),
+        ];
         let jaw_pivot = [
             ORIGIN[0] + scale[0] * (pivot[0] - ORIGIN[0]),
             ORIGIN[1] + scale[1] * (pivot[1] - ORIGIN[1]),
             ORIGIN[2] + scale[2] * (pivot[2] - ORIGIN[2]),
         ];
         let (as_, at_) = (1.5 * z(), 1.5 * z());
-        let zyg_anchor = [[75.0 + zyg_pos[0][0] + as_, 6.0 + zyg_pos[0][1] + at_], [75.0 + zyg_pos[1][0] + as_, 6.0 + zyg_pos[1][1] + at_]];
+        let zyg_anchor = [
+            [75.0 + zyg_pos[0][0] + as_, 6.0 + zyg_pos[0][1] + at_],
+            [75.0 + zyg_pos[1][0] + as_, 6.0 + zyg_pos[1][1] + at_],
+        ];
         let (ds_, dt_) = (3.0 * z(), 3.0 * z());
         let dao_anchor = [[44.0 + ds_, -78.0 + dt_], [44.0 + ds_, -78.0 + dt_]];
         let styles = (0..n_styles)
@@ -285,9 +296,30 @@ impl Identity {
             });
             let _ = k;
         }
-        warps.push(Warp { c: [0.0, 8.0], rx: 24.0, ry: 38.0, shift: [0.0, 0.0], sx: nose_width, sy: nose_len });
-        warps.push(Warp { c: [0.0, MOUTH_ROW], rx: 44.0, ry: 22.0, shift: [0.0, mouth_dy], sx: mouth_width, sy: 1.0 });
-        warps.push(Warp { c: [0.0, CHIN_T], rx: 34.0, ry: 22.0, shift: [0.0, chin_dy * 0.5], sx: chin_width, sy: 1.0 });
+        warps.push(Warp {
+            c: [0.0, 8.0],
+            rx: 24.0,
+            ry: 38.0,
+            shift: [0.0, 0.0],
+            sx: nose_width,
+            sy: nose_len,
+        });
+        warps.push(Warp {
+            c: [0.0, MOUTH_ROW],
+            rx: 44.0,
+            ry: 22.0,
+            shift: [0.0, mouth_dy],
+            sx: mouth_width,
+            sy: 1.0,
+        });
+        warps.push(Warp {
+            c: [0.0, CHIN_T],
+            rx: 34.0,
+            ry: 22.0,
+            shift: [0.0, chin_dy * 0.5],
+            sx: chin_width,
+            sy: 1.0,
+        });
 
         Identity {
             scale,
@@ -354,7 +386,13 @@ struct SlitFrame {
 
 impl SlitFrame {
     fn new(grid: &Grid, sl: &Slit) -> SlitFrame {
-        SlitFrame { t_bot: grid.t[sl.row], t_top: grid.t[sl.row + 1], s_lo: grid.s[sl.i0], s_hi: grid.s[sl.i1], row: sl.row }
+        SlitFrame {
+            t_bot: grid.t[sl.row],
+            t_top: grid.t[sl.row + 1],
+            s_lo: grid.s[sl.i0],
+            s_hi: grid.s[sl.i1],
+            row: sl.row,
+        }
     }
     /// Distance of `s` outside the slit's column range (0 inside).
     fn outside(&self, s: f64) -> f64 {
@@ -672,7 +710,16 @@ impl<'a> Face<'a> {
             0.0
         };
         let w = piecewise(
-            &[(ts - 4.0, 8.0), (ts, 9.5), (tt - 3.0, 12.0 * id.nose_round), (tt + 4.0, 12.0 * id.nose_round), (10.0, 12.5), (25.0, 12.0), (tn, 11.0), (tn + 9.0, 12.0)],
+            &[
+                (ts - 4.0, 8.0),
+                (ts, 9.5),
+                (tt - 3.0, 12.0 * id.nose_round),
+                (tt + 4.0, 12.0 * id.nose_round),
+                (10.0, 12.5),
+                (25.0, 12.0),
+                (tn, 11.0),
+                (tn + 9.0, 12.0),
+            ],
             t,
         );
         // Cross-section: a tent with a rounded ridge, blending smoothly into the cheeks.
@@ -711,6 +758,10 @@ impl<'a> Face<'a> {
     pub fn point(&self, q: [f64; 2], r: f64) -> [f64; 3] {
         let w = direction(self.warp(q));
         let sc = &self.id.scale;
-        [ORIGIN[0] + sc[0] * r * w[0], ORIGIN[1] + sc[1] * r * w[1], ORIGIN[2] + sc[2] * r * w[2]]
+        [
+            ORIGIN[0] + sc[0] * r * w[0],
+            ORIGIN[1] + sc[1] * r * w[1],
+            ORIGIN[2] + sc[2] * r * w[2],
+        ]
     }
 }

@@ -67,7 +67,12 @@ pub struct GeneratorConfig {
 impl Default for GeneratorConfig {
     /// 40 identities, 21 expressions, about 10 000 vertices, seed 1.
     fn default() -> Self {
-        GeneratorConfig { identities: 40, expressions: 21, vertices: 10_000, seed: 1 }
+        GeneratorConfig {
+            identities: 40,
+            expressions: 21,
+            vertices: 10_000,
+            seed: 1,
+        }
     }
 }
 
@@ -100,27 +105,48 @@ pub fn expression_names() -> &'static [&'static str] {
 pub fn validate_config(cfg: &GeneratorConfig) -> Result<(), GeneratorError> {
     let n_names = expression_names().len();
     if cfg.vertices < MIN_VERTICES {
-        return Err(GeneratorError::TooFewVertices { requested: cfg.vertices, min: MIN_VERTICES });
+        return Err(GeneratorError::TooFewVertices {
+            requested: cfg.vertices,
+            min: MIN_VERTICES,
+        });
     }
     if cfg.vertices > MAX_VERTICES {
-        return Err(GeneratorError::TooManyVertices { requested: cfg.vertices, max: MAX_VERTICES });
+        return Err(GeneratorError::TooManyVertices {
+            requested: cfg.vertices,
+            max: MAX_VERTICES,
+        });
     }
     if cfg.expressions < 2 {
-        return Err(GeneratorError::TooFewExpressions { requested: cfg.expressions, min: 2 });
+        return Err(GeneratorError::TooFewExpressions {
+            requested: cfg.expressions,
+            min: 2,
+        });
     }
     if cfg.expressions > n_names {
-        return Err(GeneratorError::TooManyExpressions { requested: cfg.expressions, max: n_names });
+        return Err(GeneratorError::TooManyExpressions {
+            requested: cfg.expressions,
+            max: n_names,
+        });
     }
     if cfg.identities < 1 {
-        return Err(GeneratorError::TooFewIdentities { requested: cfg.identities, min: 1 });
+        return Err(GeneratorError::TooFewIdentities {
+            requested: cfg.identities,
+            min: 1,
+        });
     }
     if cfg.identities > MAX_IDENTITIES {
-        return Err(GeneratorError::TooManyIdentities { requested: cfg.identities, max: MAX_IDENTITIES });
+        return Err(GeneratorError::TooManyIdentities {
+            requested: cfg.identities,
+            max: MAX_IDENTITIES,
+        });
     }
     // The grid may round the vertex count up a little: allow for it.
     let floats = cfg.identities as u128 * cfg.expressions as u128 * 3 * (cfg.vertices as u128 * 11 / 10);
     if floats > MAX_SHAPE_FLOATS as u128 {
-        return Err(GeneratorError::TooLarge { floats, max: MAX_SHAPE_FLOATS });
+        return Err(GeneratorError::TooLarge {
+            floats,
+            max: MAX_SHAPE_FLOATS,
+        });
     }
     Ok(())
 }
@@ -187,7 +213,11 @@ fn pose_identity(grid: &Grid, id: &Identity, names: &[&str], out: &mut [f32]) {
         let dst = &mut out[e * 3 * nv..(e + 1) * 3 * nv];
         let def = expressions::build(name, &face, &id.styles[e]);
         for v in 0..nv {
-            let p = if e != 0 && def.affects(q[v]) { def.apply(&face, q[v], soft[v]) } else { neutral[v] };
+            let p = if e != 0 && def.affects(q[v]) {
+                def.apply(&face, q[v], soft[v])
+            } else {
+                neutral[v]
+            };
             dst[3 * v] = p[0] as f32;
             dst[3 * v + 1] = p[1] as f32;
             dst[3 * v + 2] = p[2] as f32;
@@ -246,7 +276,12 @@ fn landmarks(grid: &Grid, f: &Face, q: &[[f64; 2]], p: &[[f64; 3]]) -> BTreeMap<
         lm.insert(format!("eyeOuter{suffix}"), grid.vertex(outer, eye.row + 1));
         // Lid centres: the slit edge nodes nearest to the eye centre column.
         let col = (eye.i0..=eye.i1)
-            .min_by(|&a, &b| (grid.s[a] - sg * EYE_CENTRE[0]).abs().partial_cmp(&(grid.s[b] - sg * EYE_CENTRE[0]).abs()).unwrap())
+            .min_by(|&a, &b| {
+                (grid.s[a] - sg * EYE_CENTRE[0])
+                    .abs()
+                    .partial_cmp(&(grid.s[b] - sg * EYE_CENTRE[0]).abs())
+                    .unwrap()
+            })
             .unwrap();
         lm.insert(format!("upperLid{suffix}"), grid.vertex(col, eye.row + 1));
         lm.insert(format!("lowerLid{suffix}"), grid.vertex(col, eye.row));

@@ -4,7 +4,12 @@ use super::*;
 use crate::mesh::{cross, dot, norm, sub};
 
 fn cfg(identities: usize, expressions: usize, vertices: usize, seed: u64) -> GeneratorConfig {
-    GeneratorConfig { identities, expressions, vertices, seed }
+    GeneratorConfig {
+        identities,
+        expressions,
+        vertices,
+        seed,
+    }
 }
 
 fn point(ds: &Dataset, i: usize, e: usize, v: usize) -> [f64; 3] {
@@ -24,7 +29,10 @@ fn elevation(p: [f64; 3]) -> f64 {
 }
 
 fn expr(ds: &Dataset, name: &str) -> usize {
-    ds.expressions.iter().position(|e| e == name).unwrap_or_else(|| panic!("no expression {name}"))
+    ds.expressions
+        .iter()
+        .position(|e| e == name)
+        .unwrap_or_else(|| panic!("no expression {name}"))
 }
 
 fn lm(ds: &Dataset, name: &str) -> usize {
@@ -37,10 +45,35 @@ fn expression_list() {
     assert_eq!(names[0], "neutral");
     assert!(names.len() >= 25, "{} names", names.len());
     let head = [
-        "neutral", "jawOpen", "mouthSmile_L", "mouthSmile_R", "mouthPucker", "mouthFunnel", "browInnerUp", "browDown_L",
-        "browDown_R", "eyeBlink_L", "eyeBlink_R", "cheekPuff", "noseSneer_L", "noseSneer_R", "mouthFrown_L", "mouthFrown_R",
-        "mouthStretch_L", "mouthStretch_R", "jawLeft", "jawRight", "browOuterUp_L", "browOuterUp_R", "eyeSquint_L",
-        "eyeSquint_R", "mouthPress_L", "mouthPress_R", "mouthUpperUp_L", "mouthUpperUp_R", "mouthLowerDown_L",
+        "neutral",
+        "jawOpen",
+        "mouthSmile_L",
+        "mouthSmile_R",
+        "mouthPucker",
+        "mouthFunnel",
+        "browInnerUp",
+        "browDown_L",
+        "browDown_R",
+        "eyeBlink_L",
+        "eyeBlink_R",
+        "cheekPuff",
+        "noseSneer_L",
+        "noseSneer_R",
+        "mouthFrown_L",
+        "mouthFrown_R",
+        "mouthStretch_L",
+        "mouthStretch_R",
+        "jawLeft",
+        "jawRight",
+        "browOuterUp_L",
+        "browOuterUp_R",
+        "eyeSquint_L",
+        "eyeSquint_R",
+        "mouthPress_L",
+        "mouthPress_R",
+        "mouthUpperUp_L",
+        "mouthUpperUp_R",
+        "mouthLowerDown_L",
         "mouthLowerDown_R",
     ];
     assert_eq!(&names[..head.len()], &head);
@@ -54,12 +87,30 @@ fn expression_list() {
 fn config_errors() {
     let n = expression_names().len();
     assert!(matches!(generate(&cfg(2, 3, 100, 1)), Err(GeneratorError::TooFewVertices { .. })));
-    assert!(matches!(generate(&cfg(2, 3, MAX_VERTICES + 1, 1)), Err(GeneratorError::TooManyVertices { .. })));
-    assert!(matches!(generate(&cfg(2, 1, 2000, 1)), Err(GeneratorError::TooFewExpressions { .. })));
-    assert!(matches!(generate(&cfg(2, n + 1, 2000, 1)), Err(GeneratorError::TooManyExpressions { .. })));
-    assert!(matches!(generate(&cfg(0, 3, 2000, 1)), Err(GeneratorError::TooFewIdentities { .. })));
-    assert!(matches!(generate(&cfg(MAX_IDENTITIES + 1, 3, 2000, 1)), Err(GeneratorError::TooManyIdentities { .. })));
-    assert!(matches!(validate_config(&cfg(50_000, n, 1_000_000, 1)), Err(GeneratorError::TooLarge { .. })));
+    assert!(matches!(
+        generate(&cfg(2, 3, MAX_VERTICES + 1, 1)),
+        Err(GeneratorError::TooManyVertices { .. })
+    ));
+    assert!(matches!(
+        generate(&cfg(2, 1, 2000, 1)),
+        Err(GeneratorError::TooFewExpressions { .. })
+    ));
+    assert!(matches!(
+        generate(&cfg(2, n + 1, 2000, 1)),
+        Err(GeneratorError::TooManyExpressions { .. })
+    ));
+    assert!(matches!(
+        generate(&cfg(0, 3, 2000, 1)),
+        Err(GeneratorError::TooFewIdentities { .. })
+    ));
+    assert!(matches!(
+        generate(&cfg(MAX_IDENTITIES + 1, 3, 2000, 1)),
+        Err(GeneratorError::TooManyIdentities { .. })
+    ));
+    assert!(matches!(
+        validate_config(&cfg(50_000, n, 1_000_000, 1)),
+        Err(GeneratorError::TooLarge { .. })
+    ));
     assert!(validate_config(&GeneratorConfig::default()).is_ok());
     let d = GeneratorConfig::default();
     assert_eq!((d.identities, d.expressions, d.vertices, d.seed), (40, 21, 10_000, 1));
@@ -69,7 +120,11 @@ fn config_errors() {
 fn deterministic_per_seed_and_thread_count() {
     let c = cfg(3, 8, 1500, 5);
     let a = generate(&c).unwrap();
-    let b = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| generate(&c).unwrap());
+    let b = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| generate(&c).unwrap());
     assert_eq!(a.shapes, b.shapes);
     assert_eq!(a.template, b.template);
     assert_eq!(a.landmarks, b.landmarks);
@@ -142,9 +197,23 @@ fn topology_quads_uvs_dimensions() {
         let ev = ds.eval_vertices.as_ref().unwrap();
         assert!(ev.len() > t.n_vertices() / 3 && ev.len() < t.n_vertices());
         for name in [
-            "noseTip", "chin", "mouthCorner_L", "mouthCorner_R", "upperLipCenter", "lowerLipCenter", "eyeOuter_L",
-            "eyeOuter_R", "eyeInner_L", "eyeInner_R", "browInner_L", "browInner_R", "browOuter_L", "browOuter_R",
-            "jawAngle_L", "jawAngle_R", "foreheadCenter",
+            "noseTip",
+            "chin",
+            "mouthCorner_L",
+            "mouthCorner_R",
+            "upperLipCenter",
+            "lowerLipCenter",
+            "eyeOuter_L",
+            "eyeOuter_R",
+            "eyeInner_L",
+            "eyeInner_R",
+            "browInner_L",
+            "browInner_R",
+            "browOuter_L",
+            "browOuter_R",
+            "jawAngle_L",
+            "jawAngle_R",
+            "foreheadCenter",
         ] {
             let v = *ds.landmarks.get(name).unwrap_or_else(|| panic!("landmark {name}"));
             assert!(v < nv);
@@ -192,8 +261,14 @@ fn no_flipped_quads_in_any_expression() {
     for &(seed, verts, ids) in &[(1u64, 1000usize, 8usize), (7, 4000, 8), (23, 15_000, 4), (99, 40_000, 2)] {
         let ds = generate(&cfg(ids, n, verts, seed)).unwrap();
         let (we, wi, at) = worst_cosines(&ds);
-        assert!(we > 0.0, "seed {seed}, {verts} vertices: a quad turned by more than 90° ({we:.3}) at {at}");
-        assert!(wi > 0.0, "seed {seed}, {verts} vertices: an identity's neutral flips a template quad ({wi:.3})");
+        assert!(
+            we > 0.0,
+            "seed {seed}, {verts} vertices: a quad turned by more than 90° ({we:.3}) at {at}"
+        );
+        assert!(
+            wi > 0.0,
+            "seed {seed}, {verts} vertices: an identity's neutral flips a template quad ({wi:.3})"
+        );
     }
 }
 
@@ -204,7 +279,9 @@ fn lips_and_lids_separate_but_never_cross() {
     let grid = topology::Grid::new(6000);
     assert_eq!(grid.n_vertices(), ds.n_vertices());
     let pairs = |s: topology::Slit| -> Vec<(usize, usize)> {
-        ((s.i0 + 1)..s.i1).map(|i| (grid.vertex(i, s.row + 1) as usize, grid.vertex(i, s.row) as usize)).collect()
+        ((s.i0 + 1)..s.i1)
+            .map(|i| (grid.vertex(i, s.row + 1) as usize, grid.vertex(i, s.row) as usize))
+            .collect()
     };
     let mouth = pairs(grid.mouth);
     let eyes = [pairs(grid.eyes[0]), pairs(grid.eyes[1])];
@@ -247,7 +324,12 @@ fn expression_magnitudes_are_realistic() {
         let v = lm(&ds, l);
         norm(sub(point(&ds, i, e, v), point(&ds, i, 0, v)))
     };
-    let (jaw, brow, smile, outer) = (expr(&ds, "jawOpen"), expr(&ds, "browInnerUp"), expr(&ds, "mouthSmile_L"), expr(&ds, "browOuterUp_L"));
+    let (jaw, brow, smile, outer) = (
+        expr(&ds, "jawOpen"),
+        expr(&ds, "browInnerUp"),
+        expr(&ds, "mouthSmile_L"),
+        expr(&ds, "browOuterUp_L"),
+    );
     for i in 0..ds.n_identities() {
         let chin = moved(i, jaw, "chin");
         assert!((15.0..=40.0).contains(&chin), "jawOpen moves the chin {chin} mm");
@@ -268,7 +350,10 @@ fn expression_magnitudes_are_realistic() {
         let d: Vec<f64> = ev.iter().map(|&v| norm(sub(p[v as usize], t[v as usize]))).collect();
         let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
         let max = d.iter().cloned().fold(0.0, f64::max);
-        assert!(rms > 1.5 && max > 5.0 && max < 40.0, "identity {i}: rms {rms:.2} max {max:.2} mm from the mean face");
+        assert!(
+            rms > 1.5 && max > 5.0 && max < 40.0,
+            "identity {i}: rms {rms:.2} max {max:.2} mm from the mean face"
+        );
     }
 }
 
@@ -280,9 +365,17 @@ fn identity_variation_floor() {
     assert_eq!(var[0], 0.0);
     let stats = expression_stats(&ds);
     let get = |n: &str| stats.iter().find(|s| s.name == n).unwrap();
-    assert!(get("jawOpen").variation_mm > 1.0, "jawOpen variation {:.2} mm", get("jawOpen").variation_mm);
+    assert!(
+        get("jawOpen").variation_mm > 1.0,
+        "jawOpen variation {:.2} mm",
+        get("jawOpen").variation_mm
+    );
     assert!(get("jawOpen").active_variation_mm > 1.5);
-    assert!(get("mouthSmile_L").active_variation_mm > 1.0, "smile variation {:.2}", get("mouthSmile_L").active_variation_mm);
+    assert!(
+        get("mouthSmile_L").active_variation_mm > 1.0,
+        "smile variation {:.2}",
+        get("mouthSmile_L").active_variation_mm
+    );
     let mean_active: f64 = stats[1..].iter().map(|s| s.active_variation_mm).sum::<f64>() / (stats.len() - 1) as f64;
     assert!(mean_active > 0.6, "mean active variation {mean_active:.2} mm");
     for s in &stats[1..] {
@@ -292,4 +385,3 @@ fn identity_variation_floor() {
         assert!(s.linear_residual_mm > 0.3 * s.linear_baseline_mm, "{}: {:?}", s.name, s);
     }
 }
-

@@ -105,8 +105,19 @@ impl Grid {
 
         let (ki, km, ko) = (col_of(EYE_IN[0]), col_of(MOUTH_S), col_of(EYE_OUT[0]));
         let mirror = |i: usize| 2 * c - i;
-        let eyes = [Slit { row: je, i0: ki, i1: ko }, Slit { row: je, i0: mirror(ko), i1: mirror(ki) }];
-        let mouth = Slit { row: jm, i0: mirror(km), i1: km };
+        let eyes = [
+            Slit { row: je, i0: ki, i1: ko },
+            Slit {
+                row: je,
+                i0: mirror(ko),
+                i1: mirror(ki),
+            },
+        ];
+        let mouth = Slit {
+            row: jm,
+            i0: mirror(km),
+            i1: km,
+        };
 
         let mut quads = Vec::with_capacity((nu - 1) * (nv - 1));
         let idx = |i: usize, j: usize| (j * nu + i) as u32;
@@ -142,7 +153,16 @@ impl Grid {
                 *v = remap[*v as usize];
             }
         }
-        Grid { nu, nv, s, t, eyes, mouth, quads, nodes }
+        Grid {
+            nu,
+            nv,
+            s,
+            t,
+            eyes,
+            mouth,
+            quads,
+            nodes,
+        }
     }
 
     /// Number of vertices.
@@ -171,7 +191,10 @@ impl Grid {
             .iter()
             .map(|&(i, j)| [i as f64 / (self.nu - 1) as f64, j as f64 / (self.nv - 1) as f64])
             .collect();
-        m.uvs = Some(Uvs { coords, corner_indices: m.face_indices.clone() });
+        m.uvs = Some(Uvs {
+            coords,
+            corner_indices: m.face_indices.clone(),
+        });
         m
     }
 }

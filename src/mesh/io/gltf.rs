@@ -36,14 +36,19 @@ pub fn read_gltf(path: &Path) -> Result<Mesh, MeshError> {
 /// Parses glTF JSON or GLB data held in memory. External buffer files are looked up in `base`
 /// (refused when `base` is `None`); `file` is only used to name the source in errors.
 pub fn parse_gltf(data: &[u8], base: Option<&Path>, file: &Path) -> Result<Mesh, MeshError> {
-    let (mesh, external) =
-        decode(data, base).map_err(|detail| MeshError::Parse { file: file.to_path_buf(), format: "glTF", detail })?;
+    let (mesh, external) = decode(data, base).map_err(|detail| MeshError::Parse {
+        file: file.to_path_buf(),
+        format: "glTF",
+        detail,
+    })?;
     match mesh.validate(file) {
         // Indices read from a file beside the glTF are not quoted back (they are that file's bytes).
         Err(MeshError::IndexOutOfRange { face, count, .. }) if external => Err(MeshError::Parse {
             file: file.to_path_buf(),
             format: "glTF",
-            detail: format!("face {face} refers to a vertex past the {count} vertices (the value, from an external buffer file, is not shown)"),
+            detail: format!(
+                "face {face} refers to a vertex past the {count} vertices (the value, from an external buffer file, is not shown)"
+            ),
         }),
         Err(e) => Err(e),
         Ok(()) => Ok(mesh),
@@ -53,7 +58,11 @@ pub fn parse_gltf(data: &[u8], base: Option<&Path>, file: &Path) -> Result<Mesh,
 /// Everything short of [`Mesh::validate`]; errors are the detail of a [`MeshError::Parse`]. Also
 /// tells whether any buffer came from an external file.
 fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
-    let (json_bytes, bin) = if data.starts_with(b"glTF") { split_glb(data)? } else { (data, None) };
+    let (json_bytes, bin) = if data.starts_with(b"glTF") {
+        split_glb(data)?
+    } else {
+        (data, None)
+    };
     let json_bytes = json_bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(json_bytes);
     let root = json::Root::from_slice(json_bytes).map_err(|e| format!("invalid glTF JSON: {e}"))?;
 
@@ -71,8 +80,10 @@ fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
         Checked::Valid(m) => return Err(format!("primitive mode {m:?} is not supported (only triangles)")),
         Checked::Invalid => return Err("invalid primitive mode".into()),
     }
-    let position =
-        *prim.attributes.get(&Checked::Valid(Semantic::Positions)).ok_or("the primitive has no POSITION attribute")?;
+    let position = *prim
+        .attributes
+        .get(&Checked::Valid(Semantic::Positions))
+        .ok_or("the primitive has no POSITION attribute")?;
     let texcoord = prim.attributes.get(&Checked::Valid(Semantic::TexCoords(0))).copied();
 
     let mut wanted = vec![("POSITION", position.value())];
@@ -86,9 +97,10 @@ fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
     let points: Vec<[f64; 3]> = positions.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
 
     let face_indices: Vec<u32> = match prim.indices {
-        Some(i) => {
-            read_accessor(&root, &buffers, i.value(), "indices", Usage::Index)?.into_iter().map(|x| x as u32).collect()
-        }
+        Some(i) => read_accessor(&root, &buffers, i.value(), "indices", Usage::Index)?
+            .into_iter()
+            .map(|x| x as u32)
+            .collect(),
         None => (0..n_vertices_u32).collect(),
     };
     if !face_indices.len().is_multiple_of(3) {
@@ -110,8 +122,19 @@ fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
         }
         None => None,
     };
-    let external = root.buffers.iter().any(|b| b.uri.as_deref().is_some_and(|u| !u.starts_with("data:")));
-    Ok((Mesh { points, face_offsets, face_indices, uvs }, external))
+    let external = root
+        .buffers
+        .iter()
+        .any(|b| b.uri.as_deref().is_some_and(|u| !u.starts_with("data:")));
+    Ok((
+        Mesh {
+            points,
+            face_offsets,
+            face_indices,
+            uvs,
+        },
+        external,
+    ))
 }
 
 /// Reads a little-endian `u32` at byte `at`.
@@ -128,7 +151,10 @@ fn split_glb(data: &[u8]) -> Result<(&[u8], Option<Vec<u8>>), String> {
     }
     let total = u32_at(data, 8).ok_or("truncated GLB header")? as usize;
     if total > data.len() {
-        return Err(format!("truncated GLB: the header announces {total} bytes, the file has {}", data.len()));
+        return Err(format!(
+            "truncated GLB: the header announces {total} bytes, the file has {}",
+            data.len()
+        ));
     }
     if total < 12 {
         return Err(format!("GLB header announces {total} bytes, less than the header itself"));
@@ -141,7 +167,10 @@ fn split_glb(data: &[u8]) -> Result<(&[u8], Option<Vec<u8>>), String> {
         let len = u32_at(data, at).ok_or("truncated GLB chunk header")? as usize;
         let ty = data.get(at + 4..at + 8).ok_or("truncated GLB chunk header")?;
         let body_start = at + 8;
-        let body_end = body_start.checked_add(len).filter(|&e| e <= data.len()).ok_or("truncated GLB chunk")?;
+        let body_end = body_start
+            .checked_add(len)
+            .filter(|&e| e <= data.len())
+            .ok_or("truncated GLB chunk")?;
         let body = &data[body_start..body_end];
         match ty {
             b"JSON" if json_chunk.is_none() => json_chunk = Some(body),
@@ -163,8 +192,10 @@ fn load_buffers(
 ) -> Result<BTreeMap<usize, Vec<u8>>, String> {
     let mut out = BTreeMap::new();
     for &(name, a) in wanted {
-        let accessor =
-            root.accessors.get(a).ok_or_else(|| format!("{name} refers to accessor {a}, which does not exist"))?;
+        let accessor = root
+            .accessors
+            .get(a)
+            .ok_or_else(|| format!("{name} refers to accessor {a}, which does not exist"))?;
         let Some(view) = accessor.buffer_view else { continue };
         let view = root
             .buffer_views
@@ -174,14 +205,21 @@ fn load_buffers(
         if out.contains_key(&b) {
             continue;
         }
-        let buffer =
-            root.buffers.get(b).ok_or_else(|| format!("a buffer view refers to buffer {b}, which does not exist"))?;
+        let buffer = root
+            .buffers
+            .get(b)
+            .ok_or_else(|| format!("a buffer view refers to buffer {b}, which does not exist"))?;
         let declared = buffer.byte_length.0;
         if declared > crate::confine::MAX_MESH_BYTES {
-            return Err(format!("buffer {b} declares {declared} bytes, more than the {} rigsynth reads", crate::confine::MAX_MESH_BYTES));
+            return Err(format!(
+                "buffer {b} declares {declared} bytes, more than the {} rigsynth reads",
+                crate::confine::MAX_MESH_BYTES
+            ));
         }
         let data = match &buffer.uri {
-            None => bin.take().ok_or_else(|| format!("buffer {b} refers to the GLB BIN chunk, which is missing"))?,
+            None => bin
+                .take()
+                .ok_or_else(|| format!("buffer {b} refers to the GLB BIN chunk, which is missing"))?,
             Some(uri) => read_uri(uri, base, declared).map_err(|e| format!("buffer {b}: {e}"))?,
         };
         if (data.len() as u64) < declared {
@@ -208,7 +246,10 @@ fn read_uri(uri: &str, base: Option<&Path>, byte_length: u64) -> Result<Vec<u8>,
     let scheme_end = uri.find(':');
     let path_start = uri.find('/').unwrap_or(uri.len());
     if scheme_end.is_some_and(|c| c < path_start) {
-        return Err(format!("unsupported URI `{}` (only data: URIs and files beside the glTF file)", shown()));
+        return Err(format!(
+            "unsupported URI `{}` (only data: URIs and files beside the glTF file)",
+            shown()
+        ));
     }
     let relative = percent_decode(uri).ok_or_else(|| format!("malformed URI `{}`", shown()))?;
     if relative.contains('\0') {
@@ -274,19 +315,20 @@ enum Usage {
 }
 
 /// Reads accessor `a` as flat `f64` values (`count · dims`), checking type, layout and bounds.
-fn read_accessor(
-    root: &json::Root,
-    buffers: &BTreeMap<usize, Vec<u8>>,
-    a: usize,
-    name: &str,
-    usage: Usage,
-) -> Result<Vec<f64>, String> {
-    let acc = root.accessors.get(a).ok_or_else(|| format!("{name} refers to accessor {a}, which does not exist"))?;
+fn read_accessor(root: &json::Root, buffers: &BTreeMap<usize, Vec<u8>>, a: usize, name: &str, usage: Usage) -> Result<Vec<f64>, String> {
+    let acc = root
+        .accessors
+        .get(a)
+        .ok_or_else(|| format!("{name} refers to accessor {a}, which does not exist"))?;
     if acc.sparse.is_some() {
         return Err(format!("{name}: sparse accessors are not supported"));
     }
-    let Checked::Valid(ty) = acc.type_ else { return Err(format!("{name}: invalid accessor type")) };
-    let Checked::Valid(component) = acc.component_type else { return Err(format!("{name}: invalid component type")) };
+    let Checked::Valid(ty) = acc.type_ else {
+        return Err(format!("{name}: invalid accessor type"));
+    };
+    let Checked::Valid(component) = acc.component_type else {
+        return Err(format!("{name}: invalid component type"));
+    };
     let component = component.0;
     let (dims, expected) = match usage {
         Usage::Position => (3, Type::Vec3),
@@ -297,9 +339,7 @@ fn read_accessor(
         return Err(format!("{name}: accessor type {ty:?}, expected {expected:?}"));
     }
     let type_ok = match usage {
-        Usage::Index => {
-            matches!(component, ComponentType::U8 | ComponentType::U16 | ComponentType::U32) && !acc.normalized
-        }
+        Usage::Index => matches!(component, ComponentType::U8 | ComponentType::U16 | ComponentType::U32) && !acc.normalized,
         Usage::Position | Usage::TexCoord => component != ComponentType::U32,
     };
     if !type_ok {
@@ -312,14 +352,25 @@ fn read_accessor(
     if count == 0 {
         return Ok(Vec::new());
     }
-    let view_index = acc.buffer_view.ok_or_else(|| format!("{name}: accessor without buffer view"))?.value();
-    let view = root.buffer_views.get(view_index).ok_or_else(|| format!("{name}: missing buffer view {view_index}"))?;
+    let view_index = acc
+        .buffer_view
+        .ok_or_else(|| format!("{name}: accessor without buffer view"))?
+        .value();
+    let view = root
+        .buffer_views
+        .get(view_index)
+        .ok_or_else(|| format!("{name}: missing buffer view {view_index}"))?;
     let buffer = buffers.get(&view.buffer.value()).ok_or_else(|| format!("{name}: missing buffer"))?;
     let to_usize = |x: u64| usize::try_from(x).map_err(|_| format!("{name}: offset too large"));
     let view_start = to_usize(view.byte_offset.map_or(0, |o| o.0))?;
-    let view_end =
-        view_start.checked_add(to_usize(view.byte_length.0)?).filter(|&e| e <= buffer.len()).ok_or_else(|| {
-            format!("{name}: buffer view {view_index} extends past the end of its buffer ({} bytes)", buffer.len())
+    let view_end = view_start
+        .checked_add(to_usize(view.byte_length.0)?)
+        .filter(|&e| e <= buffer.len())
+        .ok_or_else(|| {
+            format!(
+                "{name}: buffer view {view_index} extends past the end of its buffer ({} bytes)",
+                buffer.len()
+            )
         })?;
     let view_bytes = &buffer[view_start..view_end];
 
@@ -336,7 +387,10 @@ fn read_accessor(
         .and_then(|x| x.checked_add(offset))
         .filter(|&n| n <= view_bytes.len())
         .ok_or_else(|| {
-            format!("{name}: {count} elements do not fit in buffer view {view_index} ({} bytes)", view_bytes.len())
+            format!(
+                "{name}: {count} elements do not fit in buffer view {view_index} ({} bytes)",
+                view_bytes.len()
+            )
         })?;
     debug_assert!(needed <= view_bytes.len());
 
@@ -345,7 +399,9 @@ fn read_accessor(
         let start = offset + i * stride;
         for k in 0..dims {
             let at = start + k * size;
-            let bytes = view_bytes.get(at..at + size).ok_or_else(|| format!("{name}: read past the buffer view"))?;
+            let bytes = view_bytes
+                .get(at..at + size)
+                .ok_or_else(|| format!("{name}: read past the buffer view"))?;
             out.push(decode_component(bytes, component, acc.normalized));
         }
     }
@@ -471,7 +527,10 @@ mod tests {
     }
 
     fn check_square(mesh: &Mesh) {
-        assert_eq!(mesh.points, vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.5]]);
+        assert_eq!(
+            mesh.points,
+            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.5]]
+        );
         assert_eq!(mesh.face(0), &[0, 1, 2]);
         assert_eq!(mesh.face(1), &[0, 2, 3]);
         let uv = mesh.uvs.as_ref().unwrap();
@@ -535,10 +594,18 @@ mod tests {
         std::fs::write(dir.path().join("outside.bin"), &bin).unwrap();
         std::fs::write(scans.join("inside.bin"), &bin).unwrap();
         std::os::unix::fs::symlink(dir.path().join("outside.bin"), scans.join("link.bin")).unwrap();
-        assert!(std::process::Command::new("mkfifo").arg(scans.join("pipe.bin")).status().unwrap().success());
+        assert!(std::process::Command::new("mkfifo")
+            .arg(scans.join("pipe.bin"))
+            .status()
+            .unwrap()
+            .success());
         let path = scans.join("square.gltf");
         let with_uri = |uri: &str, len: usize| {
-            std::fs::write(&path, serde_json::to_vec(&square_json(json!({"byteLength": len, "uri": uri}))).unwrap()).unwrap();
+            std::fs::write(
+                &path,
+                serde_json::to_vec(&square_json(json!({"byteLength": len, "uri": uri}))).unwrap(),
+            )
+            .unwrap();
             read_gltf(&path)
         };
         check_square(&with_uri("inside.bin", bin.len()).unwrap());
@@ -569,16 +636,24 @@ mod tests {
         bad[n - 2..].copy_from_slice(&0x6f6fu16.to_le_bytes());
         std::fs::write(scans.join("inside.bin"), &bad).unwrap();
         let err = with_uri("inside.bin", bin.len()).unwrap_err().to_string();
-        assert!(err.contains("past the 4 vertices") && !err.contains(&0x6f6fu16.to_string()), "{err}");
+        assert!(
+            err.contains("past the 4 vertices") && !err.contains(&0x6f6fu16.to_string()),
+            "{err}"
+        );
     }
 
     #[test]
     fn no_indices_means_sequential_triangles_and_strides_are_honoured() {
         // Interleaved: position (12 bytes) + 4 bytes padding per vertex, stride 16.
         let mut bin = Vec::new();
-        for p in
-            [[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]]
-        {
+        for p in [
+            [0.0f32, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 1.0],
+            [0.0, 1.0, 1.0],
+        ] {
             p.iter().for_each(|c| bin.extend_from_slice(&c.to_le_bytes()));
             bin.extend_from_slice(&[0xff; 4]);
         }
@@ -646,7 +721,18 @@ mod tests {
         let n = bin.len();
         bin[n - 2..].copy_from_slice(&7u16.to_le_bytes());
         let err = parse_err(&glb(&square_json(json!({"byteLength": bin.len()})), Some(&bin)));
-        assert!(matches!(err, MeshError::IndexOutOfRange { face: 1, index: 7, count: 4, .. }), "{err:?}");
+        assert!(
+            matches!(
+                err,
+                MeshError::IndexOutOfRange {
+                    face: 1,
+                    index: 7,
+                    count: 4,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
     }
 
     #[test]

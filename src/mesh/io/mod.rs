@@ -76,7 +76,10 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), MeshError> {
 /// The whole content of `path`, or [`MeshError::Io`]: a regular file (never a device or FIFO,
 /// opened without blocking) of at most [`crate::confine::MAX_MESH_BYTES`].
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, MeshError> {
-    crate::confine::read_regular(path, crate::confine::MAX_MESH_BYTES).map_err(|source| MeshError::Io { file: path.to_path_buf(), source })
+    crate::confine::read_regular(path, crate::confine::MAX_MESH_BYTES).map_err(|source| MeshError::Io {
+        file: path.to_path_buf(),
+        source,
+    })
 }
 
 /// `<path>.tmp`: the temporary sibling an atomic write goes through.
@@ -93,9 +96,11 @@ pub(crate) fn write_atomic<F>(path: &Path, body: F) -> Result<(), MeshError>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
-    let io_err = |source| MeshError::Io { file: path.to_path_buf(), source };
-    let tmp = temp_path(path)
-        .ok_or_else(|| io_err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path has no file name")))?;
+    let io_err = |source| MeshError::Io {
+        file: path.to_path_buf(),
+        source,
+    };
+    let tmp = temp_path(path).ok_or_else(|| io_err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path has no file name")))?;
     let result = (|| -> std::io::Result<()> {
         let mut w = BufWriter::new(File::create(&tmp)?);
         body(&mut w)?;

@@ -267,7 +267,10 @@ impl<'a> ObjParser<'a> {
         let uvs = if self.face_indices.is_empty() || self.corners_without_uv == self.face_indices.len() {
             None
         } else if self.corners_without_uv == 0 {
-            Some(Uvs { coords: self.uv_coords, corner_indices: self.uv_corners })
+            Some(Uvs {
+                coords: self.uv_coords,
+                corner_indices: self.uv_corners,
+            })
         } else {
             tracing::warn!(
                 file = %self.file.display(),
@@ -277,7 +280,12 @@ impl<'a> ObjParser<'a> {
             );
             None
         };
-        Mesh { points: self.points, face_offsets: self.face_offsets, face_indices: self.face_indices, uvs }
+        Mesh {
+            points: self.points,
+            face_offsets: self.face_offsets,
+            face_indices: self.face_indices,
+            uvs,
+        }
     }
 }
 
@@ -348,8 +356,9 @@ mod tests {
         let polys: Vec<Vec<u32>> = vec![vec![0, 1, 4, 3], vec![1, 2, 5, 4], vec![3, 4, 6], vec![4, 5, 8, 7, 6]];
         let mut mesh = Mesh::from_polygons(points, &polys);
         if with_uvs {
-            let coords: Vec<[f64; 2]> =
-                (0..mesh.face_indices.len()).map(|i| [i as f64 / 16.0, 1.0 - i as f64 / 32.0]).collect();
+            let coords: Vec<[f64; 2]> = (0..mesh.face_indices.len())
+                .map(|i| [i as f64 / 16.0, 1.0 - i as f64 / 32.0])
+                .collect();
             let corner_indices = (0..mesh.face_indices.len() as u32).collect();
             mesh.uvs = Some(Uvs { coords, corner_indices });
         }
@@ -421,10 +430,9 @@ mod tests {
 
     #[test]
     fn comments_crlf_continuations_bom_and_extra_values() {
-        let mesh = parse(
-            "\u{feff}# header\r\nv 0 0 0 1.0\r\nv 1 0 0 0.5 0.5 0.5\r\nv 0 1 0 # inline\r\nvt 0.5\r\nf 1/1 \\\r\n 2/1 3/1\r\n",
-        )
-        .unwrap();
+        let mesh =
+            parse("\u{feff}# header\r\nv 0 0 0 1.0\r\nv 1 0 0 0.5 0.5 0.5\r\nv 0 1 0 # inline\r\nvt 0.5\r\nf 1/1 \\\r\n 2/1 3/1\r\n")
+                .unwrap();
         assert_eq!(mesh.points[1], [1.0, 0.0, 0.0]);
         assert_eq!(mesh.face(0), &[0, 1, 2]);
         assert_eq!(mesh.uvs.unwrap().coords, vec![[0.5, 0.0]]);
@@ -445,9 +453,11 @@ mod tests {
 
     #[test]
     fn truncated_lines_are_refused() {
-        for text in
-            ["v 0 0 0\nv 1 0 0\nv 0 1", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2"]
-        {
+        for text in [
+            "v 0 0 0\nv 1 0 0\nv 0 1",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2",
+        ] {
             let err = parse_err(text.as_bytes());
             match &err {
                 MeshError::Parse { detail, .. } => assert!(detail.starts_with("line "), "{detail}"),
@@ -469,17 +479,40 @@ mod tests {
     #[test]
     fn out_of_range_indices_are_refused() {
         let err = parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 4\n");
-        assert!(matches!(err, MeshError::IndexOutOfRange { face: 1, index: 3, count: 3, .. }), "{err:?}");
+        assert!(
+            matches!(
+                err,
+                MeshError::IndexOutOfRange {
+                    face: 1,
+                    index: 3,
+                    count: 3,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
         let err = parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99999999999\n");
         assert!(matches!(err, MeshError::IndexOutOfRange { face: 0, count: 3, .. }), "{err:?}");
-        assert!(matches!(parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -4\n"), MeshError::Parse { .. }));
-        assert!(matches!(parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n"), MeshError::Parse { .. }));
+        assert!(matches!(
+            parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -4\n"),
+            MeshError::Parse { .. }
+        ));
+        assert!(matches!(
+            parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n"),
+            MeshError::Parse { .. }
+        ));
         assert!(matches!(
             parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/1\n"),
             MeshError::Malformed { .. }
         ));
-        assert!(matches!(parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n"), MeshError::Parse { .. }));
-        assert!(matches!(parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1/1/1 2 3\n"), MeshError::Parse { .. }));
+        assert!(matches!(
+            parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n"),
+            MeshError::Parse { .. }
+        ));
+        assert!(matches!(
+            parse_err(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1/1/1 2 3\n"),
+            MeshError::Parse { .. }
+        ));
     }
 
     #[test]

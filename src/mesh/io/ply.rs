@@ -12,9 +12,7 @@ use std::io::{Cursor, Write};
 use std::path::Path;
 
 use ply_rs_bw::parser::{Parser, Reader};
-use ply_rs_bw::ply::{
-    BeginList, ElementDef, Encoding, Property, PropertyAccess, PropertyAccessResult, PropertyType, ScalarType,
-};
+use ply_rs_bw::ply::{BeginList, ElementDef, Encoding, Property, PropertyAccess, PropertyAccessResult, PropertyType, ScalarType};
 
 use super::{read_file, write_atomic};
 use crate::mesh::{Mesh, MeshError, Uvs};
@@ -33,7 +31,11 @@ pub fn read_ply(path: &Path) -> Result<Mesh, MeshError> {
 
 /// Parses PLY data held in memory; `file` is only used to name the source in errors.
 pub fn parse_ply(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
-    let parse_err = |detail: String| MeshError::Parse { file: file.to_path_buf(), format: "PLY", detail };
+    let parse_err = |detail: String| MeshError::Parse {
+        file: file.to_path_buf(),
+        format: "PLY",
+        detail,
+    };
     let ply_err = |e: ply_rs_bw::parser::ParseError| parse_err(shorten(&e.to_string()));
     if !data.starts_with(b"ply") {
         return Err(parse_err("missing the `ply` magic number".into()));
@@ -41,7 +43,9 @@ pub fn parse_ply(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
 
     let mut reader = Reader::new(Cursor::new(data));
     let header = Parser::<Ignored>::new().read_header(&mut reader).map_err(ply_err)?;
-    let remaining = data.len().saturating_sub(usize::try_from(reader.get_ref().position()).unwrap_or(usize::MAX));
+    let remaining = data
+        .len()
+        .saturating_sub(usize::try_from(reader.get_ref().position()).unwrap_or(usize::MAX));
 
     // Refuse headers declaring more elements than the file can hold, before reading anything.
     let mut needed = 0usize;
@@ -54,7 +58,10 @@ pub fn parse_ply(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
         )));
     }
 
-    let vertex_def = header.elements.get("vertex").ok_or_else(|| parse_err("no `vertex` element".into()))?;
+    let vertex_def = header
+        .elements
+        .get("vertex")
+        .ok_or_else(|| parse_err("no `vertex` element".into()))?;
     for axis in ["x", "y", "z"] {
         match vertex_def.properties.get(axis).map(|p| &p.data_type) {
             Some(PropertyType::Scalar(_)) => {}
@@ -63,8 +70,14 @@ pub fn parse_ply(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
         }
     }
     let vertex_uvs = UV_NAMES.iter().any(|(u, v)| {
-        vertex_def.properties.get(*u).is_some_and(|p| matches!(p.data_type, PropertyType::Scalar(_)))
-            && vertex_def.properties.get(*v).is_some_and(|p| matches!(p.data_type, PropertyType::Scalar(_)))
+        vertex_def
+            .properties
+            .get(*u)
+            .is_some_and(|p| matches!(p.data_type, PropertyType::Scalar(_)))
+            && vertex_def
+                .properties
+                .get(*v)
+                .is_some_and(|p| matches!(p.data_type, PropertyType::Scalar(_)))
     });
     let face_def = header.elements.get("face");
     if let Some(def) = face_def {
@@ -80,15 +93,19 @@ pub fn parse_ply(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
     for (name, def) in &header.elements {
         match name.as_str() {
             "vertex" => {
-                vertices =
-                    Parser::<PlyVertex>::new().read_payload_for_element(&mut reader, def, &header).map_err(ply_err)?;
+                vertices = Parser::<PlyVertex>::new()
+                    .read_payload_for_element(&mut reader, def, &header)
+                    .map_err(ply_err)?;
             }
             "face" => {
-                faces =
-                    Parser::<PlyFace>::new().read_payload_for_element(&mut reader, def, &header).map_err(ply_err)?;
+                faces = Parser::<PlyFace>::new()
+                    .read_payload_for_element(&mut reader, def, &header)
+                    .map_err(ply_err)?;
             }
             _ => {
-                Parser::<Ignored>::new().read_payload_for_element(&mut reader, def, &header).map_err(ply_err)?;
+                Parser::<Ignored>::new()
+                    .read_payload_for_element(&mut reader, def, &header)
+                    .map_err(ply_err)?;
             }
         }
     }
@@ -109,11 +126,16 @@ pub fn parse_ply(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
     }
 
     let uvs = if vertex_uvs {
-        Some(Uvs { coords: vertices.iter().map(|v| v.uv).collect(), corner_indices: face_indices.clone() })
+        Some(Uvs {
+            coords: vertices.iter().map(|v| v.uv).collect(),
+            corner_indices: face_indices.clone(),
+        })
     } else if face_uvs && !faces.is_empty() {
         if faces.iter().all(|f| f.texcoord.len() == 2 * f.indices.len()) {
-            let coords: Vec<[f64; 2]> =
-                faces.iter().flat_map(|f| f.texcoord.chunks_exact(2).map(|c| [c[0], c[1]])).collect();
+            let coords: Vec<[f64; 2]> = faces
+                .iter()
+                .flat_map(|f| f.texcoord.chunks_exact(2).map(|c| [c[0], c[1]]))
+                .collect();
             let corner_indices = (0..face_indices.len() as u32).collect();
             Some(Uvs { coords, corner_indices })
         } else {
@@ -124,7 +146,12 @@ pub fn parse_ply(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
         None
     };
 
-    let mesh = Mesh { points, face_offsets, face_indices, uvs };
+    let mesh = Mesh {
+        points,
+        face_offsets,
+        face_indices,
+        uvs,
+    };
     mesh.validate(file)?;
     Ok(mesh)
 }
@@ -204,7 +231,10 @@ struct PlyVertex {
 
 impl PropertyAccess for PlyVertex {
     fn new() -> Self {
-        PlyVertex { xyz: [0.0; 3], uv: [0.0; 2] }
+        PlyVertex {
+            xyz: [0.0; 3],
+            uv: [0.0; 2],
+        }
     }
 
     fn set_property(&mut self, name: &str, property: Property) -> PropertyAccessResult {
@@ -249,7 +279,11 @@ impl PlyFace {
 
 impl PropertyAccess for PlyFace {
     fn new() -> Self {
-        PlyFace { indices: Vec::new(), negative: false, texcoord: Vec::new() }
+        PlyFace {
+            indices: Vec::new(),
+            negative: false,
+            texcoord: Vec::new(),
+        }
     }
 
     fn begin_list_uint(&mut self, name: &str, _len: usize) -> BeginList<'_, u32> {
@@ -417,9 +451,15 @@ mod tests {
         let mut mesh = Mesh::from_polygons(points, &[vec![0u32, 1, 2, 3], vec![1, 4, 2], vec![2, 4, 5, 3, 0]]);
         let n = mesh.face_indices.len();
         mesh.uvs = Some(if seam {
-            Uvs { coords: (0..n).map(|i| [i as f64 / 8.0, 0.5]).collect(), corner_indices: (0..n as u32).collect() }
+            Uvs {
+                coords: (0..n).map(|i| [i as f64 / 8.0, 0.5]).collect(),
+                corner_indices: (0..n as u32).collect(),
+            }
         } else {
-            Uvs { coords: (0..6).map(|i| [i as f64 / 8.0, 0.25]).collect(), corner_indices: mesh.face_indices.clone() }
+            Uvs {
+                coords: (0..6).map(|i| [i as f64 / 8.0, 0.25]).collect(),
+                corner_indices: mesh.face_indices.clone(),
+            }
         });
         mesh
     }
@@ -430,7 +470,13 @@ mod tests {
         for (name, mesh) in [
             ("vertex_uv", sample_mesh(false)),
             ("seams", sample_mesh(true)),
-            ("plain", Mesh { uvs: None, ..sample_mesh(false) }),
+            (
+                "plain",
+                Mesh {
+                    uvs: None,
+                    ..sample_mesh(false)
+                },
+            ),
         ] {
             let path = dir.path().join(format!("{name}.ply"));
             write_ply(&path, &mesh).unwrap();
@@ -500,7 +546,10 @@ mod tests {
         let data = b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000000\nproperty float x\n\
             property float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n\0\0\0\0";
         let err = parse_err(data);
-        assert!(matches!(&err, MeshError::Parse { detail, .. } if detail.contains("truncated")), "{err:?}");
+        assert!(
+            matches!(&err, MeshError::Parse { detail, .. } if detail.contains("truncated")),
+            "{err:?}"
+        );
         // An element without properties would otherwise loop for its whole count.
         let data = b"ply\nformat binary_little_endian 1.0\nelement junk 18446744073709551615\nend_header\n";
         assert!(matches!(parse_err(data), MeshError::Parse { .. }));
@@ -509,13 +558,21 @@ mod tests {
     #[test]
     fn non_finite_coordinates_are_refused() {
         for bad in [f32::NAN, f32::INFINITY] {
-            assert!(matches!(parse_err(&binary_triangle(bad, [0, 1, 2])), MeshError::NonFinite { vertex: 1, .. }));
+            assert!(matches!(
+                parse_err(&binary_triangle(bad, [0, 1, 2])),
+                MeshError::NonFinite { vertex: 1, .. }
+            ));
         }
         let ascii = |x: &str| {
-            format!("{ASCII_HEADER}0 0 0 0 0 255\n{x} 0 0 1 0 255\n1 1 0.5 1 1 255\n0 1 0 0 1 255\n2 0.5 0 1 0.5 0\n4 0 1 2 3\n3 1 4 2\n0 1\n")
+            format!(
+                "{ASCII_HEADER}0 0 0 0 0 255\n{x} 0 0 1 0 255\n1 1 0.5 1 1 255\n0 1 0 0 1 255\n2 0.5 0 1 0.5 0\n4 0 1 2 3\n3 1 4 2\n0 1\n"
+            )
         };
         // 1e999 overflows f32 to infinity.
-        assert!(matches!(parse_err(ascii("1e999").as_bytes()), MeshError::NonFinite { vertex: 1, .. }));
+        assert!(matches!(
+            parse_err(ascii("1e999").as_bytes()),
+            MeshError::NonFinite { vertex: 1, .. }
+        ));
         // The ASCII number grammar has no NaN literal: refused as a parse error.
         assert!(matches!(parse_err(ascii("nan").as_bytes()), MeshError::Parse { .. }));
         assert!(parse(ascii("-1.5e-3").as_bytes()).is_ok());
@@ -524,7 +581,18 @@ mod tests {
     #[test]
     fn bad_indices_are_refused() {
         let err = parse_err(&binary_triangle(0.0, [0, 1, 3]));
-        assert!(matches!(err, MeshError::IndexOutOfRange { face: 0, index: 3, count: 3, .. }), "{err:?}");
+        assert!(
+            matches!(
+                err,
+                MeshError::IndexOutOfRange {
+                    face: 0,
+                    index: 3,
+                    count: 3,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
         assert!(matches!(parse_err(&binary_triangle(0.0, [0, -1, 2])), MeshError::Parse { .. }));
     }
 
@@ -546,8 +614,7 @@ mod tests {
         assert!(matches!(parse_err(&after_magic), MeshError::Parse { .. }));
         let no_xyz = b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n0 0\n";
         assert!(matches!(parse_err(no_xyz), MeshError::Parse { .. }));
-        let float_indices =
-            b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
+        let float_indices = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
             element face 1\nproperty list uchar float vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
         assert!(matches!(parse_err(float_indices), MeshError::Parse { .. }));
     }

@@ -14,7 +14,7 @@ use rigsynth::dataset::procedural::{generate, GeneratorConfig};
 use rigsynth::dataset::write_dataset;
 use rigsynth::eval::evaluate;
 use rigsynth::model::{save_model, train, TrainSettings};
-use rigsynth::pipeline::job::diagnostics;
+use rigsynth::pipeline::stages::export::diagnostics;
 use rigsynth::synth::rig::expression_indices;
 use rigsynth::synth::{synthesize, Method, ModelContext, SynthSettings};
 

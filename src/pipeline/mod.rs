@@ -1,5 +1,6 @@
 //! Scans to caches without a person at the keyboard: the stages that turn one scan into one
-//! cache ([`job`]), the staged worker pipeline joining them with bounded channels ([`stages`]),
+//! cache, one file each ([`stages`]), one job's settings, errors and the stages in a row
+//! ([`job`]), the staged worker pipeline joining them with bounded channels ([`runner`]),
 //! the expansion of command-line inputs into a sorted, sharded list of scans ([`inputs`]), and
 //! the farm batch run over many scans ([`batch`]).
 //!
@@ -17,4 +18,5 @@ pub mod inputs;
 pub mod job;
 pub mod name_lock;
 pub mod options;
+pub mod runner;
 pub mod stages;

@@ -396,9 +396,31 @@ pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings
         .filter(|(_, &w)| w > 0.0)
         .map(|(r, _)| r * r)
         .collect();
-    let to_scan = a.transform.inverse();
-    let seconds = t.elapsed().as_secs_f64();
-    Ok(RegistrationReport {
+    let rms_mm = (rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt();
+    Ok(similarity_report_from(
+        model,
+        scan,
+        &a.transform,
+        rms_mm,
+        t.elapsed().as_secs_f64(),
+        settings,
+    ))
+}
+
+/// [`similarity_report`] from an alignment already computed (by synthesis, which aligns every
+/// neutral: the pipeline does not align a same-topology scan twice): `to_model` maps the scan
+/// into the model frame, `rms_mm` is the RMS residual over its rigid vertices (mm, model
+/// frame), `seconds` the time the alignment took.
+pub fn similarity_report_from(
+    model: &Model,
+    scan: &Mesh,
+    to_model: &Similarity,
+    rms_mm: f64,
+    seconds: f64,
+    settings: &RegisterSettings,
+) -> RegistrationReport {
+    let to_scan = to_model.inverse();
+    RegistrationReport {
         format: REPORT_FORMAT.into(),
         method: "similarity".into(),
         accepted: true,
@@ -409,7 +431,7 @@ pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings
         init: None,
         transform: (&to_scan).into(),
         scan_mm_per_model_mm: to_scan.scale * settings.scan_units.to_mm(),
-        similarity_rms_mm: Some((rigid.iter().sum::<f64>() / rigid.len().max(1) as f64).sqrt()),
+        similarity_rms_mm: Some(rms_mm),
         model_fit_iterations: 0,
         model_prior: None,
         model_prior_cv: Vec::new(),
@@ -423,7 +445,7 @@ pub fn similarity_report(model: &Model, scan: &Mesh, settings: &RegisterSettings
         }],
         seconds_total: seconds,
         settings: settings.clone(),
-    })
+    }
 }
 
 /// The landmarks of the sidecar `<scan>.landmarks.json` beside `scan_path`: `None` when there

@@ -29,8 +29,13 @@ use crate::mesh::{Mesh, MeshError, Uvs};
 /// Reads a `.gltf` or `.glb` file; external buffers are resolved relative to its folder.
 pub fn read_gltf(path: &Path) -> Result<Mesh, MeshError> {
     let data = read_file(path)?;
-    let base = path.parent().map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p });
-    parse_gltf(&data, base, path)
+    parse_gltf(&data, Some(buffer_folder(path)), path)
+}
+
+/// The folder a `.gltf` file's external buffers are resolved in: the file's own folder (`.`
+/// for a bare file name).
+pub fn buffer_folder(path: &Path) -> &Path {
+    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
 }
 
 /// Parses glTF JSON or GLB data held in memory. External buffer files are looked up in `base`

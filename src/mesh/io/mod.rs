@@ -9,17 +9,16 @@
 //! scales to millimetres. UVs follow the OBJ convention (origin at the bottom-left of the
 //! texture); the glTF reader flips `v` accordingly.
 //!
-//! Writers ([`write_mesh`], [`obj::write_obj`], [`ply::write_ply`]) are atomic: they write
-//! `<path>.tmp` in the same folder, fsync it and rename it over `path`, so a crash never
-//! leaves a half-written mesh under the final name.
+//! Writers ([`write_mesh`], [`obj::write_obj`], [`ply::write_ply`]) are atomic
+//! ([`crate::atomic`]): a crash never leaves a half-written mesh under the final name.
 
 pub mod gltf;
 pub mod obj;
 pub mod ply;
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::io::BufWriter;
+use std::path::Path;
 
 use super::{Mesh, MeshError};
 
@@ -63,6 +62,18 @@ pub fn read_mesh(path: &Path) -> Result<Mesh, MeshError> {
     }
 }
 
+/// Parses the content `data` of the mesh file `path` (already read, e.g. to be hashed from the
+/// same bytes), choosing the reader from the extension of `path` as [`read_mesh`] does. A
+/// `.gltf` file's external buffers are looked up in the folder of `path`.
+pub fn parse_mesh(data: &[u8], path: &Path) -> Result<Mesh, MeshError> {
+    match MeshFormat::from_path(path) {
+        Some(MeshFormat::Obj) => obj::parse_obj(data, path),
+        Some(MeshFormat::Ply) => ply::parse_ply(data, path),
+        Some(MeshFormat::Gltf | MeshFormat::Glb) => gltf::parse_gltf(data, Some(gltf::buffer_folder(path)), path),
+        None => Err(MeshError::UnsupportedFormat { file: path.to_path_buf() }),
+    }
+}
+
 /// Writes `mesh` to `path` atomically. Only OBJ (`.obj`) is written for now; other extensions
 /// give [`MeshError::UnsupportedFormat`]. The mesh is validated first, so no invalid file is
 /// ever produced.
@@ -82,54 +93,24 @@ pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, MeshError> {
     })
 }
 
-/// `<path>.tmp`: the temporary sibling an atomic write goes through.
-fn temp_path(path: &Path) -> Option<PathBuf> {
-    let mut name = path.file_name()?.to_os_string();
-    name.push(".tmp");
-    Some(path.with_file_name(name))
-}
-
-/// Writes a file atomically: `body` fills `<path>.tmp`, which is flushed, fsynced and renamed
-/// to `path`; the containing folder is then fsynced (best effort, Unix). On failure the
-/// temporary file is removed and `path` is left untouched.
+/// Writes a file atomically through [`crate::atomic::write_with`] (the one rule of the crate:
+/// a temporary sibling `.<name>.tmp-<pid>`, fsynced, renamed over `path`, the folder fsynced;
+/// on failure the temporary is removed and `path` is left untouched), with errors as
+/// [`MeshError::Io`] naming `path`.
 pub(crate) fn write_atomic<F>(path: &Path, body: F) -> Result<(), MeshError>
 where
-    F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
+    F: FnOnce(&mut BufWriter<&File>) -> std::io::Result<()>,
 {
-    let io_err = |source| MeshError::Io {
+    crate::atomic::write_with(path, body).map_err(|source| MeshError::Io {
         file: path.to_path_buf(),
         source,
-    };
-    let tmp = temp_path(path).ok_or_else(|| io_err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path has no file name")))?;
-    let result = (|| -> std::io::Result<()> {
-        let mut w = BufWriter::new(File::create(&tmp)?);
-        body(&mut w)?;
-        w.flush()?;
-        let file = w.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
-        drop(file);
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(source) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io_err(source));
-    }
-    #[cfg(unix)]
-    {
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        if let Ok(d) = File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Write;
 
     fn quad() -> Mesh {
         Mesh::from_polygons(
@@ -190,7 +171,7 @@ mod tests {
         std::fs::write(&path, "old content").unwrap();
         write_atomic(&path, |w| w.write_all(b"new content")).unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "new content");
-        assert!(!dir.path().join("out.obj.tmp").exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "only out.obj is left");
     }
 
     #[test]
@@ -205,7 +186,7 @@ mod tests {
         .unwrap_err();
         assert!(matches!(err, MeshError::Io { .. }));
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "old content");
-        assert!(!dir.path().join("out.obj.tmp").exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "only out.obj is left");
     }
 
     #[test]

@@ -130,12 +130,22 @@ pub enum Motion {
 /// Errors of the alignment.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ProcrustesError {
+    /// Two inputs that must correspond point by point differ in length (source and target points,
+    /// points and weights, or an instance and the reference).
     #[error("point sets differ in size ({src} vs {dst})")]
-    SizeMismatch { src: usize, dst: usize },
+    SizeMismatch {
+        /// Length of the source (or instance) point set.
+        src: usize,
+        /// Length of the set it should match: target points, weights or the reference.
+        dst: usize,
+    },
+    /// Fewer than 3 points have a positive weight; the value is how many do.
     #[error("alignment needs at least 3 points with positive weight, got {0}")]
     TooFewPoints(usize),
+    /// The weighted source points have (numerically) zero spread around their centroid.
     #[error("the source points are degenerate (all at one place)")]
     Degenerate,
+    /// The SVD of the 3 × 3 cross-covariance failed to converge (e.g. on non-finite input).
     #[error("the 3 × 3 SVD did not converge")]
     Svd,
 }

@@ -140,9 +140,13 @@ impl IdentitySpace {
 /// `weight · ‖S_v(u) − target‖²` (point-to-point).
 #[derive(Clone, Copy, Debug)]
 pub struct Constraint {
+    /// Template vertex `v` (0-based, `< #V`) the constraint acts on; out of range: ignored.
     pub vertex: u32,
+    /// Where `S_v(u)` should be, model frame (mm).
     pub target: [f64; 3],
+    /// Unit normal `n` of the target surface (point-to-plane), or `None` (point-to-point).
     pub normal: Option<[f64; 3]>,
+    /// Weight of the constraint (dimensionless, `≥ 0`); zero or non-finite: ignored.
     pub weight: f64,
 }
 
@@ -158,9 +162,13 @@ struct LandmarkTerm {
 /// σ, ω (3), τ (3)]`, normal matrix and right-hand side, and the centre `c` of the rotation.
 #[derive(Clone)]
 pub struct PosedSystem {
+    /// Normal matrix `AᵀA` of the weighted rows, `(r_id + 7) × (r_id + 7)`, without the ridge.
     pub ata: Mat<f64>,
+    /// Right-hand side `Aᵀb`, `(r_id + 7) × 1`.
     pub atb: Mat<f64>,
+    /// Centre `c` of the rotation and scale: the centroid of `S(u_now)`, model frame (mm).
     pub centre: [f64; 3],
+    /// Number of usable constraints gathered (each 1 or 3 rows); 0: nothing to solve.
     pub rows: usize,
 }
 
@@ -384,6 +392,7 @@ pub struct ScanFitWeights<'a> {
     pub landmark_weight: f64,
     /// The surface's point-to-point pull relative to its point-to-plane term.
     pub point_weight: f64,
+    /// Rounds (correspondences + Gauss–Newton step) at `prior` before the cross-validation.
     pub iterations: usize,
     /// Candidate priors for the landmark cross-validation after those rounds (empty: none).
     pub prior_candidates: &'a [f64],
@@ -400,6 +409,7 @@ const CV_FOLDS: usize = 5;
 /// One candidate of the prior's cross-validation.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PriorScore {
+    /// The candidate ridge weight (dimensionless, as [`ScanFitWeights::prior`]).
     pub prior: f64,
     /// Mean distance of the withheld landmarks from their targets (model mm).
     pub withheld_mm: f64,
@@ -413,6 +423,7 @@ pub struct ScanFit {
     pub u: Vec<f64>,
     /// Similarity placing `S(u)` onto the scan (model frame → model frame).
     pub placement: crate::mesh::procrustes::Similarity,
+    /// Rounds actually run (fewer than planned when a step was singular).
     pub iterations: usize,
     /// The prior of the last rounds.
     pub prior: f64,

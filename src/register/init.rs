@@ -42,23 +42,48 @@ pub struct InitReport {
 /// Why no initial alignment could be found.
 #[derive(Debug, thiserror::Error)]
 pub enum InitError {
+    /// The similarity fit of the mean face's landmark vertices onto the scan's landmarks leaves
+    /// too large an RMS ([`InitSettings::max_landmark_fit_mm`]) or one landmark too far off
+    /// ([`InitSettings::max_landmark_outlier_mm`]).
     #[error("the landmarks do not fit a face: their best similarity fit leaves {rms_mm:.1} mm RMS (at most {max_mm} mm), worst {worst} at {worst_mm:.1} mm (at most {max_one_mm} mm) — are some swapped or misnamed?")]
     LandmarkFit {
+        /// RMS residual of the fit (model mm).
         rms_mm: f64,
+        /// The RMS limit, [`InitSettings::max_landmark_fit_mm`] (model mm).
         max_mm: f64,
+        /// Name of the landmark with the largest residual.
         worst: String,
+        /// Its residual (model mm).
         worst_mm: f64,
+        /// The per-landmark limit, [`InitSettings::max_landmark_outlier_mm`] (model mm).
         max_one_mm: f64,
     },
+    /// A landmark lies farther from the scan surface than
+    /// [`InitSettings::max_landmark_surface_mm`].
     #[error("landmark {name} is {distance_mm:.1} mm from the scan surface (at most {max_mm} mm): the landmarks contradict the surface")]
-    OffSurface { name: String, distance_mm: f64, max_mm: f64 },
+    OffSurface {
+        /// Name of the landmark farthest from the surface.
+        name: String,
+        /// Its distance to the scan surface (model mm).
+        distance_mm: f64,
+        /// The limit, [`InitSettings::max_landmark_surface_mm`] (model mm).
+        max_mm: f64,
+    },
+    /// The landmark similarity fit itself failed (too few or degenerate landmarks).
     #[error("cannot align the landmarks: {0}")]
     Procrustes(#[from] crate::mesh::procrustes::ProcrustesError),
+    /// Without landmarks, the best candidate orientation's confidence or its margin over a clearly
+    /// different orientation is below [`InitSettings::min_auto_confidence`] /
+    /// [`InitSettings::min_auto_margin`] (both 0 when no candidate could be evaluated).
     #[error("the automatic alignment is not confident: {confidence:.2} of the face lands on the scan (at least {min_confidence} needed), margin to the next orientation {margin:.2} (at least {min_margin}) — give landmarks (<scan>.landmarks.json)")]
     LowConfidence {
+        /// Inlier fraction of the best candidate, in [0, 1] (see [`InitReport::confidence`]).
         confidence: f64,
+        /// Its confidence minus that of the best candidate rotated by more than 30°.
         margin: f64,
+        /// The limit, [`InitSettings::min_auto_confidence`].
         min_confidence: f64,
+        /// The limit, [`InitSettings::min_auto_margin`].
         min_margin: f64,
     },
 }

@@ -37,30 +37,89 @@ pub struct Landmarks {
 /// What is wrong with a landmarks sidecar. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum LandmarkError {
+    /// The sidecar could not be read (missing, unreadable, too large or not UTF-8).
     #[error("{file}: cannot read the landmarks: {source}")]
     Io {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The sidecar path is a symbolic link, a folder or a device rather than a regular file.
     #[error("{file}: a landmarks sidecar must be a regular file beside the scan (not a link, folder or device)")]
-    NotRegular { file: PathBuf },
+    NotRegular {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+    },
+    /// The text is not the sidecar's JSON: syntax, unknown fields, a point without exactly 3
+    /// numeric coordinates.
     #[error("{file}: not a landmarks file: {detail}")]
-    Parse { file: PathBuf, detail: String },
+    Parse {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+        /// What is wrong, human-readable (the JSON parser's message or the bad landmark).
+        detail: String,
+    },
+    /// The `format` tag is not [`LANDMARKS_FORMAT`].
     #[error("{file}: format is {found:?}, expected \"{LANDMARKS_FORMAT}\"")]
-    Format { file: PathBuf, found: String },
+    Format {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+        /// The `format` tag the file has.
+        found: String,
+    },
+    /// The `units` are none of `mm`, `cm`, `m`.
     #[error("{file}: unknown units {found:?} (use mm, cm or m)")]
-    Units { file: PathBuf, found: String },
+    Units {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+        /// The `units` string the file has.
+        found: String,
+    },
+    /// A landmark has a NaN or infinite coordinate (or a JSON `null`).
     #[error("{file}: landmark {name:?} has a NaN or infinite coordinate")]
-    NonFinite { file: PathBuf, name: String },
+    NonFinite {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+        /// Name of the landmark.
+        name: String,
+    },
+    /// A landmark name is not among the model's template landmarks (or its vertex is not in the
+    /// template).
     #[error("{file}: unknown landmark {name:?}: the model's landmarks are {known}")]
-    Unknown { file: PathBuf, name: String, known: String },
+    Unknown {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+        /// The unknown name.
+        name: String,
+        /// The model's landmark names, comma-separated.
+        known: String,
+    },
+    /// Fewer than [`MIN_LANDMARKS`] landmarks in the file (or usable on the model).
     #[error("{file}: {got} landmarks, at least {MIN_LANDMARKS} needed")]
-    TooFew { file: PathBuf, got: usize },
+    TooFew {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+        /// How many there are.
+        got: usize,
+    },
+    /// The model itself has fewer than [`MIN_LANDMARKS`] template landmarks, so no sidecar can be
+    /// used with it.
     #[error("{file}: the model has only {got} landmarks, at least {MIN_LANDMARKS} are needed to register with landmarks")]
-    ModelTooFew { file: PathBuf, got: usize },
+    ModelTooFew {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+        /// How many template landmarks the model has.
+        got: usize,
+    },
+    /// The landmark points are (nearly) collinear: the second principal extent below 1% of the
+    /// first, so they fix no rotation.
     #[error("{file}: the landmarks are (nearly) collinear; they cannot fix a rotation")]
-    Collinear { file: PathBuf },
+    Collinear {
+        /// Path of the sidecar (`<landmarks>` for landmarks not read from a file).
+        file: PathBuf,
+    },
 }
 
 #[derive(serde::Deserialize)]

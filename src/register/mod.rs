@@ -52,6 +52,7 @@ pub struct RegisterSettings {
     /// Units of the scan's coordinates (landmarks are converted to them; the automatic
     /// initialisation starts at the face size these units imply).
     pub scan_units: Units,
+    /// Settings of the initial model → scan similarity ([`init`]): from landmarks or automatic.
     pub init: InitSettings,
     /// Rounds of the identity-space fit to the scan (0: start the non-rigid ICP from the mean
     /// face).
@@ -72,9 +73,12 @@ pub struct RegisterSettings {
     /// Rounds of the identity-space fit after the cross-validated prior was chosen.
     #[serde(default = "default_model_prior_rounds")]
     pub model_prior_rounds: usize,
+    /// Settings of the optimal-step non-rigid ICP ([`nicp`]): stiffness schedule, correspondence
+    /// rejection, landmark weight.
     pub nicp: NicpSettings,
     /// Rings by which the trusted region is shrunk around untrusted vertices before filling.
     pub trust_erosion_rings: usize,
+    /// The quality gates beyond which a registration is refused ([`RegisterError::Quality`]).
     pub quality: QualityThresholds,
 }
 
@@ -107,9 +111,11 @@ fn default_model_prior_rounds() -> usize {
 /// A similarity as stored in reports.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TransformReport {
+    /// Uniform scale `s > 0`: scan units per model-frame mm for the model → scan transform.
     pub scale: f64,
     /// Row-major 3 × 3.
     pub rotation: [[f64; 3]; 3],
+    /// Translation `t`, in the target frame's units (the scan's for model → scan).
     pub translation: [f64; 3],
 }
 
@@ -126,7 +132,10 @@ impl From<&Similarity> for TransformReport {
 /// Seconds of one stage.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StageTime {
+    /// Name of the stage: `"prepare"`, `"init"`, `"model_fit"`, `"nicp"` (with its parts
+    /// `"nicp.factor_solve"` and `"nicp.correspond"`), `"fill"`, `"quality"`, or `"similarity"`.
     pub stage: String,
+    /// Wall-clock time of the stage, seconds.
     pub seconds: f64,
 }
 
@@ -140,11 +149,15 @@ pub struct RegistrationReport {
     pub method: String,
     /// Passed every quality gate.
     pub accepted: bool,
+    /// Number of vertices `#S` of the input scan.
     pub scan_vertices: usize,
+    /// Number of faces of the input scan (polygons as read, not triangles).
     pub scan_faces: usize,
     /// Scan vertices on a border (never used as targets).
     pub scan_border_vertices: usize,
+    /// Number of vertices `#V` of the model template (and of the registered mesh).
     pub template_vertices: usize,
+    /// How the initial similarity was found and how confident it is; `None` for `"similarity"`.
     pub init: Option<InitReport>,
     /// Model frame → scan frame.
     pub transform: TransformReport,
@@ -165,12 +178,15 @@ pub struct RegistrationReport {
     pub nicp_levels: Vec<LevelReport>,
     /// Non-rigid ICP iterations over all levels.
     pub iterations: usize,
+    /// The measured quality of the result (model mm); `None` for `"similarity"`.
     pub quality: Option<Quality>,
     /// The quality gates that failed (empty when accepted).
     pub failures: Vec<String>,
     /// Seconds per stage, in order.
     pub stages: Vec<StageTime>,
+    /// Wall-clock time of the whole registration, seconds.
     pub seconds_total: f64,
+    /// The settings the registration ran with.
     pub settings: RegisterSettings,
 }
 
@@ -179,31 +195,44 @@ pub struct RegistrationReport {
 pub struct Registration {
     /// The scan in the template's topology (and UVs), in the scan's frame and units.
     pub mesh: Mesh,
+    /// What the registration did and its quality (accepted: every gate passed).
     pub report: RegistrationReport,
 }
 
 /// Why a scan could not be registered.
 #[derive(Debug, thiserror::Error)]
 pub enum RegisterError {
+    /// The scan has no vertices or no faces.
     #[error("the scan is empty (no vertices or no faces)")]
     Empty,
+    /// A scan in another topology has fewer than [`MIN_SCAN_VERTICES`] vertices; the value is how
+    /// many it has.
     #[error("the scan has {0} vertices: too few for a face scan (at least {MIN_SCAN_VERTICES})")]
     TooFewVertices(usize),
+    /// A scan coordinate is NaN or infinite; the value is the first such vertex.
     #[error("the scan has a NaN or infinite coordinate at vertex {0}")]
     NonFinite(usize),
+    /// A face has fewer than 3 corners or a vertex index out of range; the value is the face.
     #[error("the scan has a face with an index out of range (face {0})")]
     BadFace(usize),
+    /// The landmarks could not be read or resolved against the model.
     #[error("{0}")]
     Landmarks(#[from] LandmarkError),
+    /// No initial model → scan similarity was found (from landmarks or automatically).
     #[error("initial alignment: {0}")]
     Init(#[from] InitError),
+    /// The robust similarity of a same-topology scan onto the model failed.
     #[error("cannot align the scan to the model: {0}")]
     Align(#[from] ProcrustesError),
+    /// A sparse factorisation of the non-rigid ICP or of the fill failed.
     #[error("the non-rigid registration failed: {0}")]
     Sparse(#[from] SparseError),
+    /// The registration ran but failed a quality gate of [`QualityThresholds`].
     #[error("registration refused: {}", .failures.join("; "))]
     Quality {
+        /// The gates that failed, each with its measured value and threshold.
         failures: Vec<String>,
+        /// The full report of the refused registration (also given by [`RegisterError::report`]).
         report: Box<RegistrationReport>,
     },
 }

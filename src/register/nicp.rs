@@ -68,7 +68,11 @@ impl Default for NicpSettings {
 /// What one stiffness level did.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LevelReport {
+    /// The level's stiffness `α`, from [`NicpSettings::stiffness`] (dimensionless, per unit of
+    /// resolution).
     pub stiffness: f64,
+    /// Iterations (correspondences + solve) the level ran, at most
+    /// [`NicpSettings::iterations_per_level`].
     pub iterations: usize,
     /// Fraction of template vertices with an accepted correspondence at the last iteration.
     pub valid_fraction: f64,
@@ -81,6 +85,7 @@ pub struct LevelReport {
     pub factorizations: usize,
     /// Preconditioned conjugate-gradient iterations of the level's other solves.
     pub pcg_iterations: usize,
+    /// Wall-clock time of the level, seconds.
     pub seconds: f64,
 }
 
@@ -90,6 +95,7 @@ pub struct NicpResult {
     pub points: Vec<[f64; 3]>,
     /// Correspondences of the final points.
     pub final_correspondences: Correspondences,
+    /// One report per stiffness level, in the order of the schedule.
     pub levels: Vec<LevelReport>,
     /// Seconds spent in the sparse factorisations and solves.
     pub solve_seconds: f64,

@@ -16,15 +16,18 @@ pub struct Quality {
     /// Result → scan: distance of every face-region vertex that has scan surface under it (its
     /// closest scan point is not beyond a border) to that surface: mean and 95th percentile.
     pub result_to_scan_mean_mm: f64,
+    /// 95th percentile of the result → scan distances (model mm).
     pub result_to_scan_p95_mm: f64,
     /// Scan → result: distance of every scan vertex whose closest result vertex is a trusted,
     /// interior face vertex, to the result surface: mean and 95th percentile.
     pub scan_to_result_mean_mm: f64,
+    /// 95th percentile of the scan → result distances (model mm).
     pub scan_to_result_p95_mm: f64,
     /// Scan vertices counted in the scan → result figures.
     pub scan_vertices_compared: usize,
     /// Landmark error: distance between each landmark and its template vertex on the result.
     pub landmark_mean_mm: Option<f64>,
+    /// Largest landmark error (model mm); `None` without landmarks.
     pub landmark_max_mm: Option<f64>,
     /// Fraction of face-region vertices registered to the scan (the rest was filled in).
     pub coverage: f64,
@@ -42,14 +45,26 @@ pub struct Quality {
 /// Refusal thresholds (model mm; documented defaults).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct QualityThresholds {
+    /// Largest accepted [`Quality::result_to_scan_mean_mm`] (model mm; default 1).
     pub max_result_to_scan_mean_mm: f64,
+    /// Largest accepted [`Quality::result_to_scan_p95_mm`] (model mm; default 3).
     pub max_result_to_scan_p95_mm: f64,
+    /// Largest accepted [`Quality::scan_to_result_mean_mm`] (model mm; default 1).
     pub max_scan_to_result_mean_mm: f64,
+    /// Largest accepted [`Quality::scan_to_result_p95_mm`] (model mm; default 3).
     pub max_scan_to_result_p95_mm: f64,
+    /// Largest accepted [`Quality::landmark_mean_mm`] (model mm; default 3); not checked
+    /// without landmarks.
     pub max_landmark_mean_mm: f64,
+    /// Largest accepted [`Quality::landmark_max_mm`] (model mm; default 8); not checked without
+    /// landmarks.
     pub max_landmark_max_mm: f64,
+    /// Smallest accepted [`Quality::coverage`] (fraction in [0, 1]; default 0.5).
     pub min_coverage: f64,
+    /// Largest accepted [`Quality::model_residual_mm`] (model mm; default 4).
     pub max_model_residual_mm: f64,
+    /// Largest accepted [`Quality::identity_z`] (training spreads; default 4); not checked
+    /// when the identity fit gave none.
     #[serde(default = "default_max_identity_z")]
     pub max_identity_z: f64,
 }
@@ -143,6 +158,7 @@ pub fn mean_p95(values: &mut [f64]) -> (f64, f64) {
 
 /// Everything [`measure`] needs.
 pub struct Measure<'a> {
+    /// The model template (`#V` vertices): the faces of the result and its borders.
     pub template: &'a Mesh,
     /// `#V` final points (model frame).
     pub result: &'a [[f64; 3]],
@@ -154,6 +170,7 @@ pub struct Measure<'a> {
     pub model_fit: &'a [[f64; 3]],
     /// `(template vertex, model-frame point)`.
     pub landmarks: &'a [(u32, [f64; 3])],
+    /// The scan surface with the final model → scan similarity (closest points in the model frame).
     pub target: &'a Target<'a>,
     /// [`crate::register::identity::IdentitySpace::plausibility`] of the scan's identity fit.
     pub identity_z: Option<f64>,

@@ -21,6 +21,8 @@ pub struct RawScan {
     pub extra_geometry: bool,
     /// Shuffle vertex and face order.
     pub shuffle: bool,
+    /// Seed of the random generator (ChaCha8) of the noise and the shuffle: the same seed gives
+    /// the same scan.
     pub seed: u64,
 }
 

@@ -194,6 +194,7 @@ impl Correspondences {
 
 /// The scan surface seen from the model frame: queries and answers in model coordinates.
 pub struct Target<'a> {
+    /// The scan surface, in the scan's frame and units.
     pub surface: &'a Surface,
     /// Model frame → scan frame.
     pub to_scan: Similarity,
@@ -201,6 +202,7 @@ pub struct Target<'a> {
 }
 
 impl<'a> Target<'a> {
+    /// The scan `surface` seen through `to_scan` (model frame → scan frame).
     pub fn new(surface: &'a Surface, to_scan: Similarity) -> Target<'a> {
         Target {
             surface,

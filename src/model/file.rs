@@ -32,24 +32,58 @@ const META_KEY: &str = "rigsynth";
 /// Errors of reading and writing model files; each names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelFileError {
+    /// The file could not be opened, read or written (not a regular file, too large, disk full, …).
     #[error("{file}: cannot access the model file: {source}")]
     Io {
+        /// Path of the model file, as given.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The file has no valid safetensors header.
     #[error("{file}: not a rigsynth model (not a safetensors file: {detail})")]
-    NotSafetensors { file: PathBuf, detail: String },
+    NotSafetensors {
+        /// Path of the model file, as given.
+        file: PathBuf,
+        /// The safetensors reader's message.
+        detail: String,
+    },
+    /// The safetensors header has no `rigsynth` metadata key (a safetensors file of another tool).
     #[error("{file}: not a rigsynth model (no \"rigsynth\" metadata)")]
-    NoMetadata { file: PathBuf },
+    NoMetadata {
+        /// Path of the model file, as given.
+        file: PathBuf,
+    },
+    /// The metadata's `format` is not [`MODEL_FORMAT`] (a model of another rigsynth version).
     #[error(
         "{file}: model format {found:?} is not supported by this rigsynth (reads {MODEL_FORMAT:?}); retrain the model with this version"
     )]
-    Version { file: PathBuf, found: String },
+    Version {
+        /// Path of the model file, as given.
+        file: PathBuf,
+        /// The `format` the file has (`"(none)"` when missing).
+        found: String,
+    },
+    /// The metadata or an array is invalid: not JSON, a missing array, a wrong type or shape, data
+    /// beyond the end of the file.
     #[error("{file}: corrupt model: {what}")]
-    Corrupt { file: PathBuf, what: String },
+    Corrupt {
+        /// Path of the model file, as given.
+        file: PathBuf,
+        /// What is wrong, human-readable.
+        what: String,
+    },
+    /// With verification, the content hash recomputed over the file differs from the stored one.
     #[error("{file}: content hash mismatch (stored {stored}, computed {computed}): the file was modified or damaged")]
-    Hash { file: PathBuf, stored: String, computed: String },
+    Hash {
+        /// Path of the model file, as given.
+        file: PathBuf,
+        /// The hash stored in the metadata (sha256, hex).
+        stored: String,
+        /// The hash computed over what was read (sha256, hex).
+        computed: String,
+    },
 }
 
 /// One array to write.

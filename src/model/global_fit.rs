@@ -26,8 +26,16 @@ pub struct GlobalFit {
 /// Errors of the fit.
 #[derive(Debug, thiserror::Error)]
 pub enum GlobalFitError {
+    /// The target neutral's vertex count differs from the model's `#V`.
     #[error("the neutral has {got} vertices, the model {want}")]
-    VertexCount { got: usize, want: usize },
+    VertexCount {
+        /// Vertices of the target neutral.
+        got: usize,
+        /// Vertices `#V` of the model.
+        want: usize,
+    },
+    /// The regularised normal equations `AᵀA + λ s² I` of Eq. 4 are not positive definite (e.g.
+    /// a zero prior with a rank-deficient `A`, or a non-finite target).
     #[error("the global fit's normal equations are singular")]
     Singular,
 }

@@ -45,15 +45,21 @@ pub struct LocalModel {
 /// Errors of local model training.
 #[derive(Debug, thiserror::Error)]
 pub enum LocalModelError {
+    /// The generalized Procrustes alignment of a patch's instances (Eq. 8) failed.
     #[error("patch {patch}: Procrustes alignment failed: {source}")]
     Align {
+        /// Index of the patch in the layout.
         patch: usize,
+        /// Why the alignment failed.
         #[source]
         source: ProcrustesError,
     },
+    /// The HOSVD of a patch's local tensor failed.
     #[error("patch {patch}: {source}")]
     Tucker {
+        /// Index of the patch in the layout.
         patch: usize,
+        /// Why the decomposition failed.
         #[source]
         source: TuckerError,
     },

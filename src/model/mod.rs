@@ -53,6 +53,8 @@ pub struct ModelInfo {
     pub settings: TrainSettings,
     /// Where the patch layout and markers came from: "dataset" or "automatic".
     pub patch_source: String,
+    /// Where the markers (Eq. 7's sparse samples) came from: "dataset" (the dataset's
+    /// `markers`) or "automatic" ([`markers::choose_markers`]).
     pub marker_source: String,
     /// Per patch: kept local (identity, expression) ranks.
     pub local_ranks: Vec<(usize, usize)>,
@@ -107,6 +109,8 @@ impl ModelInfo {
 /// A trained global-local model.
 #[derive(Clone, Debug)]
 pub struct Model {
+    /// Everything that is not an array: names, settings, selections, the content hash (the
+    /// file's `rigsynth` metadata).
     pub info: ModelInfo,
     /// Topology, UVs, and the template points (mm).
     pub template: Mesh,

@@ -46,23 +46,70 @@ pub struct PatchLayout {
 /// Errors of patch layouts.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum PatchError {
+    /// A layout's label list does not have one label per template vertex.
     #[error("the patch layout has {got} labels but the template has {want} vertices")]
-    LabelCount { got: usize, want: usize },
+    LabelCount {
+        /// Number of labels given.
+        got: usize,
+        /// Vertices `#V` of the template.
+        want: usize,
+    },
+    /// A patch id below the largest one labels no vertex (ids must be `0..n`, all used).
     #[error("patch ids must be 0..{count} with none missing; patch {missing} has no vertex")]
-    MissingPatch { missing: usize, count: usize },
+    MissingPatch {
+        /// The first unused patch id.
+        missing: usize,
+        /// Number of patches `n` implied by the largest id.
+        count: usize,
+    },
+    /// A patch labels fewer than 4 vertices (before growth).
     #[error("patch {patch} has only {count} vertices (at least 4 are needed)")]
-    TooSmall { patch: usize, count: usize },
+    TooSmall {
+        /// Id of the patch.
+        patch: usize,
+        /// Vertices it labels.
+        count: usize,
+    },
+    /// An automatic layout was asked for more patches than `#V / 8` (or no connected part of the
+    /// template is large enough for one).
     #[error("asked for {asked} patches but the template has only {vertices} vertices (a patch needs at least 8); use fewer --patches")]
-    TooMany { asked: usize, vertices: usize },
+    TooMany {
+        /// Number of patches asked for.
+        asked: usize,
+        /// Vertices `#V` of the template.
+        vertices: usize,
+    },
+    /// An automatic layout was asked for 0 patches.
     #[error("at least one patch is needed (--patches 0)")]
     ZeroPatches,
 
+    /// The template has more connected parts large enough for a patch than patches were asked
+    /// for (every such part needs one of its own).
     #[error("the template has {components} separate parts large enough for a patch, more than the {asked} patches asked for; use --patches {components} or more")]
-    Components { components: usize, asked: usize },
+    Components {
+        /// Connected parts of at least `#V / (8 · asked)` (and 4) vertices.
+        components: usize,
+        /// Number of patches asked for.
+        asked: usize,
+    },
+    /// A label is not below the template's vertex count (so ids cannot be `0..n` with none
+    /// missing).
     #[error("patch id {id} is not below the vertex count {vertices}; ids must be 0..n with none missing")]
-    LabelRange { id: u32, vertices: usize },
+    LabelRange {
+        /// The offending patch id.
+        id: u32,
+        /// Vertices `#V` of the template.
+        vertices: usize,
+    },
+    /// The per-vertex motion given to the automatic layout does not have one value per template
+    /// vertex.
     #[error("motion has {got} entries, the template {want} vertices")]
-    MotionCount { got: usize, want: usize },
+    MotionCount {
+        /// Number of motion values given.
+        got: usize,
+        /// Vertices `#V` of the template.
+        want: usize,
+    },
 }
 
 impl PatchLayout {

@@ -22,6 +22,7 @@ use crate::model::tucker::Truncation;
 /// One candidate of the leave-one-identity-out selection.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PriorCandidate {
+    /// The candidate prior weight `λ` of Eq. 4 (dimensionless, relative to `s²`).
     pub prior: f64,
     /// Mean vertex distance (mm) of the coarse motion from the left-out identities' expressions.
     pub held_out_mm: f64,

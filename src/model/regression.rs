@@ -122,12 +122,17 @@ pub struct RegressionInfo {
 /// Errors of the regression.
 #[derive(Debug, thiserror::Error)]
 pub enum RegressionError {
+    /// An automatic region layout could not be built (e.g. more regions than the template allows).
     #[error("region layout: {0}")]
     Layout(#[from] PatchError),
+    /// Fewer than 3 training identities; the value is how many the model has.
     #[error("the regression needs at least 3 training identities, the model has {0}")]
     TooFewIdentities(usize),
+    /// The symmetric eigen-decomposition of a region's kernel `K_r` did not converge.
     #[error("the region kernel's eigen-decomposition failed")]
     Eigen,
+    /// Region labels do not fit the model (a layout not labelling `#V` vertices, more regions than
+    /// vertices) or the selection had nothing to try; the value says which.
     #[error("stored region labels are inconsistent: {0}")]
     Labels(String),
 }
@@ -212,7 +217,9 @@ pub struct Region {
 
 /// The region systems of a set of layouts (`labels`: per layout, `#V` region labels).
 pub struct RegionSystems {
+    /// Per layout, `#V` region labels (one region id per template vertex).
     pub labels: Vec<Vec<u32>>,
+    /// Per layout, its non-empty regions in label order, each with its kernel factored.
     pub layouts: Vec<Vec<Region>>,
 }
 

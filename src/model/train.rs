@@ -79,20 +79,37 @@ impl Default for TrainSettings {
 /// Errors of training.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// An identity to exclude is not in the dataset; the value is its name.
     #[error("--exclude names identity {0:?}, which the dataset does not have")]
     UnknownExclude(String),
+    /// After exclusions the dataset has fewer than 2 identities or 2 expressions.
     #[error("training needs at least 2 identities and 2 expressions, got {identities} × {expressions}")]
-    TooSmall { identities: usize, expressions: usize },
+    TooSmall {
+        /// Identities left for training.
+        identities: usize,
+        /// Expressions of the dataset (neutral included).
+        expressions: usize,
+    },
+    /// The HOSVD of the global model (Eq. 3) failed.
     #[error("global model: {0}")]
     Global(#[from] TuckerError),
+    /// The dataset's patch layout is invalid, or no automatic one could be built (§6.2).
     #[error("patch layout: {0}")]
     Patches(#[from] PatchError),
+    /// Training a patch's local model (Eq. 8) failed.
     #[error("local models: {0}")]
     Local(#[from] LocalModelError),
+    /// The regional regression (`local-regression`) could not be set up or selected.
     #[error("regional regression: {0}")]
     Regression(#[from] RegressionError),
+    /// A marker of the dataset is not a template vertex index.
     #[error("marker {marker} is not a template vertex (the template has {vertices})")]
-    Marker { marker: u32, vertices: usize },
+    Marker {
+        /// The offending marker (0-based vertex index).
+        marker: u32,
+        /// Vertices `#V` of the template.
+        vertices: usize,
+    },
 }
 
 /// The dataset without the identities named in `exclude`.

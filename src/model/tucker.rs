@@ -63,10 +63,25 @@ pub struct Tucker {
 /// Errors of the decomposition.
 #[derive(Debug, thiserror::Error)]
 pub enum TuckerError {
+    /// The data's length is not the product of the stated tensor dimensions.
     #[error("tensor size {len} is not F·#I·#E = {f}·{i}·{e}")]
-    Shape { len: usize, f: usize, i: usize, e: usize },
+    Shape {
+        /// Number of values in the data.
+        len: usize,
+        /// Features `F` per shape (`3#V`, or `3#Vi` for a patch).
+        f: usize,
+        /// Identities `#I`.
+        i: usize,
+        /// Expressions `#E`.
+        e: usize,
+    },
+    /// The symmetric eigen-decomposition of a mode's Gram matrix did not converge (e.g. on
+    /// non-finite data).
     #[error("the eigen-decomposition of the {mode} Gram matrix failed")]
-    Eigen { mode: &'static str },
+    Eigen {
+        /// Which mode: `"identity"` or `"expression"`.
+        mode: &'static str,
+    },
 }
 
 impl Tucker {

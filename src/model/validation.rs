@@ -86,10 +86,17 @@ pub struct ValidationSettings {
     pub global_prior: Vec<f64>,
     /// Candidate priors of the `global` [VT02] baseline's own fit.
     pub vt02_prior: Vec<f64>,
+    /// Candidate priors of the per-patch identity fits (Eq. 11; dimensionless).
     pub identity_prior: Vec<f64>,
+    /// Candidate motion fades (model mm; 0: off): below about this much global-model motion the
+    /// local correction fades out to the coarse shape.
     pub motion_fade_mm: Vec<f64>,
+    /// Candidate weights of the coarse shape at non-marker vertices in the sparse step, relative
+    /// to a marker (0: markers only, as in the paper).
     pub coarse_weight: Vec<f64>,
+    /// Candidate overlap weights `λ_O` (Eq. 15; paper 0.1).
     pub lambda_overlap: Vec<f64>,
+    /// Candidate subspace-consistency weights `λ_C` (Eq. 16; paper 0.3).
     pub lambda_consistency: Vec<f64>,
 }
 

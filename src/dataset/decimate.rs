@@ -20,10 +20,19 @@ use crate::mesh::Mesh;
 /// Errors of the decimation.
 #[derive(Debug, thiserror::Error)]
 pub enum DecimateError {
+    /// The template triangulates to no triangles.
     #[error("the dataset has no triangles to simplify")]
     Empty,
+    /// The simplifier kept fewer than one triangle or 4 vertices.
     #[error("simplifying {from} vertices towards {target} kept only {kept} triangles")]
-    Degenerate { from: usize, target: usize, kept: usize },
+    Degenerate {
+        /// Vertices `#V` of the full template.
+        from: usize,
+        /// The vertex count asked for (`max_vertices`).
+        target: usize,
+        /// Triangles the simplifier kept.
+        kept: usize,
+    },
 }
 
 /// The dataset on about `max_vertices` of its vertices (itself, cloned, when it has no more).

@@ -66,10 +66,15 @@ pub const DEFAULT_EXPRESSIONS: [&str; 23] = [
 /// Errors of assembling the ICT dataset.
 #[derive(Debug, thiserror::Error)]
 pub enum IctError {
+    /// A file of the ICT-FaceKit folder could not be read: its path and the I/O error.
     #[error("{0}: cannot read: {1}")]
     Io(PathBuf, std::io::Error),
+    /// A file has unexpected content (a binary array of the wrong size, `meta.json` not JSON or
+    /// without 68 landmarks and 53 expressions, an unknown expression asked for): the path and
+    /// what is wrong.
     #[error("{0}: {1}")]
     Invalid(PathBuf, String),
+    /// The template mesh `template.obj` could not be read.
     #[error("{0}")]
     Mesh(#[from] crate::mesh::MeshError),
 }

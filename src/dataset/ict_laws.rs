@@ -44,11 +44,17 @@ impl IctLaw {
 /// What one identity's law needs: generic and identity neutrals (`#V`, mm), the identity's
 /// normals, the generic normals, the two-rings, the landmarks (Multi-PIE 68 vertex indices).
 pub struct IdentityShape<'a> {
+    /// `#V` points of ICT-FaceKit's generic neutral (mm).
     pub generic: &'a [[f64; 3]],
+    /// `#V` points of this identity's neutral (mm).
     pub neutral: &'a [[f64; 3]],
+    /// `#V` unit vertex normals of this identity's neutral.
     pub normals: &'a [[f64; 3]],
+    /// `#V` unit vertex normals of the generic neutral.
     pub generic_normals: &'a [[f64; 3]],
+    /// Per vertex, its two-ring neighbours (vertex indices, the vertex itself excluded).
     pub two_rings: &'a [Vec<u32>],
+    /// The 68 Multi-PIE landmarks as template vertex indices, in Multi-PIE order.
     pub landmarks: &'a [u32],
 }
 
@@ -101,8 +107,13 @@ pub fn tissue_shape(s: &IdentityShape<'_>, thickness: &[f64], de: &[[f64; 3]]) -
 
 /// Per identity: the jaw hinge (mm) and the lip-thickness ratio to the generic face.
 pub struct Mechanics {
+    /// The identity's jaw hinge (mm): between landmarks 0 and 16, 30% of the depth to the chin
+    /// behind them.
     pub hinge: [f64; 3],
+    /// The same hinge on the generic neutral (mm).
     pub generic_hinge: [f64; 3],
+    /// The identity's lip thickness (landmarks 51–62 plus 57–66) over the generic face's
+    /// (dimensionless, 1 = generic).
     pub lip_ratio: f64,
     /// Lip region weight per vertex (1 at the lips, falling off over 12 mm).
     pub lip_mask: Vec<f64>,

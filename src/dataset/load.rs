@@ -30,14 +30,25 @@ impl fmt::Display for Problem {
 /// Errors of [`load_dataset`].
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    /// The folder could not be read as a dataset, or something in it is wrong; every problem
+    /// found is listed.
     #[error("{dir}: the dataset has {} problem(s):\n{}", problems.len(), problems.iter().map(|p| format!("  - {p}")).collect::<Vec<_>>().join("\n"))]
-    Invalid { dir: PathBuf, problems: Vec<Problem> },
+    Invalid {
+        /// The dataset folder, as given.
+        dir: PathBuf,
+        /// Every problem found, each with its file (at least one).
+        problems: Vec<Problem>,
+    },
 }
 
 /// The outcome of checking a dataset: the dataset when it could be read at all, and every problem.
 #[derive(Debug)]
 pub struct CheckOutcome {
+    /// The dataset (in mm) when `dataset.json` and the template could be read, even if problems
+    /// were found in the shapes, landmarks or patches (those shapes are left zero); `None`
+    /// otherwise.
     pub dataset: Option<Dataset>,
+    /// Every problem found, in a deterministic order; empty: the dataset is valid.
     pub problems: Vec<Problem>,
 }
 

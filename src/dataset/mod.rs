@@ -27,8 +27,11 @@ pub const DATASET_FORMAT: &str = "rigsynth.dataset/1";
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Units {
+    /// Millimetres (`"mm"`; 1 mm per unit), rigsynth's internal unit.
     Mm,
+    /// Centimetres (`"cm"`; 10 mm per unit).
     Cm,
+    /// Metres (`"m"`; 1000 mm per unit).
     M,
 }
 

@@ -13,10 +13,19 @@ use crate::mesh::io::write_mesh;
 /// Errors of [`write_dataset`].
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
+    /// The target path exists and is not an empty folder (or cannot be listed); the value is
+    /// the path.
     #[error("{0}: exists and is not an empty folder; choose a new --out")]
     Exists(PathBuf),
+    /// Creating, writing, syncing or renaming a file or folder failed; nothing is left at the
+    /// target path.
     #[error("{file}: cannot write: {message}")]
-    Io { file: PathBuf, message: String },
+    Io {
+        /// The file or folder that failed (often inside the temporary sibling folder).
+        file: PathBuf,
+        /// The error's message (I/O, mesh writer or JSON).
+        message: String,
+    },
 }
 
 /// Writes `ds` (in mm) to `dir`, which must not exist or be empty: `dataset.json`,

@@ -79,20 +79,63 @@ impl Default for GeneratorConfig {
 /// Why a configuration cannot be generated.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum GeneratorError {
+    /// [`GeneratorConfig::vertices`] is below [`MIN_VERTICES`].
     #[error("too few vertices: {requested} requested, at least {min} needed")]
-    TooFewVertices { requested: usize, min: usize },
+    TooFewVertices {
+        /// The vertex count asked for.
+        requested: usize,
+        /// The smallest supported, [`MIN_VERTICES`].
+        min: usize,
+    },
+    /// [`GeneratorConfig::vertices`] is above [`MAX_VERTICES`].
     #[error("too many vertices: {requested} requested, at most {max} supported")]
-    TooManyVertices { requested: usize, max: usize },
+    TooManyVertices {
+        /// The vertex count asked for.
+        requested: usize,
+        /// The largest supported, [`MAX_VERTICES`].
+        max: usize,
+    },
+    /// [`GeneratorConfig::expressions`] is below 2 (the neutral and one more).
     #[error("too few expressions: {requested} requested, at least {min} (neutral and one more) needed")]
-    TooFewExpressions { requested: usize, min: usize },
+    TooFewExpressions {
+        /// The expression count asked for.
+        requested: usize,
+        /// The smallest supported: 2.
+        min: usize,
+    },
+    /// [`GeneratorConfig::expressions`] exceeds the generator's named expressions.
     #[error("too many expressions: {requested} requested, the generator has {max}")]
-    TooManyExpressions { requested: usize, max: usize },
+    TooManyExpressions {
+        /// The expression count asked for.
+        requested: usize,
+        /// Expressions the generator has, `expression_names().len()`.
+        max: usize,
+    },
+    /// [`GeneratorConfig::identities`] is 0.
     #[error("too few identities: {requested} requested, at least {min} needed")]
-    TooFewIdentities { requested: usize, min: usize },
+    TooFewIdentities {
+        /// The identity count asked for.
+        requested: usize,
+        /// The smallest supported: 1.
+        min: usize,
+    },
+    /// [`GeneratorConfig::identities`] is above [`MAX_IDENTITIES`].
     #[error("too many identities: {requested} requested, at most {max} supported")]
-    TooManyIdentities { requested: usize, max: usize },
+    TooManyIdentities {
+        /// The identity count asked for.
+        requested: usize,
+        /// The largest supported, [`MAX_IDENTITIES`].
+        max: usize,
+    },
+    /// The shape tensor (`#I · #E · 3 · #V`, with 10% allowance for the grid's rounding) would
+    /// exceed [`MAX_SHAPE_FLOATS`].
     #[error("dataset too large: {floats} shape values (at most {max})")]
-    TooLarge { floats: u128, max: usize },
+    TooLarge {
+        /// Estimated number of f32 shape values.
+        floats: u128,
+        /// The largest supported, [`MAX_SHAPE_FLOATS`].
+        max: usize,
+    },
 }
 
 /// All expression names the generator knows, in tensor order: `"neutral"` first, then ARKit

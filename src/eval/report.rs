@@ -6,7 +6,10 @@ use std::collections::BTreeMap;
 /// Mean errors of one group of shapes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GroupErrors {
+    /// Mean over the group's shapes of the per-shape mean vertex distance to the ground truth (mm).
     pub position_error_mm: f64,
+    /// Mean over the group's shapes of the per-shape mean vertex-normal angle to the ground truth
+    /// (degrees).
     pub normal_error_deg: f64,
 }
 
@@ -15,11 +18,13 @@ pub struct GroupErrors {
 pub struct MethodReport {
     /// Mean over all evaluated shapes.
     pub position_error_mm: f64,
+    /// Mean vertex-normal angle to the ground truth over all evaluated shapes (degrees).
     pub normal_error_deg: f64,
     /// Total over all evaluated shapes.
     pub flipped_triangles: usize,
     /// Means per expression and per identity.
     pub per_expression: BTreeMap<String, GroupErrors>,
+    /// Means per evaluated identity, keyed by identity name.
     pub per_identity: BTreeMap<String, GroupErrors>,
     /// Extension: the largest per-shape mean position error (mm).
     #[serde(default)]
@@ -39,7 +44,9 @@ pub struct EvalReport {
     /// Keyed by method name: `global-local`, `global`, `transfer`, `ablation-sparse-expression`,
     /// `ablation-sparse-identity`.
     pub methods: BTreeMap<String, MethodReport>,
+    /// The evaluated identities (their neutrals went in), in the order asked for.
     pub identities: Vec<String>,
+    /// The evaluated expressions (every dataset expression but the neutral), in dataset order.
     pub expressions: Vec<String>,
     /// The model's id.
     pub model: String,
@@ -59,6 +66,7 @@ pub struct Accumulator {
 }
 
 impl Accumulator {
+    /// Records the errors `e` of one synthesized shape: `identity` in `expression`.
     pub fn add(&mut self, identity: &str, expression: &str, e: &crate::eval::metrics::ShapeErrors) {
         self.pos.push((
             identity.to_string(),
@@ -70,6 +78,8 @@ impl Accumulator {
         self.introduced += e.introduced_flips;
     }
 
+    /// The report of everything added: overall means, means per expression and per identity,
+    /// totals of flipped triangles and the worst shape's position error.
     pub fn finish(&self) -> MethodReport {
         let mean = |it: &mut dyn Iterator<Item = &(String, String, f64, f64)>| {
             let (mut p, mut n, mut c) = (0.0, 0.0, 0usize);

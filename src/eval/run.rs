@@ -16,19 +16,32 @@ use crate::synth::{Method, SynthError, SynthSettings};
 /// Errors of the evaluation.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
+    /// An identity to evaluate is not in the dataset; the value is its name.
     #[error("identity {0:?} is not in the dataset")]
     UnknownIdentity(String),
+    /// An expression of the dataset is not among the model's; the value is its name.
     #[error("the dataset's expression {0:?} is not one of the model's")]
     UnknownExpression(String),
+    /// The dataset's template and the model's have different vertex counts.
     #[error("the dataset has {dataset} vertices, the model {model}: different topology")]
-    Topology { dataset: usize, model: usize },
+    Topology {
+        /// Vertices of the dataset's template.
+        dataset: usize,
+        /// Vertices `#V` of the model's template.
+        model: usize,
+    },
+    /// The vertex counts agree but the faces differ from the model template's.
     #[error("the dataset's faces differ from the model template's: different topology")]
     Faces,
+    /// The list of identities to evaluate is empty.
     #[error("no identities to evaluate")]
     NoIdentities,
+    /// Synthesis failed for one evaluated identity.
     #[error("identity {identity}: {source}")]
     Synth {
+        /// Name of the identity whose neutral was synthesized from.
         identity: String,
+        /// Why synthesis failed.
         #[source]
         source: SynthError,
     },
@@ -41,7 +54,9 @@ pub type IdentityResults = Vec<(Method, String, ShapeErrors)>;
 /// ([`crate::eval::plots::write_error_heatmap`]); points in the dataset's frame (mm).
 #[derive(Clone, Debug)]
 pub struct KeptShapes {
+    /// Name of the identity (its neutral went in).
     pub identity: String,
+    /// Name of the synthesized expression.
     pub expression: String,
     /// The dataset's ground truth, `#V` points.
     pub truth: Vec<[f64; 3]>,

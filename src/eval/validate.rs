@@ -22,14 +22,19 @@ use crate::synth::{Method, SynthSettings};
 /// Errors of the validation.
 #[derive(Debug, thiserror::Error)]
 pub enum ValidateError {
+    /// Training failed: the full model's or a fold model's (trained without one identity).
     #[error("validation: training without {identity}: {source}")]
     Train {
+        /// The held-out identity of the fold, or `"(none)"` for the full model.
         identity: String,
+        /// Why training failed.
         #[source]
         source: TrainError,
     },
+    /// Scoring a fold (synthesizing the held-out identity's expressions) failed.
     #[error("validation: {0}")]
     Eval(#[from] EvalError),
+    /// Simplifying the training set to the validation's resolution failed.
     #[error("validation: simplifying the training set: {0}")]
     Decimate(#[from] DecimateError),
 }

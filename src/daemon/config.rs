@@ -108,16 +108,32 @@ impl Default for WatchConfig {
 /// Why the configuration is unusable.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The config file could not be read (missing, not a regular file, too large, not UTF-8).
     #[error("{file}: cannot read the config file: {source}")]
     Read {
+        /// Path of the config file, as given.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The text is not TOML of this configuration (syntax, an unknown key, a wrongly typed value).
     #[error("{file}: not a valid rigsynth watch config: {message}")]
-    Parse { file: PathBuf, message: String },
+    Parse {
+        /// Path of the config file, as given.
+        file: PathBuf,
+        /// The TOML parser's message, with the position.
+        message: String,
+    },
+    /// The configuration parses but a value is unusable (zero `poll_ms` or `lease_s`, a bad node
+    /// name, an ingest folder outside the root or listed twice, invalid job options, …).
     #[error("{file}: {what}")]
-    Invalid { file: PathBuf, what: String },
+    Invalid {
+        /// Path of the config file, as given.
+        file: PathBuf,
+        /// Which setting is wrong and why, human-readable.
+        what: String,
+    },
 }
 
 impl WatchConfig {

@@ -10,9 +10,12 @@ use crate::pipeline::job::Stage;
 /// Why the report could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum FailureError {
+    /// Writing `<name>.error.json` (atomically, through a temporary sibling) failed.
     #[error("{file}: cannot write the error report: {source}")]
     Write {
+        /// Path of the report, `failed/<name>.error.json`.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
@@ -27,13 +30,16 @@ pub struct ErrorReport {
     pub scan: String,
     /// The stage that failed ([`Stage::name`]).
     pub stage: String,
+    /// What went wrong, human-readable (for an ingest entry refused as a scan: its path and why).
     pub error: String,
     /// When it failed, RFC 3339 UTC (`2026-12-14T13:55:55Z`).
     pub time: String,
+    /// Version of the rigsynth that wrote the report (the crate version, e.g. `0.1.0`).
     pub rigsynth_version: String,
 }
 
 impl ErrorReport {
+    /// The report of `scan` failing in `stage` with `error`, stamped now.
     pub fn new(scan: &str, stage: Stage, error: &str) -> ErrorReport {
         ErrorReport {
             format: "rigsynth.error/1".into(),

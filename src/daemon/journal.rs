@@ -26,22 +26,41 @@ pub const JOURNAL_FORMAT: &str = "rigsynth.journal/1";
 /// Errors of the journal.
 #[derive(Debug, thiserror::Error)]
 pub enum JournalError {
+    /// Creating the journal folder, opening or locking `<node>.lock`, or writing `<node>.json`
+    /// failed.
     #[error("{file}: cannot write the journal: {source}")]
     Write {
+        /// The folder or file that failed: `journal/`, `<node>.lock` or `<node>.json`.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A journal file could not be read (not a regular file, too large, unreadable).
     #[error("{file}: cannot read the journal: {source}")]
     Read {
+        /// Path of the journal file.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A journal file is not valid `rigsynth.journal/1` JSON.
     #[error("{file}: not a {JOURNAL_FORMAT} journal: {message} (move it away to start afresh; the scans in processing/ are then redone)")]
-    Parse { file: PathBuf, message: String },
+    Parse {
+        /// Path of the journal file.
+        file: PathBuf,
+        /// What is wrong (the JSON parser's message, or the format tag found).
+        message: String,
+    },
+    /// `<node>.lock` is already held: another daemon of this node name runs on this machine.
     #[error("{file}: another daemon with node name {node:?} is running on this root (give each daemon its own --node)")]
-    NodeTaken { file: PathBuf, node: String },
+    NodeTaken {
+        /// Path of the lock file, `journal/<node>.lock`.
+        file: PathBuf,
+        /// The node name taken.
+        node: String,
+    },
 }
 
 /// Where a job is.
@@ -63,6 +82,7 @@ pub enum JobState {
 /// One job of the journal, keyed by its file name in `processing/`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct JobRecord {
+    /// Where the job is now.
     pub state: JobState,
     /// The stage it is in or failed in.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -82,9 +102,12 @@ pub struct JobRecord {
 pub struct JournalFile {
     /// Always `rigsynth.journal/1`.
     pub format: String,
+    /// Name of the daemon that owns the journal (`--node`, default the host name); the file is
+    /// `<node>.json`.
     pub node: String,
     /// Process id of the daemon that wrote it.
     pub pid: u32,
+    /// Version of the rigsynth that wrote it (the crate version).
     pub rigsynth_version: String,
     /// Seconds since 1970 of the last write; older than the lease means the daemon is gone.
     pub heartbeat: u64,
@@ -103,6 +126,7 @@ const MAX_EARLIER_PIDS: usize = 32;
 #[derive(Debug)]
 pub struct Journal {
     path: PathBuf,
+    /// The journal's content as last set; [`Journal::save`] writes it.
     pub file: JournalFile,
     _lock: File,
 }

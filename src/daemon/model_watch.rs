@@ -57,6 +57,7 @@ impl ModelWatch {
         }
     }
 
+    /// The watched model file.
     pub fn path(&self) -> &Path {
         &self.path
     }

@@ -11,10 +11,15 @@ use crate::pipeline::inputs::is_temporary;
 /// Errors of the root's folders.
 #[derive(Debug, thiserror::Error)]
 pub enum RootError {
+    /// A file-system operation on the root failed (creating or listing a folder, claiming,
+    /// moving or syncing a scan or sidecar).
     #[error("{path}: {what}: {source}")]
     Io {
+        /// The file or folder the operation was on.
         path: PathBuf,
+        /// What was being done, e.g. `"cannot claim the scan"`.
         what: &'static str,
+        /// The underlying I/O error.
         #[source]
         source: io::Error,
     },
@@ -34,18 +39,26 @@ pub struct Root {
     pub ingest: PathBuf,
     /// Every ingest folder: (path relative to the root, full path).
     pub ingest_folders: Vec<(PathBuf, PathBuf)>,
+    /// `processing/`: claimed scans (and their sidecars) while the pipeline works on them.
     pub processing: PathBuf,
+    /// `done/`: scans whose cache is complete in `out/`.
     pub done: PathBuf,
+    /// `failed/`: scans that could not be processed, each with `<name>.error.json`.
     pub failed: PathBuf,
+    /// `out/`: the caches, `out/<file stem>/`.
     pub out: PathBuf,
+    /// `journal/`: one `<node>.json` journal and `<node>.lock` per daemon.
     pub journal: PathBuf,
 }
 
 /// A file seen in a folder: path, size, modification time.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Seen {
+    /// Full path of the file.
     pub path: PathBuf,
+    /// Its size, bytes.
     pub bytes: u64,
+    /// Its modification time, when the file system reports one.
     pub modified: Option<std::time::SystemTime>,
 }
 

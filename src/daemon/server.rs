@@ -62,14 +62,21 @@ pub fn raise_open_file_limit() -> std::io::Result<(u64, u64)> {
 /// Errors starting the tokio side.
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
+    /// The status endpoint's address could not be bound (in use, no permission) or set
+    /// non-blocking.
     #[error("cannot listen on {addr}: {source} (another daemon on this port? pick another with --listen, or --listen off)")]
     Bind {
+        /// The `--listen` address, as given.
         addr: String,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The `--listen` value is neither `off` nor a `host:port` socket address; the value is it.
     #[error("invalid --listen address {0:?} (expected host:port, e.g. 127.0.0.1:9478, or off)")]
     Address(String),
+    /// The tokio runtime, its signal handlers (SIGTERM, SIGINT) or the status thread could not be
+    /// started.
     #[error("cannot start the async runtime: {0}")]
     Runtime(#[source] std::io::Error),
 }

@@ -25,16 +25,35 @@ pub const JOB_FORMAT: &str = "rigsynth.job/1";
 /// Why a sidecar is unusable.
 #[derive(Debug, thiserror::Error)]
 pub enum SidecarError {
+    /// The sidecar resolves (through symbolic links) to a file outside the watched root.
     #[error("{file}: the sidecar resolves to {target}, outside the root {root}")]
-    OutsideRoot { file: PathBuf, target: PathBuf, root: PathBuf },
+    OutsideRoot {
+        /// Path of the sidecar, as found beside the scan.
+        file: PathBuf,
+        /// What it resolves to (canonical path).
+        target: PathBuf,
+        /// The root (canonical path).
+        root: PathBuf,
+    },
+    /// The sidecar (or the root, when resolving it) could not be resolved or read (not a
+    /// regular file, too large, unreadable).
     #[error("{file}: cannot read the sidecar: {source}")]
     Read {
+        /// The sidecar, or the root when that could not be resolved.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The sidecar is not a valid `rigsynth.job/1` JSON file: syntax, unknown fields, the wrong
+    /// format tag, or job options that do not validate.
     #[error("{file}: not a valid job sidecar: {message}")]
-    Parse { file: PathBuf, message: String },
+    Parse {
+        /// Path of the sidecar.
+        file: PathBuf,
+        /// What is wrong, human-readable.
+        message: String,
+    },
 }
 
 pub use crate::sidecar::sidecar_path;

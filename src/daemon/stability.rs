@@ -16,6 +16,8 @@ pub struct Stability {
 }
 
 impl Stability {
+    /// A tracker that reports a file once its size and modification time have stayed unchanged
+    /// for `period` (the config's `stable_ms`).
     pub fn new(period: Duration) -> Stability {
         Stability {
             period,

@@ -32,6 +32,7 @@ struct StageLabel {
 /// One job as `/jobs` shows it.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct JobView {
+    /// This daemon's number for the job, counting from its start (not kept across restarts).
     pub id: u64,
     /// File name of the scan (in its current folder).
     pub scan: String,
@@ -42,10 +43,14 @@ pub struct JobView {
     /// Stage it is in (running) or failed in.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stage: Option<Stage>,
+    /// When it was claimed, RFC 3339 UTC.
     pub claimed: String,
+    /// Last change, RFC 3339 UTC.
     pub updated: String,
+    /// Done or skipped: the cache folder (`out/<file stem>`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cache: Option<String>,
+    /// Failed: what went wrong, human-readable.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
     /// Seconds per stage, once finished.
@@ -72,6 +77,7 @@ pub struct Status {
     model: Mutex<(String, String)>,
     /// Node name and root, for `/healthz` and `/jobs`.
     pub node: String,
+    /// The watched root folder, as configured.
     pub root: String,
 }
 
@@ -81,6 +87,8 @@ fn stage_histogram() -> Histogram {
 }
 
 impl Status {
+    /// An empty status of daemon `node` on `root`, its Prometheus metrics (prefix `rigsynth`)
+    /// registered; `load` is the pipeline's per-stage queue and worker counts.
     pub fn new(node: &str, root: &str, load: Arc<StageLoad>) -> Status {
         let mut registry = Registry::with_prefix("rigsynth");
         let finished = Family::<StateLabel, Counter>::default();
@@ -182,10 +190,13 @@ impl Status {
         }
     }
 
+    /// Counts one transient failure retried (`rigsynth_retries`).
     pub fn retried(&self) {
         self.retries.inc();
     }
 
+    /// Sets the number of scans in the ingest folders not claimed yet
+    /// (`rigsynth_ingest_waiting_scans`).
     pub fn set_waiting(&self, n: usize) {
         self.waiting.set(n as i64);
     }
@@ -195,6 +206,8 @@ impl Status {
         *self.model.lock().unwrap_or_else(PoisonError::into_inner) = (path.to_string(), hash.to_string());
     }
 
+    /// Sets when the journal was last written, seconds since 1970
+    /// (`rigsynth_heartbeat_unixtime`).
     pub fn set_heartbeat(&self, unix: u64) {
         self.heartbeat.set(unix as i64);
     }

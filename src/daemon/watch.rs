@@ -52,6 +52,7 @@ pub struct WatchSettings {
     pub notify: bool,
     /// A peer whose journal heartbeat is older than this has its claims taken over.
     pub lease: Duration,
+    /// The pipeline's workers per stage, transient-failure retries and their delay.
     pub pipeline: PipelineSettings,
     /// Job options per ingest folder (same order as [`Root::ingest_folders`]), every layer
     /// below the scan's own sidecar already applied.
@@ -72,31 +73,94 @@ pub struct WatchSettings {
 #[derive(Clone, Debug)]
 pub enum Event {
     /// Claimed into `processing/` (or found there at start-up: `recovered`).
-    Claimed { scan: PathBuf, recovered: bool },
+    Claimed {
+        /// The scan's path in `processing/`.
+        scan: PathBuf,
+        /// Found in `processing/` (listed by this node's journal, or owned by no live daemon)
+        /// rather than claimed from an ingest folder.
+        recovered: bool,
+    },
     /// Entered a pipeline stage.
-    Stage { scan: PathBuf, stage: Stage },
+    Stage {
+        /// The scan's path in `processing/`.
+        scan: PathBuf,
+        /// The stage entered.
+        stage: Stage,
+    },
     /// A transient failure, tried again.
-    Retrying { scan: PathBuf, attempt: u32, error: String },
+    Retrying {
+        /// The scan's path in `processing/`.
+        scan: PathBuf,
+        /// The attempt about to start (2 for the first retry).
+        attempt: u32,
+        /// The transient failure, human-readable.
+        error: String,
+    },
     /// The cache is complete in `out/` and the scan is in `done/`.
-    Done { scan: PathBuf, cache: PathBuf, skipped: bool },
+    Done {
+        /// The scan's path in `done/`.
+        scan: PathBuf,
+        /// Its cache folder, `out/<file stem>`.
+        cache: PathBuf,
+        /// The cache already recorded this input and model: nothing was synthesized.
+        skipped: bool,
+    },
     /// The scan is in `failed/` with its error report.
-    Failed { scan: PathBuf, stage: Stage, error: String },
+    Failed {
+        /// The scan's path in `failed/` (still in `processing/` when it could not be moved).
+        scan: PathBuf,
+        /// The stage that failed.
+        stage: Stage,
+        /// What went wrong, human-readable (as in the error report).
+        error: String,
+    },
     /// Stopping: a claimed scan that was not started went back to its ingest folder.
-    Returned { scan: PathBuf },
+    Returned {
+        /// The scan's path back in its ingest folder.
+        scan: PathBuf,
+    },
     /// A scan claimed by a daemon that stopped heart-beating went back to its ingest folder.
-    TakenOver { scan: PathBuf, from: String },
+    TakenOver {
+        /// The scan's path back in its ingest folder.
+        scan: PathBuf,
+        /// Node name of the daemon it was taken from (`"nobody"` when no journal listed it).
+        from: String,
+    },
     /// A scan that cannot be claimed or moved now (a read-only folder, a permission): it stays
     /// where it is and is tried again later.
-    Blocked { scan: PathBuf, error: String },
+    Blocked {
+        /// The scan's path, where it stays.
+        scan: PathBuf,
+        /// Why it cannot be claimed or moved, human-readable.
+        error: String,
+    },
     /// A claimed scan was deleted from `processing/` by someone else: nothing to process, its
     /// journal entry is removed (its sidecars, if any, go to `failed/`).
-    Vanished { scan: PathBuf },
+    Vanished {
+        /// The scan's former path in `processing/`.
+        scan: PathBuf,
+    },
     /// A temporary of a dead process was removed.
-    Swept { path: PathBuf },
+    Swept {
+        /// The removed temporary file.
+        path: PathBuf,
+    },
     /// The model file changed; from now on (between jobs) this model is used.
-    ModelReloaded { model: PathBuf, from: String, to: String },
+    ModelReloaded {
+        /// The watched model file.
+        model: PathBuf,
+        /// Id of the model used until now (`rsm-` and 12 hex digits of its content hash).
+        from: String,
+        /// Id of the new model.
+        to: String,
+    },
     /// The model file changed but cannot be used; the model in use stays.
-    ModelRefused { model: PathBuf, error: String },
+    ModelRefused {
+        /// The watched model file.
+        model: PathBuf,
+        /// Why it was refused, and which model is still in use.
+        error: String,
+    },
 }
 
 impl Event {
@@ -140,7 +204,9 @@ impl Event {
 /// Counts of a daemon run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct WatchSummary {
+    /// Scans moved to `done/` (skipped ones, whose cache was up to date, included).
     pub done: usize,
+    /// Scans moved to `failed/` with an error report (ingest entries refused as scans included).
     pub failed: usize,
 }
 
@@ -148,8 +214,10 @@ pub struct WatchSummary {
 /// `failed/`; a file system error later is logged and retried).
 #[derive(Debug, thiserror::Error)]
 pub enum WatchError {
+    /// The root's folders could not be created or listed.
     #[error(transparent)]
     Root(#[from] RootError),
+    /// This node's journal could not be opened, locked, read or written.
     #[error(transparent)]
     Journal(#[from] JournalError),
 }

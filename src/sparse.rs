@@ -13,12 +13,22 @@ use faer::{Mat, Side};
 /// Errors of the sparse solver.
 #[derive(Debug, thiserror::Error)]
 pub enum SparseError {
+    /// An entry lies outside the lower triangle of the `n × n` matrix, or faer refused the
+    /// pattern or its symbolic factorisation; the value says which.
     #[error("sparse pattern: {0}")]
     Pattern(String),
+    /// The numeric Cholesky factorisation failed: the matrix with these values is not
+    /// (numerically) positive definite.
     #[error("the system matrix is not positive definite (the problem is under-constrained or degenerate)")]
     NotPositiveDefinite,
+    /// The number of values differs from the number of entries the pattern was built from.
     #[error("{got} values for a pattern of {want} entries")]
-    ValueCount { got: usize, want: usize },
+    ValueCount {
+        /// Number of values given.
+        got: usize,
+        /// Number of `(row, col)` entries of the pattern (duplicates counted).
+        want: usize,
+    },
 }
 
 /// A fixed sparsity pattern with its symbolic factorisation.

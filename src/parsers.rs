@@ -58,12 +58,12 @@ impl Parser {
             Parser::Gltf | Parser::Glb => crate::mesh::io::gltf::parse_gltf(data, None, file)
                 .map(drop)
                 .map_err(|e| e.to_string()),
-            Parser::Landmarks => crate::register::landmarks::parse_landmarks(&text()?, file)
+            Parser::Landmarks => crate::register::landmarks::parse_landmarks(text()?, file)
                 .map(drop)
                 .map_err(|e| e.to_string()),
             Parser::JobSidecar => crate::daemon::sidecar::parse_job(data, file).map(drop).map_err(|e| e.to_string()),
             Parser::Config => {
-                let c = crate::daemon::config::WatchConfig::parse(&text()?, file).map_err(|e| e.to_string())?;
+                let c = crate::daemon::config::WatchConfig::parse(text()?, file).map_err(|e| e.to_string())?;
                 c.validate(file).map_err(|e| e.to_string())
             }
             Parser::ModelHeader => crate::model::parse_model(data, true, file).map(drop).map_err(|e| e.to_string()),

@@ -85,11 +85,11 @@ impl Ctx<'_> {
 /// A GLB of `doc` and `bin`.
 fn glb(doc: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
     let mut j = serde_json::to_vec(doc).unwrap();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let mut b = bin.to_vec();
-    while b.len() % 4 != 0 {
+    while !b.len().is_multiple_of(4) {
         b.push(0);
     }
     let mut out = b"glTF".to_vec();
@@ -346,7 +346,7 @@ fn kinds() -> Vec<(String, Make, End)> {
             "cut-before-faces.obj",
             |c, n| {
                 let t = c.good_text();
-                c.put(n, t[..t.find("\nf ").unwrap()].as_bytes())
+                c.put(n, &t.as_bytes()[..t.find("\nf ").unwrap()])
             },
             Failed {
                 stages: READ,

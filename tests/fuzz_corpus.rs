@@ -29,11 +29,11 @@ fn seeds_dir() -> PathBuf {
 /// A GLB container of `doc` and `bin`.
 fn glb(doc: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
     let mut j = serde_json::to_vec(doc).unwrap();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let mut b = bin.to_vec();
-    while b.len() % 4 != 0 {
+    while !b.len().is_multiple_of(4) {
         b.push(0);
     }
     let mut out = b"glTF".to_vec();
@@ -101,6 +101,7 @@ fn square(uri: Option<String>) -> (serde_json::Value, Vec<u8>) {
 
 /// The generated seeds: (target, file name, bytes). Each is a valid input of its parser.
 fn generated() -> Vec<(&'static str, &'static str, Vec<u8>)> {
+    #[allow(clippy::vec_init_then_push)] // one seed per statement, each with its comment
     let mut out: Vec<(&'static str, &'static str, Vec<u8>)> = Vec::new();
     out.push((
         "obj",

@@ -43,6 +43,7 @@ const ACCEPT_BACKOFF: Duration = Duration::from_millis(200);
 
 /// Raises this process's soft limit of open files to its hard limit; returns (before, after).
 /// A failure is returned, never fatal to the caller.
+#[allow(clippy::unnecessary_cast)] // `rlim_t` is not `u64` on every target
 pub fn raise_open_file_limit() -> std::io::Result<(u64, u64)> {
     let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
     // SAFETY: getrlimit/setrlimit only read and write the struct passed.

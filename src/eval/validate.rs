@@ -282,9 +282,11 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     // The global [VT02] baseline's own prior, by the same score.
     let mut vt02_best: Option<(f64, f64)> = None;
     for &x in &v.vt02_prior {
-        let mut t = Tuned::default();
-        t.global_prior = current.global_prior;
-        t.vt02_prior = Some(x);
+        let t = Tuned {
+            global_prior: current.global_prior,
+            vt02_prior: Some(x),
+            ..Default::default()
+        };
         let r = run(&[Method::Global], &tuned_settings(&t))?;
         let sc = score(r[0].0, r[0].1);
         candidates.push(ValidationCandidate {

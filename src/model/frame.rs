@@ -36,7 +36,7 @@ pub fn rigidity_weights(motion: &[f32]) -> Vec<f64> {
 pub fn align_onto_template(points: &[[f64; 3]], template: &[[f64; 3]], weights: &[f64]) -> Result<RobustAlignment, ProcrustesError> {
     let similar = robust_procrustes(points, template, Some(weights), Motion::Similarity, 10)?;
     let s = similar.transform.scale;
-    let within = |x: f64| x <= MAX_RIGID_SCALE && x >= 1.0 / MAX_RIGID_SCALE;
+    let within = |x: f64| (1.0 / MAX_RIGID_SCALE..=MAX_RIGID_SCALE).contains(&x);
     if within(s) {
         return robust_procrustes(points, template, Some(weights), Motion::Rigid, 10);
     }

@@ -623,7 +623,7 @@ impl<'a> Face<'a> {
             let x = a / (MOUTH_S * 1.02);
             let lat = (1.0 - x * x).max(0.0).powf(0.7);
             // Both lips reach the same depth where they meet, so the closed mouth is sealed.
-            let (eu, el) = (id.lip_up * gauss(3.6 / 4.0), id.lip_lo * gauss(5.0 / 5.0));
+            let (eu, el) = (id.lip_up * gauss(3.6 / 4.0), id.lip_lo * gauss(1.0));
             let edge = 0.5 * (eu + el);
             if d >= 0.0 {
                 h += lat * (id.lip_up * gauss((d - 3.6) / 4.0) + (edge - eu) * gauss(d / 1.8));
@@ -690,7 +690,7 @@ impl<'a> Face<'a> {
         let id = self.id;
         let (s, t) = (q[0], q[1]);
         let a = s.abs();
-        if a > 28.0 || t > NASION_T + 12.0 || t < SUBNASALE_T - 8.0 {
+        if a > 28.0 || !(SUBNASALE_T - 8.0..=NASION_T + 12.0).contains(&t) {
             return 0.0;
         }
         let tn = NASION_T;

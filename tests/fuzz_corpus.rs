@@ -100,8 +100,8 @@ fn square(uri: Option<String>) -> (serde_json::Value, Vec<u8>) {
 }
 
 /// The generated seeds: (target, file name, bytes). Each is a valid input of its parser.
+#[allow(clippy::vec_init_then_push)] // one seed per statement, each with its comment
 fn generated() -> Vec<(&'static str, &'static str, Vec<u8>)> {
-    #[allow(clippy::vec_init_then_push)] // one seed per statement, each with its comment
     let mut out: Vec<(&'static str, &'static str, Vec<u8>)> = Vec::new();
     out.push((
         "obj",

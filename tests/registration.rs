@@ -896,3 +896,61 @@ fn ict_scan(ds: &Dataset, model: &Model, id: usize, seed: u64) -> (Mesh, Landmar
     };
     (scan, landmarks)
 }
+
+/// `eval --raw-scans` (issue 14): a raw scan made from a training identity comes back close to
+/// what its clean neutral gives, the report carries the same keys plus `registration`, and a
+/// held-out identity's registered neutral is measured against its own truth.
+#[test]
+fn end_to_end_evaluation_starts_from_raw_scans() {
+    use rigsynth::eval::raw::RawScanSettings;
+    use rigsynth::eval::{evaluate_from, NeutralInput};
+    use rigsynth::synth::{Method, SynthSettings};
+    let f = fixture();
+    let methods = [Method::default_for(&f.model)];
+    let settings = SynthSettings::default().retuned_for(&f.model, &Default::default());
+    let raw = NeutralInput::RawScans(RawScanSettings::default());
+    let run = |id: usize, input: &NeutralInput| {
+        evaluate_from(&f.model, &f.ds, &[f.ds.identities[id].clone()], &methods, &settings, &[], input)
+            .unwrap()
+            .0
+    };
+    let (clean, scanned) = (run(0, &NeutralInput::Clean), run(0, &raw));
+    let reg = scanned.registration.as_ref().expect("a registration block");
+    assert_eq!(reg.identities.len(), 1);
+    let e = &reg.identities[0];
+    eprintln!("training identity: registration {e:?}");
+    assert!(
+        e.scan_vertices > 2 * f.ds.n_vertices(),
+        "another, finer topology: {} vertices",
+        e.scan_vertices
+    );
+    assert!(e.landmarks >= 5 && e.accepted);
+    assert!(e.vertex_error_mm < 0.3 && e.surface_error_mm < 0.1, "{e:?}");
+    let (c, r) = (&clean.methods[methods[0].name()], &scanned.methods[methods[0].name()]);
+    eprintln!(
+        "rig from the clean neutral {:.3} mm / {:.2}°, from the raw scan {:.3} mm / {:.2}°",
+        c.position_error_mm, c.normal_error_deg, r.position_error_mm, r.normal_error_deg
+    );
+    assert!(
+        r.position_error_mm < c.position_error_mm + 0.25,
+        "the raw scan costs the rig too much"
+    );
+    // The same keys as a clean report, plus `registration` (absent from the clean one).
+    let keys =
+        |r: &rigsynth::eval::EvalReport| -> Vec<String> { serde_json::to_value(r).unwrap().as_object().unwrap().keys().cloned().collect() };
+    let (kc, kr) = (keys(&clean), keys(&scanned));
+    assert!(!kc.contains(&"registration".to_string()));
+    assert_eq!(
+        kr.iter().filter(|k| *k != "registration").collect::<Vec<_>>(),
+        kc.iter().collect::<Vec<_>>()
+    );
+    // A held-out identity: registered, measured against its own truth, deterministic.
+    let held = run(HELD, &raw);
+    let h = &held.registration.as_ref().unwrap().identities[0];
+    eprintln!("held-out identity: registration {h:?}");
+    assert!(
+        h.vertex_error_mm.is_finite() && h.vertex_error_mm < 1.5 && h.surface_error_mm < 0.2,
+        "{h:?}"
+    );
+    assert_eq!(run(HELD, &raw).methods, held.methods, "the same seed gives the same result");
+}

@@ -8,8 +8,9 @@ use clap::Args;
 use crate::cli::progress::spinner;
 use crate::cli::synth::{parse_method, SynthFlags};
 use rigsynth::dataset::load_dataset;
-use rigsynth::eval::evaluate_keeping;
 use rigsynth::eval::plots::{default_heatmap_pairs, heatmap_file_name, write_error_heatmap, write_report_plots, PLOT_METHODS};
+use rigsynth::eval::raw::RawScanSettings;
+use rigsynth::eval::{evaluate_from, NeutralInput};
 use rigsynth::model::load_model;
 use rigsynth::synth::Method;
 
@@ -34,6 +35,19 @@ pub struct EvalArgs {
     /// expression and per identity, and error heatmaps of a few shapes.
     #[arg(long)]
     pub plots: Option<PathBuf>,
+    /// End to end from raw scans: each identity's neutral is first made into a simulated raw scan
+    /// (another topology on the same surface, 0.05 mm noise, an 8 mm hole in the cheek, shuffled,
+    /// in cm and moved) with the model's landmarks clicked on it, registered onto the template,
+    /// and the rig synthesized from the registered neutral; the report adds a `registration`
+    /// block (the registered neutrals' own errors).
+    #[arg(long)]
+    pub raw_scans: bool,
+    /// With --raw-scans: standard deviation of the landmark click noise (mm).
+    #[arg(long, default_value_t = 0.3, requires = "raw_scans")]
+    pub landmark_noise_mm: f64,
+    /// With --raw-scans: seed of the scan noise, shuffle and clicks.
+    #[arg(long, default_value_t = 1, requires = "raw_scans")]
+    pub raw_seed: u64,
     #[command(flatten)]
     pub tuning: SynthFlags,
 }
@@ -79,7 +93,19 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
         }
         None => Vec::new(),
     };
-    let (report, kept) = evaluate_keeping(&model, &ds, &a.identities, &methods, &settings, &keep)?;
+    let input = if a.raw_scans {
+        if !(a.landmark_noise_mm.is_finite() && a.landmark_noise_mm >= 0.0) {
+            anyhow::bail!("--landmark-noise-mm must be a finite number ≥ 0, not {}", a.landmark_noise_mm);
+        }
+        NeutralInput::RawScans(RawScanSettings {
+            landmark_noise_mm: a.landmark_noise_mm,
+            seed: a.raw_seed,
+            ..Default::default()
+        })
+    } else {
+        NeutralInput::Clean
+    };
+    let (report, kept) = evaluate_from(&model, &ds, &a.identities, &methods, &settings, &keep, &input)?;
     bar.finish_and_clear();
     rigsynth::atomic::write_file(&a.report, serde_json::to_string_pretty(&report)?.as_bytes())
         .map_err(|e| anyhow::anyhow!("{}: cannot write the report: {e}", a.report.display()))?;
@@ -120,6 +146,15 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
                 r.introduced_flips
             );
         }
+    }
+    if let Some(r) = &report.registration {
+        println!(
+            "registered raw scans: vertex error {:.3} mm, surface error {:.3} mm, {:.1} s each ({} identities)",
+            r.vertex_error_mm,
+            r.surface_error_mm,
+            r.seconds,
+            r.identities.len()
+        );
     }
     if let Some((n, dir)) = plot_files {
         println!("plots: {n} PNG files in {}", dir.display());

@@ -55,6 +55,10 @@ pub struct EvalReport {
     /// Extension: warnings (e.g. an evaluated identity that was in training).
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// Extension (end-to-end mode, [`crate::eval::raw`]): how the raw scans were registered and
+    /// how far the registered neutrals are from the true ones; absent for clean neutrals.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub registration: Option<crate::eval::raw::RegistrationSummary>,
 }
 
 /// Accumulates per-shape errors into a [`MethodReport`].

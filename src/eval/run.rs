@@ -8,6 +8,7 @@ use rayon::prelude::*;
 
 use crate::dataset::Dataset;
 use crate::eval::metrics::{Evaluator, ShapeErrors};
+use crate::eval::raw::{register_scan, simulate_scan, RawScanSettings, RegistrationSummary};
 use crate::eval::report::{Accumulator, EvalReport};
 use crate::model::Model;
 use crate::synth::method::{synthesize_expression, ModelContext, TargetContext};
@@ -36,6 +37,15 @@ pub enum EvalError {
     /// The list of identities to evaluate is empty.
     #[error("no identities to evaluate")]
     NoIdentities,
+    /// The raw scan of one evaluated identity could not be registered (end-to-end mode).
+    #[error("identity {identity}: registration of its raw scan failed: {source}")]
+    Register {
+        /// Name of the identity whose raw scan was registered.
+        identity: String,
+        /// Why registration failed.
+        #[source]
+        source: crate::register::RegisterError,
+    },
     /// Synthesis failed for one evaluated identity.
     #[error("identity {identity}: {source}")]
     Synth {
@@ -75,6 +85,17 @@ pub fn evaluate(
     evaluate_keeping(model, ds, identities, methods, settings, &[]).map(|(r, _)| r)
 }
 
+/// Where each evaluated identity's neutral comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum NeutralInput {
+    /// The dataset's own neutral, in the template's topology (the paper's §7 protocol).
+    Clean,
+    /// A raw scan simulated from it and registered onto the template first
+    /// ([`crate::eval::raw`]): the report then holds the errors a studio sees from a raw scan
+    /// and a `registration` block.
+    RawScans(RawScanSettings),
+}
+
 /// As [`evaluate`], also keeping the synthesized shapes of the `keep` (identity, expression)
 /// pairs (pairs not evaluated are ignored), in the order of `keep`.
 pub fn evaluate_keeping(
@@ -84,6 +105,20 @@ pub fn evaluate_keeping(
     methods: &[Method],
     settings: &SynthSettings,
     keep: &[(String, String)],
+) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
+    evaluate_from(model, ds, identities, methods, settings, keep, &NeutralInput::Clean)
+}
+
+/// As [`evaluate_keeping`], each identity's neutral taken from `input`. Synthesized shapes are
+/// compared with the truth in the dataset's frame.
+pub fn evaluate_from(
+    model: &Model,
+    ds: &Dataset,
+    identities: &[String],
+    methods: &[Method],
+    settings: &SynthSettings,
+    keep: &[(String, String)],
+    input: &NeutralInput,
 ) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
     if identities.is_empty() {
         return Err(EvalError::NoIdentities);
@@ -135,10 +170,26 @@ pub fn evaluate_keeping(
             evaluated_expressions.push((de, me, name.clone()));
         }
     }
-    for (id, &i) in identities.iter().zip(&id_idx) {
+    let mut registrations = Vec::new();
+    for (k, (id, &i)) in identities.iter().zip(&id_idx).enumerate() {
         let t0 = Instant::now();
         let neutral = ds.shape_points(i, ds.neutral);
-        let target = TargetContext::new(&ctx, &neutral, methods, settings).map_err(|source| EvalError::Synth {
+        // The neutral synthesis starts from (in its own frame) and the map of that frame back
+        // to the dataset's.
+        let (input_neutral, to_dataset) = match input {
+            NeutralInput::Clean => (neutral.clone(), None),
+            NeutralInput::RawScans(s) => {
+                let scan = simulate_scan(model, &ds.template, &neutral, k as u64, s);
+                let (registered, entry) = register_scan(model, ds, id, &scan, &neutral).map_err(|source| EvalError::Register {
+                    identity: id.clone(),
+                    source,
+                })?;
+                tracing::info!(identity = %id, vertex_error_mm = entry.vertex_error_mm, surface_error_mm = entry.surface_error_mm, "registered its raw scan");
+                registrations.push(entry);
+                (registered.points, Some(scan.to_dataset))
+            }
+        };
+        let target = TargetContext::new(&ctx, &input_neutral, methods, settings).map_err(|source| EvalError::Synth {
             identity: id.clone(),
             source,
         })?;
@@ -154,7 +205,10 @@ pub fn evaluate_keeping(
             .par_iter()
             .map(|(m, de, me, name)| {
                 let r = synthesize_expression(&ctx, &target, *me, *m, settings)?;
-                let out = target.to_input_frame(&r.points);
+                let mut out = target.to_input_frame(&r.points);
+                if let Some(t) = &to_dataset {
+                    out.iter_mut().for_each(|p| *p = t.apply(*p));
+                }
                 let truth = ds.shape_points(i, *de);
                 let e = evaluator.errors_with_neutral(&out, &truth, &neutral);
                 let keep_it = keep.iter().any(|(ki, ke)| ki == id && ke == name);
@@ -199,6 +253,10 @@ pub fn evaluate_keeping(
         model: model.info.id(),
         seconds,
         warnings,
+        registration: match input {
+            NeutralInput::Clean => None,
+            NeutralInput::RawScans(s) => Some(RegistrationSummary::new(Some(s.clone()), registrations)),
+        },
     };
     Ok((report, kept))
 }

@@ -45,6 +45,32 @@ pub fn triangulated_faces(mesh: &Mesh) -> Vec<Vec<u32>> {
     out
 }
 
+/// `mesh` in another topology on the same surface: triangulated ([`triangulated_faces`]), then
+/// every triangle split into four at its edge midpoints (shared edges share their midpoint).
+/// About 4× the vertices of a quad mesh's triangulation; the original vertices come first.
+pub fn subdivided(mesh: &Mesh) -> Mesh {
+    let mut points = mesh.points.clone();
+    let mut midpoints: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+    let mut faces = Vec::new();
+    for t in triangulated_faces(mesh) {
+        if t.len() != 3 {
+            faces.push(t);
+            continue;
+        }
+        let mut mid = |a: u32, b: u32| -> u32 {
+            *midpoints.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                let (p, q) = (points[a as usize], points[b as usize]);
+                points.push([0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1]), 0.5 * (p[2] + q[2])]);
+                points.len() as u32 - 1
+            })
+        };
+        let (a, b, c) = (t[0], t[1], t[2]);
+        let (ab, bc, ca) = (mid(a, b), mid(b, c), mid(c, a));
+        faces.extend([vec![a, ab, ca], vec![ab, b, bc], vec![ca, bc, c], vec![ab, bc, ca]]);
+    }
+    Mesh::from_polygons(points, &faces)
+}
+
 /// The raw scan of `mesh` under `s`. Unused vertices (e.g. inside the hole) are dropped.
 pub fn raw_scan(mesh: &Mesh, s: &RawScan) -> Mesh {
     let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
@@ -113,6 +139,18 @@ pub fn raw_scan(mesh: &Mesh, s: &RawScan) -> Mesh {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn subdivision_keeps_the_surface_in_another_topology() {
+        let grid = Mesh::quad_grid(10);
+        let fine = subdivided(&grid);
+        // 11 × 11 vertices, 100 quads → 200 triangles → 800; every edge gets a midpoint.
+        assert_eq!(fine.n_faces(), 800);
+        assert_eq!(fine.n_vertices(), 121 + 100 + 2 * 10 * 11);
+        assert!(fine.points.iter().all(|p| p[2] == 0.0));
+        assert_eq!(&fine.points[..121], &grid.points[..]);
+        fine.validate(std::path::Path::new("fine")).unwrap();
+    }
 
     #[test]
     fn a_raw_grid_keeps_its_surface_and_loses_the_hole() {

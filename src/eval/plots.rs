@@ -38,29 +38,55 @@ const SERIES: [[u8; 3]; 5] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [21
 /// Why a plot could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
+    /// Writing the PNG file atomically failed (e.g. its folder does not exist or is read-only).
     #[error("{file}: cannot write: {source}")]
     Io {
+        /// The PNG file that could not be written.
         file: PathBuf,
+        /// The I/O error of the atomic write.
         #[source]
         source: std::io::Error,
     },
+    /// The PNG encoder refused the image.
     #[error("{file}: cannot encode the PNG: {source}")]
     Encode {
+        /// The PNG file being encoded.
         file: PathBuf,
+        /// The encoder's error.
         #[source]
         source: png::EncodingError,
     },
+    /// The image would have a side longer than 32768 pixels (too many groups or tiles).
     #[error("{file}: the plot would be {width} × {height} pixels, too large")]
-    TooLarge { file: PathBuf, width: usize, height: usize },
+    TooLarge {
+        /// The PNG file that was not written.
+        file: PathBuf,
+        /// Image width the plot needs, in pixels.
+        width: usize,
+        /// Image height the plot needs, in pixels.
+        height: usize,
+    },
+    /// The ground truth or a method's result of a heatmap has a point count other than the
+    /// mesh's `#V`.
     #[error("{file}: {what} has {got} points, the mesh {want}")]
     Points {
+        /// The heatmap PNG that was not written.
         file: PathBuf,
+        /// Whose points are wrong: `the ground truth` or the method name.
         what: String,
+        /// Points it has.
         got: usize,
+        /// Vertices `#V` of the mesh.
         want: usize,
     },
+    /// The heatmap mesh is unusable: a face refers to a vertex index `>= #V`.
     #[error("{file}: the mesh is invalid: {reason}")]
-    Mesh { file: PathBuf, reason: String },
+    Mesh {
+        /// The heatmap PNG that was not written.
+        file: PathBuf,
+        /// What is wrong, with the offending face index.
+        reason: String,
+    },
 }
 
 /// An RGB image.
@@ -169,7 +195,10 @@ fn tick_label(v: f64, step: f64) -> String {
 
 /// One data series of a bar chart: a legend name and one value per group (NaN: no bar).
 pub struct Series<'a> {
+    /// The name shown in the legend (a method of [`PLOT_METHODS`] in the report plots).
     pub name: &'a str,
+    /// One value per group, in the order of the chart's groups, in the y axis' unit (mm or
+    /// degrees in the report plots); not finite, not above 0 or missing: no bar.
     pub values: Vec<f64>,
 }
 

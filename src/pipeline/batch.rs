@@ -20,25 +20,42 @@ use crate::synth::ModelContext;
 #[derive(Clone, Debug)]
 pub enum Outcome {
     /// The cache `dir` was written.
-    Done { dir: PathBuf },
+    Done {
+        /// The cache folder, `out/<name>`.
+        dir: PathBuf,
+    },
     /// `dir` already held the cache of this input and model.
-    Skipped { dir: PathBuf },
+    Skipped {
+        /// The cache folder, `out/<name>`, left as it was.
+        dir: PathBuf,
+    },
     /// The scan could not be processed: the stage and the error (naming the scan).
-    Failed { stage: Stage, error: String },
+    Failed {
+        /// The stage that failed ([`Stage::Ingest`] when an earlier scan of the list has the same
+        /// cache name).
+        stage: Stage,
+        /// The error's message, naming the scan.
+        error: String,
+    },
 }
 
 /// One scan and its outcome.
 #[derive(Clone, Debug)]
 pub struct ScanOutcome {
+    /// The scan file, as in the input list.
     pub scan: PathBuf,
+    /// What happened to it.
     pub outcome: Outcome,
 }
 
 /// Counts of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Summary {
+    /// Scans whose cache was written ([`Outcome::Done`]).
     pub done: usize,
+    /// Scans whose cache already held this input and model ([`Outcome::Skipped`]).
     pub skipped: usize,
+    /// Scans that failed at any stage ([`Outcome::Failed`]).
     pub failed: usize,
 }
 

@@ -19,18 +19,26 @@ use crate::mesh::io::MeshFormat;
 /// Why the inputs could not be expanded.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
+    /// A list file (`@list.txt` or an existing `*.txt`) could not be read: missing, not a
+    /// regular file, larger than [`crate::confine::MAX_SMALL_BYTES`] (16 MiB) or not UTF-8.
     #[error("{file}: cannot read the list file: {source}")]
     List {
+        /// The list file, as given (without the `@`).
         file: PathBuf,
+        /// The I/O error of reading it.
         #[source]
         source: std::io::Error,
     },
+    /// A folder input (given or named in a list file) could not be listed.
     #[error("{dir}: cannot list the folder: {source}")]
     Folder {
+        /// The folder, as given or as resolved against the list file's folder.
         dir: PathBuf,
+        /// The I/O error of listing it or reading one of its entries.
         #[source]
         source: std::io::Error,
     },
+    /// The `--shard` value is not `I/N` with `0 ≤ I < N`; the value is the text given.
     #[error("invalid shard {0:?}: expected I/N with 0 ≤ I < N, e.g. 0/4")]
     Shard(String),
 }
@@ -38,7 +46,10 @@ pub enum InputError {
 /// A deterministic subset of the inputs: index `index` of `count` (0-based).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shard {
+    /// Which shard this is, `0 ≤ index < count`: it holds the scans at positions `index`,
+    /// `index + count`, … of the sorted list.
     pub index: usize,
+    /// How many shards the inputs are split into (at least 1).
     pub count: usize,
 }
 

@@ -23,8 +23,12 @@ use crate::synth::{Method, ModelContext, SynthError, SynthSettings};
 pub struct JobSettings {
     /// Model indices of the expressions to synthesize (see [`crate::synth::rig::expression_indices`]).
     pub expressions: Vec<usize>,
+    /// The synthesis method (by default the model's own, else `local-regression` when the model
+    /// has it, else the paper's `global-local`; see [`Method::default_for`]).
     pub method: Method,
+    /// Priors, forms and solver settings of the synthesis (Eq. 4, 11–16).
     pub synth: SynthSettings,
+    /// The files the cache gets besides its manifest (glb, usda, exr, preview by default).
     pub formats: BTreeSet<CacheFormat>,
     /// Units of the scans' coordinates.
     pub units: Units,
@@ -62,6 +66,8 @@ impl Stage {
         Stage::Export,
     ];
 
+    /// The stage's name in reports, the journal and `/metrics` (as serialized, e.g.
+    /// `global_fit`).
     pub fn name(self) -> &'static str {
         match self {
             Stage::Ingest => "ingest",
@@ -78,34 +84,76 @@ impl Stage {
 /// Why a job failed. Every variant names the scan.
 #[derive(Debug, thiserror::Error)]
 pub enum JobError {
+    /// The scan's file stem cannot name a cache folder: empty, longer than 200 bytes, starting
+    /// with `.`, or containing `/`, `\` or a control character.
     #[error("{file}: cannot name a cache after it: {why}")]
-    Name { file: PathBuf, why: &'static str },
+    Name {
+        /// Path of the scan file, as given.
+        file: PathBuf,
+        /// Which rule the stem breaks.
+        why: &'static str,
+    },
+    /// `out/<name>` holds the cache of a scan of another file name with the same stem, and one
+    /// scan per cache is enforced ([`crate::pipeline::runner::PipelineSettings::one_scan_per_cache`],
+    /// the daemon).
     #[error("{file}: its cache {cache} belongs to the scan {owner:?} (cache names are file stems; rename this scan, or remove {cache} for it to be replaced)")]
-    Taken { file: PathBuf, cache: PathBuf, owner: String },
+    Taken {
+        /// Path of the scan file refused, as given.
+        file: PathBuf,
+        /// The existing cache folder, `out/<name>`.
+        cache: PathBuf,
+        /// File name of the scan the cache's manifest records as its input.
+        owner: String,
+    },
+    /// The scan file could not be read (missing, not a regular file, larger than
+    /// [`crate::confine::MAX_MESH_BYTES`]) or parsed as a mesh.
     #[error("{file}: cannot read the mesh: {source}")]
     Read {
+        /// Path of the scan file, as given.
         file: PathBuf,
+        /// The mesh reader's error; [`MeshError::Io`] when the file could not be read.
         #[source]
         source: MeshError,
     },
+    /// The job's options are unusable for this scan (an ingest failure). No stage returns it at
+    /// present: option problems are reported as [`crate::pipeline::options::OptionsError`]
+    /// before a job starts.
     #[error("{file}: {what}")]
-    Options { file: PathBuf, what: String },
+    Options {
+        /// Path of the scan file, as given.
+        file: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+    /// A scan of another topology could not be registered onto the model template, or its
+    /// `<scan>.landmarks.json` sidecar could not be used.
     #[error("{file}: registration onto the template failed: {source}")]
     Register {
+        /// Path of the scan file, as given.
         file: PathBuf,
+        /// The registration's error.
         #[source]
         source: RegisterError,
     },
+    /// The registered neutral was refused by the model ([`crate::synth::rig::check_neutral`]),
+    /// or the global fit or a local solve failed.
     #[error("{file}: cannot synthesize: {source}")]
     Synth {
+        /// Path of the scan file, as given.
         file: PathBuf,
+        /// The stage that failed: register (the neutral check), global fit, local expression or
+        /// local identity.
         stage: Stage,
+        /// The synthesis error.
         #[source]
         source: SynthError,
     },
+    /// Writing the cache `out/<name>` failed.
     #[error("{file}: cannot write the cache: {source}")]
     Export {
+        /// Path of the scan file, as given.
         file: PathBuf,
+        /// The cache writer's error.
         #[source]
         source: CacheError,
     },

@@ -22,6 +22,7 @@ pub struct NameGuard<'a> {
 }
 
 impl NameLocks {
+    /// An empty set: every name free.
     pub fn new() -> NameLocks {
         NameLocks::default()
     }

@@ -35,8 +35,16 @@ pub struct JobOptions {
 /// Why options are unusable (naming where they came from).
 #[derive(Debug, thiserror::Error)]
 pub enum OptionsError {
+    /// A cache format is unknown, an expression is not in the model, or the method is not
+    /// available with the model.
     #[error("{source_of}: {what}")]
-    Invalid { source_of: PathBuf, what: String },
+    Invalid {
+        /// Where the options came from: a `<scan>.job.json` sidecar, an ingest folder of the
+        /// daemon's config, or `the command line`.
+        source_of: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
 }
 
 impl JobOptions {

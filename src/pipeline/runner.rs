@@ -102,6 +102,7 @@ impl StageCounts {
 /// How the pipeline runs.
 #[derive(Clone, Debug)]
 pub struct PipelineSettings {
+    /// Workers of each stage (1 each by default).
     pub workers: StageCounts,
     /// Extra attempts after a transient read failure.
     pub retries: u32,
@@ -129,9 +130,11 @@ impl Default for PipelineSettings {
 pub struct JobInput {
     /// The caller's id of the job (echoed in its events).
     pub id: u64,
+    /// The scan file; its stem names the cache.
     pub scan: PathBuf,
     /// Output folder: the cache goes to `out/<cache name>`.
     pub out: PathBuf,
+    /// How to synthesize this scan and what to write.
     pub settings: JobSettings,
 }
 
@@ -139,22 +142,48 @@ pub struct JobInput {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Outcome {
     /// The cache `dir` is complete; `skipped`: it already held this input and model.
-    Done { dir: PathBuf, skipped: bool },
+    Done {
+        /// The cache folder, `out/<cache name>`.
+        dir: PathBuf,
+        /// True when the cache already held this input and model and was left as it was.
+        skipped: bool,
+    },
     /// The scan could not be processed: the stage and the error (naming the scan).
-    Failed { stage: Stage, error: String },
+    Failed {
+        /// The stage that failed ([`JobError::stage`]).
+        stage: Stage,
+        /// The error's message, naming the scan (`the pipeline stopped` when the next stage's
+        /// workers were gone).
+        error: String,
+    },
 }
 
 /// What the workers report.
 #[derive(Clone, Debug)]
 pub enum PipelineEvent {
     /// Job `id` started `stage`.
-    Entered { id: u64, stage: Stage },
+    Entered {
+        /// The job's [`JobInput::id`].
+        id: u64,
+        /// The stage a worker took it into.
+        stage: Stage,
+    },
     /// Job `id` failed transiently and is tried again (`attempt` counts from 2).
-    Retrying { id: u64, attempt: u32, error: String },
+    Retrying {
+        /// The job's [`JobInput::id`].
+        id: u64,
+        /// The attempt about to start: 2 for the first retry.
+        attempt: u32,
+        /// The transient error's message.
+        error: String,
+    },
     /// Job `id` ended; seconds spent in each stage it went through.
     Finished {
+        /// The job's [`JobInput::id`].
         id: u64,
+        /// How it ended.
         outcome: Outcome,
+        /// Wall-clock time spent in each stage it went through, in order, in seconds.
         seconds: Vec<(Stage, f64)>,
     },
 }

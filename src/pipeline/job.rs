@@ -115,16 +115,6 @@ pub enum JobError {
         #[source]
         source: MeshError,
     },
-    /// The job's options are unusable for this scan (an ingest failure). No stage returns it at
-    /// present: option problems are reported as [`crate::pipeline::options::OptionsError`]
-    /// before a job starts.
-    #[error("{file}: {what}")]
-    Options {
-        /// Path of the scan file, as given.
-        file: PathBuf,
-        /// What is wrong.
-        what: String,
-    },
     /// A scan of another topology could not be registered onto the model template, or its
     /// `<scan>.landmarks.json` sidecar could not be used.
     #[error("{file}: registration onto the template failed: {source}")]
@@ -163,7 +153,7 @@ impl JobError {
     /// The stage that failed.
     pub fn stage(&self) -> Stage {
         match self {
-            JobError::Name { .. } | JobError::Taken { .. } | JobError::Options { .. } => Stage::Ingest,
+            JobError::Name { .. } | JobError::Taken { .. } => Stage::Ingest,
             JobError::Read { .. } => Stage::Read,
             JobError::Register { .. } => Stage::Register,
             JobError::Synth { stage, .. } => *stage,

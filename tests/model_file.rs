@@ -154,3 +154,30 @@ fn bad_model_files_are_refused_with_the_file_named() {
     let missing = load_model(&dir.path().join("absent.rsm"), false).unwrap_err();
     assert!(missing.to_string().contains("absent.rsm"));
 }
+
+/// Issue 17: the model id is the content's — two trainings of the same data with the same
+/// settings (different training times) give the same id, and it survives save/load.
+#[test]
+fn the_model_id_depends_on_the_content_only() {
+    let ds = small_dataset(6, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let (pa, pb) = (dir.path().join("a.rsm"), dir.path().join("b.rsm"));
+    let mut a = train(&ds, &settings()).unwrap();
+    let mut b = train(&ds, &settings()).unwrap();
+    b.info
+        .seconds
+        .insert("total".into(), a.info.seconds.get("total").copied().unwrap_or(0.0) + 123.0);
+    let (ha, hb) = (save_model(&mut a, &pa).unwrap(), save_model(&mut b, &pb).unwrap());
+    assert_eq!(ha, hb, "training times are not content");
+    assert_eq!(load_model(&pb, true).unwrap().info.id(), a.info.id());
+    // Another setting is another model.
+    let mut c = train(
+        &ds,
+        &TrainSettings {
+            patches: settings().patches + 1,
+            ..settings()
+        },
+    )
+    .unwrap();
+    assert_ne!(save_model(&mut c, &dir.path().join("c.rsm")).unwrap(), ha);
+}

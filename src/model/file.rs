@@ -190,10 +190,32 @@ fn dtype_name(d: Dtype) -> &'static str {
     }
 }
 
-/// sha256 over the info JSON (keys sorted, with an empty hash) and every array in name order.
-/// The JSON is taken as stored, so a model keeps its hash when a later rigsynth adds fields
-/// to [`ModelInfo`].
+/// Where the info JSON records how long training took (seconds): left out of the content
+/// hash, so that two trainings of the same data with the same settings give the same model id
+/// (idempotent re-runs keyed on it).
+const TIMING_KEYS: [&[&str]; 3] = [&["seconds"], &["regression", "seconds"], &["validation", "seconds"]];
+
+/// sha256 over the info JSON (keys sorted, with an empty hash, without the training times of
+/// [`TIMING_KEYS`]) and every array in name order. The JSON is taken as stored, so a model
+/// keeps its hash when a later rigsynth adds fields to [`ModelInfo`].
 fn content_hash<'a>(info: &serde_json::Value, arrays: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>) -> String {
+    let mut info = info.clone();
+    for path in TIMING_KEYS {
+        let Some((last, parents)) = path.split_last() else { continue };
+        let mut node = Some(&mut info);
+        for p in parents {
+            node = node.and_then(|n| n.get_mut(*p));
+        }
+        if let Some(o) = node.and_then(|n| n.as_object_mut()) {
+            o.remove(*last);
+        }
+    }
+    content_hash_with_times(&info, arrays)
+}
+
+/// [`content_hash`] with the training times kept: the hash of models saved before 0.1.0's
+/// deterministic ids (still accepted when they are loaded).
+fn content_hash_with_times<'a>(info: &serde_json::Value, arrays: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>) -> String {
     let mut info = info.clone();
     if let Some(o) = info.as_object_mut() {
         o.insert("content_hash".into(), serde_json::Value::String(String::new()));
@@ -347,7 +369,10 @@ fn model_from_bytes(map: Arc<ModelBytes>, verify: bool, path: &Path) -> Result<M
                 list.iter().copied(),
             )
         };
-        if computed != info.content_hash && legacy() != info.content_hash {
+        if computed != info.content_hash
+            && content_hash_with_times(&raw, list.iter().copied()) != info.content_hash
+            && legacy() != info.content_hash
+        {
             return Err(ModelFileError::Hash {
                 file,
                 stored: info.content_hash.clone(),

@@ -121,7 +121,7 @@ fn rig_from(neutral: Mesh, shapes: Vec<RigShape>) -> Rig {
     seconds.insert("total".to_string(), 0.5);
     Rig {
         quality: Default::default(),
-        method: Method::GlobalLocal,
+        method: Method::GLOBAL_LOCAL,
         neutral,
         shapes,
         alignment: Similarity::identity(),

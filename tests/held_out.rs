@@ -68,8 +68,8 @@ fn regression_beats_the_copy(ds: &Dataset, model: &rigsynth::model::Model, id: u
     let ctx = ModelContext::new(model, &s.solve, s.coarse_weight);
     let neutral = ds.template.with_points(ds.shape_points(id, 0));
     let all: Vec<usize> = (1..model.n_expressions()).collect();
-    let lr = synthesize(&ctx, &neutral, &all, Method::LocalRegression, &s).unwrap();
-    let copy = synthesize(&ctx, &neutral, &all, Method::CopyDelta, &s).unwrap();
+    let lr = synthesize(&ctx, &neutral, &all, Method::LOCAL_REGRESSION, &s).unwrap();
+    let copy = synthesize(&ctx, &neutral, &all, Method::COPY_DELTA, &s).unwrap();
     for ((a, b), &e) in lr.shapes.iter().zip(&copy.shapes).zip(&all) {
         let truth = ds.shape_points(id, e);
         assert!(
@@ -88,7 +88,7 @@ fn copy_delta_and_local_regression_are_exact_when_identities_share_one_delta() {
     let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
     let neutral = ds.template.with_points(ds.shape_points(8, 0));
     let all: Vec<usize> = (1..model.n_expressions()).collect();
-    for method in [Method::CopyDelta, Method::LocalRegression] {
+    for method in [Method::COPY_DELTA, Method::LOCAL_REGRESSION] {
         let rig = synthesize(&ctx, &neutral, &all, method, &s).unwrap();
         for (shape, &e) in rig.shapes.iter().zip(&all) {
             let truth = ds.shape_points(8, e);
@@ -148,7 +148,7 @@ fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     assert_eq!(v.identities.len(), 3);
     // On a motion the neutral predicts linearly the regression wins, and is the default.
     assert_eq!(v.method, "local-regression", "{:?}", v.candidates);
-    assert_eq!(Method::default_for(&model), Method::LocalRegression);
+    assert_eq!(Method::default_for(&model), Method::LOCAL_REGRESSION);
     // The chosen global-local settings are the best global-local candidate's.
     let best_gl = v
         .candidates

@@ -56,7 +56,7 @@ fn global_local_beats_the_baselines_on_ict() {
         &model,
         &ds,
         &held,
-        &[Method::GlobalLocal, Method::Global, Method::Transfer],
+        &[Method::GLOBAL_LOCAL, Method::GLOBAL, Method::TRANSFER],
         &SynthSettings::default(),
     )
     .unwrap();

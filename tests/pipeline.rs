@@ -380,7 +380,7 @@ fn a_neutral_far_from_the_training_set_gives_artifact_free_shapes() {
         .collect();
     let neutral = ds.template.with_points(pts);
     let all: Vec<usize> = (0..model.n_expressions()).collect();
-    let rig = rigsynth::synth::synthesize(&ctx, &neutral, &all, rigsynth::synth::Method::GlobalLocal, &settings).unwrap();
+    let rig = rigsynth::synth::synthesize(&ctx, &neutral, &all, rigsynth::synth::Method::GLOBAL_LOCAL, &settings).unwrap();
     let ev = Evaluator::new(&ds.template, &[]);
     // The largest motion any training identity makes in any expression bounds plausible motion.
     let mut max_train = 0.0f64;

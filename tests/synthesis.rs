@@ -36,7 +36,7 @@ fn synth_of_a_moved_neutral_is_the_moved_synth() {
         translation: [100.0, -40.0, 7.0],
     };
     let moved = neutral.with_points(neutral.points.iter().map(|&p| motion.apply(p)).collect());
-    for method in Method::ALL {
+    for method in Method::all() {
         let a = synthesize(&ctx, &neutral, &all, method, &s).unwrap();
         let b = synthesize(&ctx, &moved, &all, method, &s).unwrap();
         for (sa, sb) in a.shapes.iter().zip(&b.shapes) {
@@ -60,8 +60,8 @@ fn the_neutral_comes_back_unchanged_and_results_do_not_depend_on_threads() {
     let all: Vec<usize> = (0..model.n_expressions()).collect();
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-    let a = one.install(|| synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &s).unwrap());
-    let b = two.install(|| synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &s).unwrap());
+    let a = one.install(|| synthesize(&ctx, &neutral, &all, Method::GLOBAL_LOCAL, &s).unwrap());
+    let b = two.install(|| synthesize(&ctx, &neutral, &all, Method::GLOBAL_LOCAL, &s).unwrap());
     for (sa, sb) in a.shapes.iter().zip(&b.shapes) {
         assert_eq!(sa.points, sb.points, "{}", sa.name);
     }
@@ -87,7 +87,7 @@ fn training_identities_are_reproduced_closely() {
     let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
     let neutral = ds.template.with_points(ds.shape_points(3, 0));
     let all: Vec<usize> = (0..model.n_expressions()).collect();
-    let rig = synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &s).unwrap();
+    let rig = synthesize(&ctx, &neutral, &all, Method::GLOBAL_LOCAL, &s).unwrap();
     for (e, shape) in rig.shapes.iter().enumerate() {
         let truth = ds.shape_points(3, e);
         let mean_dist = |x: &[[f64; 3]], y: &[[f64; 3]]| {
@@ -116,12 +116,12 @@ fn bad_neutrals_are_refused() {
     let mut nan = good.clone();
     nan.points[17][1] = f64::NAN;
     assert!(matches!(
-        synthesize(&ctx, &nan, &[1], Method::GlobalLocal, &s),
+        synthesize(&ctx, &nan, &[1], Method::GLOBAL_LOCAL, &s),
         Err(SynthError::NonFinite(17))
     ));
     let fewer = rigsynth::mesh::Mesh::from_polygons(good.points[..100].to_vec(), &[[0u32, 1, 2]]);
     assert!(matches!(
-        synthesize(&ctx, &fewer, &[1], Method::GlobalLocal, &s),
+        synthesize(&ctx, &fewer, &[1], Method::GLOBAL_LOCAL, &s),
         Err(SynthError::VertexCount { .. })
     ));
     let mut degenerate = good.clone();
@@ -130,13 +130,13 @@ fn bad_neutrals_are_refused() {
         degenerate.points[v as usize] = degenerate.points[f[0] as usize];
     }
     assert!(matches!(
-        synthesize(&ctx, &degenerate, &[1], Method::GlobalLocal, &s),
+        synthesize(&ctx, &degenerate, &[1], Method::GLOBAL_LOCAL, &s),
         Err(SynthError::DegenerateFaces { .. })
     ));
     let mut other = good.clone();
     other.face_indices.swap(0, 1);
     assert!(matches!(
-        synthesize(&ctx, &other, &[1], Method::GlobalLocal, &s),
+        synthesize(&ctx, &other, &[1], Method::GLOBAL_LOCAL, &s),
         Err(SynthError::Topology)
     ));
 }
@@ -212,7 +212,7 @@ fn still_skin_stays_still_with_the_motion_fade() {
     // no motion), not the small spurious motions the patch fits leave (`synth::fade`).
     use rigsynth::dataset::procedural::{generate, GeneratorConfig};
     use rigsynth::model::global_fit::pose_expression;
-    use rigsynth::synth::method::{synthesize_expression, TargetContext};
+    use rigsynth::synth::{synthesize_expression, TargetContext};
     let ds = generate(&GeneratorConfig {
         identities: 14,
         expressions: 8,
@@ -239,11 +239,11 @@ fn still_skin_stays_still_with_the_motion_fade() {
             ..Default::default()
         };
         let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
-        let target = TargetContext::new(&ctx, &neutral, &[Method::GlobalLocal], &s).unwrap();
+        let target = TargetContext::new(&ctx, &neutral, &[Method::GLOBAL_LOCAL], &s).unwrap();
         for e in (0..model.n_expressions()).filter(|&e| e != model.info.neutral) {
             let global_e = pose_expression(&model, &target.fit, e);
             let coarse = target.coarse(&global_e);
-            let result = synthesize_expression(&ctx, &target, e, Method::GlobalLocal, &s).unwrap();
+            let result = synthesize_expression(&ctx, &target, e, Method::GLOBAL_LOCAL, &s).unwrap();
             for v in 0..model.n_vertices() {
                 let motion = rigsynth::mesh::norm(rigsynth::mesh::sub(global_e[v], target.global_neutral[v]));
                 if motion < 1e-3 {

@@ -212,7 +212,7 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     let neutral = ds.template.with_points(ds.shape_points(ni - 1, ds.neutral));
     let all: Vec<usize> = (0..model.n_expressions()).collect();
     let mut methods = serde_json::Map::new();
-    for m in [Method::GlobalLocal, Method::Global, Method::Transfer] {
+    for m in [Method::GLOBAL_LOCAL, Method::GLOBAL, Method::TRANSFER] {
         let t = Instant::now();
         let rig = synthesize(&ctx, &neutral, &all, m, &s)?;
         methods.insert(
@@ -227,7 +227,7 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
         ..s.clone()
     };
     let t = Instant::now();
-    let rig = synthesize(&ctx, &neutral, &all, Method::GlobalLocal, &plain)?;
+    let rig = synthesize(&ctx, &neutral, &all, Method::GLOBAL_LOCAL, &plain)?;
     methods.insert(
         "global-local, fade and guard off".to_string(),
         serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}),

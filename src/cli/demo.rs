@@ -66,7 +66,7 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     bar.set_message("evaluating on held-out identities");
     let settings = SynthSettings::default();
     let mut methods = vec![Method::default_for(&model)];
-    for m in [Method::GlobalLocal, Method::Global, Method::Transfer, Method::CopyDelta] {
+    for m in [Method::GLOBAL_LOCAL, Method::GLOBAL, Method::TRANSFER, Method::COPY_DELTA] {
         if !methods.contains(&m) {
             methods.push(m);
         }

@@ -214,7 +214,7 @@ pub fn parse_units(s: &str) -> Result<Units, String> {
 }
 
 pub fn parse_method(s: &str) -> Result<Method, String> {
-    Method::parse(s).ok_or_else(|| format!("unknown method {s:?} (use {})", Method::ALL.map(|m| m.name()).join(", ")))
+    Method::parse(s).ok_or_else(|| format!("unknown method {s:?} (use {})", Method::names().join(", ")))
 }
 
 pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {

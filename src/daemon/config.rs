@@ -278,7 +278,7 @@ mod tests {
         let c: WatchConfig = toml::from_str(&example).unwrap();
         c.validate(Path::new("x.toml")).unwrap();
         assert_eq!(c.ingest.len(), 2);
-        assert_eq!(c.ingest[1].job.method, Some(crate::synth::Method::Transfer));
+        assert_eq!(c.ingest[1].job.method, Some(crate::synth::Method::TRANSFER));
         assert_eq!(c.workers.local_expression, 2);
         assert_eq!(c.workers.export, 1, "unset stages keep their default");
         let bad = |t: &str| {

@@ -133,7 +133,7 @@ mod tests {
         let job = sidecar_path(&scan, "job");
         std::fs::write(&job, br#"{"format": "rigsynth.job/1", "method": "transfer", "formats": ["glb"]}"#).unwrap();
         let o = read_job(&job, &root).unwrap();
-        assert_eq!(o.method, Some(Method::Transfer));
+        assert_eq!(o.method, Some(Method::TRANSFER));
         assert_eq!(sidecars_of(&scan), vec![("job", job.clone())]);
         std::fs::write(&job, br#"{"format": "rigsynth.job/1", "formats": ["fbx"]}"#).unwrap();
         assert!(read_job(&job, &root).unwrap_err().to_string().contains("fbx"));

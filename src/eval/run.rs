@@ -10,7 +10,7 @@ use crate::dataset::Dataset;
 use crate::eval::metrics::{Evaluator, ShapeErrors};
 use crate::eval::report::{Accumulator, EvalReport};
 use crate::model::Model;
-use crate::synth::method::{synthesize_expression, ModelContext, TargetContext};
+use crate::synth::{synthesize_expression, ModelContext, TargetContext};
 use crate::synth::{Method, SynthError, SynthSettings};
 
 /// Errors of the evaluation.

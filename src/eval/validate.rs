@@ -206,15 +206,15 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         lambda_consistency: Some(defaults.solve.lambda_consistency),
     };
     let has_regression = model.info.regression.is_some();
-    let mut first: Vec<Method> = vec![Method::CopyDelta, Method::GlobalLocal];
+    let mut first: Vec<Method> = vec![Method::COPY_DELTA, Method::GLOBAL_LOCAL];
     if has_regression {
-        first.push(Method::LocalRegression);
+        first.push(Method::LOCAL_REGRESSION);
     }
     let base = run(&first, &tuned_settings(&current))?;
     let (cp, cn) = (base[0].0.max(1e-12), base[0].1.max(1e-12));
     let score = |p: f64, n: f64| p / cp + n / cn;
     let mut candidates = vec![ValidationCandidate {
-        method: Method::CopyDelta.name().into(),
+        method: Method::COPY_DELTA.name().into(),
         settings: Tuned::default(),
         position_error_mm: cp,
         normal_error_deg: cn,
@@ -223,7 +223,7 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     if has_regression {
         let r = &base[2];
         candidates.push(ValidationCandidate {
-            method: Method::LocalRegression.name().into(),
+            method: Method::LOCAL_REGRESSION.name().into(),
             settings: Tuned::default(),
             position_error_mm: r.0,
             normal_error_deg: r.1,
@@ -233,7 +233,7 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     let mut best_score = score(base[1].0, base[1].1);
     let mut best_per_expression = base[1].2.clone();
     candidates.push(ValidationCandidate {
-        method: Method::GlobalLocal.name().into(),
+        method: Method::GLOBAL_LOCAL.name().into(),
         settings: current.clone(),
         position_error_mm: base[1].0,
         normal_error_deg: base[1].1,
@@ -256,11 +256,11 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
             }
             let mut t = current.clone();
             *field(&mut t) = Some(x);
-            let r = run(&[Method::GlobalLocal], &tuned_settings(&t))?;
+            let r = run(&[Method::GLOBAL_LOCAL], &tuned_settings(&t))?;
             let s = score(r[0].0, r[0].1);
             tracing::debug!(?t, position_mm = r[0].0, normal_deg = r[0].1, score = s, "validation candidate");
             candidates.push(ValidationCandidate {
-                method: Method::GlobalLocal.name().into(),
+                method: Method::GLOBAL_LOCAL.name().into(),
                 settings: t,
                 position_error_mm: r[0].0,
                 normal_error_deg: r[0].1,
@@ -280,10 +280,10 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         let mut t = Tuned::default();
         t.global_prior = current.global_prior;
         t.vt02_prior = Some(x);
-        let r = run(&[Method::Global], &tuned_settings(&t))?;
+        let r = run(&[Method::GLOBAL], &tuned_settings(&t))?;
         let sc = score(r[0].0, r[0].1);
         candidates.push(ValidationCandidate {
-            method: Method::Global.name().into(),
+            method: Method::GLOBAL.name().into(),
             settings: Tuned {
                 vt02_prior: Some(x),
                 ..Tuned::default()
@@ -299,11 +299,11 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     current.vt02_prior = vt02_best.map(|b| b.0);
     let regression_score = candidates
         .iter()
-        .find(|c| c.method == Method::LocalRegression.name())
+        .find(|c| c.method == Method::LOCAL_REGRESSION.name())
         .map(|c| c.score);
     let method = match regression_score {
-        Some(r) if r <= best_score => Method::LocalRegression,
-        _ => Method::GlobalLocal,
+        Some(r) if r <= best_score => Method::LOCAL_REGRESSION,
+        _ => Method::GLOBAL_LOCAL,
     };
     Ok(ValidationInfo {
         identities: held,

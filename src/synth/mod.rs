@@ -1,26 +1,30 @@
 //! Expression synthesis (paper §6): a full, identity-specific rig from one neutral.
 //!
 //! * [`align`]: input frame ↔ model frame (robust similarity).
-//! * [`crate::model::global_fit`]: Eq. 4–6. [`sampling`] is folded into [`method`] (Eq. 7).
+//! * [`crate::model::global_fit`]: Eq. 4–6; the sampling of Eq. 7 is [`context`]'s.
 //! * [`local_identity`]: local expression (Eq. 10) and identity (Eq. 11–12) models.
 //! * [`local_solve`]: the energy of Eq. 13–16. [`reconstruct`]: the patch blend.
 //! * [`fade`]: the local corrections confined to where the face moves; [`guard`]: no folds
 //!   the training data does not show.
-//! * [`transfer`]: the [SP04] baseline. [`method`]: the methods and ablations.
+//! * [`transfer`]: the [SP04] baseline.
+//! * [`context`]: what the methods share (per model, per target, the shared steps);
+//!   [`methods`]: one file per method and ablation, and their registry.
 //! * [`rig`]: the whole rig for one neutral, every expression in parallel.
 
 pub mod align;
+pub mod context;
 pub mod fade;
 pub mod guard;
 pub mod local_identity;
 pub mod local_solve;
-pub mod method;
+pub mod methods;
 pub mod quality;
 pub mod reconstruct;
 pub mod rig;
 pub mod transfer;
 
-pub use method::{DenseConstraints, ExpressionForm, IdentityForm, Method, ModelContext, TargetContext};
+pub use context::{DenseConstraints, ExpressionForm, ExpressionResult, IdentityForm, ModelContext, TargetContext};
+pub use methods::{finish_expression, start_expression, synthesize_expression, Method, SynthMethod};
 pub use rig::{synthesize, Rig, RigShape};
 
 use crate::mesh::procrustes::ProcrustesError;

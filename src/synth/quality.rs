@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 
 use crate::model::expected::{percentile, ExpectedError};
 use crate::model::Model;
-use crate::synth::method::{Method, ModelContext, TargetContext};
+use crate::synth::{Method, ModelContext, TargetContext};
 
 /// How many times the training identities' 95th-percentile distance a neutral may lie.
 pub const EXTRAPOLATION_FACTOR: f64 = 1.5;
@@ -41,24 +41,10 @@ pub struct RigQuality {
     pub warning: Option<String>,
 }
 
-/// The expected error per expression of `method` as stored in `model`.
+/// The expected error per expression of `method` as stored in `model`
+/// ([`crate::synth::methods::SynthMethod::expected_errors`]).
 pub fn expected_errors(model: &Model, method: Method) -> BTreeMap<String, ExpectedError> {
-    match method {
-        Method::LocalRegression => model.info.regression.as_ref().map(|r| r.expected_error.clone()).unwrap_or_default(),
-        Method::CopyDelta => model
-            .info
-            .regression
-            .as_ref()
-            .map(|r| r.copy_expected_error.clone())
-            .unwrap_or_default(),
-        Method::GlobalLocal => model
-            .info
-            .validation
-            .as_ref()
-            .map(|v| v.global_local_expected_error.clone())
-            .unwrap_or_default(),
-        _ => BTreeMap::new(),
-    }
+    method.imp().expected_errors(model)
 }
 
 /// Global z of identity coefficients `u` (`r` values) against the model's training rows, and

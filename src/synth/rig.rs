@@ -10,8 +10,8 @@ use crate::mesh::procrustes::Similarity;
 use crate::mesh::Mesh;
 use crate::model::Model;
 use crate::synth::local_solve::Energy;
-use crate::synth::method::{finish_expression, start_expression, ExpressionResult, Method, ModelContext, TargetContext};
 use crate::synth::quality::{assess, RigQuality};
+use crate::synth::{finish_expression, start_expression, ExpressionResult, Method, ModelContext, TargetContext};
 use crate::synth::{SynthError, SynthSettings};
 
 /// One synthesized shape.

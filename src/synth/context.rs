@@ -1,11 +1,13 @@
-//! The synthesis methods: the paper's four steps (`global-local`), its two baselines (`global`
-//! [VT02], `transfer` [SP04]) and the ablations of its Fig. 9.
+//! What the synthesis methods share ([`crate::synth::methods`]): the per-model and per-target
+//! contexts and the steps several methods use.
 //!
 //! Work is split by what it depends on: [`ModelContext`] (once per model: overlap samples,
 //! sparsity patterns, symbolic factorisations, marker positions in patches), [`TargetContext`]
-//! (once per target: alignment, global fit, local identity bases with their normal matrices, the
-//! transfer factorisation, the local-expression solve of the neutral), and
-//! [`synthesize_expression`] (per expression).
+//! (once per target: alignment, global fit, and the per-target products a method asks for with
+//! the idempotent `ensure_*` helpers: local identity bases with their normal matrices, the
+//! transfer factorisation, the local-expression solve of the neutral, ...), and the per-expression
+//! steps: Eq. 7 ([`TargetContext::coarse`]), the local expression step (Eq. 10, 13–16) and the
+//! local identity step (Eq. 11–12, 13–16).
 
 use std::time::Instant;
 
@@ -16,100 +18,14 @@ use crate::model::global_fit::{fit_identity, pose_expression, GlobalFit};
 use crate::model::regression::{Identities, RegionSystems};
 use crate::model::Model;
 use crate::synth::align::align_to_model;
-use crate::synth::fade::motion_weights;
 use crate::synth::guard::FoldGuard;
 use crate::synth::local_identity::{local_expression_models, local_expression_motion_models, local_identity_models, LocalIdentity};
 use crate::synth::local_solve::{Energy, LayoutCache, LocalSystem, PatchConstraints, PatchModel, SolveSettings};
+use crate::synth::methods::Method;
 use crate::synth::reconstruct::{blend_patches, Backdrop, GradientBlend};
 use crate::synth::transfer::TransferSolver;
 use crate::synth::{SynthError, SynthSettings};
 use faer::Mat;
-
-/// A synthesis method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
-pub enum Method {
-    /// The paper's method: global fit → sparse samples → local expression models → dense samples →
-    /// local identity models.
-    #[serde(rename = "global-local")]
-    GlobalLocal,
-    /// The posed global multilinear model ([VT02]).
-    #[serde(rename = "global")]
-    Global,
-    /// Deformation transfer of the global model's motion onto the neutral ([SP04]).
-    #[serde(rename = "transfer")]
-    Transfer,
-    /// Regional ridge regression of every expression's motion on the neutral's own shape, region
-    /// by region, several layouts averaged ([`crate::model::regression`]).
-    #[serde(rename = "local-regression")]
-    LocalRegression,
-    /// The mean training motion of each expression added to the neutral (no model).
-    #[serde(rename = "copy-delta")]
-    CopyDelta,
-    /// Ablation (Fig. 9, 2): sparse samples → local expression models only.
-    #[serde(rename = "ablation-sparse-expression")]
-    SparseExpression,
-    /// Ablation (Fig. 9, 3): sparse samples → local identity models.
-    #[serde(rename = "ablation-sparse-identity")]
-    SparseIdentity,
-}
-
-impl Method {
-    /// Every method, in report order.
-    pub const ALL: [Method; 7] = [
-        Method::GlobalLocal,
-        Method::LocalRegression,
-        Method::Global,
-        Method::Transfer,
-        Method::CopyDelta,
-        Method::SparseExpression,
-        Method::SparseIdentity,
-    ];
-
-    /// The name used on the command line and in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::GlobalLocal => "global-local",
-            Method::Global => "global",
-            Method::Transfer => "transfer",
-            Method::LocalRegression => "local-regression",
-            Method::CopyDelta => "copy-delta",
-            Method::SparseExpression => "ablation-sparse-expression",
-            Method::SparseIdentity => "ablation-sparse-identity",
-        }
-    }
-
-    /// Parses a method name.
-    pub fn parse(s: &str) -> Option<Method> {
-        Method::ALL.into_iter().find(|m| m.name() == s)
-    }
-
-    /// Whether `model` can run this method (`local-regression` needs the regression trained).
-    pub fn available(self, model: &Model) -> bool {
-        self != Method::LocalRegression || (!model.regression_labels.is_empty() && model.info.regression.is_some())
-    }
-
-    /// The methods `model` can run, in report order.
-    pub fn available_for(model: &Model) -> Vec<Method> {
-        Method::ALL.into_iter().filter(|m| m.available(model)).collect()
-    }
-
-    /// The method used when none is asked for: the one training's validation chose
-    /// (`ModelInfo::default_method`), else `local-regression` when the model has it, else
-    /// `global-local`.
-    pub fn default_for(model: &Model) -> Method {
-        model
-            .info
-            .default_method
-            .as_deref()
-            .and_then(Method::parse)
-            .filter(|m| m.available(model))
-            .unwrap_or(if Method::LocalRegression.available(model) {
-                Method::LocalRegression
-            } else {
-                Method::GlobalLocal
-            })
-    }
-}
 
 /// Which positions the dense sampling of §6.2.1.2 hands the local identity solve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -153,7 +69,9 @@ pub const KNOWN_FOLD_SHARE: f64 = 0.0;
 
 /// What the solves need from the model alone.
 pub struct ModelContext<'m> {
+    /// The model.
     pub model: &'m Model,
+    /// Per patch layout: sampled overlaps, block sparsity patterns, symbolic factorisations.
     pub cache: LayoutCache,
     /// Per patch: the markers in it (weight 1) — the sparse samples of Eq. 7 — and, when
     /// `coarse_weight > 0`, every other vertex with that weight.
@@ -162,6 +80,7 @@ pub struct ModelContext<'m> {
     pub markers_only: Vec<PatchConstraints>,
     /// Per patch: every vertex (dense constraints).
     pub dense: Vec<PatchConstraints>,
+    /// The settings of every local solve (Eq. 13–16).
     pub solve: SolveSettings,
     /// The factored gradient-domain reconstruction, when `solve.blend_anchor > 0`.
     pub gradient_blend: Option<GradientBlend>,
@@ -269,7 +188,7 @@ impl<'m> ModelContext<'m> {
                 .collect()
         });
         let identities = Identities::new(&model.global, model.info.neutral);
-        let regression = if Method::LocalRegression.available(model) {
+        let regression = if regression_trained(model) {
             RegionSystems::new(&identities, model.regression_labels.clone())
                 .map_err(|e| tracing::warn!("the model's regional regression is unusable ({e}): local-regression unavailable"))
                 .ok()
@@ -318,19 +237,23 @@ pub struct TargetContext<'c> {
     pub fit: GlobalFit,
     /// Eq. 6 for the neutral, `e^{t,n}`.
     pub global_neutral: Vec<[f64; 3]>,
-    /// Local identity models (Eq. 11–12), when a method needs them.
+    /// Local identity models (Eq. 11–12), when a method needs them
+    /// ([`Self::ensure_local_identity`]).
     pub identity: Option<Vec<LocalIdentity>>,
-    /// The dense-constraint identity system.
+    /// The dense-constraint identity system ([`Self::ensure_identity_dense`]).
     pub identity_dense: Option<LocalSystem<'c>>,
-    /// The marker-constraint identity system (ablation).
+    /// The marker-constraint identity system (ablation), [`Self::ensure_identity_sparse`].
     identity_sparse: Option<LocalSystem<'c>>,
-    /// Local-expression reconstruction of the neutral (for [`DenseConstraints::Motion`]).
+    /// Local-expression reconstruction of the neutral (for [`DenseConstraints::Motion`]),
+    /// [`Self::ensure_expression_neutral`].
     expression_neutral: Option<Vec<[f64; 3]>>,
+    /// The deformation-transfer factorisation, [`Self::ensure_transfer`].
     transfer: Option<TransferSolver>,
-    /// The `global` baseline's own fit when its prior differs from [`Self::fit`]'s.
+    /// The `global` baseline's own fit when its prior differs from [`Self::fit`]'s
+    /// ([`Self::ensure_vt02_fit`]).
     pub vt02_fit: Option<GlobalFit>,
     /// `local-regression`: per vertex the identity coefficients of its regions' prediction
-    /// (`#V × r`).
+    /// (`#V × r`; [`Self::ensure_regression`]).
     pub regression: Option<Mat<f64>>,
     /// How far the neutral lies from the training identities by the regression's regions
     /// ([`RegionSystems::z_score`]).
@@ -351,8 +274,22 @@ pub struct ExpressionResult {
     /// Triangles the fold guard found folded (summed over its rounds; `crate::synth::guard`).
     pub fold_guard_triangles: usize,
     /// The posed global model in the expression (`#V` points, model frame), kept by
-    /// [`start_expression`] for `global-local` so that [`finish_expression`] need not pose again.
+    /// [`crate::synth::methods::start_expression`] for `global-local` so that
+    /// [`crate::synth::methods::finish_expression`] need not pose again.
     pub global_pose: Option<Vec<[f64; 3]>>,
+}
+
+impl ExpressionResult {
+    /// A result of `#V` points (model frame, mm) with no solves, timings, guard or pose yet.
+    pub fn new(points: Vec<[f64; 3]>) -> ExpressionResult {
+        ExpressionResult {
+            points,
+            solves: Vec::new(),
+            seconds: Vec::new(),
+            fold_guard_triangles: 0,
+            global_pose: None,
+        }
+    }
 }
 
 impl<'c> TargetContext<'c> {
@@ -379,11 +316,7 @@ impl<'c> TargetContext<'c> {
         let neutral: Vec<[f64; 3]> = input.iter().map(|&p| alignment.transform.apply(p)).collect();
         seconds.push(("align".to_string(), clock.elapsed().as_secs_f64()));
         clock = Instant::now();
-        let prior = settings
-            .global_prior
-            .or(model.info.global_prior)
-            .unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
-        let fit = fit_identity(model, &neutral, prior)?;
+        let fit = fit_identity(model, &neutral, global_prior(model, settings))?;
         let global_neutral = pose_expression(model, &fit, model.info.neutral);
         seconds.push(("global_fit".to_string(), clock.elapsed().as_secs_f64()));
         Ok(TargetContext {
@@ -403,79 +336,126 @@ impl<'c> TargetContext<'c> {
         })
     }
 
-    /// Stage "local expression", per-target part: the target's local identity models (their
-    /// neutral patches are the rest shapes of the motion-form expression models), the sparse
-    /// identity system of the ablation, the neutral's expression solve and the transfer
-    /// factorisation, as far as `methods` need them.
+    /// Stage "local expression", per-target part: what each of `methods` asks for
+    /// ([`crate::synth::methods::SynthMethod::prepare_expression`]), each product built once.
     pub fn prepare_expression(
         &mut self,
         ctx: &'c ModelContext<'_>,
         methods: &[Method],
         settings: &SynthSettings,
     ) -> Result<(), SynthError> {
-        let model = ctx.model;
-        let wants = |m: Method| methods.contains(&m);
-        let motion_form = settings.expression_form == ExpressionForm::Motion;
-        let mut clock = Instant::now();
-        if self.identity.is_none()
-            && (wants(Method::GlobalLocal) || wants(Method::SparseIdentity) || (motion_form && wants(Method::SparseExpression)))
-        {
-            let li = local_identity_models(
-                model,
-                &self.neutral,
-                settings.identity_prior,
-                settings.keep_identity_residual,
-                settings.identity_form == IdentityForm::Motion,
-            )?;
-            if wants(Method::SparseIdentity) {
-                let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
-                self.identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.markers_only.clone())?);
-            }
-            self.identity = Some(li);
-            self.seconds
-                .push(("local_identity_models".to_string(), clock.elapsed().as_secs_f64()));
-            clock = Instant::now();
-        }
-        if self.expression_neutral.is_none()
-            && wants(Method::GlobalLocal)
-            && settings.dense_constraints == DenseConstraints::Motion
-            && !motion_form
-        {
-            let (pts, _) = self.local_expression_step(ctx, model.info.neutral, &self.global_neutral, settings)?;
-            self.expression_neutral = Some(pts);
-            self.seconds
-                .push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
-            clock = Instant::now();
-        }
-        if self.vt02_fit.is_none() && wants(Method::Global) {
-            let used = settings
-                .global_prior
-                .or(model.info.global_prior)
-                .unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR);
-            if let Some(p) = settings.vt02_prior.filter(|&p| p != used) {
-                self.vt02_fit = Some(fit_identity(model, &self.neutral, p)?);
-            }
-        }
-        if self.regression.is_none() && wants(Method::LocalRegression) {
-            let sys = ctx.regression.as_ref().ok_or(SynthError::NoRegression)?;
-            let ridge = model.info.regression.as_ref().map_or(0.1, |r| r.ridge);
-            let flat: Vec<f64> = self.neutral.iter().flat_map(|p| p.iter().copied()).collect();
-            self.regression = Some(sys.coefficients(&ctx.identities, &flat, ridge));
-            self.regression_z = Some(sys.z_score(&ctx.identities, &flat, ridge));
-            self.seconds.push(("regression".to_string(), clock.elapsed().as_secs_f64()));
-            clock = Instant::now();
-        }
-        if self.transfer.is_none() && wants(Method::Transfer) {
-            self.transfer = Some(TransferSolver::new(&model.template, &self.neutral, &self.global_neutral)?);
-            self.seconds.push(("transfer_factor".to_string(), clock.elapsed().as_secs_f64()));
+        for m in methods {
+            m.imp().prepare_expression(ctx, self, settings)?;
         }
         Ok(())
     }
 
-    /// Stage "local identity", per-target part: the dense-constraint identity system (its
-    /// sparsity pattern and symbolic factorisation come from the model's [`LayoutCache`]).
+    /// Stage "local identity", per-target part: what each of `methods` asks for
+    /// ([`crate::synth::methods::SynthMethod::prepare_identity`]), each product built once.
     pub fn prepare_identity(&mut self, ctx: &'c ModelContext<'_>, methods: &[Method]) -> Result<(), SynthError> {
-        if self.identity_dense.is_some() || !methods.contains(&Method::GlobalLocal) {
+        for m in methods {
+            m.imp().prepare_identity(ctx, self)?;
+        }
+        Ok(())
+    }
+
+    /// Ensures [`Self::identity`]: the target's local identity models (Eq. 11–12; their neutral
+    /// patches are also the rest shapes of the motion-form expression models).
+    pub fn ensure_local_identity(&mut self, ctx: &ModelContext<'_>, settings: &SynthSettings) -> Result<(), SynthError> {
+        if self.identity.is_some() {
+            return Ok(());
+        }
+        let clock = Instant::now();
+        let li = local_identity_models(
+            ctx.model,
+            &self.neutral,
+            settings.identity_prior,
+            settings.keep_identity_residual,
+            settings.identity_form == IdentityForm::Motion,
+        )?;
+        self.identity = Some(li);
+        self.seconds
+            .push(("local_identity_models".to_string(), clock.elapsed().as_secs_f64()));
+        Ok(())
+    }
+
+    /// Ensures the marker-constraint identity system of the sparse-identity ablation (needs
+    /// [`Self::ensure_local_identity`] first); its time counts to "local_identity_models".
+    pub fn ensure_identity_sparse(&mut self, ctx: &'c ModelContext<'_>) -> Result<(), SynthError> {
+        if self.identity_sparse.is_some() {
+            return Ok(());
+        }
+        let clock = Instant::now();
+        let li = self.identity.as_ref().ok_or(SynthError::NotPrepared("local identity models"))?;
+        let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
+        self.identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.markers_only.clone())?);
+        self.seconds
+            .push(("local_identity_models".to_string(), clock.elapsed().as_secs_f64()));
+        Ok(())
+    }
+
+    /// Ensures the local-expression reconstruction of the neutral (`#V` points, model frame;
+    /// the motion origin of [`DenseConstraints::Motion`] with [`ExpressionForm::Absolute`]).
+    pub fn ensure_expression_neutral(&mut self, ctx: &ModelContext<'_>, settings: &SynthSettings) -> Result<(), SynthError> {
+        if self.expression_neutral.is_some() {
+            return Ok(());
+        }
+        let clock = Instant::now();
+        let (pts, _) = self.local_expression_step(ctx, ctx.model.info.neutral, &self.global_neutral, settings)?;
+        self.expression_neutral = Some(pts);
+        self.seconds
+            .push(("local_expression_neutral".to_string(), clock.elapsed().as_secs_f64()));
+        Ok(())
+    }
+
+    /// Ensures [`Self::vt02_fit`]: the `global` baseline's own fit, made only when its prior
+    /// ([`SynthSettings::vt02_prior`]) differs from [`Self::fit`]'s.
+    pub fn ensure_vt02_fit(&mut self, ctx: &ModelContext<'_>, settings: &SynthSettings) -> Result<(), SynthError> {
+        if self.vt02_fit.is_some() {
+            return Ok(());
+        }
+        let used = global_prior(ctx.model, settings);
+        if let Some(p) = settings.vt02_prior.filter(|&p| p != used) {
+            self.vt02_fit = Some(fit_identity(ctx.model, &self.neutral, p)?);
+        }
+        Ok(())
+    }
+
+    /// Ensures [`Self::regression`] and [`Self::regression_z`]: the regional regression's
+    /// per-vertex identity coefficients for this neutral ([`SynthError::NoRegression`] when the
+    /// model has none).
+    pub fn ensure_regression(&mut self, ctx: &ModelContext<'_>) -> Result<(), SynthError> {
+        if self.regression.is_some() {
+            return Ok(());
+        }
+        let clock = Instant::now();
+        let model = ctx.model;
+        let sys = ctx.regression.as_ref().ok_or(SynthError::NoRegression)?;
+        let ridge = model.info.regression.as_ref().map_or(0.1, |r| r.ridge);
+        let flat: Vec<f64> = self.neutral.iter().flat_map(|p| p.iter().copied()).collect();
+        self.regression = Some(sys.coefficients(&ctx.identities, &flat, ridge));
+        self.regression_z = Some(sys.z_score(&ctx.identities, &flat, ridge));
+        self.seconds.push(("regression".to_string(), clock.elapsed().as_secs_f64()));
+        Ok(())
+    }
+
+    /// Ensures the deformation-transfer factorisation from the global model's neutral onto the
+    /// target's ([`TransferSolver`]).
+    pub fn ensure_transfer(&mut self, ctx: &ModelContext<'_>) -> Result<(), SynthError> {
+        if self.transfer.is_some() {
+            return Ok(());
+        }
+        let clock = Instant::now();
+        self.transfer = Some(TransferSolver::new(&ctx.model.template, &self.neutral, &self.global_neutral)?);
+        self.seconds.push(("transfer_factor".to_string(), clock.elapsed().as_secs_f64()));
+        Ok(())
+    }
+
+    /// Ensures [`Self::identity_dense`]: the dense-constraint identity system (needs
+    /// [`Self::ensure_local_identity`] first; its sparsity pattern and symbolic factorisation
+    /// come from the model's [`LayoutCache`]).
+    pub fn ensure_identity_dense(&mut self, ctx: &'c ModelContext<'_>) -> Result<(), SynthError> {
+        if self.identity_dense.is_some() {
             return Ok(());
         }
         let clock = Instant::now();
@@ -485,6 +465,25 @@ impl<'c> TargetContext<'c> {
         self.seconds
             .push(("local_identity_system".to_string(), clock.elapsed().as_secs_f64()));
         Ok(())
+    }
+
+    /// The marker-constraint identity system ([`Self::ensure_identity_sparse`]).
+    pub fn identity_sparse(&self) -> Result<&LocalSystem<'c>, SynthError> {
+        self.identity_sparse
+            .as_ref()
+            .ok_or(SynthError::NotPrepared("sparse identity system"))
+    }
+
+    /// The local-expression reconstruction of the neutral ([`Self::ensure_expression_neutral`]).
+    pub fn expression_neutral(&self) -> Result<&[[f64; 3]], SynthError> {
+        self.expression_neutral
+            .as_deref()
+            .ok_or(SynthError::NotPrepared("neutral expression solve"))
+    }
+
+    /// The deformation-transfer factorisation ([`Self::ensure_transfer`]).
+    pub fn transfer(&self) -> Result<&TransferSolver, SynthError> {
+        self.transfer.as_ref().ok_or(SynthError::NotPrepared("transfer"))
     }
 
     /// Maps model-frame points back into the input's frame and units.
@@ -597,245 +596,11 @@ fn initial_motions(model: &Model, patches: &[PatchModel], prior: &[f64], guide: 
         .collect()
 }
 
-/// Synthesizes expression `e` with `method` for a prepared target (model frame):
-/// [`start_expression`] then [`finish_expression`].
-pub fn synthesize_expression(
-    ctx: &ModelContext<'_>,
-    target: &TargetContext<'_>,
-    e: usize,
-    method: Method,
-    settings: &SynthSettings,
-) -> Result<ExpressionResult, SynthError> {
-    let partial = start_expression(ctx, target, e, method, settings)?;
-    finish_expression(ctx, target, e, method, settings, partial)
-}
-
-/// Expression `e` up to the end of the pipeline stage "local expression": the whole result
-/// for every method but `global-local`, whose result then still needs the local identity
-/// step ([`finish_expression`]).
-pub fn start_expression(
-    ctx: &ModelContext<'_>,
-    target: &TargetContext<'_>,
-    e: usize,
-    method: Method,
-    settings: &SynthSettings,
-) -> Result<ExpressionResult, SynthError> {
-    let model = ctx.model;
-    let mut seconds = Vec::new();
-    let mut solves = Vec::new();
-    let t0 = Instant::now();
-    let mut global_pose = None;
-    let points = match method {
-        Method::Global => {
-            let p = pose_expression(model, target.vt02_fit.as_ref().unwrap_or(&target.fit), e);
-            seconds.push(("global_pose".to_string(), t0.elapsed().as_secs_f64()));
-            p
-        }
-        Method::Transfer => {
-            let global_e = pose_expression(model, &target.fit, e);
-            let anchor = target.coarse(&global_e);
-            let solver = target.transfer.as_ref().ok_or(SynthError::NotPrepared("transfer"))?;
-            let p = solver.transfer(&global_e, &anchor);
-            seconds.push(("transfer".to_string(), t0.elapsed().as_secs_f64()));
-            p
-        }
-        Method::CopyDelta | Method::LocalRegression if e == model.info.neutral => target.neutral.clone(),
-        Method::CopyDelta => {
-            let p = regional_motion(ctx, target, &ctx.identities.motion_basis(&model.global, e), None);
-            seconds.push(("copy_delta".to_string(), t0.elapsed().as_secs_f64()));
-            p
-        }
-        Method::LocalRegression => {
-            let coef = target.regression.as_ref().ok_or(SynthError::NotPrepared("regional regression"))?;
-            let d = ctx.identities.motion_basis(&model.global, e);
-            let mut points = regional_motion(ctx, target, &d, Some(coef));
-            // Where the prediction folds a triangle that neither the training data nor the
-            // copy of the mean motion folds, the copy stands in (smoothly).
-            let copy = regional_motion(ctx, target, &d, None);
-            let rounds = if ctx.known_folds.is_some() { settings.fold_guard_rounds } else { 0 };
-            let mut weight = vec![0.0f64; points.len()];
-            let regressed = points.clone();
-            let mut guarded = 0usize;
-            // Tight regions, more rounds than global-local's guard: the prediction is good
-            // right up to the fold.
-            // Tight regions, twice global-local's rounds: the prediction is good right up to
-            // the fold. (Without the exemption of the folds training shows, the guard also
-            // takes the folds this identity's truth has: fewer introduced folds, but 30% more
-            // position error on the tissue family — docs/results.md.)
-            for round in 0..2 * rounds {
-                let known = ctx.known_folds.as_ref().map_or(&[][..], |k| &k[e][..]);
-                let folded = ctx.fold_guard.artifacts(&points, &target.neutral, &copy, known);
-                if folded.is_empty() {
-                    break;
-                }
-                guarded += folded.len();
-                let region = ctx.fold_guard.region(&folded, round / 2, 1 + round / 2);
-                for (w, g) in weight.iter_mut().zip(&region) {
-                    *w = 1.0 - (1.0 - *w) * (1.0 - g);
-                }
-                points = regressed
-                    .iter()
-                    .zip(&copy)
-                    .zip(&weight)
-                    .map(|((r, c), &w)| [r[0] + w * (c[0] - r[0]), r[1] + w * (c[1] - r[1]), r[2] + w * (c[2] - r[2])])
-                    .collect();
-            }
-            seconds.push(("local_regression".to_string(), t0.elapsed().as_secs_f64()));
-            return check_finite(
-                model,
-                e,
-                ExpressionResult {
-                    points,
-                    solves,
-                    seconds,
-                    fold_guard_triangles: guarded,
-                    global_pose: None,
-                },
-            );
-        }
-        Method::SparseExpression | Method::GlobalLocal | Method::SparseIdentity
-            if e == model.info.neutral && method != Method::SparseExpression =>
-        {
-            // The identity models reproduce the neutral exactly: it is the input.
-            target.neutral.clone()
-        }
-        Method::SparseExpression | Method::GlobalLocal => {
-            let global_e = pose_expression(model, &target.fit, e);
-            let (p, (en, it)) = target.local_expression_step(ctx, e, &global_e, settings)?;
-            if method == Method::GlobalLocal {
-                global_pose = Some(global_e);
-            }
-            solves.push(("local_expression".to_string(), en, it));
-            seconds.push(("local_expression".to_string(), t0.elapsed().as_secs_f64()));
-            p
-        }
-        Method::SparseIdentity => {
-            let coarse = target.coarse(&pose_expression(model, &target.fit, e));
-            let system = target
-                .identity_sparse
-                .as_ref()
-                .ok_or(SynthError::NotPrepared("sparse identity system"))?;
-            let (p, (en, it)) = target.local_identity_step(ctx, system, &ctx.markers_only, e, &coarse)?;
-            solves.push(("local_identity".to_string(), en, it));
-            seconds.push(("local_identity".to_string(), t0.elapsed().as_secs_f64()));
-            p
-        }
-    };
-    check_finite(
-        model,
-        e,
-        ExpressionResult {
-            points,
-            solves,
-            seconds,
-            fold_guard_triangles: 0,
-            global_pose,
-        },
-    )
-}
-
-/// The pipeline stage "local identity" of expression `e` (Eq. 11–12 and the dense solve) for
-/// `global-local`; `partial` (from [`start_expression`]) passes through for other methods.
-pub fn finish_expression(
-    ctx: &ModelContext<'_>,
-    target: &TargetContext<'_>,
-    e: usize,
-    method: Method,
-    settings: &SynthSettings,
-    partial: ExpressionResult,
-) -> Result<ExpressionResult, SynthError> {
-    let model = ctx.model;
-    if method != Method::GlobalLocal || e == model.info.neutral {
-        return Ok(partial);
-    }
-    let ExpressionResult {
-        points: expr,
-        mut solves,
-        mut seconds,
-        global_pose,
-        ..
-    } = partial;
-    let t1 = Instant::now();
-    let dense: Vec<[f64; 3]> = match settings.dense_constraints {
-        DenseConstraints::Positions => expr,
-        // In motion form the sparse result already is the target plus a motion.
-        DenseConstraints::Motion if settings.expression_form == ExpressionForm::Motion => expr,
-        DenseConstraints::Motion => {
-            let n = target
-                .expression_neutral
-                .as_ref()
-                .ok_or(SynthError::NotPrepared("neutral expression solve"))?;
-            target
-                .neutral
-                .iter()
-                .zip(&expr)
-                .zip(n)
-                .map(|((t, k), n)| [t[0] + k[0] - n[0], t[1] + k[1] - n[1], t[2] + k[2] - n[2]])
-                .collect()
-        }
-    };
-    let system = target
-        .identity_dense
-        .as_ref()
-        .ok_or(SynthError::NotPrepared("dense identity system"))?;
-    let (posed, (en, it)) = target.local_identity_solve(ctx, system, &ctx.dense, e, &dense)?;
-    // Reconstructed over the coarse shape: the local correction fades out where the global
-    // model predicts no motion (`fade`), and gives way where it folds a triangle that neither
-    // the training data nor the coarse shape folds (`guard`).
-    let global_e = global_pose.unwrap_or_else(|| pose_expression(model, &target.fit, e));
-    let coarse = target.coarse(&global_e);
-    let mut weights = motion_weights(&global_e, &target.global_neutral, settings.motion_fade_mm);
-    let mut points = ctx.reconstruct_over(
-        &posed,
-        Some(&Backdrop {
-            points: &coarse,
-            patch_weight: &weights,
-        }),
-    );
-    let mut guarded = 0usize;
-    let rounds = if ctx.known_folds.is_some() { settings.fold_guard_rounds } else { 0 };
-    for round in 0..rounds {
-        let known = ctx.known_folds.as_ref().map_or(&[][..], |k| &k[e][..]);
-        let folded = ctx.fold_guard.artifacts(&points, &target.neutral, &coarse, known);
-        if folded.is_empty() {
-            break;
-        }
-        guarded += folded.len();
-        let region = ctx.fold_guard.region(&folded, 1 + 2 * round, 2 + round);
-        for (w, g) in weights.iter_mut().zip(&region) {
-            *w *= 1.0 - g;
-        }
-        points = ctx.reconstruct_over(
-            &posed,
-            Some(&Backdrop {
-                points: &coarse,
-                patch_weight: &weights,
-            }),
-        );
-    }
-    if guarded > 0 {
-        tracing::debug!(expression = %model.info.expressions[e], triangles = guarded, "fold guard: the coarse shape stands in around folded triangles");
-    }
-    solves.push(("local_identity".to_string(), en, it));
-    seconds.push(("local_identity".to_string(), t1.elapsed().as_secs_f64()));
-    check_finite(
-        model,
-        e,
-        ExpressionResult {
-            points,
-            solves,
-            seconds,
-            fold_guard_triangles: guarded,
-            global_pose: None,
-        },
-    )
-}
-
 /// The target's neutral plus the motion (`d`, `F × r`, [`Identities::motion_basis`] of the
 /// expression) of per-vertex identity coefficients: `coef`
 /// (`#V × r`, the regional regression) or, for `None`, the mean training identity (the mean
 /// training motion, `copy-delta`). `#V` points, model frame.
-fn regional_motion(ctx: &ModelContext<'_>, target: &TargetContext<'_>, d: &Mat<f64>, coef: Option<&Mat<f64>>) -> Vec<[f64; 3]> {
+pub fn regional_motion(ctx: &ModelContext<'_>, target: &TargetContext<'_>, d: &Mat<f64>, coef: Option<&Mat<f64>>) -> Vec<[f64; 3]> {
     let ids = &ctx.identities;
     let r = ids.rank();
     target
@@ -856,11 +621,26 @@ fn regional_motion(ctx: &ModelContext<'_>, target: &TargetContext<'_>, d: &Mat<f
         .collect()
 }
 
-fn check_finite(model: &Model, e: usize, r: ExpressionResult) -> Result<ExpressionResult, SynthError> {
+/// `r`, or [`SynthError::NotFinite`] naming expression `e` when a point is NaN or infinite.
+pub(in crate::synth) fn check_finite(model: &Model, e: usize, r: ExpressionResult) -> Result<ExpressionResult, SynthError> {
     if r.points.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(SynthError::NotFinite {
             expression: model.info.expressions[e].clone(),
         });
     }
     Ok(r)
+}
+
+/// Whether `model` has the regional regression trained (`local-regression`'s requirement).
+pub fn regression_trained(model: &Model) -> bool {
+    !model.regression_labels.is_empty() && model.info.regression.is_some()
+}
+
+/// The identity prior of the global fit (Eq. 4): the settings', else the model's own, else
+/// [`crate::model::global_fit::DEFAULT_GLOBAL_PRIOR`].
+fn global_prior(model: &Model, settings: &SynthSettings) -> f64 {
+    settings
+        .global_prior
+        .or(model.info.global_prior)
+        .unwrap_or(crate::model::global_fit::DEFAULT_GLOBAL_PRIOR)
 }

@@ -15,6 +15,7 @@ pub mod mesh;
 pub mod model;
 pub mod parsers;
 pub mod pipeline;
+pub mod raster;
 pub mod register;
 pub mod sidecar;
 pub mod sparse;

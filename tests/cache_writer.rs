@@ -22,12 +22,12 @@ use std::path::{Path, PathBuf};
 
 use rigsynth::cache::data::CacheData;
 use rigsynth::cache::manifest::{read_manifest, verify_cache, Manifest};
-use rigsynth::cache::uv_raster::UvRaster;
 use rigsynth::cache::{write_cache, CacheError, CacheFormat, CacheRequest};
 use rigsynth::dataset::Units;
 use rigsynth::mesh::procrustes::Similarity;
 use rigsynth::mesh::triangulate::{triangulate_with, TriangulationRule};
 use rigsynth::mesh::{Mesh, Uvs};
+use rigsynth::raster::uv::UvRaster;
 use rigsynth::synth::local_solve::Energy;
 use rigsynth::synth::{Method, Rig, RigShape};
 use sha2::{Digest, Sha256};

@@ -13,7 +13,7 @@
 //! **UV maps** (`<name>.uvmaps.exr`, only when the template has UVs): width `S`, height
 //! `#S · S`, one `S × S` tile per expression stacked top to bottom (tile `e` is rows
 //! `e · S … (e + 1) · S − 1`). Inside a tile, pixel `(x, y)` samples `u = (x + ½) / S`,
-//! `v = 1 − (y + ½) / S` (see [`super::uv_raster`]). Channels `R`, `G`, `B`: the position delta
+//! `v = 1 − (y + ½) / S` (see [`crate::raster::uv`]). Channels `R`, `G`, `B`: the position delta
 //! interpolated over the UV triangle, `A`: coverage (1 inside a UV triangle, 0 elsewhere).
 //!
 //! Header attributes: `rigsynthFormat` (`rigsynth.cache/1`), `rigsynthKind` (`vat` or
@@ -29,8 +29,8 @@ use exr::prelude::{
 };
 
 use super::data::CacheData;
-use super::uv_raster::UvRaster;
 use crate::atomic;
+use crate::raster::uv::UvRaster;
 
 /// Why an EXR file could not be written.
 #[derive(Debug, thiserror::Error)]

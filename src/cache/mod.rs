@@ -22,13 +22,11 @@
 
 pub mod data;
 pub mod exr;
-pub mod font;
 pub mod gltf;
 pub mod manifest;
 pub mod names;
 pub mod preview;
 pub mod usd;
-pub mod uv_raster;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;

@@ -9,25 +9,24 @@
 //!   tile per method, each vertex coloured by its distance to the ground truth (mm) through
 //!   the viridis colour map on a fixed scale `0 … max_mm`, and a colour bar.
 //!
-//! Everything is drawn into an RGB buffer with the built-in bitmap font and the preview's
-//! rasterizer ([`crate::cache::preview`]), so no system font or library is needed. Files are
-//! written atomically; no error of the data panics.
+//! Everything is drawn into an RGB image with the built-in bitmap font and the triangle
+//! rasterizer the cache's preview uses ([`crate::raster`]), so no system font or library is
+//! needed. Files are written atomically; no error of the data panics.
 
 use std::path::{Path, PathBuf};
 
 use crate::atomic;
-use crate::cache::font::{draw_text, text_width, GLYPH_HEIGHT};
-use crate::cache::preview::{fit_label, rasterize, Paint, View};
 use crate::eval::report::{EvalReport, GroupErrors};
 use crate::mesh::triangulate::triangulate;
 use crate::mesh::{norm, sub, Mesh};
+use crate::raster::font::{fit_label, text_width, GLYPH_HEIGHT};
+use crate::raster::image::RgbImage;
+use crate::raster::triangles::{rasterize, Paint, View};
 
 /// The methods plotted, in bar (and tile) order.
 pub const PLOT_METHODS: [&str; 5] = ["global-local", "global", "transfer", "local-regression", "copy-delta"];
 /// Group labels longer than this (characters) are cut with `..`.
 pub const MAX_LABEL_CHARS: usize = 20;
-/// Largest image side in pixels.
-const MAX_SIDE: usize = 32768;
 
 const WHITE: [u8; 3] = [255, 255, 255];
 const INK: [u8; 3] = [30, 30, 30];
@@ -63,86 +62,25 @@ pub enum PlotError {
     Mesh { file: PathBuf, reason: String },
 }
 
-/// An RGB image.
-struct Image {
-    width: usize,
-    height: usize,
-    pixels: Vec<[u8; 3]>,
+/// A white `width × height` image, or [`PlotError::TooLarge`] naming `file`.
+fn new_image(file: &Path, width: usize, height: usize) -> Result<RgbImage, PlotError> {
+    RgbImage::new(width, height, WHITE).ok_or_else(|| PlotError::TooLarge {
+        file: file.to_path_buf(),
+        width,
+        height,
+    })
 }
 
-impl Image {
-    fn new(file: &Path, width: usize, height: usize) -> Result<Image, PlotError> {
-        if width > MAX_SIDE || height > MAX_SIDE {
-            return Err(PlotError::TooLarge {
-                file: file.to_path_buf(),
-                width,
-                height,
-            });
-        }
-        Ok(Image {
-            width,
-            height,
-            pixels: vec![WHITE; width * height],
-        })
-    }
-
-    fn set(&mut self, x: usize, y: usize, c: [u8; 3]) {
-        if x < self.width && y < self.height {
-            self.pixels[y * self.width + x] = c;
-        }
-    }
-
-    /// Fills `[x0, x1) × [y0, y1)` (clipped).
-    fn fill(&mut self, x0: usize, y0: usize, x1: usize, y1: usize, c: [u8; 3]) {
-        for y in y0..y1.min(self.height) {
-            for x in x0..x1.min(self.width) {
-                self.pixels[y * self.width + x] = c;
-            }
-        }
-    }
-
-    /// Text with its top-left corner at `(x, y)`.
-    fn text(&mut self, s: &str, x: usize, y: usize, scale: usize, c: [u8; 3]) {
-        draw_text(s, x, y, scale, |px, py| self.set(px, py, c));
-    }
-
-    /// Text turned 90° counter-clockwise (reading upwards), its start at the bottom-left `(x, y)`.
-    fn text_up(&mut self, s: &str, x: usize, y: usize, c: [u8; 3]) {
-        draw_text(s, 0, 0, 1, |px, py| {
-            if let Some(yy) = y.checked_sub(px) {
-                self.set(x + py, yy, c);
-            }
-        });
-    }
-
-    fn blit(&mut self, tile: &[[u8; 3]], size: usize, ox: usize, oy: usize) {
-        for y in 0..size {
-            for x in 0..size {
-                self.set(ox + x, oy + y, tile[y * size + x]);
-            }
-        }
-    }
-
-    fn write_png(&self, path: &Path) -> Result<(), PlotError> {
-        let mut bytes = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut bytes, self.width as u32, self.height as u32);
-            enc.set_color(png::ColorType::Rgb);
-            enc.set_depth(png::BitDepth::Eight);
-            let encode = |e| PlotError::Encode {
-                file: path.to_path_buf(),
-                source: e,
-            };
-            let mut w = enc.write_header().map_err(encode)?;
-            let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
-            w.write_image_data(&flat).map_err(encode)?;
-            w.finish().map_err(encode)?;
-        }
-        atomic::write_file(path, &bytes).map_err(|source| PlotError::Io {
-            file: path.to_path_buf(),
-            source,
-        })
-    }
+/// Encodes `img` as PNG and writes it to `path` atomically.
+fn write_png(img: &RgbImage, path: &Path) -> Result<(), PlotError> {
+    let bytes = img.encode_png().map_err(|source| PlotError::Encode {
+        file: path.to_path_buf(),
+        source,
+    })?;
+    atomic::write_file(path, &bytes).map_err(|source| PlotError::Io {
+        file: path.to_path_buf(),
+        source,
+    })
 }
 
 /// A "nice" tick step (1, 2 or 5 × 10^k) giving about five ticks up to `max` (> 0).
@@ -213,7 +151,7 @@ pub fn write_bar_chart(
         .max(LEFT + RIGHT + text_width(title, 2))
         .max(360);
     let height = top + PLOT_H + bottom;
-    let mut img = Image::new(path, width, height)?;
+    let mut img = new_image(path, width, height)?;
 
     let max = series
         .iter()
@@ -279,7 +217,7 @@ pub fn write_bar_chart(
         img.fill(lx, ly, lx + 10, ly + GLYPH_HEIGHT, SERIES[s % SERIES.len()]);
         img.text(ser.name, lx + 16, ly, 1, INK);
     }
-    img.write_png(path)?;
+    write_png(&img, path)?;
     Ok((width, height))
 }
 
@@ -436,7 +374,7 @@ pub fn write_error_heatmap(
     let bar_area = 24 + BAR_W + 8 + text_width("000.00 mm", 1) + 12;
     let width = (results.len().max(1) * HEAT_TILE + bar_area).max(text_width(title, 2) + 16);
     let height = TITLE_H + HEAT_TILE + LABEL_H;
-    let mut img = Image::new(path, width, height)?;
+    let mut img = new_image(path, width, height)?;
     img.text(title, 8, 8, 2, INK);
     let map = move |v: f64| viridis(v / scale);
     for (t, ((name, pts), err)) in results.iter().zip(&errors).enumerate() {
@@ -467,7 +405,7 @@ pub fn write_error_heatmap(
         img.text(&format!("{v:.2} mm"), bx + BAR_W + 8, y.saturating_sub(GLYPH_HEIGHT / 2), 1, INK);
     }
     img.text("error", bx, by0 - GLYPH_HEIGHT - 8, 1, INK);
-    img.write_png(path)?;
+    write_png(&img, path)?;
     Ok(scale)
 }
 

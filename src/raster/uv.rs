@@ -1,5 +1,5 @@
 //! Rasterizing per-vertex values over a mesh's UV layout (texture space), for UV-space delta
-//! maps.
+//! maps (the cache's `<name>.uvmaps.exr`).
 //!
 //! The raster is `size × size` pixels, row-major, row 0 at the top of the texture: pixel
 //! `(x, y)` samples the texture coordinate `u = (x + ½) / size`, `v = 1 − (y + ½) / size` (UVs
@@ -18,7 +18,9 @@ use crate::mesh::Mesh;
 /// What one covered pixel samples: three vertices and their barycentric weights (sum 1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UvSample {
+    /// The covering triangle's vertices.
     pub vertices: [u32; 3],
+    /// Their barycentric weights at the pixel centre.
     pub weights: [f64; 3],
 }
 

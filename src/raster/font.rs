@@ -1,4 +1,5 @@
-//! A tiny built-in bitmap font (5 × 8 pixel glyphs, printable ASCII) for labels in previews.
+//! A tiny built-in bitmap font (5 × 8 pixel glyphs, printable ASCII) for labels in previews and
+//! plots, so no system font is needed.
 //!
 //! Each glyph is 8 rows from the top; rows 0–6 stand on the baseline, row 7 is the descender.
 //! In a row, bit 4 is the leftmost pixel. Characters outside printable ASCII draw as `?`.
@@ -151,9 +152,29 @@ pub fn draw_text(text: &str, x: usize, y: usize, scale: usize, mut plot: impl Fn
     }
 }
 
+/// `label`, cut to at most `max_width` pixels at scale 1 (ending in `..` when cut).
+pub fn fit_label(label: &str, max_width: usize) -> String {
+    if text_width(label, 1) <= max_width {
+        return label.to_string();
+    }
+    let keep = (max_width + 1) / ADVANCE;
+    let mut s: String = label.chars().take(keep.saturating_sub(2)).collect();
+    s.push_str("..");
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn labels_are_cut_to_fit() {
+        assert_eq!(fit_label("jawOpen", 188), "jawOpen");
+        let long = "a".repeat(100);
+        let cut = fit_label(&long, 188);
+        assert!(text_width(&cut, 1) <= 188, "{}", text_width(&cut, 1));
+        assert!(cut.ends_with(".."));
+    }
 
     #[test]
     fn glyphs_fit_and_are_distinct() {

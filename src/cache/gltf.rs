@@ -23,8 +23,8 @@
 //!   in model order, unchanged.
 //!
 //! The JSON is built with `serde_json`; the GLB container (12-byte header, JSON chunk padded
-//! with spaces, BIN chunk padded with zeros, 4-byte alignment) is written here. Files are
-//! written atomically ([`crate::atomic`]).
+//! with spaces, BIN chunk padded with zeros, 4-byte alignment) is [`crate::mesh::io::glb`], the
+//! one the reader uses. Files are written atomically ([`crate::atomic`]).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -33,6 +33,7 @@ use serde_json::{json, Value};
 
 use super::data::CacheData;
 use crate::atomic;
+use crate::mesh::io::glb;
 use crate::mesh::triangulate::{triangulate_with, TriangulationRule};
 
 /// Why a glTF file could not be written.
@@ -70,10 +71,6 @@ pub struct GltfLayout {
     pub source_vertex: Vec<u32>,
 }
 
-/// GLB magic `glTF`, version 2, chunk types `JSON` and `BIN\0` (little-endian u32).
-const GLB_MAGIC: u32 = 0x4654_6C67;
-const CHUNK_JSON: u32 = 0x4E4F_534A;
-const CHUNK_BIN: u32 = 0x004E_4942;
 const FLOAT: u32 = 5126;
 const UNSIGNED_SHORT: u32 = 5123;
 const UNSIGNED_INT: u32 = 5125;
@@ -83,7 +80,14 @@ const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 /// Writes `data` as a binary glTF (`.glb`) to `path`; `name` names the mesh, node and scene.
 pub fn write_glb(path: &Path, data: &CacheData<'_>, name: &str) -> Result<GltfLayout, GltfError> {
     let (doc, bin, layout) = build(data, name, None);
-    let bytes = glb_bytes(&doc, &bin).map_err(|e| e.at(path))?;
+    let json = serde_json::to_vec(&doc).map_err(|source| GltfError::Json {
+        file: path.to_path_buf(),
+        source,
+    })?;
+    let bytes = glb::glb_bytes(&json, Some(&bin[..]).filter(|b| !b.is_empty())).map_err(|e| GltfError::TooLarge {
+        file: path.to_path_buf(),
+        bytes: e.bytes,
+    })?;
     atomic::write_file(path, &bytes).map_err(|source| GltfError::Io {
         file: path.to_path_buf(),
         source,
@@ -110,54 +114,6 @@ pub fn write_gltf(path: &Path, data: &CacheData<'_>, name: &str) -> Result<(Gltf
         source,
     })?;
     Ok((layout, bin_path))
-}
-
-/// A GLB-building failure before a file name is attached.
-enum GlbError {
-    TooLarge(usize),
-    Json(serde_json::Error),
-}
-
-impl GlbError {
-    fn at(self, path: &Path) -> GltfError {
-        match self {
-            GlbError::TooLarge(bytes) => GltfError::TooLarge {
-                file: path.to_path_buf(),
-                bytes,
-            },
-            GlbError::Json(source) => GltfError::Json {
-                file: path.to_path_buf(),
-                source,
-            },
-        }
-    }
-}
-
-/// The GLB container around `doc` and the binary buffer `bin`.
-fn glb_bytes(doc: &Value, bin: &[u8]) -> Result<Vec<u8>, GlbError> {
-    let mut json_chunk = serde_json::to_vec(doc).map_err(GlbError::Json)?;
-    while !json_chunk.len().is_multiple_of(4) {
-        json_chunk.push(b' ');
-    }
-    let mut bin_chunk = bin.to_vec();
-    while !bin_chunk.len().is_multiple_of(4) {
-        bin_chunk.push(0);
-    }
-    let total = 12 + 8 + json_chunk.len() + if bin_chunk.is_empty() { 0 } else { 8 + bin_chunk.len() };
-    let total_u32 = u32::try_from(total).map_err(|_| GlbError::TooLarge(total))?;
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(&GLB_MAGIC.to_le_bytes());
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&total_u32.to_le_bytes());
-    out.extend_from_slice(&(json_chunk.len() as u32).to_le_bytes());
-    out.extend_from_slice(&CHUNK_JSON.to_le_bytes());
-    out.extend_from_slice(&json_chunk);
-    if !bin_chunk.is_empty() {
-        out.extend_from_slice(&(bin_chunk.len() as u32).to_le_bytes());
-        out.extend_from_slice(&CHUNK_BIN.to_le_bytes());
-        out.extend_from_slice(&bin_chunk);
-    }
-    Ok(out)
 }
 
 /// Percent-encodes everything but RFC 3986 unreserved characters, for a relative URI.
@@ -421,24 +377,6 @@ fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn glb_container_is_aligned_and_padded() {
-        let doc = json!({"asset": {"version": "2.0"}});
-        let bytes = glb_bytes(&doc, &[1, 2, 3, 4, 5]).ok().unwrap();
-        assert_eq!(&bytes[0..4], b"glTF");
-        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize, bytes.len());
-        let json_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-        assert_eq!(json_len % 4, 0);
-        assert_eq!(&bytes[16..20], b"JSON");
-        let json_end = 20 + json_len;
-        assert!(bytes[20..json_end].ends_with(b" ") || serde_json::to_vec(&doc).unwrap().len().is_multiple_of(4));
-        let bin_len = u32::from_le_bytes(bytes[json_end..json_end + 4].try_into().unwrap()) as usize;
-        assert_eq!(bin_len, 8);
-        assert_eq!(&bytes[json_end + 4..json_end + 8], b"BIN\0");
-        assert_eq!(&bytes[json_end + 8..], &[1, 2, 3, 4, 5, 0, 0, 0]);
-        assert_eq!(bytes.len() % 4, 0);
-    }
 
     #[test]
     fn uri_encoding_keeps_unreserved_characters() {

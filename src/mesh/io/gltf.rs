@@ -9,10 +9,11 @@
 //!
 //! Buffers may be the GLB `BIN` chunk, base64 `data:` URIs, or files referenced relative to the
 //! glTF file. The document is deserialised with the `gltf` crate's JSON types, but the GLB
-//! container, buffer resolution and accessor decoding are done here with every offset, length
-//! and count checked against the actual data: `gltf::Gltf::from_slice` can panic on hostile
-//! input (its validation indexes `accessors[POSITION]` without a bounds check, and its GLB
-//! header check subtracts without checking), which a reader of user files must not do.
+//! container (in [`super::glb`]), buffer resolution and accessor decoding are our own, with
+//! every offset, length and count checked against the actual data: `gltf::Gltf::from_slice`
+//! can panic on hostile input (its validation indexes `accessors[POSITION]` without a bounds
+//! check, and its GLB header check subtracts without checking), which a reader of user files
+//! must not do.
 //! Sparse accessors are refused.
 
 use std::collections::BTreeMap;
@@ -23,7 +24,7 @@ use json::accessor::{ComponentType, Type};
 use json::mesh::{Mode, Semantic};
 use json::validation::Checked;
 
-use super::read_file;
+use super::{glb, read_file};
 use crate::mesh::{Mesh, MeshError, Uvs};
 
 /// Reads a `.gltf` or `.glb` file; external buffers are resolved relative to its folder.
@@ -58,11 +59,7 @@ pub fn parse_gltf(data: &[u8], base: Option<&Path>, file: &Path) -> Result<Mesh,
 /// Everything short of [`Mesh::validate`]; errors are the detail of a [`MeshError::Parse`]. Also
 /// tells whether any buffer came from an external file.
 fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
-    let (json_bytes, bin) = if data.starts_with(b"glTF") {
-        split_glb(data)?
-    } else {
-        (data, None)
-    };
+    let (json_bytes, bin) = if glb::is_glb(data) { glb::split_glb(data)? } else { (data, None) };
     let json_bytes = json_bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(json_bytes);
     let root = json::Root::from_slice(json_bytes).map_err(|e| format!("invalid glTF JSON: {e}"))?;
 
@@ -89,7 +86,7 @@ fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
     let mut wanted = vec![("POSITION", position.value())];
     wanted.extend(prim.indices.map(|i| ("indices", i.value())));
     wanted.extend(texcoord.map(|i| ("TEXCOORD_0", i.value())));
-    let buffers = load_buffers(&root, &wanted, base, bin)?;
+    let buffers = load_buffers(&root, &wanted, base, bin.map(<[u8]>::to_vec))?;
 
     let positions = read_accessor(&root, &buffers, position.value(), "POSITION", Usage::Position)?;
     let n_vertices = positions.len() / 3;
@@ -135,52 +132,6 @@ fn decode(data: &[u8], base: Option<&Path>) -> Result<(Mesh, bool), String> {
         },
         external,
     ))
-}
-
-/// Reads a little-endian `u32` at byte `at`.
-fn u32_at(data: &[u8], at: usize) -> Option<u32> {
-    let bytes: [u8; 4] = data.get(at..at.checked_add(4)?)?.try_into().ok()?;
-    Some(u32::from_le_bytes(bytes))
-}
-
-/// Splits a GLB container into its JSON chunk and its optional `BIN` chunk.
-fn split_glb(data: &[u8]) -> Result<(&[u8], Option<Vec<u8>>), String> {
-    let version = u32_at(data, 4).ok_or("truncated GLB header")?;
-    if version != 2 {
-        return Err(format!("GLB version {version} is not supported (only 2)"));
-    }
-    let total = u32_at(data, 8).ok_or("truncated GLB header")? as usize;
-    if total > data.len() {
-        return Err(format!(
-            "truncated GLB: the header announces {total} bytes, the file has {}",
-            data.len()
-        ));
-    }
-    if total < 12 {
-        return Err(format!("GLB header announces {total} bytes, less than the header itself"));
-    }
-    let data = &data[..total];
-    let mut at = 12usize;
-    let mut json_chunk = None;
-    let mut bin = None;
-    while at < data.len() {
-        let len = u32_at(data, at).ok_or("truncated GLB chunk header")? as usize;
-        let ty = data.get(at + 4..at + 8).ok_or("truncated GLB chunk header")?;
-        let body_start = at + 8;
-        let body_end = body_start
-            .checked_add(len)
-            .filter(|&e| e <= data.len())
-            .ok_or("truncated GLB chunk")?;
-        let body = &data[body_start..body_end];
-        match ty {
-            b"JSON" if json_chunk.is_none() => json_chunk = Some(body),
-            b"BIN\0" if bin.is_none() => bin = Some(body.to_vec()),
-            _ if json_chunk.is_none() => return Err("the first GLB chunk is not JSON".into()),
-            _ => {} // unknown chunks are skipped, as the specification requires
-        }
-        at = body_end;
-    }
-    Ok((json_chunk.ok_or("the GLB has no JSON chunk")?, bin))
 }
 
 /// Loads the buffers behind the accessors in `wanted` (`(name, accessor index)`), by buffer index.
@@ -468,28 +419,7 @@ mod tests {
 
     /// Packs a GLB container: the JSON chunk (padded with spaces) and an optional BIN chunk.
     fn glb(json: &Value, bin: Option<&[u8]>) -> Vec<u8> {
-        let mut j = serde_json::to_vec(json).unwrap();
-        while !j.len().is_multiple_of(4) {
-            j.push(b' ');
-        }
-        let mut body = Vec::new();
-        body.extend_from_slice(&(j.len() as u32).to_le_bytes());
-        body.extend_from_slice(b"JSON");
-        body.extend_from_slice(&j);
-        if let Some(bin) = bin {
-            let mut b = bin.to_vec();
-            while !b.len().is_multiple_of(4) {
-                b.push(0);
-            }
-            body.extend_from_slice(&(b.len() as u32).to_le_bytes());
-            body.extend_from_slice(b"BIN\0");
-            body.extend_from_slice(&b);
-        }
-        let mut out = b"glTF".to_vec();
-        out.extend_from_slice(&2u32.to_le_bytes());
-        out.extend_from_slice(&((12 + body.len()) as u32).to_le_bytes());
-        out.extend_from_slice(&body);
-        out
+        glb::glb_bytes(&serde_json::to_vec(json).unwrap(), bin).unwrap()
     }
 
     /// A unit square as two triangles: 4 positions (f32), 4 UVs (f32), 6 u16 indices.

@@ -9,10 +9,13 @@
 //! scales to millimetres. UVs follow the OBJ convention (origin at the bottom-left of the
 //! texture); the glTF reader flips `v` accordingly.
 //!
+//! The GLB container ([`glb`]) is shared by the glTF reader and the cache's glTF writer.
+//!
 //! Writers ([`write_mesh`], [`obj::write_obj`], [`ply::write_ply`]) are atomic: they write
 //! `<path>.tmp` in the same folder, fsync it and rename it over `path`, so a crash never
 //! leaves a half-written mesh under the final name.
 
+pub mod glb;
 pub mod gltf;
 pub mod obj;
 pub mod ply;

@@ -566,23 +566,23 @@ fn write_and_check(out: &Path, rig: &Rig, req: &CacheRequest) -> Manifest {
         g.source_vertex.clear(); // not stored in the manifest (it is in the glTF file)
     }
     assert_eq!(m, returned, "the manifest on disk is the one returned");
-    let has = |f| req.formats.contains(&f);
-    if has(CacheFormat::Glb) {
+    let has = |f: &str| req.formats.contains(&CacheFormat::parse(f).unwrap());
+    if has("glb") {
         check_gltf(&dir.join(format!("{}.glb", req.name)), rig, req.units);
     }
-    if has(CacheFormat::Gltf) {
+    if has("gltf") {
         check_gltf(&dir.join(format!("{}.gltf", req.name)), rig, req.units);
     }
-    if has(CacheFormat::Exr) {
+    if has("exr") {
         check_exr(&dir, &m, rig, req.units, req.uv_map_size);
     }
-    if has(CacheFormat::Obj) {
+    if has("obj") {
         check_objs(&dir, &m, rig);
     }
-    if has(CacheFormat::Preview) {
+    if has("preview") {
         check_preview(&dir, &m, rig);
     }
-    if has(CacheFormat::Usda) {
+    if has("usda") {
         check_usda_text(&dir, &m);
     }
     no_temporaries(out);
@@ -636,6 +636,18 @@ fn grid_cache_with_uvs_round_trips() {
     );
     // OBJ names are file-system safe.
     assert_eq!(m.expressions[5].obj.as_deref(), Some("shapes/3 sourire_é.v2.obj"));
+    // Files are listed format by format in registry order, and every step is timed.
+    let mut kinds: Vec<&str> = m.outputs.iter().map(|o| o.kind.as_str()).collect();
+    kinds.dedup();
+    assert_eq!(
+        kinds,
+        ["glb", "gltf", "gltf-bin", "usda", "vat-exr", "uvmaps-exr", "obj", "preview"]
+    );
+    let steps: Vec<&str> = m.seconds.keys().filter_map(|k| k.strip_prefix("cache.")).collect();
+    assert_eq!(
+        steps,
+        ["glb", "gltf", "hash", "obj", "preview", "total", "usda", "uvmaps_exr", "vat_exr"]
+    );
 }
 
 #[test]

@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 
 use sha2::{Digest, Sha256};
 
-use super::exr::{UvMapLayout, VatLayout};
-use super::gltf::GltfLayout;
-use super::preview::PreviewLayout;
-use super::usd::UsdLayout;
+pub use super::formats::exr::ExrInfo;
+use super::formats::gltf::GltfLayout;
+use super::formats::preview::PreviewLayout;
+use super::formats::usda::UsdLayout;
 use crate::atomic;
 
 /// Problems reading, writing or checking a manifest.
@@ -73,9 +73,10 @@ pub struct ExpressionEntry {
     pub index: usize,
     /// The name, unchanged (glTF `targetNames`).
     pub name: String,
-    /// The USD blend shape name (an identifier; see `usd::usd_identifiers`).
+    /// The USD blend shape name (an identifier; see `formats::usda::usd_identifiers`), also
+    /// when no USD file was written.
     pub usd_name: String,
-    /// `shapes/<file>.obj` when OBJs were written.
+    /// `shapes/<file>.obj` when OBJs were written (filled by the `obj` format).
     pub obj: Option<String>,
 }
 
@@ -84,7 +85,8 @@ pub struct ExpressionEntry {
 pub struct OutputFile {
     /// Path relative to the cache folder, `/`-separated.
     pub path: String,
-    /// What it is: `glb`, `gltf`, `gltf-bin`, `usda`, `vat-exr`, `uvmaps-exr`, `obj`, `preview`.
+    /// What it is: `glb`, `gltf`, `gltf-bin`, `usda`, `vat-exr`, `uvmaps-exr`, `obj`, `preview`
+    /// (the kinds the formats' writers report).
     pub kind: String,
     pub bytes: u64,
     /// SHA-256, lowercase hex.
@@ -120,15 +122,8 @@ pub struct Diagnostics {
     pub extra: serde_json::Value,
 }
 
-/// The EXR layouts.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ExrInfo {
-    pub vat: VatLayout,
-    /// Present when the template has UVs.
-    pub uv_maps: Option<UvMapLayout>,
-}
-
-/// The whole manifest.
+/// The whole manifest. The format sections (`gltf`, `usd`, `exr`, `preview`) are filled by the
+/// formats' writers ([`super::formats::ManifestSection`]).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Manifest {
     /// Always `rigsynth.cache/1`.

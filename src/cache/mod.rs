@@ -1,12 +1,13 @@
 //! Blendshape caches: a synthesized [`Rig`] written as files for DCCs and engines.
 //!
 //! ```text
-//! OUT/<name>/<name>.glb          glTF 2.0 binary (or <name>.gltf + <name>.bin)  [gltf]
-//! OUT/<name>/<name>.usda         USD stage, UsdSkel blend shapes                [usd]
-//! OUT/<name>/<name>.vat.exr      vertex-animation texture of the deltas         [exr]
-//! OUT/<name>/<name>.uvmaps.exr   UV-space delta maps (template with UVs only)   [exr]
-//! OUT/<name>/shapes/<expr>.obj   one OBJ per expression (optional)
-//! OUT/<name>/preview.png         contact sheet of the neutral and every shape   [preview]
+//! OUT/<name>/<name>.glb          glTF 2.0 binary                                [formats::glb]
+//! OUT/<name>/<name>.gltf + .bin  glTF 2.0 JSON and its buffer                   [formats::gltf]
+//! OUT/<name>/<name>.usda         USD stage, UsdSkel blend shapes                [formats::usda]
+//! OUT/<name>/<name>.vat.exr      vertex-animation texture of the deltas         [formats::exr]
+//! OUT/<name>/<name>.uvmaps.exr   UV-space delta maps (template with UVs only)   [formats::exr]
+//! OUT/<name>/shapes/<expr>.obj   one OBJ per expression                         [formats::obj]
+//! OUT/<name>/preview.png         contact sheet of the neutral and every shape   [formats::preview]
 //! OUT/<name>/manifest.json       what is in the cache and how it was made       [manifest]
 //! ```
 //!
@@ -19,30 +20,30 @@
 //! Units: the rig's points are in the input's units ([`CacheRequest::units`], default mm). OBJ,
 //! USD (with `metersPerUnit`) and the EXR deltas keep them; glTF is in metres. Every format is
 //! Y-up, +X right, +Z towards the viewer. `docs/cache-formats.md` describes every file.
+//!
+//! Each format is one file of [`formats`] (a [`formats::CacheWriter`] in the registry
+//! [`formats::WRITERS`]); this module runs the requested writers in the temporary folder and
+//! assembles the manifest from what they report.
 
 pub mod data;
-pub mod exr;
-pub mod gltf;
+pub mod formats;
 pub mod manifest;
 pub mod names;
-pub mod preview;
-pub mod usd;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 use std::time::Instant;
 
 use serde_json::json;
 
 use crate::atomic;
 use crate::dataset::Units;
-use crate::mesh::MeshError;
 use crate::synth::local_solve::Energy;
 use crate::synth::rig::Rig;
 use data::{CacheData, DataError};
-use manifest::{Diagnostics, ExpressionEntry, ExrInfo, InputInfo, Manifest, ManifestError, ModelInfo, OutputFile, SolveEntry};
+pub use formats::{CacheFormat, FormatError};
+use manifest::{Diagnostics, ExpressionEntry, InputInfo, Manifest, ManifestError, ModelInfo, OutputFile, SolveEntry};
 
 /// The format tag of a cache (manifest `format`, glTF `asset.extras`, USD and EXR metadata).
 pub const CACHE_FORMAT: &str = "rigsynth.cache/1";
@@ -50,104 +51,12 @@ pub const CACHE_FORMAT: &str = "rigsynth.cache/1";
 /// Default size of a UV-space delta map tile, in pixels.
 pub const DEFAULT_UV_MAP_SIZE: usize = 256;
 
-/// A file format a cache can contain. The manifest is always written.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum CacheFormat {
-    /// `<name>.glb`.
-    Glb,
-    /// `<name>.gltf` + `<name>.bin`.
-    Gltf,
-    /// `<name>.usda`.
-    Usda,
-    /// `<name>.vat.exr` (+ `<name>.uvmaps.exr` when the template has UVs).
-    Exr,
-    /// `shapes/<expr>.obj`.
-    Obj,
-    /// `preview.png`.
-    Preview,
-}
-
-impl CacheFormat {
-    /// Every format.
-    pub const ALL: [CacheFormat; 6] = [
-        CacheFormat::Glb,
-        CacheFormat::Gltf,
-        CacheFormat::Usda,
-        CacheFormat::Exr,
-        CacheFormat::Obj,
-        CacheFormat::Preview,
-    ];
-
-    /// The name used in lists: `glb`, `gltf`, `usda`, `exr`, `obj`, `preview`.
-    pub fn name(self) -> &'static str {
-        match self {
-            CacheFormat::Glb => "glb",
-            CacheFormat::Gltf => "gltf",
-            CacheFormat::Usda => "usda",
-            CacheFormat::Exr => "exr",
-            CacheFormat::Obj => "obj",
-            CacheFormat::Preview => "preview",
-        }
-    }
-
-    /// Parses one name (case-insensitive; `usd` for `usda` and `png` for `preview` too).
-    pub fn parse(s: &str) -> Option<CacheFormat> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "glb" => Some(CacheFormat::Glb),
-            "gltf" => Some(CacheFormat::Gltf),
-            "usda" | "usd" => Some(CacheFormat::Usda),
-            "exr" => Some(CacheFormat::Exr),
-            "obj" => Some(CacheFormat::Obj),
-            "preview" | "png" => Some(CacheFormat::Preview),
-            _ => None,
-        }
-    }
-
-    /// The default set: glb, usda, exr, preview (and the manifest, always).
-    pub fn default_set() -> BTreeSet<CacheFormat> {
-        [CacheFormat::Glb, CacheFormat::Usda, CacheFormat::Exr, CacheFormat::Preview]
-            .into_iter()
-            .collect()
-    }
-
-    /// Parses a comma-separated list such as `glb,usda,obj`. Blanks around items and empty
-    /// items are ignored; `manifest` is accepted (it is always written), `default` stands for
-    /// [`CacheFormat::default_set`] and `all` for every format. An unknown item is an error.
-    pub fn parse_list(list: &str) -> Result<BTreeSet<CacheFormat>, CacheError> {
-        let mut out = BTreeSet::new();
-        for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-            match item.to_ascii_lowercase().as_str() {
-                "manifest" => {}
-                "default" => out.extend(CacheFormat::default_set()),
-                "all" => out.extend(CacheFormat::ALL),
-                _ => {
-                    out.insert(CacheFormat::parse(item).ok_or_else(|| CacheError::UnknownFormat(item.to_string()))?);
-                }
-            }
-        }
-        Ok(out)
-    }
-}
-
-impl FromStr for CacheFormat {
-    type Err = CacheError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        CacheFormat::parse(s).ok_or_else(|| CacheError::UnknownFormat(s.to_string()))
-    }
-}
-
-impl std::fmt::Display for CacheFormat {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
 /// What to write.
 #[derive(Clone, Debug)]
 pub struct CacheRequest {
     /// Cache name: the folder `OUT/<name>` and the file stem (see [`names::check_cache_name`]).
     pub name: String,
-    /// Formats to write (the manifest is always written).
+    /// Formats to write (the manifest is always written), written in registry order.
     pub formats: BTreeSet<CacheFormat>,
     /// Units of the rig's points (the input's units).
     pub units: Units,
@@ -193,22 +102,15 @@ pub struct CacheOutput {
 pub enum CacheError {
     #[error("invalid cache name {name:?}: {why}")]
     InvalidName { name: String, why: &'static str },
-    #[error("unknown cache format {0:?} (expected glb, gltf, usda, exr, obj or preview)")]
+    #[error("unknown cache format {0:?} (expected {list})", list = CacheFormat::accepted_names())]
     UnknownFormat(String),
     #[error(transparent)]
     Data(#[from] DataError),
+    /// A format's writer failed (the message is the writer's: the file and what is wrong).
     #[error(transparent)]
-    Gltf(#[from] gltf::GltfError),
-    #[error(transparent)]
-    Usd(#[from] usd::UsdError),
-    #[error(transparent)]
-    Exr(#[from] exr::ExrError),
-    #[error(transparent)]
-    Preview(#[from] preview::PreviewError),
+    Format(#[from] FormatError),
     #[error(transparent)]
     Manifest(#[from] ManifestError),
-    #[error(transparent)]
-    Obj(#[from] MeshError),
     #[error("{path}: {what}: {source}")]
     Io {
         path: PathBuf,
@@ -295,76 +197,20 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
     let rig = data.rig;
     let mut seconds: BTreeMap<String, f64> = rig.seconds.iter().map(|(k, v)| (format!("synth.{k}"), *v)).collect();
     let t_all = Instant::now();
-    let mut files: Vec<(String, &'static str)> = Vec::new();
-    let mut timed = |step: &str, t: Instant| {
-        seconds.insert(format!("cache.{step}"), t.elapsed().as_secs_f64());
-    };
-    let has = |f: CacheFormat| req.formats.contains(&f);
-
-    let usd_names = usd::usd_identifiers(&data.names);
-    let obj_stems = names::unique_file_stems(&data.names);
-
-    let mut gltf_layout = None;
-    if has(CacheFormat::Glb) {
+    let mut reports = Vec::with_capacity(req.formats.len());
+    for &format in &req.formats {
         let t = Instant::now();
-        let file = format!("{name}.glb");
-        gltf_layout = Some(gltf::write_glb(&dir.join(&file), data, name)?);
-        files.push((file, "glb"));
-        timed("glb", t);
-    }
-    if has(CacheFormat::Gltf) {
-        let t = Instant::now();
-        let file = format!("{name}.gltf");
-        let (layout, _bin) = gltf::write_gltf(&dir.join(&file), data, name)?;
-        gltf_layout = Some(layout);
-        files.push((file, "gltf"));
-        files.push((format!("{name}.bin"), "gltf-bin"));
-        timed("gltf", t);
-    }
-    let mut usd_layout = None;
-    if has(CacheFormat::Usda) {
-        let t = Instant::now();
-        let file = format!("{name}.usda");
-        usd_layout = Some(usd::write_usda(&dir.join(&file), data, name)?);
-        files.push((file, "usda"));
-        timed("usda", t);
-    }
-    let mut exr_info = None;
-    if has(CacheFormat::Exr) {
-        let t = Instant::now();
-        let file = format!("{name}.vat.exr");
-        let vat = exr::write_vat(&dir.join(&file), data)?;
-        files.push((file, "vat-exr"));
-        timed("vat_exr", t);
-        let t = Instant::now();
-        let file = format!("{name}.uvmaps.exr");
-        let uv_maps = exr::write_uv_maps(&dir.join(&file), data, req.uv_map_size)?;
-        if uv_maps.is_some() {
-            files.push((file, "uvmaps-exr"));
-            timed("uvmaps_exr", t);
+        let report = format
+            .writer()
+            .write(dir, data, req)
+            .map_err(|error| FormatError { format, error })?;
+        if report.steps.is_empty() {
+            seconds.insert(format!("cache.{}", format.name()), t.elapsed().as_secs_f64());
         }
-        exr_info = Some(ExrInfo { vat, uv_maps });
-    }
-    if has(CacheFormat::Obj) {
-        let t = Instant::now();
-        let shapes_dir = dir.join("shapes");
-        fs::create_dir(&shapes_dir).map_err(io_err(&shapes_dir, "cannot create the folder"))?;
-        for (s, stem) in obj_stems.iter().enumerate() {
-            let file = format!("shapes/{stem}.obj");
-            let mesh = rig.neutral.with_points(rig.shapes[s].points.clone());
-            crate::mesh::io::obj::write_obj(&dir.join(&file), &mesh)?;
-            files.push((file, "obj"));
+        for (step, s) in &report.steps {
+            seconds.insert(format!("cache.{step}"), *s);
         }
-        atomic::sync_file(&shapes_dir).map_err(io_err(&shapes_dir, "cannot sync the folder"))?;
-        timed("obj", t);
-    }
-    let mut preview_layout = None;
-    if has(CacheFormat::Preview) {
-        let t = Instant::now();
-        let file = "preview.png".to_string();
-        preview_layout = Some(preview::write_preview(&dir.join(&file), data)?);
-        files.push((file, "preview"));
-        timed("preview", t);
+        reports.push(report);
     }
 
     let t = Instant::now();
@@ -376,17 +222,17 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
             Some(InputInfo { file, sha256, bytes })
         }
     };
-    let mut outputs = Vec::with_capacity(files.len());
-    for (path, kind) in files {
-        let (bytes, sha256) = manifest::sha256_file(&dir.join(&path))?;
+    let mut outputs = Vec::new();
+    for file in reports.iter().flat_map(|r| &r.files) {
+        let (bytes, sha256) = manifest::sha256_file(&dir.join(&file.path))?;
         outputs.push(OutputFile {
-            path,
-            kind: kind.to_string(),
+            path: file.path.clone(),
+            kind: file.kind.to_string(),
             bytes,
             sha256,
         });
     }
-    timed("hash", t);
+    seconds.insert("cache.hash".into(), t.elapsed().as_secs_f64());
     seconds.insert("cache.total".into(), t_all.elapsed().as_secs_f64());
 
     let a = &rig.alignment;
@@ -409,7 +255,9 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
         })
         .collect();
     let mesh = data.mesh();
-    let manifest = Manifest {
+    // Every expression's USD name is recorded, whether a USD file is written or not.
+    let usd_names = formats::usda::usd_identifiers(&data.names);
+    let mut manifest = Manifest {
         format: CACHE_FORMAT.to_string(),
         rigsynth_version: env!("CARGO_PKG_VERSION").to_string(),
         name: name.clone(),
@@ -433,7 +281,7 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
                 index,
                 name: n.clone(),
                 usd_name: usd_names[index].clone(),
-                obj: has(CacheFormat::Obj).then(|| format!("shapes/{}.obj", obj_stems[index])),
+                obj: None,
             })
             .collect(),
         outputs,
@@ -453,11 +301,14 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
         },
         registration: req.extra.get("registration").cloned(),
         quality: req.extra.get("quality").cloned(),
-        gltf: gltf_layout,
-        usd: usd_layout,
-        exr: exr_info,
-        preview: preview_layout,
+        gltf: None,
+        usd: None,
+        exr: None,
+        preview: None,
     };
+    for section in reports.into_iter().filter_map(|r| r.section) {
+        section.record(&mut manifest);
+    }
     manifest::write_manifest(&dir.join("manifest.json"), &manifest)?;
     atomic::sync_file(dir).map_err(io_err(dir, "cannot sync the folder"))?;
     Ok(manifest)
@@ -469,29 +320,5 @@ fn finite_or_zero(x: f64) -> f64 {
         x
     } else {
         0.0
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn format_lists() {
-        assert_eq!(
-            CacheFormat::parse_list("glb, usda,exr").unwrap(),
-            [CacheFormat::Glb, CacheFormat::Usda, CacheFormat::Exr].into()
-        );
-        assert_eq!(CacheFormat::parse_list("default").unwrap(), CacheFormat::default_set());
-        assert_eq!(CacheFormat::parse_list("manifest").unwrap(), BTreeSet::new());
-        assert_eq!(CacheFormat::parse_list("all").unwrap().len(), 6);
-        assert_eq!(
-            CacheFormat::parse_list("GLB,,png").unwrap(),
-            [CacheFormat::Glb, CacheFormat::Preview].into()
-        );
-        assert!(matches!(CacheFormat::parse_list("glb,fbx"), Err(CacheError::UnknownFormat(f)) if f == "fbx"));
-        for f in CacheFormat::ALL {
-            assert_eq!(f.name().parse::<CacheFormat>().unwrap(), f);
-        }
     }
 }

@@ -1,4 +1,5 @@
-//! USD export of a rig: a `.usda` text stage with UsdSkel blend shapes.
+//! The `usda` cache format: the rig as a USD text stage `<name>.usda` with UsdSkel blend
+//! shapes.
 //!
 //! Stage layout (`<Root>` is the cache name made a USD identifier):
 //!
@@ -16,7 +17,7 @@
 //!   `rightHanded` (counter-clockwise front faces), the same as the rig's polygons.
 //! - **Mesh**: `faceVertexCounts` / `faceVertexIndices` keep the polygons as they are (quads
 //!   stay quads), `subdivisionScheme = "none"` (normals are authored), `normals` are per vertex
-//!   (see [`super::data`]), `primvars:st` is `faceVarying` and indexed by the per-corner UV
+//!   (see [`crate::cache::data`]), `primvars:st` is `faceVarying` and indexed by the per-corner UV
 //!   indices (`primvars:st:indices`), in the OBJ convention (origin bottom left), as USD wants.
 //!   `extent` bounds the neutral and every shape. The mesh is rigidly bound to the single joint
 //!   (`primvars:skel:jointIndices = [0]`, `jointWeights = [1]`, constant) so skinning is the
@@ -37,8 +38,11 @@ use std::collections::HashSet;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
-use super::data::CacheData;
+use super::{BoxError, CacheWriter, FormatReport, ManifestSection, WrittenFile};
 use crate::atomic;
+use crate::cache::data::CacheData;
+use crate::cache::manifest::Manifest;
+use crate::cache::{CacheRequest, CACHE_FORMAT};
 
 /// Why a USD file could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -68,6 +72,43 @@ pub struct UsdLayout {
     pub sparse_shapes: usize,
     /// Metres per stage unit.
     pub meters_per_unit: f64,
+}
+
+impl ManifestSection for UsdLayout {
+    fn record(self: Box<Self>, manifest: &mut Manifest) {
+        manifest.usd = Some(*self);
+    }
+}
+
+/// The `usda` format (also `usd`): `<name>.usda` (kind `usda`); manifest section `usd`.
+pub struct UsdaWriter;
+
+impl CacheWriter for UsdaWriter {
+    fn name(&self) -> &'static str {
+        "usda"
+    }
+
+    fn aliases(&self) -> &'static [&'static str] {
+        &["usd"]
+    }
+
+    fn description(&self) -> &'static str {
+        "USD stage <name>.usda, UsdSkel blend shapes (input units)"
+    }
+
+    fn in_default_set(&self) -> bool {
+        true
+    }
+
+    fn write(&self, dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Result<FormatReport, BoxError> {
+        let file = format!("{}.usda", req.name);
+        let layout = write_usda(&dir.join(&file), data, &req.name)?;
+        Ok(FormatReport {
+            files: vec![WrittenFile::new(file, "usda")],
+            steps: Vec::new(),
+            section: Some(Box::new(layout)),
+        })
+    }
 }
 
 /// `name` as a USD identifier: `[A-Za-z_][A-Za-z0-9_]*`, other characters replaced by `_`,
@@ -202,7 +243,7 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
         "        string generator = {}",
         usd_string(&format!("rigsynth {}", env!("CARGO_PKG_VERSION")))
     )?;
-    writeln!(w, "        string rigsynthFormat = {}", usd_string(super::CACHE_FORMAT))?;
+    writeln!(w, "        string rigsynthFormat = {}", usd_string(CACHE_FORMAT))?;
     writeln!(w, "        string rigsynthName = {}", usd_string(name))?;
     writeln!(w, "        string rigsynthUnits = {}", usd_string(data.units.as_str()))?;
     writeln!(w, "    }}")?;

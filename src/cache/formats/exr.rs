@@ -1,4 +1,5 @@
-//! OpenEXR export of the deltas: a vertex-animation texture (VAT) and UV-space delta maps.
+//! The `exr` cache format: the deltas as OpenEXR images, a vertex-animation texture (VAT)
+//! and UV-space delta maps.
 //!
 //! Both files are single-part, scan-line, ZIP (lossless) compressed, `f32` channels, so values
 //! read back bit-exact. Deltas are in the rig's units (recorded in the header attribute
@@ -28,8 +29,13 @@ use exr::prelude::{
     AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, Text, WritableImage,
 };
 
-use super::data::CacheData;
+use std::time::Instant;
+
+use super::{BoxError, CacheWriter, FormatReport, ManifestSection, WrittenFile};
 use crate::atomic;
+use crate::cache::data::CacheData;
+use crate::cache::manifest::Manifest;
+use crate::cache::{CacheRequest, CACHE_FORMAT};
 use crate::raster::uv::UvRaster;
 
 /// Why an EXR file could not be written.
@@ -111,6 +117,58 @@ pub struct UvMapLayout {
     pub compression: String,
 }
 
+/// The EXR layouts, the manifest's `exr` section.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ExrInfo {
+    /// The vertex-animation texture.
+    pub vat: VatLayout,
+    /// Present when the template has UVs.
+    pub uv_maps: Option<UvMapLayout>,
+}
+
+impl ManifestSection for ExrInfo {
+    fn record(self: Box<Self>, manifest: &mut Manifest) {
+        manifest.exr = Some(*self);
+    }
+}
+
+/// The `exr` format: `<name>.vat.exr` (kind `vat-exr`, timed as `vat_exr`) and, when the
+/// template has UVs, `<name>.uvmaps.exr` (kind `uvmaps-exr`, timed as `uvmaps_exr`) with tiles
+/// of [`CacheRequest::uv_map_size`]; manifest section `exr`.
+pub struct ExrWriter;
+
+impl CacheWriter for ExrWriter {
+    fn name(&self) -> &'static str {
+        "exr"
+    }
+
+    fn description(&self) -> &'static str {
+        "OpenEXR vertex-animation texture <name>.vat.exr and UV-space delta maps <name>.uvmaps.exr (template with UVs only)"
+    }
+
+    fn in_default_set(&self) -> bool {
+        true
+    }
+
+    fn write(&self, dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Result<FormatReport, BoxError> {
+        let mut report = FormatReport::default();
+        let t = Instant::now();
+        let file = format!("{}.vat.exr", req.name);
+        let vat = write_vat(&dir.join(&file), data)?;
+        report.files.push(WrittenFile::new(file, "vat-exr"));
+        report.steps.push(("vat_exr", t.elapsed().as_secs_f64()));
+        let t = Instant::now();
+        let file = format!("{}.uvmaps.exr", req.name);
+        let uv_maps = write_uv_maps(&dir.join(&file), data, req.uv_map_size)?;
+        if uv_maps.is_some() {
+            report.files.push(WrittenFile::new(file, "uvmaps-exr"));
+            report.steps.push(("uvmaps_exr", t.elapsed().as_secs_f64()));
+        }
+        report.section = Some(Box::new(ExrInfo { vat, uv_maps }));
+        Ok(report)
+    }
+}
+
 /// VAT width for `n_vertices`: `min(#V, 4096)`, at least 1.
 pub fn vat_width(n_vertices: usize) -> usize {
     n_vertices.clamp(1, MAX_VAT_WIDTH)
@@ -127,7 +185,7 @@ fn attributes(data: &CacheData<'_>, kind: &str) -> LayerAttributes {
         ..LayerAttributes::default()
     };
     a.other
-        .insert(Text::from("rigsynthFormat"), AttributeValue::Text(Text::from(super::CACHE_FORMAT)));
+        .insert(Text::from("rigsynthFormat"), AttributeValue::Text(Text::from(CACHE_FORMAT)));
     a.other.insert(Text::from("rigsynthKind"), AttributeValue::Text(Text::from(kind)));
     a.other
         .insert(Text::from("rigsynthUnits"), AttributeValue::Text(Text::from(data.units.as_str())));

@@ -1,4 +1,6 @@
-//! glTF 2.0 export of a rig: one mesh, one triangle primitive, one morph target per expression.
+//! The `gltf` cache format, `<name>.gltf` + `<name>.bin`, and the glTF 2.0 document of a rig
+//! that it shares with the `glb` format ([`super::glb`], the same document and buffer in a GLB
+//! container): one mesh, one triangle primitive, one morph target per expression.
 //!
 //! - **Units and axes**: metres, +Y up, +X right, +Z towards the viewer (glTF's frame, and the
 //!   frame of our data). Points are scaled from the rig's units to metres.
@@ -11,9 +13,9 @@
 //!   a vertex attribute: readers that refuse unknown attribute semantics still load the file)
 //!   and returned in [`GltfLayout::source_vertex`].
 //! - **Attributes**: `POSITION` (with `min`/`max`), `NORMAL` (area-weighted unit vertex normals
-//!   of the polygon mesh, see [`super::data`]), `TEXCOORD_0` when the mesh has UVs, written as
-//!   `(u, 1 − v)` because glTF puts the texture origin at the top left (the mesh reader flips
-//!   `v` back to the OBJ convention on read).
+//!   of the polygon mesh, see [`crate::cache::data`]), `TEXCOORD_0` when the mesh has UVs,
+//!   written as `(u, 1 − v)` because glTF puts the texture origin at the top left (the mesh
+//!   reader flips `v` back to the OBJ convention on read).
 //! - **Morph targets**: per expression, in model order, `POSITION` deltas
 //!   `f32((shape − neutral) · metres_per_unit)` (with `min`/`max`, as the specification
 //!   requires) and `NORMAL` deltas `f32(n_shape − n_neutral)`. An attribute whose non-zero
@@ -22,18 +24,18 @@
 //! - **Names**: `mesh.extras.targetNames` and `primitive.extras.targetNames`, one per target,
 //!   in model order, unchanged.
 //!
-//! The JSON is built with `serde_json`; the GLB container (12-byte header, JSON chunk padded
-//! with spaces, BIN chunk padded with zeros, 4-byte alignment) is [`crate::mesh::io::glb`], the
-//! one the reader uses. Files are written atomically ([`crate::atomic`]).
+//! The JSON is built with `serde_json`. Files are written atomically ([`crate::atomic`]).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use super::data::CacheData;
+use super::{BoxError, CacheWriter, FormatReport, ManifestSection, WrittenFile};
 use crate::atomic;
-use crate::mesh::io::glb;
+use crate::cache::data::CacheData;
+use crate::cache::manifest::Manifest;
+use crate::cache::{CacheRequest, CACHE_FORMAT};
 use crate::mesh::triangulate::{triangulate_with, TriangulationRule};
 
 /// Why a glTF file could not be written.
@@ -71,29 +73,46 @@ pub struct GltfLayout {
     pub source_vertex: Vec<u32>,
 }
 
+impl ManifestSection for GltfLayout {
+    fn record(self: Box<Self>, manifest: &mut Manifest) {
+        manifest.gltf = Some(*self);
+    }
+}
+
+/// The `gltf` format: `<name>.gltf` (kind `gltf`) and its buffer `<name>.bin` (kind
+/// `gltf-bin`); manifest section `gltf`.
+pub struct GltfWriter;
+
+impl CacheWriter for GltfWriter {
+    fn name(&self) -> &'static str {
+        "gltf"
+    }
+
+    fn description(&self) -> &'static str {
+        "glTF 2.0 JSON <name>.gltf with its buffer <name>.bin (metres, morph targets)"
+    }
+
+    fn in_default_set(&self) -> bool {
+        false
+    }
+
+    fn write(&self, dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Result<FormatReport, BoxError> {
+        let name = &req.name;
+        let file = format!("{name}.gltf");
+        let (layout, _bin) = write_gltf(&dir.join(&file), data, name)?;
+        Ok(FormatReport {
+            files: vec![WrittenFile::new(file, "gltf"), WrittenFile::new(format!("{name}.bin"), "gltf-bin")],
+            steps: Vec::new(),
+            section: Some(Box::new(layout)),
+        })
+    }
+}
+
 const FLOAT: u32 = 5126;
 const UNSIGNED_SHORT: u32 = 5123;
 const UNSIGNED_INT: u32 = 5125;
 const ARRAY_BUFFER: u32 = 34962;
 const ELEMENT_ARRAY_BUFFER: u32 = 34963;
-
-/// Writes `data` as a binary glTF (`.glb`) to `path`; `name` names the mesh, node and scene.
-pub fn write_glb(path: &Path, data: &CacheData<'_>, name: &str) -> Result<GltfLayout, GltfError> {
-    let (doc, bin, layout) = build(data, name, None);
-    let json = serde_json::to_vec(&doc).map_err(|source| GltfError::Json {
-        file: path.to_path_buf(),
-        source,
-    })?;
-    let bytes = glb::glb_bytes(&json, Some(&bin[..]).filter(|b| !b.is_empty())).map_err(|e| GltfError::TooLarge {
-        file: path.to_path_buf(),
-        bytes: e.bytes,
-    })?;
-    atomic::write_file(path, &bytes).map_err(|source| GltfError::Io {
-        file: path.to_path_buf(),
-        source,
-    })?;
-    Ok(layout)
-}
 
 /// Writes `data` as glTF JSON to `path` (`.gltf`) with its buffer in a file beside it, named
 /// like `path` with the extension `.bin`. Returns the layout and the buffer's path.
@@ -260,7 +279,7 @@ fn min_max(values: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
 
 /// The glTF document, its binary buffer and layout. `bin_uri` is the buffer's URI for a
 /// `.gltf` file, `None` for the GLB `BIN` chunk.
-fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec<u8>, GltfLayout) {
+pub(super) fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec<u8>, GltfLayout) {
     let split = split_vertices(data);
     let n = split.source.len();
     let mpu = data.meters_per_unit();
@@ -344,7 +363,7 @@ fn build(data: &CacheData<'_>, name: &str, bin_uri: Option<&str>) -> (Value, Vec
             "generator": format!("rigsynth {}", env!("CARGO_PKG_VERSION")),
             "extras": {
                 "rigsynth": {
-                    "format": super::CACHE_FORMAT,
+                    "format": CACHE_FORMAT,
                     "sourceUnits": data.units.as_str(),
                     "metersPerSourceUnit": mpu,
                     "sourceVertexAccessor": source_accessor,

@@ -1,4 +1,5 @@
-//! A contact sheet of the rig (`preview.png`): the neutral and every shape, one tile each.
+//! The `preview` cache format: a contact sheet of the rig (`preview.png`), the neutral and
+//! every shape, one tile each.
 //!
 //! Rendered with the software rasterizer of [`crate::raster::triangles`]: orthographic front
 //! view (looking along −Z, +X right, +Y up), one common scale and centre for every tile (the
@@ -12,8 +13,11 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use super::data::CacheData;
+use super::{BoxError, CacheWriter, FormatReport, ManifestSection, WrittenFile};
 use crate::atomic;
+use crate::cache::data::CacheData;
+use crate::cache::manifest::Manifest;
+use crate::cache::CacheRequest;
 use crate::mesh::triangulate::triangulate;
 use crate::raster::font::{draw_text, fit_label, text_width, GLYPH_HEIGHT};
 use crate::raster::image::RgbImage;
@@ -50,6 +54,44 @@ pub struct PreviewLayout {
     pub columns: usize,
     /// Tile labels in order (row by row): `neutral`, then the expressions.
     pub labels: Vec<String>,
+}
+
+impl ManifestSection for PreviewLayout {
+    fn record(self: Box<Self>, manifest: &mut Manifest) {
+        manifest.preview = Some(*self);
+    }
+}
+
+/// The `preview` format (also `png`): `preview.png` (kind `preview`); manifest section
+/// `preview`.
+pub struct PreviewWriter;
+
+impl CacheWriter for PreviewWriter {
+    fn name(&self) -> &'static str {
+        "preview"
+    }
+
+    fn aliases(&self) -> &'static [&'static str] {
+        &["png"]
+    }
+
+    fn description(&self) -> &'static str {
+        "contact sheet preview.png of the neutral and every shape"
+    }
+
+    fn in_default_set(&self) -> bool {
+        true
+    }
+
+    fn write(&self, dir: &Path, data: &CacheData<'_>, _req: &CacheRequest) -> Result<FormatReport, BoxError> {
+        let file = "preview.png";
+        let layout = write_preview(&dir.join(file), data)?;
+        Ok(FormatReport {
+            files: vec![WrittenFile::new(file, "preview")],
+            steps: Vec::new(),
+            section: Some(Box::new(layout)),
+        })
+    }
 }
 
 /// Render size of a tile in pixels.

@@ -40,9 +40,8 @@ pub struct JobFlags {
     /// Only these expressions (comma-separated model names); default: all but the neutral.
     #[arg(long, value_delimiter = ',')]
     pub expressions: Vec<String>,
-    /// Cache formats, comma-separated: glb, gltf, usda, exr, obj, preview (the manifest is
-    /// always written) [default: glb,usda,exr,preview].
-    #[arg(long)]
+    // Cache formats, comma-separated: the help lists the cache's format registry.
+    #[arg(long, help = formats_help())]
     pub formats: Option<String>,
     /// Units of the scans' coordinates (recorded in the caches: glTF is written in metres,
     /// USD with metersPerUnit) [default: mm].
@@ -50,6 +49,19 @@ pub struct JobFlags {
     pub units: Option<Units>,
     #[command(flatten)]
     pub tuning: SynthFlags,
+}
+
+/// The `--formats` help, from the cache's format registry: "Cache formats, comma-separated:
+/// glb, gltf, usda, exr, obj, preview (the manifest is always written) [default:
+/// glb,usda,exr,preview]".
+fn formats_help() -> String {
+    let names: Vec<&str> = CacheFormat::ALL.iter().map(|f| f.name()).collect();
+    let default: Vec<&str> = CacheFormat::default_set().iter().map(|f| f.name()).collect();
+    format!(
+        "Cache formats, comma-separated: {} (the manifest is always written) [default: {}]",
+        names.join(", "),
+        default.join(",")
+    )
 }
 
 impl JobFlags {

@@ -60,13 +60,17 @@ pub struct CacheRequest {
     pub formats: BTreeSet<CacheFormat>,
     /// Units of the rig's points (the input's units).
     pub units: Units,
-    /// The input scan, hashed into the manifest when given.
+    /// The input scan, hashed into the manifest when given (and [`Self::input`] is not).
     pub input_file: Option<PathBuf>,
+    /// The input as the caller already read and hashed it (the pipeline: the very bytes it
+    /// parsed), recorded as is; takes the place of hashing [`Self::input_file`] again.
+    pub input: Option<InputInfo>,
     /// Model id and content hash, recorded in the manifest.
     pub model_id: Option<String>,
     pub model_hash: Option<String>,
-    /// Free-form diagnostics recorded in the manifest (`diagnostics.extra`); a
-    /// `registration` member is also copied to the manifest's top-level `registration`.
+    /// Free-form diagnostics recorded in the manifest (`diagnostics.extra`); its `registration`
+    /// and `quality` members are moved to the manifest's top-level `registration` and
+    /// `quality` (recorded once).
     pub extra: serde_json::Value,
     /// UV-space delta map tile size `S` (pixels, 1 … 8192, and `S² · #S ≤ 2^27`), default 256.
     pub uv_map_size: usize,
@@ -80,6 +84,7 @@ impl CacheRequest {
             formats: CacheFormat::default_set(),
             units: Units::Mm,
             input_file: None,
+            input: None,
             model_id: None,
             model_hash: None,
             extra: serde_json::Value::Null,
@@ -214,13 +219,19 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
     }
 
     let t = Instant::now();
-    let input = match &req.input_file {
-        None => None,
-        Some(path) => {
+    let input = match (&req.input, &req.input_file) {
+        (Some(given), _) => Some(given.clone()),
+        (None, None) => None,
+        (None, Some(path)) => {
             let (bytes, sha256) = manifest::sha256_file(path)?;
             let file = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             Some(InputInfo { file, sha256, bytes })
         }
+    };
+    let mut extra = req.extra.clone();
+    let (registration, quality) = match extra.as_object_mut() {
+        Some(o) => (o.remove("registration"), o.remove("quality")),
+        None => (None, None),
     };
     let mut outputs = Vec::new();
     for file in reports.iter().flat_map(|r| &r.files) {
@@ -297,10 +308,10 @@ fn write_contents(dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Resul
                 .filter(|s| s.fold_guard_triangles > 0)
                 .map(|s| (s.name.clone(), s.fold_guard_triangles))
                 .collect(),
-            extra: req.extra.clone(),
+            extra,
         },
-        registration: req.extra.get("registration").cloned(),
-        quality: req.extra.get("quality").cloned(),
+        registration,
+        quality,
         gltf: None,
         usd: None,
         exr: None,

@@ -14,7 +14,7 @@ use rigsynth::dataset::procedural::{generate, GeneratorConfig};
 use rigsynth::dataset::write_dataset;
 use rigsynth::eval::evaluate;
 use rigsynth::model::{save_model, train, TrainSettings};
-use rigsynth::pipeline::stages::export::diagnostics;
+use rigsynth::pipeline::stages::export::manifest_extra;
 use rigsynth::synth::rig::expression_indices;
 use rigsynth::synth::{synthesize, Method, ModelContext, SynthSettings};
 
@@ -91,7 +91,7 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
         input_file: Some(ds_dir.join(&held[0]).join("neutral.obj")),
         model_id: Some(model.info.id()),
         model_hash: Some(model.info.content_hash.clone()),
-        extra: diagnostics(&rig),
+        extra: manifest_extra(&rig, None),
         ..CacheRequest::new(held[0].clone())
     };
     let cache = write_cache(&rigs, &rig, &request)?;

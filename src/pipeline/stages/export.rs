@@ -1,9 +1,11 @@
 //! Stage "export": the finished rig written as the cache `out/<name>` ([`crate::cache`]) with
-//! the input and model hashes, the registration report and the rig's quality in its manifest.
+//! the input and model hashes, the registration report and the rig's quality in its manifest
+//! (each recorded once).
 
 use std::path::Path;
 
 use super::{Registration, Solved};
+use crate::cache::manifest::InputInfo;
 use crate::cache::{write_cache, CacheOutput, CacheRequest};
 use crate::pipeline::job::{JobError, JobSettings};
 use crate::register::{similarity_report_from, RegistrationReport};
@@ -14,14 +16,21 @@ use crate::synth::ModelContext;
 pub fn export(ctx: &ModelContext<'_>, solved: &Solved, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
     let model = ctx.model;
     let report = registration_report(ctx, solved, settings);
+    let scan = &solved.scan;
+    let file = scan.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let request = CacheRequest {
         formats: settings.formats.clone(),
         units: settings.units,
-        input_file: Some(solved.scan.path.clone()),
+        // The bytes ingest read, parsed and hashed: not hashed again.
+        input: Some(InputInfo {
+            file,
+            sha256: scan.sha256.clone(),
+            bytes: scan.bytes,
+        }),
         model_id: Some(model.info.id()),
         model_hash: Some(model.info.content_hash.clone()),
-        extra: with_registration(diagnostics(&solved.rig), Some(&report)),
-        ..CacheRequest::new(&solved.scan.name)
+        extra: manifest_extra(&solved.rig, Some(&report)),
+        ..CacheRequest::new(&scan.name)
     };
     write_cache(out, &solved.rig, &request).map_err(|source| JobError::Export {
         file: solved.scan.path.clone(),
@@ -49,25 +58,13 @@ pub fn registration_report(ctx: &ModelContext<'_>, solved: &Solved, settings: &J
     }
 }
 
-/// `diagnostics` with the registration report as its `registration` member (the cache copies it
-/// to the manifest's top-level `registration`).
-pub fn with_registration(mut diagnostics: serde_json::Value, report: Option<&RegistrationReport>) -> serde_json::Value {
-    if let (Some(r), Some(obj)) = (report, diagnostics.as_object_mut()) {
-        obj.insert("registration".into(), serde_json::to_value(r).unwrap_or(serde_json::Value::Null));
+/// What the cache cannot know from the rig itself: the registration report and the rig's
+/// quality block, recorded once each at the manifest's top level (the cache records the
+/// alignment, the global fit's residual and every solve from the rig).
+pub fn manifest_extra(rig: &Rig, registration: Option<&RegistrationReport>) -> serde_json::Value {
+    let mut extra = serde_json::json!({ "quality": rig.quality });
+    if let (Some(r), Some(o)) = (registration, extra.as_object_mut()) {
+        o.insert("registration".into(), serde_json::to_value(r).unwrap_or(serde_json::Value::Null));
     }
-    diagnostics
-}
-
-/// The solver diagnostics and alignment of a rig, as recorded in the cache manifest.
-pub fn diagnostics(rig: &Rig) -> serde_json::Value {
-    serde_json::json!({
-        "alignment": {"scale": rig.alignment.scale, "rotation": rig.alignment.rotation, "translation": rig.alignment.translation, "rms_mm": rig.alignment_rms_mm},
-        "global_fit_rms_mm": rig.global_fit_rms_mm,
-        "quality": rig.quality,
-        "solves": rig.shapes.iter().map(|s| serde_json::json!({
-            "expression": s.name,
-            "stages": s.solves.iter().map(|(stage, e, it)| serde_json::json!({"stage": stage, "energy": e, "iterations": it})).collect::<Vec<_>>(),
-            "fold_guard_triangles": s.fold_guard_triangles,
-        })).collect::<Vec<_>>(),
-    })
+    extra
 }

@@ -2,9 +2,12 @@
 # Runs every test of rigsynth, installing the test tools it needs first:
 #   1. tests/tools/setup.sh — a Python venv (.venv) with usd-core and pytest, and the npm
 #      gltf-validator in tests/tools/node_modules (idempotent; skipped when already there);
-#   2. the Rust unit and integration tests, in release mode (faer is ~30x slower in debug);
-#   3. the pytest suite (usd-core and glTF-Validator checks of the caches the Rust tests wrote);
-#   4. every cargo-fuzz target (tests/fuzz) for RIGSYNTH_FUZZ_SECONDS (default 3) seconds each,
+#   2. the conventions: `cargo fmt --check` (rustfmt.toml) and `cargo clippy --all-targets
+#      -- -D warnings` (allowed lints in Cargo.toml's [lints.clippy], each with its reason);
+#      the module-layering check is the `layering` integration test;
+#   3. the Rust unit and integration tests, in release mode (faer is ~30x slower in debug);
+#   4. the pytest suite (usd-core and glTF-Validator checks of the caches the Rust tests wrote);
+#   5. every cargo-fuzz target (tests/fuzz) for RIGSYNTH_FUZZ_SECONDS (default 3) seconds each,
 #      installing cargo-fuzz when missing; skipped, saying why, without a nightly toolchain
 #      (RIGSYNTH_FUZZ_SECONDS=0 skips it too).
 # Usage: bash tests/run.sh            (from the repository root or anywhere)
@@ -15,6 +18,15 @@ if [ -f tests/tools/setup.sh ]; then
   echo "== test tools"
   bash tests/tools/setup.sh
 fi
+
+echo "== conventions: rustfmt, clippy"
+for component in rustfmt clippy; do
+  if ! cargo "${component/rustfmt/fmt}" --version >/dev/null 2>&1; then
+    rustup component add "$component"
+  fi
+done
+cargo fmt --check
+cargo clippy --all-targets --quiet -- -D warnings
 
 export RIGSYNTH_CACHE_TEST_OUT="${RIGSYNTH_CACHE_TEST_OUT:-$(mktemp -d -t rigsynth-caches-XXXXXX)}"
 echo "== cargo test --release (caches for the Python checks: $RIGSYNTH_CACHE_TEST_OUT)"

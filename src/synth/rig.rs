@@ -65,7 +65,10 @@ pub fn check_neutral(model: &Model, neutral: &Mesh) -> Result<(), SynthError> {
     let bad: Vec<usize> = normals
         .iter()
         .enumerate()
-        .filter(|(_, n)| !(n[0] * n[0] + n[1] * n[1] + n[2] * n[2] > 0.5))
+        .filter(|(_, n)| {
+            let sq = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+            sq.is_nan() || sq <= 0.5
+        })
         .map(|(f, _)| f)
         .collect();
     if let Some(&first) = bad.first() {

@@ -55,7 +55,7 @@ impl TransferSolver {
             let p = |k: usize| target[t[k] as usize];
             let (e1, e2) = (sub(p(1), p(0)), sub(p(2), p(0)));
             let area = 0.5 * norm(cross(e1, e2));
-            if !(area > 1e-12) {
+            if area.is_nan() || area <= 1e-12 {
                 // A zero-area triangle (a quad with three collinear corners) carries no
                 // gradient: weight 0; the anchor term keeps the system solvable.
                 grads.push([[0.0; 3]; 2]);

@@ -953,4 +953,27 @@ fn end_to_end_evaluation_starts_from_raw_scans() {
         "{h:?}"
     );
     assert_eq!(run(HELD, &raw).methods, held.methods, "the same seed gives the same result");
+    assert_eq!((h.init.as_str(), h.init_confidence), ("landmarks", None));
+    // Fewer clicks, and none: the report says what was used.
+    let few: Vec<String> = f.model.info.landmarks.keys().take(6).cloned().collect();
+    let subset = NeutralInput::RawScans(RawScanSettings {
+        landmark_names: Some(few.clone()),
+        ..RawScanSettings::default()
+    });
+    let r = run(HELD, &subset).registration.unwrap();
+    assert_eq!((r.identities[0].landmarks, r.identities[0].init.as_str()), (few.len(), "landmarks"));
+    assert_eq!(r.simulated.as_ref().unwrap().landmark_names.as_ref(), Some(&few));
+    let none = NeutralInput::RawScans(RawScanSettings {
+        landmark_names: Some(Vec::new()),
+        ..RawScanSettings::default()
+    });
+    match evaluate_from(&f.model, &f.ds, &[f.ds.identities[HELD].clone()], &methods, &settings, &[], &none) {
+        Ok((r, _)) => {
+            let e = &r.registration.unwrap().identities[0];
+            assert_eq!((e.landmarks, e.init.as_str()), (0, "automatic"));
+            assert!(e.init_confidence.is_some_and(|c| c > 0.0 && c <= 1.0), "{e:?}");
+        }
+        // Without landmarks an unsure automatic alignment is refused: an error naming the identity.
+        Err(e) => assert!(e.to_string().contains(&f.ds.identities[HELD]), "{e}"),
+    }
 }

@@ -45,6 +45,11 @@ pub struct EvalArgs {
     /// With --raw-scans: standard deviation of the landmark click noise (mm).
     #[arg(long, default_value_t = 0.3, requires = "raw_scans")]
     pub landmark_noise_mm: f64,
+    /// With --raw-scans: click only these landmarks (comma-separated model landmark names;
+    /// `none`: no landmarks, the automatic alignment). Default: every landmark of the model.
+    /// docs/method.md lists a 15-point minimal set for ICT-FaceKit's Multi-PIE landmarks.
+    #[arg(long, value_delimiter = ',', requires = "raw_scans")]
+    pub landmarks: Option<Vec<String>>,
     /// With --raw-scans: seed of the scan noise, shuffle and clicks.
     #[arg(long, default_value_t = 1, requires = "raw_scans")]
     pub raw_seed: u64,

@@ -32,6 +32,10 @@ pub struct RawScanSettings {
     pub units: Units,
     /// Seed of the noise, the shuffle and the clicks (per identity `seed + index`).
     pub seed: u64,
+    /// The landmarks clicked, by name (`None`: every landmark of the model; empty: none, so
+    /// registration starts from its automatic alignment).
+    #[serde(default)]
+    pub landmark_names: Option<Vec<String>>,
 }
 
 impl Default for RawScanSettings {
@@ -42,6 +46,7 @@ impl Default for RawScanSettings {
             landmark_noise_mm: 0.3,
             units: Units::Cm,
             seed: 1,
+            landmark_names: None,
         }
     }
 }
@@ -51,8 +56,11 @@ impl Default for RawScanSettings {
 pub struct SimulatedScan {
     /// The scan (another topology, scan frame and units).
     pub scan: Mesh,
-    /// The model's landmarks as clicked on it (scan frame and units).
-    pub landmarks: Landmarks,
+    /// The model's landmarks as clicked on it (scan frame and units); `None` when none are
+    /// clicked.
+    pub landmarks: Option<Landmarks>,
+    /// Units of the scan.
+    pub units: Units,
     /// Scan frame → dataset frame (mm).
     pub to_dataset: Similarity,
 }
@@ -66,6 +74,13 @@ pub struct RegistrationEntry {
     pub scan_vertices: usize,
     /// Landmarks clicked.
     pub landmarks: usize,
+    /// How registration found its initial alignment: `landmarks` or `automatic`.
+    #[serde(default)]
+    pub init: String,
+    /// The automatic alignment's confidence (fraction of the mean face within 3 mm of the scan
+    /// with compatible normals); `None` with landmarks.
+    #[serde(default)]
+    pub init_confidence: Option<f64>,
     /// Whether every quality gate of the registration passed.
     pub accepted: bool,
     /// Mean vertex distance of the registered neutral to the true one (mm, evaluation vertices).
@@ -147,21 +162,23 @@ pub fn simulate_scan(model: &Model, template: &Mesh, neutral: &[[f64; 3]], index
         .info
         .landmarks
         .iter()
-        .filter(|(_, &v)| (v as usize) < neutral.len())
+        .filter(|(name, &v)| (v as usize) < neutral.len() && s.landmark_names.as_ref().is_none_or(|names| names.contains(name)))
         .map(|(name, &v)| {
             (
                 name.clone(),
                 to_scan.apply(neutral[v as usize].map(|x| x + click.as_ref().map_or(0.0, |c| c.sample(&mut rng)))),
             )
         })
-        .collect();
+        .collect::<std::collections::BTreeMap<String, [f64; 3]>>();
+    let landmarks = (!points.is_empty()).then_some(Landmarks {
+        file: None,
+        units: s.units,
+        points,
+    });
     SimulatedScan {
         scan,
-        landmarks: Landmarks {
-            file: None,
-            units: s.units,
-            points,
-        },
+        landmarks,
+        units: s.units,
         to_dataset: to_scan.inverse(),
     }
 }
@@ -196,10 +213,10 @@ pub fn register_scan(
     truth: &[[f64; 3]],
 ) -> Result<(Mesh, RegistrationEntry), RegisterError> {
     let settings = RegisterSettings {
-        scan_units: scan.landmarks.units,
+        scan_units: scan.units,
         ..Default::default()
     };
-    let reg = register(model, &scan.scan, Some(&scan.landmarks), &settings)?;
+    let reg = register(model, &scan.scan, scan.landmarks.as_ref(), &settings)?;
     let registered: Vec<[f64; 3]> = reg.mesh.points.iter().map(|&p| scan.to_dataset.apply(p)).collect();
     let surface = Surface::new(&ds.template.with_points(truth.to_vec()), &Similarity::identity());
     let face = &model.eval_vertices;
@@ -216,7 +233,9 @@ pub fn register_scan(
     let entry = RegistrationEntry {
         identity: identity.to_string(),
         scan_vertices: scan.scan.n_vertices(),
-        landmarks: scan.landmarks.points.len(),
+        landmarks: scan.landmarks.as_ref().map_or(0, |l| l.points.len()),
+        init: reg.report.init.as_ref().map_or_else(String::new, |i| i.method.clone()),
+        init_confidence: reg.report.init.as_ref().and_then(|i| i.confidence),
         accepted: reg.report.accepted,
         vertex_error_mm,
         surface_error_mm,

@@ -5,6 +5,8 @@
 //! `docs/architecture.md` shows how they fit together and `docs/method.md` maps each equation of the
 //! paper to the function implementing it.
 
+#![deny(missing_docs)]
+
 pub mod atomic;
 pub mod cache;
 pub mod confine;

@@ -21,19 +21,36 @@ use crate::synth::rig::Rig;
 /// Why a rig cannot be written as a cache.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
+    /// The rig's neutral mesh fails [`Mesh::validate`]; the value says which check.
     #[error("the rig's neutral mesh is invalid: {0}")]
     Neutral(#[from] crate::mesh::MeshError),
+    /// The rig has no expression shape (`#S = 0`).
     #[error("the rig has no shapes")]
     NoShapes,
+    /// A shape's point count differs from the neutral's `#V`.
     #[error("shape {index} ({name:?}) has {got} points, the neutral has {want}")]
     PointCount {
+        /// Index (0-based) of the shape in the rig.
         index: usize,
+        /// Expression name of the shape.
         name: String,
+        /// Number of points the shape has.
         got: usize,
+        /// Number of vertices `#V` of the neutral.
         want: usize,
     },
+    /// A shape has a NaN or infinite coordinate.
     #[error("shape {index} ({name:?}): vertex {vertex} has a NaN or infinite coordinate")]
-    NonFinite { index: usize, name: String, vertex: usize },
+    NonFinite {
+        /// Index (0-based) of the shape in the rig.
+        index: usize,
+        /// Expression name of the shape.
+        name: String,
+        /// Index (0-based) of the first vertex with a non-finite coordinate.
+        vertex: usize,
+    },
+    /// The neutral has more than 2^31 − 1 vertices or face-corner indices (the formats index with
+    /// `i32`); the value is `#V`.
     #[error("the rig has {0} vertices; caches support at most 2^31 − 1")]
     TooLarge(usize),
 }

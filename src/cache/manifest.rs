@@ -19,32 +19,54 @@ use crate::atomic;
 /// Problems reading, writing or checking a manifest.
 #[derive(Debug, thiserror::Error)]
 pub enum ManifestError {
+    /// A file could not be read: the manifest, a file being hashed, or a cache folder being
+    /// listed by [`verify_cache`].
     #[error("{file}: cannot read: {source}")]
     Read {
+        /// The file or folder that could not be read.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: io::Error,
     },
+    /// The manifest could not be serialized or written (atomically).
     #[error("{file}: cannot write: {source}")]
     Write {
+        /// Path of the manifest being written.
         file: PathBuf,
+        /// The underlying I/O error (or the serializer's, wrapped).
         #[source]
         source: io::Error,
     },
+    /// The manifest is not JSON of the manifest's shape.
     #[error("{file}: not a valid cache manifest: {source}")]
     Parse {
+        /// Path of the manifest.
         file: PathBuf,
+        /// The `serde_json` error.
         #[source]
         source: serde_json::Error,
     },
+    /// The manifest's `format` is not [`super::CACHE_FORMAT`].
     #[error("{file}: format is {found:?}, expected {expected:?}")]
     Format {
+        /// Path of the manifest.
         file: PathBuf,
+        /// The `format` the manifest has.
         found: String,
+        /// The format tag this version reads, `rigsynth.cache/1`.
         expected: &'static str,
     },
+    /// [`verify_cache`] found the folder disagreeing with the manifest: a listed file with
+    /// another size or SHA-256, an unlisted file, or an output path with an empty, `.` or `..`
+    /// component.
     #[error("{file}: {what}")]
-    Mismatch { file: PathBuf, what: String },
+    Mismatch {
+        /// The file that disagrees (the manifest itself for a bad output path).
+        file: PathBuf,
+        /// What disagrees, human-readable.
+        what: String,
+    },
 }
 
 /// The input the rig was synthesized from.
@@ -61,8 +83,10 @@ pub struct InputInfo {
 /// The model the rig was synthesized with.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ModelInfo {
+    /// Short model id, `rsm-` and the first 12 hex digits of the content hash.
     pub id: Option<String>,
-    /// The model file's content hash.
+    /// The model file's content hash (sha256, hex), verified over the bytes the model was read
+    /// from.
     pub hash: Option<String>,
 }
 
@@ -88,6 +112,7 @@ pub struct OutputFile {
     /// What it is: `glb`, `gltf`, `gltf-bin`, `usda`, `vat-exr`, `uvmaps-exr`, `obj`, `preview`
     /// (the kinds the formats' writers report).
     pub kind: String,
+    /// Size in bytes.
     pub bytes: u64,
     /// SHA-256, lowercase hex.
     pub sha256: String,
@@ -96,10 +121,13 @@ pub struct OutputFile {
 /// Solver diagnostics of one shape.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SolveEntry {
+    /// Name of the expression the solve was for.
     pub expression: String,
+    /// Which solve: `local_expression` (Eq. 10 models) or `local_identity` (Eq. 12 models).
     pub stage: String,
     /// The energy terms at the solution (mm², except the consistency term).
     pub energy: crate::synth::local_solve::Energy,
+    /// Rounds of the solver's alternation (Eq. 13–16).
     pub iterations: usize,
 }
 
@@ -128,10 +156,13 @@ pub struct Diagnostics {
 pub struct Manifest {
     /// Always `rigsynth.cache/1`.
     pub format: String,
+    /// Version of the rigsynth that wrote the cache (the crate version).
     pub rigsynth_version: String,
     /// The cache name (folder and file stem).
     pub name: String,
+    /// The input scan (file name, SHA-256, size); `None` when the caller gave none.
     pub input: Option<InputInfo>,
+    /// Id and content hash of the model that made the rig.
     pub model: ModelInfo,
     /// Synthesis method name (e.g. `global-local`).
     pub method: String,
@@ -153,6 +184,7 @@ pub struct Manifest {
     pub outputs: Vec<OutputFile>,
     /// Seconds per stage: `synth.<stage>` from the synthesis, `cache.<step>` from writing.
     pub seconds: BTreeMap<String, f64>,
+    /// How well the input was fitted: alignment, global fit, solves, fold guard.
     pub diagnostics: Diagnostics,
     /// Registration residuals of the input, when the caller passed them
     /// (`extra.registration`).
@@ -163,12 +195,16 @@ pub struct Manifest {
     /// (`synth::quality::RigQuality`; copied from `diagnostics.extra.quality`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub quality: Option<serde_json::Value>,
+    /// The glTF layout (vertices, triangles, targets), when `gltf` or `glb` was written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gltf: Option<GltfLayout>,
+    /// The USD stage's prim paths and blend shapes, when `usda` was written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub usd: Option<UsdLayout>,
+    /// The VAT and UV-map layouts, when `exr` was written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exr: Option<ExrInfo>,
+    /// The contact sheet's size and tiles, when `preview` was written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub preview: Option<PreviewLayout>,
 }

@@ -65,8 +65,10 @@ pub struct CacheRequest {
     /// The input as the caller already read and hashed it (the pipeline: the very bytes it
     /// parsed), recorded as is; takes the place of hashing [`Self::input_file`] again.
     pub input: Option<InputInfo>,
-    /// Model id and content hash, recorded in the manifest.
+    /// Model id (`rsm-` and 12 hex digits of the content hash), recorded in the manifest's
+    /// `model.id`.
     pub model_id: Option<String>,
+    /// The model's content hash (sha256, hex), recorded in the manifest's `model.hash`.
     pub model_hash: Option<String>,
     /// Free-form diagnostics recorded in the manifest (`diagnostics.extra`); its `registration`
     /// and `quality` members are moved to the manifest's top-level `registration` and
@@ -105,21 +107,36 @@ pub struct CacheOutput {
 /// Why a cache could not be written. Nothing is left behind when this is returned.
 #[derive(Debug, thiserror::Error)]
 pub enum CacheError {
+    /// The cache name fails [`names::check_cache_name`] (empty, over 200 bytes, a leading `.`,
+    /// a `/`, `\` or control character).
     #[error("invalid cache name {name:?}: {why}")]
-    InvalidName { name: String, why: &'static str },
+    InvalidName {
+        /// The name given.
+        name: String,
+        /// Which rule it breaks, human-readable.
+        why: &'static str,
+    },
+    /// A `--formats` item names no cache format; the value is the item.
     #[error("unknown cache format {0:?} (expected {list})", list = CacheFormat::accepted_names())]
     UnknownFormat(String),
+    /// The rig cannot be written as a cache ([`CacheData::new`]'s checks).
     #[error(transparent)]
     Data(#[from] DataError),
     /// A format's writer failed (the message is the writer's: the file and what is wrong).
     #[error(transparent)]
     Format(#[from] FormatError),
+    /// Hashing the input or an output file, or writing `manifest.json`, failed.
     #[error(transparent)]
     Manifest(#[from] ManifestError),
+    /// A folder operation failed: creating the output or temporary folder, moving the cache
+    /// into place, removing a stale folder, or syncing.
     #[error("{path}: {what}: {source}")]
     Io {
+        /// The folder or file the operation was on.
         path: PathBuf,
+        /// What was being done, e.g. `"cannot move the cache into place"`.
         what: &'static str,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },

@@ -76,10 +76,22 @@ impl Default for SolveSettings {
 /// Errors of the local solve.
 #[derive(Debug, thiserror::Error)]
 pub enum SolveError {
+    /// The sparse system of the linear step could not be factored (not positive definite), or
+    /// the layout cache has no pattern for this block size.
     #[error("local solve: {0}")]
     Sparse(#[from] SparseError),
+    /// A patch's basis has another number of columns than the first patch's: every patch of a
+    /// solve shares one block size `n`.
     #[error("local solve: patch {patch} has a basis of {got} components, the solver was set up for {want}")]
-    BasisSize { patch: usize, got: usize, want: usize },
+    BasisSize {
+        /// Index (0-based) of the first patch that differs.
+        patch: usize,
+        /// Number of basis columns of that patch.
+        got: usize,
+        /// Number of basis columns `n` of the first patch.
+        want: usize,
+    },
+    /// The linear step's solution or the final energy is NaN or infinite.
     #[error("local solve: the result is not finite (diverged)")]
     NotFinite,
 }
@@ -87,10 +99,13 @@ pub enum SolveError {
 /// One sampled overlap between patches `i < j`.
 #[derive(Clone, Debug)]
 pub struct OverlapPair {
+    /// Index of the first patch (the smaller).
     pub i: usize,
+    /// Index of the second patch (`j > i`).
     pub j: usize,
-    /// Local vertex indices of the samples in patch `i` and in patch `j`.
+    /// Local vertex indices of the samples in patch `i`.
     pub a: Vec<u32>,
+    /// Local vertex indices of the same samples in patch `j`, parallel to `a`.
     pub b: Vec<u32>,
     /// Weight of the pair: shared vertex count × `reference_vertices / #V`.
     pub measure: f64,
@@ -100,6 +115,8 @@ pub struct OverlapPair {
 /// sparsity pattern with its symbolic factorisation. Built once per model.
 #[derive(Debug)]
 pub struct LayoutCache {
+    /// Every pair of overlapping patches with its sampled shared vertices (at most
+    /// `overlap_samples` each), the set `S` of Eq. 15–16.
     pub pairs: Vec<OverlapPair>,
     /// Number of patches.
     pub n_patches: usize,
@@ -268,6 +285,7 @@ fn gather_rows(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
 /// bases, which vertices are constrained, and the rotation-free parts of the normal matrix.
 pub struct LocalSystem<'a> {
     cache: &'a LayoutCache,
+    /// Per patch, its deformation model (Eq. 9); every basis has the same `n` columns.
     pub patches: Vec<PatchModel>,
     /// Per patch, the constrained local vertices and their weights.
     pub constrained: Vec<PatchConstraints>,
@@ -289,6 +307,7 @@ pub struct LocalSolution {
     pub motions: Vec<Similarity>,
     /// Per patch coefficients `α_i`.
     pub coefficients: Vec<Vec<f64>>,
+    /// The energy terms at the solution (Eq. 13).
     pub energy: Energy,
     /// Rounds of the alternation.
     pub iterations: usize,
@@ -297,10 +316,19 @@ pub struct LocalSolution {
 /// The terms of Eq. 13 at the solution (mm², except `E_C`, in squared coefficients).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Energy {
+    /// `E_P` (Eq. 14): weighted squared distances of the constrained vertices to their targets
+    /// (mm²).
     pub position: f64,
+    /// `E_O` (Eq. 15), `λ_O` included: squared distances between the overlapping patches at the
+    /// sampled vertices, re-weighted to each pair's full overlap (mm²).
     pub overlap: f64,
+    /// `E_C` (Eq. 16), `λ_C` included: `‖α_i − α_j‖²` per overlapping pair times its overlap
+    /// measure (squared coefficients).
     pub consistency: f64,
+    /// The weak pull of the coefficients towards their prior (`prior_weight` times the position
+    /// term's scale, mm²); not in the paper.
     pub prior: f64,
+    /// `position + overlap + consistency + prior`, the value the solver minimises.
     pub total: f64,
 }
 

@@ -135,30 +135,64 @@ impl SynthSettings {
 /// Errors of the synthesis.
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
+    /// The neutral's vertex count differs from the model template's `#V` (a scan not yet
+    /// registered to the template).
     #[error("the neutral has {got} vertices but the model's template has {want}: a scan in another topology needs registration first (`rigsynth::register::to_template`, `rigsynth register`; `synth` and `batch` do it themselves)")]
-    VertexCount { got: usize, want: usize },
+    VertexCount {
+        /// Number of vertices of the neutral.
+        got: usize,
+        /// Number of vertices `#V` of the model's template.
+        want: usize,
+    },
+    /// The neutral has the template's `#V` but other faces (face offsets or indices differ).
     #[error("the neutral's faces differ from the model template's: a scan in another topology needs registration first (`rigsynth::register::to_template`, `rigsynth register`)")]
     Topology,
+    /// A coordinate of the neutral is NaN or infinite; the value is the first such vertex
+    /// (0-based).
     #[error("the neutral has a NaN or infinite coordinate at vertex {0}")]
     NonFinite(usize),
+    /// Faces of the neutral have no defined normal (zero area, or collapsed to a line).
     #[error("the neutral has {count} degenerate (zero-area) faces, e.g. face {first}")]
-    DegenerateFaces { count: usize, first: usize },
+    DegenerateFaces {
+        /// Number of degenerate faces.
+        count: usize,
+        /// Index (0-based) of the first degenerate face.
+        first: usize,
+    },
+    /// A requested expression name is not one of the model's expressions.
     #[error("unknown expression {name:?} (the model has: {known})")]
-    UnknownExpression { name: String, known: String },
+    UnknownExpression {
+        /// The name requested.
+        name: String,
+        /// The model's expression names, comma-separated, in model order.
+        known: String,
+    },
+    /// A Procrustes alignment failed: the robust alignment of the neutral onto the model frame,
+    /// or a patch's alignment in the local identity fit (Eq. 11).
     #[error("cannot align the neutral to the model: {0}")]
     Align(#[from] ProcrustesError),
+    /// The global identity fit of the neutral (Eq. 4) failed.
     #[error("global fit: {0}")]
     GlobalFit(#[from] crate::model::global_fit::GlobalFitError),
+    /// A joint local solve (Eq. 13–16) failed or diverged.
     #[error("{0}")]
     Solve(#[from] local_solve::SolveError),
+    /// The deformation transfer baseline [SP04] could not be set up or solved.
     #[error("{0}")]
     Transfer(#[from] transfer::TransferError),
+    /// `local-regression` was asked of a model that has no regional regression.
     #[error("this model has no regional regression (trained with it disabled, or before it existed): retrain it for local-regression, or pick another --method")]
     NoRegression,
+    /// Internal error: a method used a per-target stage that was not prepared for it; the value
+    /// names the stage.
     #[error("internal: {0} was not prepared for this method")]
     NotPrepared(&'static str),
+    /// A synthesized shape has a NaN or infinite point.
     #[error("the result for expression {expression} is not finite (the solve diverged)")]
-    NotFinite { expression: String },
+    NotFinite {
+        /// Name of the expression whose result is not finite.
+        expression: String,
+    },
 }
 
 impl From<crate::sparse::SparseError> for SynthError {

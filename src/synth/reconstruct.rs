@@ -39,7 +39,9 @@ pub fn blend_patches(layout: &PatchLayout, patch_points: &[Vec<[f64; 3]>], n_ver
 /// the mean of its two vertices' weights. Both slices have `#V` entries (points in mm).
 #[derive(Clone, Copy, Debug)]
 pub struct Backdrop<'a> {
+    /// `#V` points of the shape underneath, in mm (in `global-local`, the coarse shape of Eq. 7).
     pub points: &'a [[f64; 3]],
+    /// `#V` weights ∈ [0, 1] of the patches' blend against `points` (1: the patches only, 0: `points`).
     pub patch_weight: &'a [f64],
 }
 

@@ -30,6 +30,7 @@ pub struct RigShape {
 /// A synthesized rig.
 #[derive(Clone, Debug)]
 pub struct Rig {
+    /// The synthesis method that made the shapes.
     pub method: Method,
     /// The input neutral (input frame and units).
     pub neutral: Mesh,

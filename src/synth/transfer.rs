@@ -22,8 +22,12 @@ const ANCHOR_WEIGHT: f64 = 1e-4;
 /// Errors of the transfer.
 #[derive(Debug, thiserror::Error)]
 pub enum TransferError {
+    /// The sparse system of the transfer (gradient and anchor terms, `#V × #V`) could not be
+    /// set up or factored.
     #[error("deformation transfer: {0}")]
     Sparse(#[from] SparseError),
+    /// Every triangle of the target neutral has zero area (below 1e-12 mm²); the value is the
+    /// index of one of them (triangle 0).
     #[error("deformation transfer: every triangle of the neutral is degenerate (zero area), e.g. {0}")]
     Degenerate(usize),
 }

@@ -41,22 +41,43 @@ use crate::raster::uv::UvRaster;
 /// Why an EXR file could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum ExrError {
+    /// Writing the encoded file (atomically, through a temporary file) failed.
     #[error("{file}: cannot write: {source}")]
     Io {
+        /// Path of the EXR file being written.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The `exr` crate could not encode the image in memory.
     #[error("{file}: cannot encode the EXR image: {source}")]
     Encode {
+        /// Path of the EXR file being written.
         file: PathBuf,
+        /// The `exr` crate's error.
         #[source]
         source: exr::error::Error,
     },
+    /// The image would be taller than 2^30 pixels, or the UV maps would exceed
+    /// [`MAX_UV_MAP_PIXELS`] pixels.
     #[error("{file}: the image would be {width} × {height} pixels, too large (use a smaller UV map size)")]
-    TooLarge { file: PathBuf, width: usize, height: usize },
+    TooLarge {
+        /// Path of the EXR file that was not written.
+        file: PathBuf,
+        /// Image width the layout asked for, in pixels.
+        width: usize,
+        /// Image height the layout asked for, in pixels (saturated at `usize::MAX`).
+        height: usize,
+    },
+    /// The requested UV-map tile size `S` is outside 1 … 8192 pixels.
     #[error("{file}: UV map size {size} is out of range (1 … 8192)")]
-    BadSize { file: PathBuf, size: usize },
+    BadSize {
+        /// Path of the UV-map file that was not written.
+        file: PathBuf,
+        /// The requested tile size `S`, in pixels.
+        size: usize,
+    },
 }
 
 /// Maximum VAT width.

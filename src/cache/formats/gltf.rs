@@ -41,17 +41,30 @@ use crate::mesh::triangulate::{triangulate_with, TriangulationRule};
 /// Why a glTF file could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum GltfError {
+    /// Writing the `.gltf`, `.bin` or `.glb` file (atomically) failed.
     #[error("{file}: cannot write: {source}")]
     Io {
+        /// The file that failed: the `.gltf` document, its `.bin` buffer, or the `.glb`.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The GLB container (header, JSON and binary chunks) would exceed 4 GiB, the most its `u32`
+    /// length field holds (`glb` format only).
     #[error("{file}: the binary buffer would be {bytes} bytes, more than a GLB file can hold (4 GiB)")]
-    TooLarge { file: PathBuf, bytes: usize },
+    TooLarge {
+        /// Path of the `.glb` file that was not written.
+        file: PathBuf,
+        /// Size the GLB file would have, in bytes.
+        bytes: usize,
+    },
+    /// `serde_json` could not serialize the glTF document.
     #[error("{file}: cannot encode the glTF JSON: {source}")]
     Json {
+        /// Path of the `.gltf` or `.glb` file being written.
         file: PathBuf,
+        /// The `serde_json` error.
         #[source]
         source: serde_json::Error,
     },

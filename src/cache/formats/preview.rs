@@ -26,27 +26,43 @@ use crate::raster::triangles::{rasterize, Paint, View};
 /// Why the preview could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum PreviewError {
+    /// Writing `preview.png` (atomically) failed.
     #[error("{file}: cannot write: {source}")]
     Io {
+        /// Path of the PNG file being written.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The `png` crate could not encode the image in memory.
     #[error("{file}: cannot encode the PNG: {source}")]
     Encode {
+        /// Path of the PNG file being written.
         file: PathBuf,
+        /// The `png` crate's error.
         #[source]
         source: png::EncodingError,
     },
+    /// A side of the contact sheet would exceed [`crate::raster::image::MAX_SIDE`] pixels (too
+    /// many shapes at the fixed tile size).
     #[error("{file}: the contact sheet would be {width} × {height} pixels, too large")]
-    TooLarge { file: PathBuf, width: usize, height: usize },
+    TooLarge {
+        /// Path of the PNG file that was not written.
+        file: PathBuf,
+        /// Contact sheet width the layout asked for, in pixels.
+        width: usize,
+        /// Contact sheet height the layout asked for, in pixels.
+        height: usize,
+    },
 }
 
 /// Size of the contact sheet, for the manifest.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PreviewLayout {
-    /// Image width and height in pixels.
+    /// Image width in pixels.
     pub width: usize,
+    /// Image height in pixels, label strips included.
     pub height: usize,
     /// Tile (render) size in pixels, label strip excluded.
     pub tile: usize,

@@ -47,9 +47,12 @@ use crate::cache::{CacheRequest, CACHE_FORMAT};
 /// Why a USD file could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum UsdError {
+    /// Writing the `.usda` stage (atomically, streamed through a temporary file) failed.
     #[error("{file}: cannot write: {source}")]
     Io {
+        /// Path of the `.usda` file being written.
         file: PathBuf,
+        /// The underlying I/O error.
         #[source]
         source: io::Error,
     },

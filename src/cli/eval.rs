@@ -102,9 +102,24 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
         if !(a.landmark_noise_mm.is_finite() && a.landmark_noise_mm >= 0.0) {
             anyhow::bail!("--landmark-noise-mm must be a finite number ≥ 0, not {}", a.landmark_noise_mm);
         }
+        let landmark_names = match &a.landmarks {
+            Some(names) if names.iter().any(|n| n == "none") => Some(Vec::new()),
+            Some(names) => {
+                if let Some(bad) = names.iter().find(|n| !model.info.landmarks.contains_key(n.as_str())) {
+                    anyhow::bail!(
+                        "--landmarks: {bad:?} is not a landmark of the model {} (it has: {})",
+                        a.model.display(),
+                        model.info.landmarks.keys().cloned().collect::<Vec<_>>().join(", ")
+                    );
+                }
+                Some(names.clone())
+            }
+            None => None,
+        };
         NeutralInput::RawScans(RawScanSettings {
             landmark_noise_mm: a.landmark_noise_mm,
             seed: a.raw_seed,
+            landmark_names,
             ..Default::default()
         })
     } else {

@@ -386,9 +386,7 @@ impl<'c> TargetContext<'c> {
             return Ok(());
         }
         let clock = Instant::now();
-        let li = self.identity.as_ref().ok_or(SynthError::NotPrepared("local identity models"))?;
-        let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
-        self.identity_sparse = Some(LocalSystem::new(&ctx.cache, models, ctx.markers_only.clone())?);
+        self.identity_sparse = Some(self.identity_system(ctx, &ctx.markers_only)?);
         self.seconds
             .push(("local_identity_models".to_string(), clock.elapsed().as_secs_f64()));
         Ok(())
@@ -459,12 +457,18 @@ impl<'c> TargetContext<'c> {
             return Ok(());
         }
         let clock = Instant::now();
-        let li = self.identity.as_ref().ok_or(SynthError::NotPrepared("local identity models"))?;
-        let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
-        self.identity_dense = Some(LocalSystem::new(&ctx.cache, models, ctx.dense.clone())?);
+        self.identity_dense = Some(self.identity_system(ctx, &ctx.dense)?);
         self.seconds
             .push(("local_identity_system".to_string(), clock.elapsed().as_secs_f64()));
         Ok(())
+    }
+
+    /// The local identity models' solve system with `constraints` (per patch), from the
+    /// model's [`LayoutCache`]; needs [`Self::ensure_local_identity`] first.
+    fn identity_system(&self, ctx: &'c ModelContext<'_>, constraints: &[PatchConstraints]) -> Result<LocalSystem<'c>, SynthError> {
+        let li = self.identity.as_ref().ok_or(SynthError::NotPrepared("local identity models"))?;
+        let models: Vec<PatchModel> = li.iter().map(|l| l.model.clone()).collect();
+        Ok(LocalSystem::new(&ctx.cache, models, constraints.to_vec())?)
     }
 
     /// The marker-constraint identity system ([`Self::ensure_identity_sparse`]).

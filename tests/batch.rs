@@ -40,11 +40,15 @@ fn lines_with<'a>(text: &'a str, prefix: &str) -> Vec<&'a str> {
     text.lines().filter(|l| l.starts_with(prefix)).collect()
 }
 
-/// The cache folders in `out` (anything else there, e.g. a temporary, fails the test).
+/// The cache folders in `out` (anything else there but the shard summaries'
+/// `.rigsynth-batch/`, e.g. a temporary, fails the test).
 fn caches(out: &Path) -> BTreeSet<String> {
     let mut names = BTreeSet::new();
     for e in std::fs::read_dir(out).unwrap() {
         let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        if name == ".rigsynth-batch" {
+            continue;
+        }
         assert!(!name.starts_with('.'), "left-over temporary {name} in {}", out.display());
         names.insert(name);
     }
@@ -125,6 +129,19 @@ fn good_scans_get_one_complete_cache_bad_ones_are_reported() {
     let stdout = String::from_utf8_lossy(&third.stdout).into_owned();
     assert!(stdout.contains(&format!("1 done, {} skipped, 3 failed", GOOD - 1)), "{stdout}");
     assert!(lines_with(&stdout, "done").iter().any(|l| l.contains("id003.obj")), "{stdout}");
+    // The collected report fails, naming each bad scan and why.
+    let r = rigsynth(&["batch", "--collect", "--out", s(&out)]);
+    assert_eq!(r.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(lines_with(&stderr, "failed").len(), 3, "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(".rigsynth-batch/report.json")).unwrap()).unwrap();
+    assert_eq!(report["ok"], false);
+    assert!(report["failed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f["scan"].as_str().unwrap().ends_with("junk.obj")));
 }
 
 #[test]
@@ -189,6 +206,155 @@ fn shards_cover_every_input_exactly_once() {
         );
         assert!(!lines_with(&stdout, "skipped").is_empty(), "{stdout}");
     }
+    // The shard summaries merge into one complete report.
+    let merged = ok(&["batch", "--collect", "--out", s(&out)]);
+    assert!(merged.contains("3 of 3 shards: 0 done, 8 skipped, 0 failed"), "{merged}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(".rigsynth-batch/report.json")).unwrap()).unwrap();
+    assert_eq!(report["ok"], true);
+    assert_eq!(report["runs"].as_array().unwrap().len(), 3);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(".rigsynth-batch/shard-1-of-3.json")).unwrap()).unwrap();
+    assert_eq!(summary["format"], "rigsynth.batch-summary/1");
+    assert_eq!(summary["shard"]["source"], "explicit");
+    assert_eq!(summary["inputs"], GOOD);
+    assert!(summary["scans"].as_array().unwrap().iter().all(|r| r["state"] == "skipped"));
+
+    // `--shard auto` reads the same shard from a Slurm array's variables, and needs them.
+    let auto = |env: &[(&str, &str)], extra: &[&str]| {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_rigsynth"));
+        for k in [
+            "SLURM_ARRAY_TASK_ID",
+            "SLURM_ARRAY_TASK_COUNT",
+            "SLURM_ARRAY_TASK_MIN",
+            "JOB_COMPLETION_INDEX",
+            "AWS_BATCH_JOB_ARRAY_INDEX",
+        ] {
+            cmd.env_remove(k);
+        }
+        cmd.args([
+            "batch",
+            "--model",
+            s(&f.model),
+            "--out",
+            s(&out),
+            "--formats",
+            "glb",
+            "--shard",
+            "auto",
+        ])
+        .args(extra)
+        .arg(format!("@{}", s(&list)))
+        .arg(s(&f.good[0]))
+        .envs(env.iter().copied())
+        .output()
+        .unwrap()
+    };
+    let r = auto(
+        &[
+            ("SLURM_ARRAY_TASK_ID", "2"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "0"),
+        ],
+        &[],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(stdout.contains("(shard 2/3 of 8 inputs)"), "{stdout}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(".rigsynth-batch/shard-2-of-3.json")).unwrap()).unwrap();
+    assert_eq!(summary["shard"]["source"], "slurm");
+    assert_eq!(summary["run"]["scheduler"]["SLURM_ARRAY_TASK_ID"], "2");
+    // One index re-submitted (`--array=1`) with the count given.
+    let r = auto(
+        &[
+            ("SLURM_ARRAY_TASK_ID", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "1"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+        ],
+        &["--shard-count", "3"],
+    );
+    assert!(String::from_utf8_lossy(&r.stdout).contains("(shard 1/3 of 8 inputs)"), "{r:?}");
+    let r = auto(
+        &[
+            ("SLURM_ARRAY_TASK_ID", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "1"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+        ],
+        &[],
+    );
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--shard-count"), "{r:?}");
+    let r = auto(&[("JOB_COMPLETION_INDEX", "0")], &["--shard-count", "3"]);
+    assert!(String::from_utf8_lossy(&r.stdout).contains("(shard 0/3 of 8 inputs)"), "{r:?}");
+    let r = auto(&[], &[]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("SLURM_ARRAY_TASK_ID"), "{r:?}");
+}
+
+#[test]
+fn a_terminated_run_finishes_what_it_started_and_a_rerun_does_the_rest() {
+    use std::io::BufRead;
+    let f = fixture();
+    // 40 scans (copies of the neutrals under other names), one worker: slow enough to stop.
+    let many = f.root.join("many");
+    std::fs::create_dir_all(&many).unwrap();
+    for i in 0..40 {
+        std::fs::copy(&f.good[i % GOOD], many.join(format!("copy{i:02}.obj"))).unwrap();
+    }
+    let out = f.root.join("out-term");
+    // What a killed earlier run left: a half-written cache of one of the scans (a dead pid).
+    let mut child = std::process::Command::new("true").spawn().unwrap();
+    let dead = child.id();
+    child.wait().unwrap();
+    std::fs::create_dir_all(out.join(format!(".copy03.tmp-{dead}"))).unwrap();
+    let mut run = std::process::Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+        .args(["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb", s(&many)])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(run.stdout.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    assert!(first.starts_with("done"), "{first}");
+    // SAFETY: sends SIGTERM to our own child.
+    assert_eq!(unsafe { libc::kill(run.id() as i32, libc::SIGTERM) }, 0);
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    let status = run.wait().unwrap();
+    assert_eq!(status.code(), Some(1), "an interrupted run fails: {rest:?}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(".rigsynth-batch/shard-0-of-1.json")).unwrap()).unwrap();
+    assert_eq!(summary["run"]["interrupted"], true);
+    let (done, not_started) = (
+        summary["counts"]["done"].as_u64().unwrap() as usize,
+        summary["counts"]["not_started"].as_u64().unwrap() as usize,
+    );
+    assert!(done >= 1 && not_started >= 1 && done + not_started == 40, "{summary}");
+    // Every cache there is complete; nothing half-written is left, the old temporary cleared.
+    let made = caches(&out);
+    assert_eq!(made.len(), done);
+    for name in &made {
+        verify_cache(&out.join(name)).unwrap();
+    }
+    let r = rigsynth(&["batch", "--collect", "--out", s(&out)]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("not started"), "{r:?}");
+    // The re-run does the rest and leaves the finished caches alone.
+    let mtimes = |names: &BTreeSet<String>| -> Vec<std::time::SystemTime> {
+        names
+            .iter()
+            .map(|n| std::fs::metadata(out.join(n).join("manifest.json")).unwrap().modified().unwrap())
+            .collect()
+    };
+    let before = mtimes(&made);
+    let stdout = ok(&["batch", "--model", s(&f.model), "--out", s(&out), "--formats", "glb", s(&many)]);
+    assert!(
+        stdout.contains(&format!("{not_started} done, {done} skipped, 0 failed")),
+        "{stdout}"
+    );
+    assert_eq!(mtimes(&made), before);
+    assert_eq!(caches(&out).len(), 40);
+    ok(&["batch", "--collect", "--out", s(&out)]);
 }
 
 #[test]

@@ -268,12 +268,14 @@ pub fn schema() -> serde_json::Value {
     )
 }
 
-/// The daemon's generated schemas: (file name in `schemas/`, schema).
+/// The generated schemas of the daemon's and `batch`'s files: (file name in `schemas/`, schema).
 pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
     vec![
         ("watch-config.schema.json", schema()),
         ("job.schema.json", schema_of(schemars::schema_for!(super::sidecar::JobSidecar), "job.schema.json", "A scan's job sidecar `<scan>.job.json` (format rigsynth.job/1): per-job options for the daemon.")),
         ("journal.schema.json", schema_of(schemars::schema_for!(super::journal::JournalFile), "journal.schema.json", "A daemon's journal `ROOT/journal/<node>.json` (format rigsynth.journal/1): the scans it owns in processing/ and their states.")),
+        ("batch-summary.schema.json", schema_of(schemars::schema_for!(crate::pipeline::shard_summary::ShardSummary), "batch-summary.schema.json", "A `batch` shard's summary `OUT/.rigsynth-batch/shard-<I>-of-<N>.json` (format rigsynth.batch-summary/1): what became of each of its scans.")),
+        ("batch-report.schema.json", schema_of(schemars::schema_for!(crate::pipeline::batch_report::BatchReport), "batch-report.schema.json", "`batch --collect`'s report `OUT/.rigsynth-batch/report.json` (format rigsynth.batch-report/1): the shard summaries merged.")),
     ]
 }
 

@@ -12,29 +12,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use super::root::Root;
-
-/// The pid of a temporary's name: `.<anything>.tmp-<pid>` or `.<anything>.old-<pid>`.
-pub fn temp_pid(name: &str) -> Option<u32> {
-    if !name.starts_with('.') {
-        return None;
-    }
-    let (_, tail) = name.rsplit_once(".tmp-").or_else(|| name.rsplit_once(".old-"))?;
-    if tail.is_empty() || !tail.bytes().all(|b| b.is_ascii_digit()) {
-        return None;
-    }
-    tail.parse().ok()
-}
-
-/// Whether a process with id `pid` runs on this machine.
-pub fn alive(pid: u32) -> bool {
-    let Ok(p) = libc::pid_t::try_from(pid) else { return false };
-    if p <= 0 {
-        return true;
-    }
-    // SAFETY: signal 0 only checks that the process exists.
-    let r = unsafe { libc::kill(p, 0) };
-    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
-}
+pub use crate::atomic::{alive, temp_pid};
 
 /// Removes this node's temporaries of dead processes from the root's own folders (never the
 /// ingest folders, whose dotfiles are the users'). `pids`: this node's earlier runs. Returns what

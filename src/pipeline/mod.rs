@@ -2,7 +2,10 @@
 //! cache, one file each ([`stages`]), one job's settings, errors and the stages in a row
 //! ([`job`]), the staged worker pipeline joining them with bounded channels ([`runner`]),
 //! the expansion of command-line inputs into a sorted, sharded list of scans ([`inputs`]), and
-//! the farm batch run over many scans ([`batch`]).
+//! the farm batch run over many scans ([`batch`]) with its shard from the scheduler
+//! ([`scheduler`]), its per-shard summary ([`shard_summary`]) merged by `batch --collect`
+//! ([`batch_report`]), its stop on SIGTERM ([`stop_signal`]) and the clearing of what a killed
+//! run left ([`leftovers`]).
 //!
 //! ```text
 //! INPUT... ──inputs::expand──▶ sorted scans ──inputs::shard──▶ this task's scans
@@ -14,9 +17,14 @@
 //! and shared by every worker.
 
 pub mod batch;
+pub mod batch_report;
 pub mod inputs;
 pub mod job;
+pub mod leftovers;
 pub mod name_lock;
 pub mod options;
 pub mod runner;
+pub mod scheduler;
+pub mod shard_summary;
 pub mod stages;
+pub mod stop_signal;

@@ -6,6 +6,9 @@
 #      -- -D warnings` (allowed lints in Cargo.toml's [lints.clippy], each with its reason);
 #      the module-layering check is the `layering` integration test;
 #   3. the Rust unit and integration tests, in release mode (faer is ~30x slower in debug);
+#   3b. the Slurm integration test (tests/slurm.rs): a one-node Slurm cluster runs `batch` as an
+#      array job; it installs Debian's slurm-wlm and munge with apt when missing (root), and
+#      says why it skips where apt is unavailable;
 #   4. the pytest suite (usd-core and glTF-Validator checks of the caches the Rust tests wrote);
 #   5. every cargo-fuzz target (tests/fuzz) for RIGSYNTH_FUZZ_SECONDS (default 3) seconds each,
 #      installing cargo-fuzz when missing; skipped, saying why, without a nightly toolchain
@@ -31,6 +34,9 @@ cargo clippy --all-targets --quiet -- -D warnings
 export RIGSYNTH_CACHE_TEST_OUT="${RIGSYNTH_CACHE_TEST_OUT:-$(mktemp -d -t rigsynth-caches-XXXXXX)}"
 echo "== cargo test --release (caches for the Python checks: $RIGSYNTH_CACHE_TEST_OUT)"
 cargo test --release --all-targets 2>&1
+
+echo "== slurm: batch as an array job on a one-node cluster"
+RIGSYNTH_SLURM_TEST=1 cargo test --release --test slurm -- --nocapture 2>&1
 
 if [ -d tests/python ] && [ -x .venv/bin/python ]; then
   echo "== pytest"

@@ -15,6 +15,8 @@
 #SBATCH --job-name=rigsynth
 #SBATCH --requeue
 #SBATCH --open-mode=append
+# SIGTERM 120 s before the time limit: the scans in flight finish, the summary is written.
+#SBATCH --signal=B:TERM@120
 #SBATCH --output=rigsynth-%A_%a.log
 #SBATCH --cpus-per-task=2
 #SBATCH --mem=4G

@@ -17,6 +17,7 @@ pub mod mesh;
 pub mod model;
 pub mod parsers;
 pub mod pipeline;
+pub mod progress;
 pub mod raster;
 pub mod register;
 pub mod sidecar;

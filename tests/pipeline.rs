@@ -10,7 +10,6 @@ use rigsynth::model::load_model;
 
 fn rigsynth(args: &[&str]) -> Output {
     let out = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
-        .arg("-q")
         .args(args)
         .output()
         .expect("run rigsynth");

@@ -650,16 +650,7 @@ fn the_register_command_and_synth_take_a_raw_scan() {
 
     // register: the sidecar is found beside the scan; mesh and report are written.
     let out = dir.path().join("anna.registered.obj");
-    let stdout = ok(&[
-        "-q",
-        "register",
-        "--model",
-        s(&model_path),
-        "--scan",
-        s(&scan_path),
-        "--out",
-        s(&out),
-    ]);
+    let stdout = ok(&["register", "--model", s(&model_path), "--scan", s(&scan_path), "--out", s(&out)]);
     assert!(stdout.contains("init landmarks"), "{stdout}");
     let mesh = rigsynth::mesh::io::read_mesh(&out).unwrap();
     assert_eq!(mesh.n_vertices(), f.model.n_vertices());

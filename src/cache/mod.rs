@@ -6,6 +6,7 @@
 //! OUT/<name>/<name>.usda         USD stage, UsdSkel blend shapes                [formats::usda]
 //! OUT/<name>/<name>.vat.exr      vertex-animation texture of the deltas         [formats::exr]
 //! OUT/<name>/<name>.uvmaps.exr   UV-space delta maps (template with UVs only)   [formats::exr]
+//! OUT/<name>/<name>.obj          the neutral as OBJ                             [formats::obj]
 //! OUT/<name>/shapes/<expr>.obj   one OBJ per expression                         [formats::obj]
 //! OUT/<name>/preview.png         contact sheet of the neutral and every shape   [formats::preview]
 //! OUT/<name>/manifest.json       what is in the cache and how it was made       [manifest]
@@ -25,6 +26,7 @@
 //! [`formats::WRITERS`]); this module runs the requested writers in the temporary folder and
 //! assembles the manifest from what they report.
 
+pub mod arkit;
 pub mod data;
 pub mod formats;
 pub mod manifest;
@@ -119,6 +121,10 @@ pub enum CacheError {
     /// A `--formats` item names no cache format; the value is the item.
     #[error("unknown cache format {0:?} (expected {list})", list = CacheFormat::accepted_names())]
     UnknownFormat(String),
+    /// The rig's shape names cannot be mapped to the requested name set (two shapes map to the
+    /// same ARKit name, [`arkit::ArkitError`]).
+    #[error("shape names: {0}")]
+    Names(String),
     /// The rig cannot be written as a cache ([`CacheData::new`]'s checks).
     #[error(transparent)]
     Data(#[from] DataError),

@@ -24,9 +24,15 @@ pub enum DatasetCommand {
 
 #[derive(Debug, Args)]
 pub struct IctArgs {
-    /// The ICT-FaceKit folder (template.obj, meta.json, *_f32.bin).
-    #[arg(long, default_value = "../shared/data/ict-facekit")]
-    pub ict: PathBuf,
+    /// The ICT-FaceKit folder (template.obj, meta.json, *_f32.bin) [default: $RIGSYNTH_ICT, else
+    /// ../shared/data/ict-facekit from the working folder, else beside the repository the
+    /// binary was built from].
+    #[arg(long)]
+    pub ict: Option<PathBuf>,
+    /// The expressions besides the neutral: `default` (23, the ones the results tables use),
+    /// `all` (every one of ICT-FaceKit's 53), or a comma list of ICT names (`jawOpen,eyeBlink_L`).
+    #[arg(long, default_value = "default")]
+    pub expressions: String,
     /// Output folder (must not exist, or be empty).
     #[arg(long)]
     pub out: PathBuf,
@@ -81,7 +87,7 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
             bar.set_message(format!("writing {} meshes", ds.n_identities() * ds.n_expressions()));
             write_dataset(&ds, &a.out)?;
             bar.finish_and_clear();
-            println!(
+            say!(
                 "wrote {}: {} identities × {} expressions, {} vertices, {} faces ({:.1} s)",
                 a.out.display(),
                 ds.n_identities(),
@@ -93,18 +99,41 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
             Ok(true)
         }
         DatasetCommand::Ict(a) => {
-            if !rigsynth::dataset::ict::available(&a.ict) {
+            use rigsynth::dataset::ict;
+            const FILES: &str = "template.obj, meta.json, identity_modes_skin_f32.bin, expression_deltas_skin_f32.bin";
+            let dir = match &a.ict {
+                Some(d) if ict::available(d) => d.clone(),
+                Some(d) => anyhow::bail!("{}: no ICT-FaceKit data ({FILES})", d.display()),
+                None => {
+                    let tried = ict::candidate_dirs();
+                    match tried.iter().find(|d| ict::available(d)) {
+                        Some(d) => d.clone(),
+                        None => anyhow::bail!(
+                            "no ICT-FaceKit data ({FILES}) in {}; name the folder with --ict",
+                            tried.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ")
+                        ),
+                    }
+                }
+            };
+            let all = ict::expression_names(&dir)?;
+            let wanted: Vec<String> = match a.expressions.as_str() {
+                "default" => ict::DEFAULT_EXPRESSIONS.iter().map(|s| s.to_string()).collect(),
+                "all" => all.clone(),
+                list => list.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(),
+            };
+            if let Some(bad) = wanted.iter().find(|w| !all.contains(w)) {
                 anyhow::bail!(
-                    "{}: no ICT-FaceKit data (template.obj, meta.json, identity_modes_skin_f32.bin, expression_deltas_skin_f32.bin)",
-                    a.ict.display()
+                    "--expressions: {bad:?} is not an ICT-FaceKit expression of {} (it has: {})",
+                    dir.display(),
+                    all.join(", ")
                 );
             }
+            let wanted: Vec<&str> = wanted.iter().map(String::as_str).collect();
             let bar = spinner("assembling", quiet);
-            let ds =
-                rigsynth::dataset::ict::assemble_with(&a.ict, a.identities, &rigsynth::dataset::ict::DEFAULT_EXPRESSIONS, a.seed, a.law)?;
+            let ds = ict::assemble_with(&dir, a.identities, &wanted, a.seed, a.law)?;
             write_dataset(&ds, &a.out)?;
             bar.finish_and_clear();
-            println!(
+            say!(
                 "wrote {}: {} identities × {} expressions, {} vertices (ICT-FaceKit skin, mm)",
                 a.out.display(),
                 ds.n_identities(),
@@ -118,22 +147,22 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
             let out = check_dataset(&a.dir);
             bar.finish_and_clear();
             if let Some(ds) = &out.dataset {
-                println!("dataset {}", a.dir.display());
-                println!("  units on disk: {} (shown in mm)", ds.units.as_str());
-                println!(
+                say!("dataset {}", a.dir.display());
+                say!("  units on disk: {} (shown in mm)", ds.units.as_str());
+                say!(
                     "  identities: {}   expressions: {} (neutral: {})",
                     ds.n_identities(),
                     ds.n_expressions(),
                     ds.expressions.get(ds.neutral).map_or("(not found)", String::as_str)
                 );
-                println!(
+                say!(
                     "  template: {} vertices, {} faces, UVs: {}",
                     ds.n_vertices(),
                     ds.template.n_faces(),
                     if ds.template.uvs.is_some() { "yes" } else { "no" }
                 );
                 if let Some((lo, hi)) = ds.template.bounding_box() {
-                    println!(
+                    say!(
                         "  bounding box: [{:.1}, {:.1}, {:.1}] – [{:.1}, {:.1}, {:.1}] mm (size {:.1} × {:.1} × {:.1})",
                         lo[0],
                         lo[1],
@@ -146,7 +175,7 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
                         hi[2] - lo[2]
                     );
                 }
-                println!(
+                say!(
                     "  landmarks: {}   markers: {}   eval vertices: {}   patch layout: {}",
                     ds.landmarks.len(),
                     ds.markers.as_ref().map_or("automatic".to_string(), |m| m.len().to_string()),
@@ -157,19 +186,19 @@ pub fn run(cmd: DatasetCommand, quiet: bool) -> anyhow::Result<bool> {
                     ))
                 );
                 if out.problems.is_empty() {
-                    println!("  identity spread (RMS from the mean neutral): {:.2} mm", identity_spread_mm(ds));
+                    say!("  identity spread (RMS from the mean neutral): {:.2} mm", identity_spread_mm(ds));
                     let motion = expression_motion_mm(ds);
                     let var = expression_identity_variation_mm(ds);
-                    println!("  {:<20} {:>12} {:>22}", "expression", "motion (mm)", "between identities (mm)");
+                    say!("  {:<20} {:>12} {:>22}", "expression", "motion (mm)", "between identities (mm)");
                     for (e, name) in ds.expressions.iter().enumerate() {
                         if e != ds.neutral {
-                            println!("  {:<20} {:>12.2} {:>22.2}", name, motion[e], var[e]);
+                            say!("  {:<20} {:>12.2} {:>22.2}", name, motion[e], var[e]);
                         }
                     }
                 }
             }
             if out.problems.is_empty() {
-                println!("no problems found");
+                say!("no problems found");
                 Ok(true)
             } else {
                 eprintln!("{} problem(s):", out.problems.len());

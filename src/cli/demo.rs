@@ -97,35 +97,38 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
     let cache = write_cache(&rigs, &rig, &request)?;
     bar.finish_and_clear();
 
-    println!(
+    say!(
         "rigsynth demo — {} identities × {} expressions × {} vertices (procedural), {} held out",
         ds.n_identities(),
         ds.n_expressions(),
         ds.n_vertices(),
         held.len()
     );
-    println!("  dataset: {}", ds_dir.display());
-    println!("  model:   {} ({})", model_path.display(), model.info.id());
-    println!(
+    say!("  dataset: {}", ds_dir.display());
+    say!("  model:   {} ({})", model_path.display(), model.info.id());
+    say!(
         "  rig of {}: {} ({} shapes: glb, usda, vat.exr, preview.png, manifest.json)",
         held[0],
         cache.dir.display(),
         rig.shapes.len()
     );
-    println!("  report:  {}", report_path.display());
-    println!();
-    println!(
+    say!("  report:  {}", report_path.display());
+    say!();
+    say!(
         "  held-out errors over {} identities × {} expressions:",
         held.len(),
         report.expressions.len()
     );
-    println!(
+    say!(
         "  {:<18} {:>14} {:>14} {:>10}",
-        "method", "position (mm)", "normal (deg)", "flipped"
+        "method",
+        "position (mm)",
+        "normal (deg)",
+        "flipped"
     );
     for &m in &methods {
         let r = &report.methods[m.name()];
-        println!(
+        say!(
             "  {:<18} {:>14.3} {:>14.2} {:>10}",
             m.name(),
             r.position_error_mm,
@@ -133,7 +136,7 @@ pub fn run(a: DemoArgs, quiet: bool) -> anyhow::Result<bool> {
             r.flipped_triangles
         );
     }
-    println!();
-    println!("  done in {:.1} s", t0.elapsed().as_secs_f64());
+    say!();
+    say!("  done in {:.1} s", t0.elapsed().as_secs_f64());
     Ok(true)
 }

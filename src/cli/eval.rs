@@ -28,8 +28,8 @@ pub struct EvalArgs {
     /// The report to write (JSON).
     #[arg(long)]
     pub report: PathBuf,
-    /// Methods to evaluate (default: all, ablations included).
-    #[arg(long, value_delimiter = ',', value_parser = parse_method)]
+    // Methods to evaluate: the help lists the registry.
+    #[arg(long, value_delimiter = ',', value_parser = parse_method, help = methods_help())]
     pub methods: Vec<Method>,
     /// Also write PNG plots into this folder (created): bar charts of the errors per
     /// expression and per identity, and error heatmaps of a few shapes.
@@ -151,13 +151,17 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
     for w in &report.warnings {
         eprintln!("WARNING: {w}");
     }
-    println!(
+    say!(
         "{:<28} {:>12} {:>12} {:>8} {:>11}",
-        "method", "position mm", "normal deg", "flipped", "introduced"
+        "method",
+        "position mm",
+        "normal deg",
+        "flipped",
+        "introduced"
     );
     for m in &methods {
         if let Some(r) = report.methods.get(m.name()) {
-            println!(
+            say!(
                 "{:<28} {:>12.3} {:>12.2} {:>8} {:>11}",
                 m.name(),
                 r.position_error_mm,
@@ -168,7 +172,7 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
         }
     }
     if let Some(r) = &report.registration {
-        println!(
+        say!(
             "registered raw scans: vertex error {:.3} mm, surface error {:.3} mm, {:.1} s each ({} identities)",
             r.vertex_error_mm,
             r.surface_error_mm,
@@ -177,8 +181,16 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
         );
     }
     if let Some((n, dir)) = plot_files {
-        println!("plots: {n} PNG files in {}", dir.display());
+        say!("plots: {n} PNG files in {}", dir.display());
     }
-    println!("report: {} ({:.1} s)", a.report.display(), t0.elapsed().as_secs_f64());
+    say!("report: {} ({:.1} s)", a.report.display(), t0.elapsed().as_secs_f64());
     Ok(true)
+}
+
+/// The `--methods` help, from the method registry.
+fn methods_help() -> String {
+    format!(
+        "Methods to evaluate, comma-separated: {} [default: all, ablations included]",
+        Method::names().join(", ")
+    )
 }

@@ -1,6 +1,29 @@
 //! Command-line front end: clap types, one file per subcommand. Each subcommand turns its flags
 //! into validated library settings, calls the library, and prints what a user needs.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Set by `-q`: the commands' own output (`say!`) is left out, errors are still written.
+static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// Whether `-q` was given.
+pub fn quiet() -> bool {
+    QUIET.load(Ordering::Relaxed)
+}
+
+/// `println!` unless `-q` was given: what a command reports about its work (errors go to stderr
+/// whatever `-q` says).
+macro_rules! say {
+    () => {
+        say!("")
+    };
+    ($($arg:tt)*) => {
+        if !$crate::cli::quiet() {
+            $crate::cli::progress::print_line(format_args!($($arg)*));
+        }
+    };
+}
+
 pub mod batch;
 pub mod bench;
 pub mod choices;
@@ -35,6 +58,13 @@ pub struct Cli {
     pub log_format: LogFormat,
     #[command(subcommand)]
     pub command: Command,
+}
+
+/// Whether to colour what goes to stderr: only on a terminal, and never when `NO_COLOR` is set
+/// (<https://no-color.org>).
+pub fn color_on_stderr() -> bool {
+    use std::io::IsTerminal;
+    std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty()) && std::io::stderr().is_terminal()
 }
 
 /// How log lines are written.
@@ -77,6 +107,11 @@ pub enum Command {
 /// (exit 1, already reported); `Err`: could not run (exit 1).
 pub fn run(cli: Cli) -> anyhow::Result<bool> {
     let quiet = cli.quiet;
+    QUIET.store(quiet, Ordering::Relaxed);
+    if !matches!(cli.command, Command::Watch(_)) {
+        // The daemon logs; it draws no bars.
+        progress::install(quiet);
+    }
     match cli.command {
         Command::Demo(a) => demo::run(a, quiet),
         Command::Dataset(c) => dataset::run(c, quiet),

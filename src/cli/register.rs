@@ -97,7 +97,7 @@ pub fn run(a: RegisterArgs, quiet: bool) -> anyhow::Result<bool> {
     bar.finish_and_clear();
     let init = report.init.as_ref().map(|i| i.method.as_str()).unwrap_or("similarity");
     match &report.quality {
-        Some(q) => println!(
+        Some(q) => say!(
             "wrote {} ({} vertices, init {init}; result→scan {:.3} mm mean / {:.3} mm p95, coverage {:.1}%) and {} in {:.2} s",
             a.out.display(),
             mesh.n_vertices(),
@@ -107,7 +107,7 @@ pub fn run(a: RegisterArgs, quiet: bool) -> anyhow::Result<bool> {
             report_file.display(),
             t0.elapsed().as_secs_f64()
         ),
-        None => println!(
+        None => say!(
             "wrote {} (already in the template's topology; similarity only) and {} in {:.2} s",
             a.out.display(),
             report_file.display(),

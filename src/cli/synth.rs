@@ -7,10 +7,11 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::cli::progress::spinner;
+use rigsynth::cache::arkit::NameSet;
 use rigsynth::cache::CacheFormat;
 use rigsynth::dataset::Units;
 use rigsynth::model::load_model;
-use rigsynth::pipeline::job::{cache_name, run_job, JobSettings};
+use rigsynth::pipeline::job::{cache_name, run_job_named, JobSettings};
 use rigsynth::pipeline::options::JobOptions;
 use rigsynth::synth::{ExpressionForm, IdentityForm, Method, ModelContext, SynthSettings};
 
@@ -24,29 +25,45 @@ pub struct SynthArgs {
     /// template first, guided by <neutral>.landmarks.json beside it when present.
     #[arg(long)]
     pub neutral: PathBuf,
-    /// Output folder; the rig goes to OUT/<name of the neutral file>/.
+    /// Output folder; the rig goes to OUT/<name>/ (see --name).
     #[arg(long)]
     pub out: PathBuf,
+    /// The cache's name: its folder OUT/<name>/ and its files' stems [default: the neutral's
+    /// file stem, e.g. `anna` for anna.obj]. Needed when neutrals share a file name, such as a
+    /// dataset's `<identity>/neutral.obj`.
+    #[arg(long, value_parser = parse_cache_name)]
+    pub name: Option<String>,
     #[command(flatten)]
     pub job: JobFlags,
+}
+
+/// A `--name`: a valid cache name (not empty, no `/`, not starting with `.`, ≤ 200 bytes).
+fn parse_cache_name(s: &str) -> Result<String, String> {
+    rigsynth::cache::names::check_cache_name(s)
+        .map(|()| s.to_string())
+        .map_err(|why| format!("{s:?} cannot be a cache name: {why}"))
 }
 
 /// What every front door (synth, batch, watch) asks of a job.
 #[derive(Debug, Args)]
 pub struct JobFlags {
-    /// Synthesis method [default: the one the model's training chose, see `model info`].
-    #[arg(long, value_parser = parse_method)]
+    // Synthesis method: the help lists the method registry.
+    #[arg(long, value_parser = parse_method, help = method_help())]
     pub method: Option<Method>,
     /// Only these expressions (comma-separated model names); default: all but the neutral.
     #[arg(long, value_delimiter = ',')]
     pub expressions: Vec<String>,
     // Cache formats, comma-separated: the help lists the cache's format registry.
-    #[arg(long, help = formats_help())]
+    #[arg(long, help = formats_help(), value_parser = parse_formats)]
     pub formats: Option<String>,
-    /// Units of the scans' coordinates (recorded in the caches: glTF is written in metres,
-    /// USD with metersPerUnit) [default: mm].
+    /// Units of the scans' coordinates: mm, cm or m (recorded in the caches: glTF is written in
+    /// metres, USD with metersPerUnit) [default: mm].
     #[arg(long, value_parser = parse_units)]
     pub units: Option<Units>,
+    /// Shape names in the cache: ict (the model's, `eyeBlink_L`) or arkit (Apple ARKit's 52,
+    /// `eyeBlinkLeft`; ICT's split browInnerUp and cheekPuff halves combined) [default: ict].
+    #[arg(long, value_parser = parse_names)]
+    pub names: Option<NameSet>,
     #[command(flatten)]
     pub tuning: SynthFlags,
 }
@@ -64,6 +81,20 @@ fn formats_help() -> String {
     )
 }
 
+/// The `--method` help, from the method registry.
+fn method_help() -> String {
+    format!(
+        "Synthesis method: {} [default: the one the model's training chose, see `model info`]",
+        Method::names().join(", ")
+    )
+}
+
+/// A `--formats` list, checked against the format registry (a usage error, exit 2, lists the
+/// accepted names).
+pub fn parse_formats(s: &str) -> Result<String, String> {
+    CacheFormat::parse_list(s).map(|_| s.to_string()).map_err(|e| e.to_string())
+}
+
 impl JobFlags {
     /// The job options the flags set (unset flags leave lower layers in charge).
     pub fn options(&self) -> JobOptions {
@@ -72,6 +103,7 @@ impl JobFlags {
             expressions: (!self.expressions.is_empty()).then(|| self.expressions.clone()),
             formats: self.formats.as_ref().map(|f| f.split(',').map(|x| x.trim().to_string()).collect()),
             units: self.units,
+            names: self.names,
         }
     }
 
@@ -225,6 +257,10 @@ pub fn parse_units(s: &str) -> Result<Units, String> {
     Units::parse(s).ok_or_else(|| format!("unknown units {s:?} (use mm, cm or m)"))
 }
 
+pub fn parse_names(s: &str) -> Result<NameSet, String> {
+    NameSet::parse(s).ok_or_else(|| format!("unknown name set {s:?} (use {})", NameSet::ACCEPTED))
+}
+
 pub fn parse_method(s: &str) -> Result<Method, String> {
     Method::parse(s).ok_or_else(|| format!("unknown method {s:?} (use {})", Method::names().join(", ")))
 }
@@ -237,12 +273,15 @@ pub fn run(a: SynthArgs, quiet: bool) -> anyhow::Result<bool> {
     let job = a.job.job_settings(&model)?;
     bar.set_message(format!("synthesizing {} expressions", job.expressions.len()));
     let ctx = ModelContext::new(&model, &job.synth.solve, job.synth.coarse_weight);
-    cache_name(&a.neutral)?;
+    let name = match a.name {
+        Some(n) => n,
+        None => cache_name(&a.neutral)?,
+    };
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let cache = run_job(&ctx, &a.neutral, &a.out, &job)?;
+    let cache = run_job_named(&ctx, &a.neutral, &name, &a.out, &job)?;
     let dir = cache.dir;
     bar.finish_and_clear();
-    println!(
+    say!(
         "wrote {} shapes to {} ({:.2} s, method {})",
         cache.manifest.expressions.len(),
         dir.display(),

@@ -119,7 +119,7 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     save_model(&mut model, &a.out)?;
     bar.finish_and_clear();
     let g = &model.global.tucker;
-    println!(
+    say!(
         "wrote {} ({}): {} identities × {} expressions, {} vertices; global ranks {} × {}; {} patches; {} markers ({:.1} s)",
         a.out.display(),
         model.info.id(),
@@ -133,7 +133,7 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
         t0.elapsed().as_secs_f64()
     );
     if !a.exclude.is_empty() {
-        println!("held out: {}", a.exclude.join(", "));
+        say!("held out: {}", a.exclude.join(", "));
     }
     if let Some(p) = model.info.global_prior {
         let scores: Vec<String> = model
@@ -142,13 +142,13 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
             .iter()
             .map(|c| format!("{}: {:.3} mm", c.prior, c.held_out_mm))
             .collect();
-        println!(
+        say!(
             "global prior {p} (leave-one-identity-out coarse-motion error: {})",
             scores.join(", ")
         );
     }
     for line in crate::cli::choices::choice_lines(&model) {
-        println!("{line}");
+        say!("{line}");
     }
     Ok(true)
 }

@@ -106,6 +106,9 @@ pub struct JobSidecar {
     /// Units of the scan's coordinates.
     #[serde(default)]
     pub units: Option<Units>,
+    /// Shape names in the cache: `ict` (the model's) or `arkit` (Apple ARKit's 52).
+    #[serde(default)]
+    pub names: Option<crate::cache::arkit::NameSet>,
 }
 
 /// Reads the job sidecar `file` (checked to lie inside `root`).
@@ -133,6 +136,7 @@ pub fn parse_job(bytes: &[u8], file: &Path) -> Result<JobOptions, SidecarError> 
         expressions: j.expressions,
         formats: j.formats,
         units: j.units,
+        names: j.names,
     };
     options.validate(file).map_err(|e| parse(e.to_string()))?;
     Ok(options)

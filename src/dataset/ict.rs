@@ -110,6 +110,44 @@ fn read_f32(path: &Path, count: usize) -> Result<Vec<f32>, IctError> {
         .collect())
 }
 
+/// `DIR/meta.json`, parsed: its path and content.
+fn read_meta(dir: &Path) -> Result<(PathBuf, serde_json::Value), IctError> {
+    let meta_path = dir.join("meta.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(|e| IctError::Io(meta_path.clone(), e))?;
+    let meta = serde_json::from_str(&text).map_err(|e| IctError::Invalid(meta_path.clone(), e.to_string()))?;
+    Ok((meta_path, meta))
+}
+
+fn meta_expression_names(meta: &serde_json::Value) -> Vec<String> {
+    meta["expression_names"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|x| x.as_str().map(String::from)).collect())
+        .unwrap_or_default()
+}
+
+/// Every expression ICT-FaceKit in `dir` has (its 53 `meta.json` names, in its order).
+pub fn expression_names(dir: &Path) -> Result<Vec<String>, IctError> {
+    let (path, meta) = read_meta(dir)?;
+    let names = meta_expression_names(&meta);
+    if names.is_empty() {
+        return Err(IctError::Invalid(path, "no expression_names".into()));
+    }
+    Ok(names)
+}
+
+/// Where the ICT-FaceKit data is looked for when no folder is named, in order: `$RIGSYNTH_ICT`,
+/// `../shared/data/ict-facekit` from the working folder, the same beside the repository the
+/// binary was built from.
+pub fn candidate_dirs() -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(d) = std::env::var_os("RIGSYNTH_ICT").filter(|d| !d.is_empty()) {
+        dirs.push(PathBuf::from(d));
+    }
+    dirs.push(PathBuf::from("../shared/data/ict-facekit"));
+    dirs.push(default_dir());
+    dirs
+}
+
 /// Assembles `n_identities` random identities (seeded) × (neutral + `expressions`) by the
 /// anatomy law.
 pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64) -> Result<Dataset, IctError> {
@@ -121,14 +159,8 @@ pub fn assemble(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64
 pub fn assemble_with(dir: &Path, n_identities: usize, expressions: &[&str], seed: u64, law: IctLaw) -> Result<Dataset, IctError> {
     let mut template = read_mesh(&dir.join("template.obj"))?;
     let nv = template.n_vertices();
-    let meta_path = dir.join("meta.json");
-    let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&meta_path).map_err(|e| IctError::Io(meta_path.clone(), e))?)
-            .map_err(|e| IctError::Invalid(meta_path.clone(), e.to_string()))?;
-    let names: Vec<String> = meta["expression_names"]
-        .as_array()
-        .map(|a| a.iter().filter_map(|x| x.as_str().map(String::from)).collect())
-        .unwrap_or_default();
+    let (meta_path, meta) = read_meta(dir)?;
+    let names = meta_expression_names(&meta);
     let lms: Vec<u32> = meta["landmarks_multipie68"]
         .as_array()
         .map(|a| a.iter().filter_map(|x| x.as_u64().map(|v| v as u32)).collect())

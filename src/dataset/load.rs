@@ -141,7 +141,7 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
     let template = template_path.as_ref().and_then(|p| match read_mesh(p) {
         Ok(m) => Some(m),
         Err(e) => {
-            fail(p, format!("template: {e}"));
+            fail(p, format!("the template: {}", strip_file_prefix(&e.to_string(), p)));
             None
         }
     });
@@ -154,13 +154,17 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
     // Every shape, in parallel; problems come back in a deterministic order.
     let (ni, ne) = (meta.identities.len(), meta.expressions.len());
     let f = 3 * nv;
+    let task = crate::progress::Task::begin("reading the dataset", ni * ne);
     let results: Vec<Result<Vec<f32>, Problem>> = (0..ni * ne)
         .into_par_iter()
         .map(|c| {
             let path = shape_path(dir, &meta.identities[c / ne], &meta.expressions[c % ne]);
-            read_shape(&path, &template, scale)
+            let shape = read_shape(&path, &template, scale);
+            task.inc();
+            shape
         })
         .collect();
+    drop(task);
     let mut shapes = vec![0f32; f * ni * ne];
     for (c, r) in results.into_iter().enumerate() {
         match r {

@@ -171,6 +171,7 @@ pub fn evaluate_from(
         }
     }
     let mut registrations = Vec::new();
+    let task = crate::progress::Task::begin("evaluating identities", identities.len());
     for (k, (id, &i)) in identities.iter().zip(&id_idx).enumerate() {
         let t0 = Instant::now();
         let neutral = ds.shape_points(i, ds.neutral);
@@ -244,7 +245,9 @@ pub fn evaluate_from(
             }
         }
         tracing::info!(identity = %id, seconds = t0.elapsed().as_secs_f64(), "evaluated");
+        task.inc();
     }
+    drop(task);
     kept.sort_by_key(|k| keep.iter().position(|(i, e)| *i == k.identity && *e == k.expression));
     let report = EvalReport {
         methods: acc.iter().map(|(m, a)| (m.name().to_string(), a.finish())).collect(),

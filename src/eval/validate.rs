@@ -165,6 +165,7 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
         fold_settings.regression.enabled = false;
     }
     let mut folds = Vec::with_capacity(held.len());
+    let task = crate::progress::Task::begin("validation: a model per held-out identity", held.len());
     for h in &held {
         tracing::info!(identity = %h, "validation: training without it");
         let sub = without_identities(ds, std::slice::from_ref(h)).map_err(|source| ValidateError::Train {
@@ -175,7 +176,9 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
             identity: h.clone(),
             source,
         })?);
+        task.inc();
     }
+    drop(task);
 
     // Per fold, per method: (position, normal), and per expression per fold.
     type Scores = (f64, f64, BTreeMap<String, Vec<(f64, f64)>>);

@@ -156,9 +156,12 @@ pub fn vertex_motion(ds: &Dataset) -> Vec<f64> {
 pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError> {
     let mut seconds = BTreeMap::new();
     let mut clock = Instant::now();
+    // One unit per stage timed below (motion … training_folds).
+    let task = crate::progress::Task::begin("training", 9);
     let mut lap = |name: &str, seconds: &mut BTreeMap<String, f64>| {
         seconds.insert(name.to_string(), clock.elapsed().as_secs_f64());
         clock = Instant::now();
+        task.inc();
     };
     let subset;
     let ds = if settings.exclude.is_empty() {

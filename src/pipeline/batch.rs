@@ -113,7 +113,9 @@ pub fn run_batch(
     let mut first_of: HashMap<String, PathBuf> = HashMap::new();
     let mut jobs: Vec<JobInput> = Vec::new();
     let mut summary = Summary::default();
+    let task = crate::progress::Task::begin("batch: scans", (0..scans.len()).filter(|&i| shard.contains(i)).count());
     let mut count = |o: &ScanOutcome, summary: &mut Summary| {
+        task.inc();
         match o.outcome {
             Outcome::Done { .. } => summary.done += 1,
             Outcome::Skipped { .. } => summary.skipped += 1,

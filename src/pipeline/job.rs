@@ -32,6 +32,8 @@ pub struct JobSettings {
     pub formats: BTreeSet<CacheFormat>,
     /// Units of the scans' coordinates.
     pub units: Units,
+    /// The shape names the cache gets ([`crate::cache::arkit`]).
+    pub names: crate::cache::arkit::NameSet,
 }
 
 /// A stage of a job: the daemon runs each on its own workers (recorded in error reports and
@@ -106,8 +108,9 @@ pub enum JobError {
         owner: String,
     },
     /// The scan file could not be read (missing, not a regular file, larger than
-    /// [`crate::confine::MAX_MESH_BYTES`]) or parsed as a mesh.
-    #[error("{file}: cannot read the mesh: {source}")]
+    /// [`crate::confine::MAX_MESH_BYTES`]) or parsed as a mesh. The message is the reader's,
+    /// which names the file and what is wrong (said once, not wrapped again).
+    #[error("{source}")]
     Read {
         /// Path of the scan file, as given.
         file: PathBuf,
@@ -230,8 +233,17 @@ pub fn cached(out: &Path, name: &str, input_sha256: &str, model_hash: &str) -> b
 /// [`crate::pipeline::stages`] in a row (the cache is written even when it already holds this
 /// input).
 pub fn run_job(ctx: &ModelContext<'_>, scan: &Path, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
-    let name = cache_name(scan)?;
-    let (info, data) = read_scan(scan, &name)?;
+    run_job_named(ctx, scan, &cache_name(scan)?, out, settings)
+}
+
+/// [`run_job`] writing the cache as `out/<name>` (`synth --name`) instead of the scan's file
+/// stem; `name` must be a valid cache name ([`check_cache_name`]).
+pub fn run_job_named(ctx: &ModelContext<'_>, scan: &Path, name: &str, out: &Path, settings: &JobSettings) -> Result<CacheOutput, JobError> {
+    check_cache_name(name).map_err(|why| JobError::Name {
+        file: scan.to_path_buf(),
+        why,
+    })?;
+    let (info, data) = read_scan(scan, name)?;
     let registered = stages::register(ctx, parse_scan(info, &data)?, settings.units)?;
     let fitted = stages::global_fit(ctx, registered, settings)?;
     let expressed = stages::local_expression(ctx, fitted, settings)?;

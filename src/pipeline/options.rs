@@ -7,6 +7,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use super::job::JobSettings;
+use crate::cache::arkit::NameSet;
 use crate::cache::CacheFormat;
 use crate::dataset::Units;
 use crate::model::Model;
@@ -30,6 +31,11 @@ pub struct JobOptions {
     /// Units of the scan's coordinates: `mm` (default), `cm` or `m`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub units: Option<Units>,
+    /// Shape names in the cache: `ict` (default: the model's, `eyeBlink_L`) or `arkit` (Apple
+    /// ARKit's 52, `eyeBlinkLeft`, ICT's split `browInnerUp`/`cheekPuff` halves combined; see
+    /// docs/cache-formats.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub names: Option<NameSet>,
 }
 
 /// Why options are unusable (naming where they came from).
@@ -55,6 +61,7 @@ impl JobOptions {
             expressions: over.expressions.clone().or_else(|| self.expressions.clone()),
             formats: over.formats.clone().or_else(|| self.formats.clone()),
             units: over.units.or(self.units),
+            names: over.names.or(self.names),
         }
     }
 
@@ -97,6 +104,7 @@ impl JobOptions {
             synth: synth.clone(),
             formats: self.format_set(source_of)?,
             units: self.units.unwrap_or(Units::Mm),
+            names: self.names.unwrap_or_default(),
         })
     }
 }

@@ -103,6 +103,22 @@ pub fn expression_indices(model: &Model, names: &[String]) -> Result<Vec<usize>,
     Ok(out)
 }
 
+/// `neutral` with the model template's UVs when it has none of its own: its topology is the
+/// template's ([`check_neutral`]), so the template's per-corner UVs fit it, and the cache keeps
+/// its UVs and UV maps. Warns when neither has UVs.
+fn with_template_uvs(model: &Model, mut neutral: Mesh) -> Mesh {
+    if neutral.uvs.is_none() {
+        match &model.template.uvs {
+            Some(uvs) => {
+                tracing::info!("the neutral has no UVs: the model template's are used");
+                neutral.uvs = Some(uvs.clone());
+            }
+            None => tracing::warn!("neither the neutral nor the model's template has UVs: the rig has no UVs (no TEXCOORD, no uvmaps.exr)"),
+        }
+    }
+    neutral
+}
+
 /// Synthesizes the expressions `expressions` (model indices) of `neutral` with `method`:
 /// the stages of [`RigJob`] in a row. Expressions run in parallel; each is computed
 /// independently, so results do not depend on the thread count.
@@ -146,6 +162,7 @@ impl<'c> RigJob<'c> {
         settings: &SynthSettings,
     ) -> Result<RigJob<'c>, SynthError> {
         check_neutral(ctx.model, &neutral)?;
+        let neutral = with_template_uvs(ctx.model, neutral);
         let t0 = Instant::now();
         let target = TargetContext::fit(ctx, &neutral.points, settings)?;
         let quality = assess(ctx, &target, method, expressions);

@@ -1,6 +1,7 @@
-//! The `obj` cache format: one Wavefront OBJ per expression, `shapes/<expr>.obj`, each the
-//! template's polygons (and UVs) with the shape's points in the rig's units, written by the
-//! mesh writer ([`crate::mesh::io::obj::write_obj`]).
+//! The `obj` cache format: the neutral the shapes belong to, `<name>.obj`, and one Wavefront
+//! OBJ per expression, `shapes/<expr>.obj`, each the template's polygons (and UVs) with the
+//! shape's points in the rig's units, written by the mesh writer
+//! ([`crate::mesh::io::obj::write_obj`]).
 //!
 //! File stems are the expression names made file-system safe and unique, also on
 //! case-insensitive file systems ([`crate::cache::names::unique_file_stems`]); the manifest
@@ -41,8 +42,8 @@ impl ManifestSection for ObjPaths {
     }
 }
 
-/// The `obj` format: `shapes/<expr>.obj` per expression (kind `obj`), in model order; fills
-/// the manifest's `expressions[k].obj`.
+/// The `obj` format: the neutral `<name>.obj`, then `shapes/<expr>.obj` per expression (kind
+/// `obj`), in model order; fills the manifest's `expressions[k].obj`.
 pub struct ObjWriter;
 
 impl CacheWriter for ObjWriter {
@@ -51,15 +52,19 @@ impl CacheWriter for ObjWriter {
     }
 
     fn description(&self) -> &'static str {
-        "one Wavefront OBJ per expression, shapes/<expr>.obj (input units)"
+        "Wavefront OBJ: the neutral <name>.obj and one per expression, shapes/<expr>.obj (input units)"
     }
 
     fn in_default_set(&self) -> bool {
         false
     }
 
-    fn write(&self, dir: &Path, data: &CacheData<'_>, _req: &CacheRequest) -> Result<FormatReport, BoxError> {
+    fn write(&self, dir: &Path, data: &CacheData<'_>, req: &CacheRequest) -> Result<FormatReport, BoxError> {
         let rig = data.rig;
+        // The base mesh the shapes are deltas from: without it an OBJ-only cache cannot be
+        // rebuilt into a rig.
+        let neutral = format!("{}.obj", req.name);
+        write_obj(&dir.join(&neutral), &rig.neutral)?;
         let shapes_dir = dir.join("shapes");
         let folder_err = |what| {
             let path = shapes_dir.clone();
@@ -75,7 +80,10 @@ impl CacheWriter for ObjWriter {
         }
         atomic::sync_file(&shapes_dir).map_err(folder_err("cannot sync the folder"))?;
         Ok(FormatReport {
-            files: files.iter().map(|f| WrittenFile::new(f.clone(), "obj")).collect(),
+            files: std::iter::once(&neutral)
+                .chain(&files)
+                .map(|f| WrittenFile::new(f.clone(), "obj"))
+                .collect(),
             steps: Vec::new(),
             section: Some(Box::new(ObjPaths(files))),
         })

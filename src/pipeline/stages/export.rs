@@ -5,8 +5,9 @@
 use std::path::Path;
 
 use super::{Registration, Solved};
+use crate::cache::arkit::{arkit_rig, NameSet};
 use crate::cache::manifest::InputInfo;
-use crate::cache::{write_cache, CacheOutput, CacheRequest};
+use crate::cache::{write_cache, CacheError, CacheOutput, CacheRequest};
 use crate::pipeline::job::{JobError, JobSettings};
 use crate::register::{similarity_report_from, RegistrationReport};
 use crate::synth::rig::Rig;
@@ -32,10 +33,25 @@ pub fn export(ctx: &ModelContext<'_>, solved: &Solved, out: &Path, settings: &Jo
         extra: manifest_extra(&solved.rig, Some(&report)),
         ..CacheRequest::new(&scan.name)
     };
-    write_cache(out, &solved.rig, &request).map_err(|source| JobError::Export {
+    let export_err = |source| JobError::Export {
         file: solved.scan.path.clone(),
         source,
-    })
+    };
+    match settings.names {
+        NameSet::Ict => write_cache(out, &solved.rig, &request).map_err(export_err),
+        NameSet::Arkit => {
+            let (rig, notes) = arkit_rig(&solved.rig).map_err(|e| export_err(CacheError::Names(e.to_string())))?;
+            for n in &notes {
+                tracing::warn!("{}: ARKit names: {n}", solved.scan.path.display());
+            }
+            let mut request = request;
+            request.extra = manifest_extra(&rig, Some(&report));
+            if let Some(o) = request.extra.as_object_mut() {
+                o.insert("names".into(), serde_json::json!({ "set": "arkit", "notes": notes }));
+            }
+            write_cache(out, &rig, &request).map_err(export_err)
+        }
+    }
 }
 
 /// The registration report of a solved rig: the registration's own, or for a scan already in

@@ -20,6 +20,7 @@ pub mod pipeline;
 pub mod progress;
 pub mod raster;
 pub mod register;
+pub mod review;
 pub mod sidecar;
 pub mod sparse;
 pub mod synth;

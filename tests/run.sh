@@ -9,6 +9,8 @@
 #   3b. the Slurm integration test (tests/slurm.rs): a one-node Slurm cluster runs `batch` as an
 #      array job; it installs Debian's slurm-wlm and munge with apt when missing (root), and
 #      says why it skips where apt is unavailable;
+#   3c. the review page in headless Chromium (tests/review.rs with RIGSYNTH_BROWSER_TEST=1):
+#      installs Debian's chromium with apt when missing (root); playwright-core from setup.sh;
 #   4. the pytest suite (usd-core and glTF-Validator checks of the caches the Rust tests wrote);
 #   5. every cargo-fuzz target (tests/fuzz) for RIGSYNTH_FUZZ_SECONDS (default 3) seconds each,
 #      installing cargo-fuzz when missing; skipped, saying why, without a nightly toolchain
@@ -37,6 +39,26 @@ cargo test --release --all-targets 2>&1
 
 echo "== slurm: batch as an array job on a one-node cluster"
 RIGSYNTH_SLURM_TEST=1 cargo test --release --test slurm -- --nocapture 2>&1
+
+echo "== browser: the review page in headless chromium (tests/review.rs, tests/tools/review_browser.mjs)"
+if ! command -v chromium >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "   installing Debian's chromium with apt"
+    apt_log="$(mktemp)"
+    if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } >"$apt_log" 2>&1; then
+      cat "$apt_log"; echo "apt-get install chromium failed"; exit 1
+    fi
+    rm -f "$apt_log"
+  else
+    echo "   cannot install chromium (needs root and apt-get): the browser half is skipped"
+  fi
+fi
+if command -v chromium >/dev/null 2>&1; then
+  RIGSYNTH_BROWSER_TEST=1 CHROMIUM="$(command -v chromium)" \
+    RIGSYNTH_REVIEW_SHOTS="$RIGSYNTH_CACHE_TEST_OUT/review-shots" \
+    cargo test --release --test review -- --nocapture 2>&1
+  echo "   screenshots: $RIGSYNTH_CACHE_TEST_OUT/review-shots"
+fi
 
 if [ -d tests/python ] && [ -x .venv/bin/python ]; then
   echo "== pytest"

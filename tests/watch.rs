@@ -435,6 +435,19 @@ fn twenty_scans_two_ingest_folders_sidecars_json_logs_and_the_status_endpoint() 
     let (code, jobs) = http_get(&addr, "/jobs");
     assert_eq!(code, 200);
     let jobs: serde_json::Value = serde_json::from_str(&jobs).unwrap();
+    // The review page at / (issue 17): the queue with every job's state, the failed scans with
+    // their reasons, and each cache.
+    let (code, page) = http_get(&addr, "/");
+    assert_eq!(code, 200);
+    assert!(page.contains("<h2>Queue</h2>") && page.contains("bad-junk.obj"), "{page}");
+    assert!(
+        page.matches("<td>failed</td>").count() >= 4,
+        "the failed jobs with their state: {page}"
+    );
+    for cache in names(&root.join("out")).iter().filter(|n| !n.starts_with('.')) {
+        assert!(page.contains(&format!("data-cache=\"{cache}\"")), "{cache} not on the page");
+    }
+    assert_eq!(http_get(&addr, "/files/scan00/../../secret.json").0, 404);
     assert!(Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()

@@ -33,6 +33,7 @@ pub mod eval;
 pub mod model;
 pub mod progress;
 pub mod register;
+pub mod serve;
 pub mod synth;
 pub mod train;
 pub mod watch;
@@ -93,6 +94,9 @@ pub enum Command {
     Batch(batch::BatchArgs),
     /// The ingest daemon: scans dropped into ROOT/ingest/ become caches in ROOT/out/.
     Watch(watch::WatchArgs),
+    /// The review page of an output folder: every cache with its preview, QC figures and a 3D
+    /// viewer, and the failed scans with their reasons, on a local address.
+    Serve(serve::ServeArgs),
     /// Evaluate the methods on held-out identities of a dataset (paper §7).
     Eval(eval::EvalArgs),
     /// Inspect a trained model file.
@@ -108,7 +112,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<bool> {
     let quiet = cli.quiet;
     QUIET.store(quiet, Ordering::Relaxed);
-    if !matches!(cli.command, Command::Watch(_)) {
+    if !matches!(cli.command, Command::Watch(_) | Command::Serve(_)) {
         // The daemon logs; it draws no bars.
         progress::install(quiet);
     }
@@ -120,6 +124,7 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Synth(a) => synth::run(a, quiet),
         Command::Batch(a) => batch::run(a, quiet),
         Command::Watch(a) => watch::run(a, quiet, cli.log_format == LogFormat::Json),
+        Command::Serve(a) => serve::run(a),
         Command::Eval(a) => eval::run(a, quiet),
         Command::Model(c) => model::run(c),
         Command::Bench(c) => bench::run(c),

@@ -140,7 +140,17 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     let status = Arc::new(Status::new(&node, &root.dir.display().to_string(), Arc::clone(&load)));
     let stop = Arc::new(AtomicBool::new(false));
     let wake = crossbeam_channel::bounded::<()>(1);
-    let server = Server::start(&config.listen, Arc::clone(&status), Arc::clone(&stop), wake.0.clone())?;
+    let site = rigsynth::review::Site {
+        out: root.out.clone(),
+        title: format!("rigsynth watch — {node}: {}", root.dir.display()),
+    };
+    let server = Server::start(
+        &config.listen,
+        Arc::clone(&status),
+        Arc::clone(&stop),
+        wake.0.clone(),
+        Some((site, true)),
+    )?;
     if !quiet {
         let folders: Vec<String> = root.ingest_folders.iter().map(|(_, p)| p.display().to_string()).collect();
         let w = config.workers;

@@ -3,7 +3,9 @@
 //!
 //! * `GET /healthz` — `ok` (200) while the daemon runs;
 //! * `GET /metrics` — Prometheus text ([`Status::metrics_text`]);
-//! * `GET /jobs` — JSON: the jobs in flight and the last finished ones.
+//! * `GET /jobs` — JSON: the jobs in flight and the last finished ones;
+//! * `GET /`, `/cache/<name>`, `/files/…`, `/assets/…` — the review page of the output folder
+//!   ([`crate::review`]) when one is given: the queue, the failures, every cache and its viewer.
 //!
 //! A signal sets the stop flag and wakes the daemon's loop; the loop then stops claiming, lets
 //! the in-flight scans finish and puts claimed, unstarted ones back.
@@ -29,6 +31,7 @@ use hyper::{Request, Response};
 use hyper_util::rt::{TokioIo, TokioTimer};
 
 use super::status::Status;
+use crate::review::{QueuedJob, Site};
 
 /// Most connections served at once; more are closed at once.
 pub const MAX_CONNECTIONS: usize = 64;
@@ -92,8 +95,16 @@ pub struct Server {
 
 impl Server {
     /// Binds `listen` ("off": no endpoint) and starts the thread: signals set `stop` and send
-    /// on `wake`.
-    pub fn start(listen: &str, status: Arc<Status>, stop: Arc<AtomicBool>, wake: Sender<()>) -> Result<Server, ServerError> {
+    /// on `wake`. With `site`, the review page of its folder is served too (`queue`: with the
+    /// daemon's jobs on it).
+    pub fn start(
+        listen: &str,
+        status: Arc<Status>,
+        stop: Arc<AtomicBool>,
+        wake: Sender<()>,
+        site: Option<(Site, bool)>,
+    ) -> Result<Server, ServerError> {
+        let site = site.map(Arc::new);
         let listener = if listen == "off" {
             None
         } else {
@@ -139,8 +150,9 @@ impl Server {
                                     // clients never hold more than MAX_CONNECTIONS descriptors.
                                     let Ok(slot) = Arc::clone(&slots).try_acquire_owned() else { continue };
                                     let status = Arc::clone(&status);
+                                    let site = site.clone();
                                     tokio::spawn(async move {
-                                        let service = hyper::service::service_fn(move |req| respond(req, Arc::clone(&status)));
+                                        let service = hyper::service::service_fn(move |req| respond(req, Arc::clone(&status), site.clone()));
                                         let conn = hyper::server::conn::http1::Builder::new()
                                             .timer(TokioTimer::new())
                                             .header_read_timeout(HEADER_TIMEOUT)
@@ -202,8 +214,12 @@ async fn accept(listener: Option<&tokio::net::TcpListener>) -> std::io::Result<t
     }
 }
 
-async fn respond(req: Request<Incoming>, status: Arc<Status>) -> Result<Response<Full<Bytes>>, Infallible> {
-    let reply = |code: u16, kind: &str, body: String| {
+async fn respond(
+    req: Request<Incoming>,
+    status: Arc<Status>,
+    site: Option<Arc<(Site, bool)>>,
+) -> Result<Response<Full<Bytes>>, Infallible> {
+    let reply = |code: u16, kind: &str, body: Vec<u8>| {
         let mut r = Response::new(Full::new(Bytes::from(body)));
         *r.status_mut() = hyper::StatusCode::from_u16(code).unwrap_or(hyper::StatusCode::OK);
         if let Ok(v) = hyper::header::HeaderValue::from_str(kind) {
@@ -212,16 +228,49 @@ async fn respond(req: Request<Incoming>, status: Arc<Status>) -> Result<Response
         r
     };
     if req.method() != hyper::Method::GET && req.method() != hyper::Method::HEAD {
-        return Ok(reply(405, "text/plain", "only GET\n".into()));
+        return Ok(reply(405, "text/plain", b"only GET\n".to_vec()));
     }
     Ok(match req.uri().path() {
-        "/healthz" => reply(200, "text/plain", "ok\n".into()),
+        "/healthz" => reply(200, "text/plain", b"ok\n".to_vec()),
         "/metrics" => reply(
             200,
             "application/openmetrics-text; version=1.0.0; charset=utf-8",
-            status.metrics_text(),
+            status.metrics_text().into_bytes(),
         ),
-        "/jobs" => reply(200, "application/json", format!("{:#}\n", status.jobs_json())),
-        _ => reply(404, "text/plain", "not found: try /healthz, /metrics or /jobs\n".into()),
+        "/jobs" => reply(200, "application/json", format!("{:#}\n", status.jobs_json()).into_bytes()),
+        path => {
+            let page = site.as_deref().and_then(|(site, with_queue)| {
+                let queue = with_queue.then(|| queued_jobs(&status));
+                site.respond(path, queue.as_deref())
+            });
+            match page {
+                Some(p) => reply(p.status, p.content_type, p.body),
+                None => reply(404, "text/plain", b"not found: try /, /healthz, /metrics or /jobs\n".to_vec()),
+            }
+        }
     })
+}
+
+/// The daemon's jobs as the review page's queue shows them, newest change first.
+fn queued_jobs(status: &Status) -> Vec<QueuedJob> {
+    let jobs = status.jobs_json();
+    let mut out: Vec<QueuedJob> = jobs["jobs"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|j| {
+                    let text = |k: &str| j[k].as_str().unwrap_or("").to_string();
+                    QueuedJob {
+                        scan: text("scan"),
+                        state: text("state"),
+                        stage: text("stage"),
+                        updated: text("updated"),
+                        error: text("error"),
+                    }
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    out.sort_by(|a, b| b.updated.cmp(&a.updated));
+    out
 }

@@ -3,8 +3,9 @@
 #   - <repo>/.venv: Python venv with usd-core (26.x, OpenUSD's Python bindings), pytest, and
 #     jsonschema (to check manifests and daemon files against schemas/), prometheus-client
 #     (to parse the daemon's /metrics);
-#   - tests/tools/node_modules: the Khronos glTF validator (npm `gltf-validator`, pinned by
-#     package.json + package-lock.json in this folder).
+#   - tests/tools/node_modules: the Khronos glTF validator (npm `gltf-validator`) and
+#     playwright-core (drives Debian's chromium in the review-page test, review_browser.mjs;
+#     it downloads no browser), pinned by package.json + package-lock.json in this folder.
 # Quiet on success; any failing step stops the script with its output and a non-zero exit.
 set -euo pipefail
 
@@ -48,7 +49,7 @@ fi
     || fail "the venv's packages are installed but 'from pxr import Usd, UsdSkel, UsdValidation; import jsonschema, pytest, prometheus_client' fails"
 
 cd "$here"
-if [ ! -f node_modules/gltf-validator/package.json ]; then
+if [ ! -f node_modules/gltf-validator/package.json ] || [ ! -f node_modules/playwright-core/package.json ]; then
     if [ -f package-lock.json ]; then
         quiet npm ci --no-audit --no-fund --loglevel=error
     else

@@ -1,0 +1,186 @@
+//! The review page: a read-only web page of an output folder, served by the daemon's status
+//! endpoint (`rigsynth watch`, at `/`) and by `rigsynth serve OUT` for a batch output folder.
+//!
+//! * `GET /` — the index ([`page::index`]): the daemon's queue (each job's state and stage), the
+//!   failures with their reasons, every cache with its preview, QC figures and files;
+//! * `GET /cache/<name>` — the cache's 3D viewer ([`page::viewer`], `assets/viewer.js`);
+//! * `GET /files/<name>/<path>` — a file of a cache, only one its manifest lists
+//!   ([`catalog::known_file`]): nothing else of the disk is reachable;
+//! * `GET /assets/<path>` — the viewer's JavaScript, embedded in the binary ([`assets`]):
+//!   three.js 0.188.0 (MIT, vendored from npm with its licence) and `viewer.js`. Nothing is
+//!   fetched from elsewhere at run time.
+
+pub mod assets;
+pub mod catalog;
+pub mod page;
+
+use std::path::PathBuf;
+
+pub use page::QueuedJob;
+
+/// An answer to a request.
+#[derive(Debug)]
+pub struct Reply {
+    /// HTTP status.
+    pub status: u16,
+    /// `Content-Type`.
+    pub content_type: &'static str,
+    /// The body.
+    pub body: Vec<u8>,
+}
+
+impl Reply {
+    fn ok(content_type: &'static str, body: Vec<u8>) -> Reply {
+        Reply {
+            status: 200,
+            content_type,
+            body,
+        }
+    }
+
+    fn not_found(what: &str) -> Reply {
+        Reply {
+            status: 404,
+            content_type: "text/plain; charset=utf-8",
+            body: format!("not found: {what}\n").into_bytes(),
+        }
+    }
+}
+
+/// The folder a review page shows.
+#[derive(Clone, Debug)]
+pub struct Site {
+    /// The output folder (caches in sub-folders, batch summaries in `.rigsynth-batch/`).
+    pub out: PathBuf,
+    /// The page title.
+    pub title: String,
+}
+
+impl Site {
+    /// The answer to `GET path` (the URL path, still percent-encoded), or None for a path the
+    /// page does not own (the caller answers it: the daemon's `/healthz`, …). `queue`: the
+    /// daemon's jobs (None: not a daemon).
+    pub fn respond(&self, path: &str, queue: Option<&[QueuedJob]>) -> Option<Reply> {
+        const HTML: &str = "text/html; charset=utf-8";
+        if path == "/" || path == "/index.html" {
+            let caches = catalog::caches(&self.out);
+            let failures = catalog::batch_failures(&self.out);
+            return Some(Reply::ok(HTML, page::index(&self.title, queue, &failures, &caches).into_bytes()));
+        }
+        if let Some(rest) = path.strip_prefix("/assets/") {
+            return Some(match assets::get(rest) {
+                Some((body, kind)) => Reply::ok(kind, body.to_vec()),
+                None => Reply::not_found(path),
+            });
+        }
+        if let Some(name) = path.strip_prefix("/cache/") {
+            let Some(name) = percent_decode(name) else {
+                return Some(Reply::not_found(path));
+            };
+            return Some(match catalog::cache(&self.out, &name) {
+                Some(c) => match c.file_of_kind("glb") {
+                    Some(glb) => Reply::ok(HTML, page::viewer(&c, &glb).into_bytes()),
+                    None => Reply::not_found(&format!("{name} has no .glb to view (write it with --formats glb)")),
+                },
+                None => Reply::not_found(path),
+            });
+        }
+        if let Some(rest) = path.strip_prefix("/files/") {
+            let found = percent_decode(rest).and_then(|rest| {
+                let (name, file) = rest.split_once('/')?;
+                let at = catalog::known_file(&self.out, name, file)?;
+                crate::confine::read_regular(&at, crate::confine::MAX_MESH_BYTES)
+                    .ok()
+                    .map(|b| (file.to_string(), b))
+            });
+            return Some(match found {
+                Some((file, body)) => Reply::ok(content_type(&file), body),
+                None => Reply::not_found(path),
+            });
+        }
+        None
+    }
+}
+
+/// The content type of a cache file, by its extension.
+fn content_type(file: &str) -> &'static str {
+    match file.rsplit('.').next().unwrap_or("") {
+        "glb" => "model/gltf-binary",
+        "gltf" => "model/gltf+json",
+        "bin" => "application/octet-stream",
+        "png" => "image/png",
+        "json" => "application/json",
+        "usda" | "obj" => "text/plain; charset=utf-8",
+        "exr" => "image/x-exr",
+        _ => "application/octet-stream",
+    }
+}
+
+/// `%XX`-decoded `s`; None when it is not valid UTF-8 once decoded or a `%` is malformed.
+fn percent_decode(s: &str) -> Option<String> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percent_decoding() {
+        assert_eq!(percent_decode("a%20b/c%25").as_deref(), Some("a b/c%"));
+        assert_eq!(percent_decode("%2"), None);
+        assert_eq!(percent_decode("%ff"), None);
+    }
+
+    #[test]
+    fn only_known_files_are_served() {
+        let d = tempfile::tempdir().unwrap();
+        let cache = d.path().join("anna");
+        std::fs::create_dir_all(&cache).unwrap();
+        std::fs::write(cache.join("anna.glb"), b"glb").unwrap();
+        std::fs::write(cache.join("secret.txt"), b"no").unwrap();
+        std::fs::write(d.path().join("model.rsm"), b"no").unwrap();
+        std::fs::write(
+            cache.join("manifest.json"),
+            r#"{"name":"anna","method":"global-local","expressions":[{"name":"jawOpen"}],"outputs":[{"path":"anna.glb","kind":"glb"}],"diagnostics":{}}"#,
+        )
+        .unwrap();
+        let site = Site {
+            out: d.path().to_path_buf(),
+            title: "t".into(),
+        };
+        let get = |p: &str| site.respond(p, None).map(|r| r.status);
+        assert_eq!(get("/files/anna/anna.glb"), Some(200));
+        assert_eq!(get("/files/anna/manifest.json"), Some(200));
+        for bad in [
+            "/files/anna/secret.txt",
+            "/files/anna/../model.rsm",
+            "/files/anna/%2e%2e/model.rsm",
+            "/files/../model.rsm",
+            "/files/%2e%2e/model.rsm",
+            "/files/anna//etc/passwd",
+            "/files/nobody/anna.glb",
+            "/cache/nobody",
+            "/assets/../Cargo.toml",
+        ] {
+            assert_eq!(get(bad), Some(404), "{bad}");
+        }
+        assert_eq!(get("/cache/anna"), Some(200));
+        assert_eq!(get("/healthz"), None);
+        let index = String::from_utf8(site.respond("/", None).unwrap().body).unwrap();
+        assert!(index.contains("anna") && index.contains("global-local"), "{index}");
+    }
+}

@@ -430,3 +430,49 @@ def test_usda_with_broken_binding_fails(tmp_path):
     bad_stage = Usd.Stage.Open(str(stripped))
     assert any("metersPerUnit" in p for p in usd_problems(bad_stage, m))
     assert validate_stage(bad_stage) != []
+
+
+# ------------------------------------------------------------------------------------------------
+# Blender (where it is installed: Debian's `blender` with python3-numpy, 3.4.1 on bookworm; skipped
+# elsewhere: tests/run.sh does not install it, ~70 s of apt)
+
+BLENDER = shutil.which("blender")
+BLENDER_SCRIPT = """
+import bpy, json, sys
+import numpy
+if not hasattr(numpy, "bool"):
+    numpy.bool = bool  # Debian bookworm: Blender 3.4.1's glTF importer uses np.bool, gone in numpy 1.24
+path = sys.argv[sys.argv.index("--") + 1]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=path)
+keys = {}
+for ob in bpy.data.objects:
+    if ob.type == "MESH" and ob.data.shape_keys:
+        keys[ob.name] = [k.name for k in ob.data.shape_keys.key_blocks]
+print("RIGSYNTH_SHAPE_KEYS " + json.dumps(keys))
+"""
+
+
+@needs_out
+@pytest.mark.skipif(BLENDER is None, reason="blender is not installed (apt-get install blender)")
+@pytest.mark.parametrize("glb", [g for g in GLTF if g.suffix == ".glb" and g.parent.name.startswith("conventions-")], ids=_id)
+def test_blender_imports_the_shape_keys_by_name(glb, tmp_path):
+    """The ICT- and the ARKit-named cache of tests/conventions.rs: Blender's glTF importer makes one
+    shape key per morph target, with the cache's names."""
+    script = tmp_path / "keys.py"
+    script.write_text(BLENDER_SCRIPT, encoding="utf-8")
+    run = subprocess.run(
+        [BLENDER, "--background", "--factory-startup", "--python", str(script), "--", str(glb)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    line = next((l for l in run.stdout.splitlines() if l.startswith("RIGSYNTH_SHAPE_KEYS ")), None)
+    assert line is not None, run.stdout[-2000:]
+    keys = json.loads(line.split(" ", 1)[1])
+    assert len(keys) == 1, keys
+    (names,) = keys.values()
+    want = [e["name"] for e in manifest_of(glb)["expressions"]]
+    # Blender adds the basis key first; then one key per morph target, named as in the cache.
+    assert names[1:] == want, (names, want)

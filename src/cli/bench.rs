@@ -88,9 +88,21 @@ pub struct BenchArgs {
     /// Write the results as JSON here too.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// `bench train` only: write the generated dataset as a rigsynth.dataset/1 folder of OBJ
+    /// files first (in a temporary folder) and train from it as `rigsynth train` does, so the
+    /// reading time and its memory are measured too (in a process that never held the
+    /// generated data).
+    #[arg(long)]
+    pub from_disk: bool,
     /// Internal: run one size in this process and print one JSON line.
     #[arg(long, hide = true)]
     pub child: bool,
+    /// Internal (--from-disk): generate and write the dataset to this folder.
+    #[arg(long, hide = true)]
+    pub write_to: Option<PathBuf>,
+    /// Internal (--from-disk): train from the dataset in this folder.
+    #[arg(long, hide = true)]
+    pub read_from: Option<PathBuf>,
 }
 
 /// Peak resident memory of this process so far, in MiB (Linux; 0 elsewhere).
@@ -127,38 +139,56 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
     };
     if a.child {
         let v = *a.vertices.first().context("no vertex count")?;
-        let line = match kind {
-            "train" => child_train(v, a.identities, a.expressions)?,
+        let line = match (kind, &a.write_to) {
+            ("train", Some(dir)) => child_write(v, a.identities, a.expressions, dir)?,
+            ("train", None) => child_train(v, a.identities, a.expressions, a.read_from.as_deref())?,
             _ => child_synth(v, a.identities, a.expressions)?,
         };
         println!("{line}");
         return Ok(true);
     }
     let exe = std::env::current_exe()?;
+    let from_disk = a.from_disk && kind == "train";
+    let work = if from_disk { Some(tempfile_dir(None, "train")?) } else { None };
     let mut rows = Vec::new();
     for &v in &a.vertices {
         eprintln!(
-            "bench {kind}: {v} vertices, {} identities × {} expressions ...",
-            a.identities, a.expressions
+            "bench {kind}: {v} vertices, {} identities × {} expressions{} ...",
+            a.identities,
+            a.expressions,
+            if from_disk { ", from OBJ files" } else { "" }
         );
-        let out = Command::new(&exe)
-            .args([
-                "-q",
-                "bench",
-                kind,
-                "--child",
-                "--vertices",
-                &v.to_string(),
-                "--identities",
-                &a.identities.to_string(),
-                "--expressions",
-                &a.expressions.to_string(),
-            ])
-            .output()?;
-        if !out.status.success() {
-            bail!("the {v}-vertex run failed: {}", String::from_utf8_lossy(&out.stderr));
-        }
-        let row: serde_json::Value = serde_json::from_slice(out.stdout.trim_ascii()).context("bad child output")?;
+        let size = [
+            "--vertices".to_string(),
+            v.to_string(),
+            "--identities".to_string(),
+            a.identities.to_string(),
+            "--expressions".to_string(),
+            a.expressions.to_string(),
+        ];
+        let child = |extra: &[String]| -> anyhow::Result<serde_json::Value> {
+            let out = Command::new(&exe)
+                .args(["-q", "bench", kind, "--child"])
+                .args(&size)
+                .args(extra)
+                .output()?;
+            if !out.status.success() {
+                bail!("the {v}-vertex run failed: {}", String::from_utf8_lossy(&out.stderr));
+            }
+            serde_json::from_slice(out.stdout.trim_ascii()).context("bad child output")
+        };
+        let row = match &work {
+            Some(w) => {
+                let dir = w.path.join(format!("faces-{v}"));
+                let dir_arg = dir.display().to_string();
+                let written = child(&["--write-to".into(), dir_arg.clone()])?;
+                let mut row = child(&["--read-from".into(), dir_arg])?;
+                row["write"] = written;
+                std::fs::remove_dir_all(&dir)?;
+                row
+            }
+            None => child(&[])?,
+        };
         println!("{}", serde_json::to_string(&row)?);
         rows.push(row);
     }
@@ -168,15 +198,63 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
     Ok(true)
 }
 
-fn child_train(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
-    let t0 = Instant::now();
+/// `--from-disk`, first child: the dataset generated and written as OBJ files to `dir`.
+fn child_write(v: usize, ni: usize, ne: usize, dir: &std::path::Path) -> anyhow::Result<String> {
     let ds = generate(&GeneratorConfig {
         identities: ni,
         expressions: ne,
         vertices: v,
         seed: 1,
     })?;
+    let t0 = Instant::now();
+    rigsynth::dataset::write_dataset(&ds, dir)?;
+    let write_s = t0.elapsed().as_secs_f64();
+    let mut bytes = 0u64;
+    for entry in walk(dir)? {
+        bytes += entry.metadata()?.len();
+    }
+    Ok(serde_json::to_string(
+        &serde_json::json!({"write_s": write_s, "files_bytes": bytes}),
+    )?)
+}
+
+/// Every file under `dir` (recursively).
+fn walk(dir: &std::path::Path) -> std::io::Result<Vec<std::fs::DirEntry>> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir)? {
+        let e = e?;
+        if e.file_type()?.is_dir() {
+            out.extend(walk(&e.path())?);
+        } else {
+            out.push(e);
+        }
+    }
+    Ok(out)
+}
+
+/// One training run: on generated data, or (`read_from`) on the dataset folder there, read
+/// as `rigsynth train` reads it.
+fn child_train(v: usize, ni: usize, ne: usize, read_from: Option<&std::path::Path>) -> anyhow::Result<String> {
+    let t0 = Instant::now();
+    let ds = match read_from {
+        Some(dir) => rigsynth::dataset::load_dataset(dir)?,
+        None => generate(&GeneratorConfig {
+            identities: ni,
+            expressions: ne,
+            vertices: v,
+            seed: 1,
+        })?,
+    };
     let gen_s = t0.elapsed().as_secs_f64();
+    let read = read_from.map(|_| {
+        serde_json::json!({
+            "read_s": gen_s,
+            "read_vertices_per_s": (ds.n_identities() * ds.n_expressions() * ds.n_vertices()) as f64 / gen_s,
+            "rss_after_read_mib": current_rss_mib(),
+            "peak_rss_after_read_mib": peak_rss_mib(),
+            "shapes_mib": (ds.shapes.len() * 4) as f64 / (1024.0 * 1024.0),
+        })
+    });
     let before = current_rss_mib();
     let t1 = Instant::now();
     // The whole of `rigsynth train`: training, the regression's selection, the validation.
@@ -184,7 +262,8 @@ fn child_train(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     let train_s = t1.elapsed().as_secs_f64();
     Ok(serde_json::to_string(&serde_json::json!({
         "vertices": ds.n_vertices(), "identities": ni, "expressions": ne,
-        "generate_s": gen_s, "train_s": train_s, "stages_s": model.info.seconds,
+        "generate_s": if read.is_some() { serde_json::Value::Null } else { gen_s.into() }, "read": read,
+        "train_s": train_s, "stages_s": model.info.seconds,
         "dataset_rss_mib": before, "peak_rss_mib": peak_rss_mib(),
         "patches": model.layout.n_patches(), "markers": model.markers.len(),
     }))?)
@@ -251,7 +330,7 @@ fn peak_rss_of(pid: u32) -> Option<f64> {
 /// Trains a procedural model, drops `scans` neutrals into a fresh root's ingest/ and times a
 /// `rigsynth watch --exit-when-idle` child per worker count, sampling its peak memory.
 fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
-    let tmp = tempfile_dir(a.dir.as_deref())?;
+    let tmp = tempfile_dir(a.dir.as_deref(), "watch")?;
     let work = tmp.path.clone();
     eprintln!(
         "bench watch: training a {}-vertex model ({} × {}) in {} ...",
@@ -372,7 +451,7 @@ impl Drop for WorkDir {
     }
 }
 
-fn tempfile_dir(dir: Option<&std::path::Path>) -> anyhow::Result<WorkDir> {
+fn tempfile_dir(dir: Option<&std::path::Path>, tag: &str) -> anyhow::Result<WorkDir> {
     match dir {
         Some(d) => {
             std::fs::create_dir_all(d)?;
@@ -382,7 +461,7 @@ fn tempfile_dir(dir: Option<&std::path::Path>) -> anyhow::Result<WorkDir> {
             })
         }
         None => {
-            let p = std::env::temp_dir().join(format!("rigsynth-bench-watch-{}", std::process::id()));
+            let p = std::env::temp_dir().join(format!("rigsynth-bench-{tag}-{}", std::process::id()));
             std::fs::create_dir_all(&p)?;
             Ok(WorkDir { path: p, remove: true })
         }

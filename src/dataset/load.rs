@@ -154,24 +154,22 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
     // Every shape, in parallel; problems come back in a deterministic order.
     let (ni, ne) = (meta.identities.len(), meta.expressions.len());
     let f = 3 * nv;
+    // Each shape is parsed straight into its place of the one `#I·#E·3#V` buffer: the dataset
+    // is held once, never as per-file vectors and then the buffer.
     let task = crate::progress::Task::begin("reading the dataset", ni * ne);
-    let results: Vec<Result<Vec<f32>, Problem>> = (0..ni * ne)
-        .into_par_iter()
-        .map(|c| {
+    let mut shapes = vec![0f32; f * ni * ne];
+    let failed: Vec<Problem> = shapes
+        .par_chunks_mut(f.max(1))
+        .enumerate()
+        .filter_map(|(c, out)| {
             let path = shape_path(dir, &meta.identities[c / ne], &meta.expressions[c % ne]);
-            let shape = read_shape(&path, &template, scale);
+            let read = read_shape(&path, &template, scale, out);
             task.inc();
-            shape
+            read.err()
         })
         .collect();
     drop(task);
-    let mut shapes = vec![0f32; f * ni * ne];
-    for (c, r) in results.into_iter().enumerate() {
-        match r {
-            Ok(s) => shapes[c * f..(c + 1) * f].copy_from_slice(&s),
-            Err(p) => problems.push(p),
-        }
-    }
+    problems.extend(failed);
 
     let mut fail = |file: &Path, message: String| {
         problems.push(Problem {
@@ -231,8 +229,9 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
     }
 }
 
-/// Reads one shape and checks it against the template: same vertex count, same faces.
-fn read_shape(path: &Path, template: &Mesh, scale: f64) -> Result<Vec<f32>, Problem> {
+/// Reads one shape into `out` (`3#V`, scaled to mm) and checks it against the template: same
+/// vertex count, same faces.
+fn read_shape(path: &Path, template: &Mesh, scale: f64, out: &mut [f32]) -> Result<(), Problem> {
     let problem = |message: String| Problem {
         file: path.to_path_buf(),
         message,
@@ -255,7 +254,12 @@ fn read_shape(path: &Path, template: &Mesh, scale: f64) -> Result<Vec<f32>, Prob
             template.n_faces()
         )));
     }
-    Ok(mesh.points.iter().flat_map(|p| p.map(|c| (c * scale) as f32)).collect())
+    for (o, p) in out.chunks_exact_mut(3).zip(&mesh.points) {
+        for k in 0..3 {
+            o[k] = (p[k] * scale) as f32;
+        }
+    }
+    Ok(())
 }
 
 /// Mesh errors already start with the file name; avoid saying it twice.

@@ -78,7 +78,7 @@ pub fn parse_obj(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
     let mut parser = ObjParser::new(file);
     // A logical line may span several physical lines joined by a trailing backslash.
     let mut logical = String::new();
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in lines(text).enumerate() {
         if logical.is_empty() {
             parser.line = i + 1;
         }
@@ -87,6 +87,8 @@ pub fn parse_obj(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
                 logical.push_str(head);
                 logical.push(' ');
             }
+            // The common case, a line on its own: parsed in place, not copied.
+            None if logical.is_empty() => parser.statement(raw)?,
             None => {
                 logical.push_str(raw);
                 parser.statement(&logical)?;
@@ -100,6 +102,23 @@ pub fn parse_obj(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
     let mesh = parser.finish();
     mesh.validate(file)?;
     Ok(mesh)
+}
+
+/// The lines of `text` as [`str::lines`] gives them (`\n` or `\r\n` ends a line), found with
+/// `memchr`: reading a dataset is mostly this and the number parsing.
+fn lines(text: &str) -> impl Iterator<Item = &str> {
+    let bytes = text.as_bytes();
+    let mut start = 0;
+    std::iter::from_fn(move || {
+        if start >= bytes.len() {
+            return None;
+        }
+        let end = memchr::memchr(b'\n', &bytes[start..]).map_or(bytes.len(), |p| start + p);
+        // `\n` is one byte of UTF-8, so both ends are character boundaries.
+        let line = &text[start..end];
+        start = end + 1;
+        Some(line.strip_suffix('\r').unwrap_or(line))
+    })
 }
 
 /// Accumulates the mesh while the statements are read.
@@ -142,11 +161,11 @@ impl<'a> ObjParser<'a> {
 
     /// Parses one logical line.
     fn statement(&mut self, text: &str) -> Result<(), MeshError> {
-        let content = match text.find('#') {
+        let content = match memchr::memchr(b'#', text.as_bytes()) {
             Some(p) => &text[..p],
             None => text,
         };
-        let mut tokens = content.split_whitespace();
+        let mut tokens = content.split_ascii_whitespace();
         let Some(keyword) = tokens.next() else { return Ok(()) };
         match keyword {
             "v" => {
@@ -426,6 +445,17 @@ mod tests {
         assert_eq!(mesh.n_faces(), 3);
         assert_eq!(mesh.face(1), &[3, 4, 5, 6]);
         assert_eq!(mesh.face(2), &[6, 3, 0]);
+    }
+
+    #[test]
+    fn lines_are_those_of_str_lines() {
+        for text in ["", "a", "a\n", "a\r\nb", "\n\n", "a\r\n\r\nb\n", "é\nü\r\n", "x\ry\nz"] {
+            let ours: Vec<&str> = super::lines(text).collect();
+            let std: Vec<&str> = text.lines().collect();
+            assert_eq!(ours, std, "{text:?}");
+        }
+        // A bare `\r` ending the text is stripped (whitespace to the statement parser anyway).
+        assert_eq!(super::lines("v 1 2 3\r").collect::<Vec<_>>(), ["v 1 2 3"]);
     }
 
     #[test]

@@ -126,8 +126,36 @@ pub fn read_inside(base: &Path, rel: &Path, limit: u64) -> io::Result<Vec<u8>> {
     Ok(out)
 }
 
+/// `%XX`-decoded `s` (a path named in a URI: a glTF buffer's, a review page's request); `None`
+/// for a malformed escape (not two hex digits) or a result that is not UTF-8.
+pub fn percent_decode(s: &str) -> Option<String> {
+    let bytes = s.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%' {
+            let hex = bytes.get(i + 1..i + 3).filter(|h| h.iter().all(u8::is_ascii_hexdigit))?;
+            out.push(u8::from_str_radix(std::str::from_utf8(hex).ok()?, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn percent_decoding() {
+        assert_eq!(super::percent_decode("a%20b/c%25").as_deref(), Some("a b/c%"));
+        assert_eq!(super::percent_decode("%2e%2E").as_deref(), Some(".."));
+        for bad in ["%2", "%ff", "%+1", "%-1", "% 1"] {
+            assert_eq!(super::percent_decode(bad), None, "{bad}");
+        }
+    }
+
     use super::*;
 
     #[test]

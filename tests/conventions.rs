@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use common::cli::{model_and_scans, ok, rigsynth, s};
+use common::cli::{copy_dir, model_and_scans, ok, rigsynth, s};
 use rigsynth::cache::manifest::verify_cache;
 
 /// A model of 6 procedural identities (4 expressions) and its neutrals, built once.
@@ -499,19 +499,6 @@ fn arkit_names_rename_and_combine_the_ict_halves() {
             let to = Path::new(&dest).join(format!("conventions-{c}"));
             let _ = std::fs::remove_dir_all(&to);
             copy_dir(&out.join(c), &to);
-        }
-    }
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
         }
     }
 }

@@ -1,9 +1,12 @@
 //! The command-line pipeline end to end on procedural data:
 //! `dataset synth` → `dataset check` → `train` → `model info` → `synth` / `eval`.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
 
+use common::cli::copy_dir;
 use rigsynth::dataset::load_dataset;
 use rigsynth::eval::metrics::Evaluator;
 use rigsynth::model::load_model;
@@ -25,19 +28,6 @@ fn ok(args: &[&str]) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
-        }
-    }
 }
 
 fn s(p: &Path) -> &str {

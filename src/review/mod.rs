@@ -16,6 +16,8 @@ pub mod page;
 
 use std::path::PathBuf;
 
+use crate::confine::percent_decode;
+
 pub use page::QueuedJob;
 
 /// An answer to a request.
@@ -116,34 +118,9 @@ fn content_type(file: &str) -> &'static str {
     }
 }
 
-/// `%XX`-decoded `s`; None when it is not valid UTF-8 once decoded or a `%` is malformed.
-fn percent_decode(s: &str) -> Option<String> {
-    let b = s.as_bytes();
-    let mut out = Vec::with_capacity(b.len());
-    let mut i = 0;
-    while i < b.len() {
-        if b[i] == b'%' {
-            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
-            out.push(u8::from_str_radix(hex, 16).ok()?);
-            i += 3;
-        } else {
-            out.push(b[i]);
-            i += 1;
-        }
-    }
-    String::from_utf8(out).ok()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn percent_decoding() {
-        assert_eq!(percent_decode("a%20b/c%25").as_deref(), Some("a b/c%"));
-        assert_eq!(percent_decode("%2"), None);
-        assert_eq!(percent_decode("%ff"), None);
-    }
 
     #[test]
     fn only_known_files_are_served() {

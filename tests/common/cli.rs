@@ -72,3 +72,17 @@ pub fn nan_copy(from: &Path, to: &Path) {
 pub fn junk(to: &Path) {
     std::fs::write(to, [0u8, 159, 146, 150, 255, 1, 2, 3, 10, 118, 32, 49]).unwrap();
 }
+
+/// Copies the folder `from` to `to`, recursively.
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}

@@ -207,7 +207,7 @@ fn read_uri(uri: &str, base: Option<&Path>, byte_length: u64) -> Result<Vec<u8>,
             shown()
         ));
     }
-    let relative = percent_decode(uri).ok_or_else(|| format!("malformed URI `{}`", shown()))?;
+    let relative = crate::confine::percent_decode(uri).ok_or_else(|| format!("malformed URI `{}`", shown()))?;
     if relative.contains('\0') {
         return Err(format!("malformed URI `{}` (a NUL byte)", shown()));
     }
@@ -216,24 +216,6 @@ fn read_uri(uri: &str, base: Option<&Path>, byte_length: u64) -> Result<Vec<u8>,
         let name: String = relative.chars().take(80).flat_map(char::escape_debug).collect();
         format!("cannot read `{name}` beside the glTF file: {e}")
     })
-}
-
-/// Decodes `%XX` escapes; `None` for a malformed escape or a non-UTF-8 result.
-fn percent_decode(s: &str) -> Option<String> {
-    let bytes = s.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        if bytes[i] == b'%' {
-            let hex = std::str::from_utf8(bytes.get(i + 1..i + 3)?).ok()?;
-            out.push(u8::from_str_radix(hex, 16).ok()?);
-            i += 3;
-        } else {
-            out.push(bytes[i]);
-            i += 1;
-        }
-    }
-    String::from_utf8(out).ok()
 }
 
 /// Decodes standard base64 (padding optional); `None` on any other character.

@@ -36,8 +36,9 @@ pub fn run(a: ServeArgs) -> anyhow::Result<bool> {
     let site = Site {
         out: a.out.clone(),
         title: format!("rigsynth — {}", a.out.display()),
+        show_queue: false,
     };
-    let server = Server::start(&a.listen, status, stop, wake_tx, Some((site, false)))?;
+    let server = Server::start(&a.listen, status, stop, wake_tx, Some(site))?;
     // The address goes to stdout even under -q: a script needs it to use the page.
     match server.addr {
         Some(addr) => println!("serving {} on http://{addr}/", a.out.display()),

@@ -143,14 +143,9 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     let site = rigsynth::review::Site {
         out: root.out.clone(),
         title: format!("rigsynth watch — {node}: {}", root.dir.display()),
+        show_queue: true,
     };
-    let server = Server::start(
-        &config.listen,
-        Arc::clone(&status),
-        Arc::clone(&stop),
-        wake.0.clone(),
-        Some((site, true)),
-    )?;
+    let server = Server::start(&config.listen, Arc::clone(&status), Arc::clone(&stop), wake.0.clone(), Some(site))?;
     if !quiet {
         let folders: Vec<String> = root.ingest_folders.iter().map(|(_, p)| p.display().to_string()).collect();
         let w = config.workers;

@@ -95,14 +95,13 @@ pub struct Server {
 
 impl Server {
     /// Binds `listen` ("off": no endpoint) and starts the thread: signals set `stop` and send
-    /// on `wake`. With `site`, the review page of its folder is served too (`queue`: with the
-    /// daemon's jobs on it).
+    /// on `wake`. With `site`, the review page of its folder is served too.
     pub fn start(
         listen: &str,
         status: Arc<Status>,
         stop: Arc<AtomicBool>,
         wake: Sender<()>,
-        site: Option<(Site, bool)>,
+        site: Option<Site>,
     ) -> Result<Server, ServerError> {
         let site = site.map(Arc::new);
         let listener = if listen == "off" {
@@ -214,11 +213,7 @@ async fn accept(listener: Option<&tokio::net::TcpListener>) -> std::io::Result<t
     }
 }
 
-async fn respond(
-    req: Request<Incoming>,
-    status: Arc<Status>,
-    site: Option<Arc<(Site, bool)>>,
-) -> Result<Response<Full<Bytes>>, Infallible> {
+async fn respond(req: Request<Incoming>, status: Arc<Status>, site: Option<Arc<Site>>) -> Result<Response<Full<Bytes>>, Infallible> {
     let reply = |code: u16, kind: &str, body: Vec<u8>| {
         let mut r = Response::new(Full::new(Bytes::from(body)));
         *r.status_mut() = hyper::StatusCode::from_u16(code).unwrap_or(hyper::StatusCode::OK);
@@ -239,9 +234,9 @@ async fn respond(
         ),
         "/jobs" => reply(200, "application/json", format!("{:#}\n", status.jobs_json()).into_bytes()),
         path => {
-            let page = site.as_deref().and_then(|(site, with_queue)| {
-                let queue = with_queue.then(|| queued_jobs(&status));
-                site.respond(path, queue.as_deref())
+            let page = site.as_deref().and_then(|site| {
+                let queue = if site.show_queue { queued_jobs(&status) } else { Vec::new() };
+                site.respond(path, &queue)
             });
             match page {
                 Some(p) => reply(p.status, p.content_type, p.body),

@@ -56,13 +56,16 @@ pub struct Site {
     pub out: PathBuf,
     /// The page title.
     pub title: String,
+    /// Whether the page has a queue (the daemon's; `serve` has none).
+    pub show_queue: bool,
 }
 
 impl Site {
     /// The answer to `GET path` (the URL path, still percent-encoded), or None for a path the
     /// page does not own (the caller answers it: the daemon's `/healthz`, …). `queue`: the
-    /// daemon's jobs (None: not a daemon).
-    pub fn respond(&self, path: &str, queue: Option<&[QueuedJob]>) -> Option<Reply> {
+    /// daemon's jobs, shown when [`Site::show_queue`].
+    pub fn respond(&self, path: &str, queue: &[QueuedJob]) -> Option<Reply> {
+        let queue = self.show_queue.then_some(queue);
         const HTML: &str = "text/html; charset=utf-8";
         if path == "/" || path == "/index.html" {
             let caches = catalog::caches(&self.out);
@@ -138,8 +141,9 @@ mod tests {
         let site = Site {
             out: d.path().to_path_buf(),
             title: "t".into(),
+            show_queue: false,
         };
-        let get = |p: &str| site.respond(p, None).map(|r| r.status);
+        let get = |p: &str| site.respond(p, &[]).map(|r| r.status);
         assert_eq!(get("/files/anna/anna.glb"), Some(200));
         assert_eq!(get("/files/anna/manifest.json"), Some(200));
         for bad in [
@@ -157,7 +161,7 @@ mod tests {
         }
         assert_eq!(get("/cache/anna"), Some(200));
         assert_eq!(get("/healthz"), None);
-        let index = String::from_utf8(site.respond("/", None).unwrap().body).unwrap();
+        let index = String::from_utf8(site.respond("/", &[]).unwrap().body).unwrap();
         assert!(index.contains("anna") && index.contains("global-local"), "{index}");
     }
 }

@@ -2,6 +2,7 @@
 //! the input and model hashes, the registration report and the rig's quality in its manifest
 //! (each recorded once).
 
+use std::borrow::Cow;
 use std::path::Path;
 
 use super::{Registration, Solved};
@@ -18,6 +19,25 @@ pub fn export(ctx: &ModelContext<'_>, solved: &Solved, out: &Path, settings: &Jo
     let model = ctx.model;
     let report = registration_report(ctx, solved, settings);
     let scan = &solved.scan;
+    let export_err = |source| JobError::Export {
+        file: scan.path.clone(),
+        source,
+    };
+    // The rig under the names the job asks for (ARKit: renamed, split halves combined).
+    let (rig, names) = match settings.names {
+        NameSet::Ict => (Cow::Borrowed(&solved.rig), None),
+        NameSet::Arkit => {
+            let (rig, notes) = arkit_rig(&solved.rig).map_err(|e| export_err(CacheError::Names(e.to_string())))?;
+            for n in &notes {
+                tracing::warn!("{}: ARKit names: {n}", scan.path.display());
+            }
+            (Cow::Owned(rig), Some(serde_json::json!({ "set": "arkit", "notes": notes })))
+        }
+    };
+    let mut extra = manifest_extra(&rig, Some(&report));
+    if let (Some(names), Some(o)) = (names, extra.as_object_mut()) {
+        o.insert("names".into(), names);
+    }
     let file = scan.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let request = CacheRequest {
         formats: settings.formats.clone(),
@@ -30,28 +50,10 @@ pub fn export(ctx: &ModelContext<'_>, solved: &Solved, out: &Path, settings: &Jo
         }),
         model_id: Some(model.info.id()),
         model_hash: Some(model.info.content_hash.clone()),
-        extra: manifest_extra(&solved.rig, Some(&report)),
+        extra,
         ..CacheRequest::new(&scan.name)
     };
-    let export_err = |source| JobError::Export {
-        file: solved.scan.path.clone(),
-        source,
-    };
-    match settings.names {
-        NameSet::Ict => write_cache(out, &solved.rig, &request).map_err(export_err),
-        NameSet::Arkit => {
-            let (rig, notes) = arkit_rig(&solved.rig).map_err(|e| export_err(CacheError::Names(e.to_string())))?;
-            for n in &notes {
-                tracing::warn!("{}: ARKit names: {n}", solved.scan.path.display());
-            }
-            let mut request = request;
-            request.extra = manifest_extra(&rig, Some(&report));
-            if let Some(o) = request.extra.as_object_mut() {
-                o.insert("names".into(), serde_json::json!({ "set": "arkit", "notes": notes }));
-            }
-            write_cache(out, &rig, &request).map_err(export_err)
-        }
-    }
+    write_cache(out, &rig, &request).map_err(export_err)
 }
 
 /// The registration report of a solved rig: the registration's own, or for a scan already in

@@ -641,12 +641,35 @@ fn grid_cache_with_uvs_round_trips() {
     kinds.dedup();
     assert_eq!(
         kinds,
-        ["glb", "gltf", "gltf-bin", "usda", "vat-exr", "uvmaps-exr", "obj", "preview"]
+        [
+            "glb",
+            "gltf",
+            "gltf-bin",
+            "usda",
+            "usdc",
+            "vat-exr",
+            "uvmaps-exr",
+            "obj",
+            "preview",
+            "usdz"
+        ]
     );
     let steps: Vec<&str> = m.seconds.keys().filter_map(|k| k.strip_prefix("cache.")).collect();
     assert_eq!(
         steps,
-        ["glb", "gltf", "hash", "obj", "preview", "total", "usda", "uvmaps_exr", "vat_exr"]
+        [
+            "glb",
+            "gltf",
+            "hash",
+            "obj",
+            "preview",
+            "total",
+            "usda",
+            "usdc",
+            "usdz",
+            "uvmaps_exr",
+            "vat_exr"
+        ]
     );
 }
 
@@ -673,7 +696,7 @@ fn ict_cache_round_trips() {
     assert!(rig.shapes.len() >= 24);
     let (out, _guard) = out_root();
     let mut req = CacheRequest::new("ict");
-    req.formats = CacheFormat::parse_list("default,obj").unwrap();
+    req.formats = CacheFormat::parse_list("default,obj,usdc,usdz").unwrap();
     req.units = Units::Cm;
     req.input_file = Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ict-facekit/template.obj"));
     let m = write_and_check(&out, &rig, &req);

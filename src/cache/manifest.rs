@@ -109,7 +109,7 @@ pub struct ExpressionEntry {
 pub struct OutputFile {
     /// Path relative to the cache folder, `/`-separated.
     pub path: String,
-    /// What it is: `glb`, `gltf`, `gltf-bin`, `usda`, `vat-exr`, `uvmaps-exr`, `obj`, `preview`
+    /// What it is: `glb`, `gltf`, `gltf-bin`, `usda`, `usdc`, `usdz`, `vat-exr`, `uvmaps-exr`, `obj`, `preview`
     /// (the kinds the formats' writers report).
     pub kind: String,
     /// Size in bytes.

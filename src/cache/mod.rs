@@ -4,6 +4,8 @@
 //! OUT/<name>/<name>.glb          glTF 2.0 binary                                [formats::glb]
 //! OUT/<name>/<name>.gltf + .bin  glTF 2.0 JSON and its buffer                   [formats::gltf]
 //! OUT/<name>/<name>.usda         USD stage, UsdSkel blend shapes                [formats::usda]
+//! OUT/<name>/<name>.usdc         the same stage as a USD crate file              [formats::usdc]
+//! OUT/<name>/<name>.usdz         USDZ package: the usdc and the preview          [formats::usdz]
 //! OUT/<name>/<name>.vat.exr      vertex-animation texture of the deltas         [formats::exr]
 //! OUT/<name>/<name>.uvmaps.exr   UV-space delta maps (template with UVs only)   [formats::exr]
 //! OUT/<name>/<name>.obj          the neutral as OBJ                             [formats::obj]
@@ -31,6 +33,7 @@ pub mod data;
 pub mod formats;
 pub mod manifest;
 pub mod names;
+pub mod usd;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;

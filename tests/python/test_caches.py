@@ -9,12 +9,16 @@ $RIGSYNTH_CACHE_TEST_OUT (one sub-folder per cache, each with a manifest.json):
     .venv/bin/python -m pytest tests/python
 
 - every manifest.json: its hashes and sizes, and schemas/cache-manifest.schema.json;
-- every .usda: opened with usd-core (pxr), every registered UsdValidation validator must report
+- every .usda, .usdc and .usdz: opened with usd-core (pxr), every registered UsdValidation validator must report
   0 problems; our structural checks (defaultPrim a SkelRoot, metersPerUnit / upAxis, one
   BlendShape target per name, offsets vs pointIndices counts, the SkelAnimation's one-hot
   frames); UsdSkel evaluation (BlendShapeQuery, and the whole UsdSkel.Cache path from the
   animation through the skinning) must give shape k at weight 1 on shape k, compared with the
   cache's shapes/*.obj;
+- every .usdc and .usdz: the layer usd-core reads from it exports to the same text as the
+  cache's .usda does (the binary stage equals the text one, spec for spec); the .usdz is the
+  package the USDZ specification defines (stored entries, 64-byte aligned, the usdc first); a
+  truncated .usdc is refused by usd-core;
 - every .glb / .gltf: the Khronos glTF validator (tests/tools/validate_gltf.mjs) must report 0
   errors and 0 warnings. It does not check that there is one target name per morph target, so
   that is checked here (and, with every delta, in the Rust test);
@@ -53,6 +57,9 @@ def _caches():
 
 CACHES = _caches()
 USDA = sorted(f for c in CACHES for f in c.glob("*.usda"))
+USDC = sorted(f for c in CACHES for f in c.glob("*.usdc"))
+USDZ = sorted(f for c in CACHES for f in c.glob("*.usdz"))
+USD = USDA + USDC + USDZ
 GLTF = sorted(f for c in CACHES for f in list(c.glob("*.glb")) + list(c.glob("*.gltf")))
 
 
@@ -247,7 +254,7 @@ def test_manifest_matches_schema(cache):
 
 
 @needs_out
-@pytest.mark.parametrize("usda", USDA, ids=_id)
+@pytest.mark.parametrize("usda", USD, ids=_id)
 def test_usd_validators_report_nothing(usda):
     stage = Usd.Stage.Open(str(usda))
     assert stage, f"usd-core cannot open {usda}"
@@ -258,7 +265,7 @@ def test_usd_validators_report_nothing(usda):
 
 
 @needs_out
-@pytest.mark.parametrize("usda", USDA, ids=_id)
+@pytest.mark.parametrize("usda", USD, ids=_id)
 def test_usd_structure(usda):
     stage = Usd.Stage.Open(str(usda))
     problems = usd_problems(stage, manifest_of(usda))
@@ -268,7 +275,7 @@ def test_usd_structure(usda):
 
 
 @needs_out
-@pytest.mark.parametrize("usda", USDA, ids=_id)
+@pytest.mark.parametrize("usda", USD, ids=_id)
 def test_usd_blendshapes_evaluate_to_the_shapes(usda):
     m = manifest_of(usda)
     objs = [e.get("obj") for e in m["expressions"]]
@@ -317,6 +324,58 @@ def test_usd_blendshapes_evaluate_to_the_shapes(usda):
         assert skinning.ComputeSkinnedPoints(xforms, posed, Usd.TimeCode(k))
         worst = max(max(abs(g[c] - q[c]) for c in range(3)) for g, q in zip(posed, want))
         assert worst <= tol, f"frame {k}: skinned shape max error {worst} > {tol}"
+
+
+@needs_out
+@pytest.mark.parametrize("usd", USDC + USDZ, ids=_id)
+def test_binary_usd_equals_the_usda(usd):
+    usda = usd.with_suffix(".usda")
+    if not usda.exists():
+        pytest.skip(f"{usd.parent.name} has no .usda beside {usd.name}")
+    ours = Sdf.Layer.FindOrOpen(str(usd))
+    assert ours, f"usd-core cannot open {usd}"
+    assert ours.GetFileFormat().formatId == ("usdz" if usd.suffix == ".usdz" else "usdc")
+    text = Sdf.Layer.OpenAsAnonymous(str(usda)).ExportToString()
+    assert ours.ExportToString() == text, f"{usd.name} does not read back as {usda.name}"
+
+
+@needs_out
+@pytest.mark.parametrize("usdz", USDZ, ids=_id)
+def test_usdz_is_a_stored_aligned_package(usdz):
+    import zipfile
+
+    raw = usdz.read_bytes()
+    with zipfile.ZipFile(usdz) as z:
+        infos = z.infolist()
+        assert infos and infos[0].filename == usdz.with_suffix(".usdc").name
+        for info in infos:
+            assert info.compress_type == zipfile.ZIP_STORED, info.filename
+            assert info.flag_bits & 1 == 0, f"{info.filename} is encrypted"
+            # The data starts after the local header (30 bytes), the name and the extra field.
+            h = info.header_offset
+            assert raw[h : h + 4] == b"PK\x03\x04"
+            name_len, extra_len = struct.unpack_from("<HH", raw, h + 26)
+            start = h + 30 + name_len + extra_len
+            assert start % 64 == 0, f"{info.filename} data at {start}, not 64-byte aligned"
+            assert raw[start : start + info.file_size] == z.read(info.filename)
+        usdc = usdz.with_suffix(".usdc")
+        if usdc.exists():
+            assert z.read(infos[0].filename) == usdc.read_bytes()
+
+
+@needs_out
+def test_truncated_usdc_is_refused(tmp_path):
+    if not USDC:
+        pytest.skip("no .usdc in the caches")
+    raw = USDC[0].read_bytes()
+    for cut in (len(raw) // 2, len(raw) - 100):
+        bad = tmp_path / f"cut{cut}.usdc"
+        bad.write_bytes(raw[:cut])
+        try:
+            layer = Sdf.Layer.FindOrOpen(str(bad))
+        except Exception:
+            layer = None
+        assert not layer, f"usd-core opened a .usdc cut at {cut} of {len(raw)} bytes"
 
 
 # ------------------------------------------------------------------------------------------------

@@ -22,6 +22,8 @@ pub mod gltf;
 pub mod obj;
 pub mod preview;
 pub mod usda;
+pub mod usdc;
+pub mod usdz;
 
 use std::collections::BTreeSet;
 use std::error::Error;
@@ -39,9 +41,11 @@ pub static WRITERS: &[&dyn CacheWriter] = &[
     &glb::GlbWriter,
     &gltf::GltfWriter,
     &usda::UsdaWriter,
+    &usdc::UsdcWriter,
     &exr::ExrWriter,
     &obj::ObjWriter,
     &preview::PreviewWriter,
+    &usdz::UsdzWriter,
 ];
 
 const _: () = assert!(WRITERS.len() <= u8::MAX as usize, "CacheFormat indexes WRITERS with a u8");
@@ -239,9 +243,9 @@ mod tests {
         assert_eq!(CacheFormat::parse_list("default").unwrap(), CacheFormat::default_set());
         assert_eq!(CacheFormat::default_set(), set(&["glb", "usda", "exr", "preview"]));
         assert_eq!(CacheFormat::parse_list("manifest").unwrap(), BTreeSet::new());
-        assert_eq!(CacheFormat::parse_list("all").unwrap().len(), 6);
+        assert_eq!(CacheFormat::parse_list("all").unwrap().len(), 8);
         assert_eq!(CacheFormat::parse_list("GLB,,png").unwrap(), set(&["glb", "preview"]));
-        assert_eq!(CacheFormat::parse(" USD "), CacheFormat::parse("usda"));
+        assert_eq!(CacheFormat::parse(" USD "), CacheFormat::parse("usdc"));
         assert!(matches!(CacheFormat::parse_list("glb,fbx"), Err(CacheError::UnknownFormat(f)) if f == "fbx"));
         for f in CacheFormat::ALL {
             assert_eq!(f.name().parse::<CacheFormat>().unwrap(), f);
@@ -249,7 +253,7 @@ mod tests {
         }
         assert_eq!(
             CacheFormat::ALL.map(CacheFormat::name),
-            ["glb", "gltf", "usda", "exr", "obj", "preview"],
+            ["glb", "gltf", "usda", "usdc", "exr", "obj", "preview", "usdz"],
             "the CLI tokens, in order"
         );
     }
@@ -258,7 +262,7 @@ mod tests {
     fn unknown_format_message_lists_the_accepted_names() {
         assert_eq!(
             CacheError::UnknownFormat("fbx".into()).to_string(),
-            "unknown cache format \"fbx\" (expected glb, gltf, usda, exr, obj or preview)"
+            "unknown cache format \"fbx\" (expected glb, gltf, usda, usdc, exr, obj, preview or usdz)"
         );
     }
 

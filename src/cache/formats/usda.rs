@@ -83,16 +83,12 @@ impl ManifestSection for UsdLayout {
     }
 }
 
-/// The `usda` format (also `usd`): `<name>.usda` (kind `usda`); manifest section `usd`.
+/// The `usda` format: `<name>.usda` (kind `usda`); manifest section `usd`.
 pub struct UsdaWriter;
 
 impl CacheWriter for UsdaWriter {
     fn name(&self) -> &'static str {
         "usda"
-    }
-
-    fn aliases(&self) -> &'static [&'static str] {
-        &["usd"]
     }
 
     fn description(&self) -> &'static str {
@@ -212,7 +208,7 @@ pub fn write_usda(path: &Path, data: &CacheData<'_>, name: &str) -> Result<UsdLa
 }
 
 /// Whether shape `s` is written sparse, and the vertices it lists (all when dense).
-fn shape_vertices(data: &CacheData<'_>, s: usize) -> (bool, Vec<usize>) {
+pub(crate) fn shape_vertices(data: &CacheData<'_>, s: usize) -> (bool, Vec<usize>) {
     let nv = data.n_vertices();
     let moved: Vec<usize> = (0..nv)
         .filter(|&v| data.delta_f32(s, v) != [0.0; 3] || data.normal_delta_f32(s, v) != [0.0; 3])

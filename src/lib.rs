@@ -24,3 +24,4 @@ pub mod review;
 pub mod sidecar;
 pub mod sparse;
 pub mod synth;
+pub mod take;

@@ -105,7 +105,7 @@ pub struct ExpressionEntry {
 }
 
 /// One file of the cache.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct OutputFile {
     /// Path relative to the cache folder, `/`-separated.
     pub path: String,

@@ -196,7 +196,7 @@ fn remove_any(path: &Path) -> std::io::Result<()> {
 }
 
 /// Moves the finished, synced folder `tmp` to `final_dir`, replacing what is there.
-fn install(tmp: &Path, final_dir: &Path) -> Result<(), CacheError> {
+pub(crate) fn install(tmp: &Path, final_dir: &Path) -> Result<(), CacheError> {
     if fs::symlink_metadata(final_dir).is_err() {
         fs::rename(tmp, final_dir).map_err(io_err(final_dir, "cannot move the cache into place"))?;
         return atomic::sync_parent(final_dir).map_err(io_err(final_dir, "cannot sync the output folder"));

@@ -24,6 +24,7 @@ macro_rules! say {
     };
 }
 
+pub mod animate;
 pub mod batch;
 pub mod bench;
 pub mod choices;
@@ -97,6 +98,9 @@ pub enum Command {
     /// The review page of an output folder: every cache with its preview, QC figures and a 3D
     /// viewer, and the failed scans with their reasons, on a local address.
     Serve(serve::ServeArgs),
+    /// Drive a cache with takes (Live Link Face CSV, rigsynth.take/1 JSON): an animated glb and
+    /// a USD layer per take.
+    Animate(animate::AnimateArgs),
     /// Evaluate the methods on held-out identities of a dataset (paper §7).
     Eval(eval::EvalArgs),
     /// Inspect a trained model file.
@@ -125,6 +129,7 @@ pub fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Batch(a) => batch::run(a, quiet),
         Command::Watch(a) => watch::run(a, quiet, cli.log_format == LogFormat::Json),
         Command::Serve(a) => serve::run(a),
+        Command::Animate(a) => animate::run(a),
         Command::Eval(a) => eval::run(a, quiet),
         Command::Model(c) => model::run(c),
         Command::Bench(c) => bench::run(c),

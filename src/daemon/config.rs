@@ -275,6 +275,8 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ("job.schema.json", schema_of(schemars::schema_for!(super::sidecar::JobSidecar), "job.schema.json", "A scan's job sidecar `<scan>.job.json` (format rigsynth.job/1): per-job options for the daemon.")),
         ("journal.schema.json", schema_of(schemars::schema_for!(super::journal::JournalFile), "journal.schema.json", "A daemon's journal `ROOT/journal/<node>.json` (format rigsynth.journal/1): the scans it owns in processing/ and their states.")),
         ("batch-summary.schema.json", schema_of(schemars::schema_for!(crate::pipeline::shard_summary::ShardSummary), "batch-summary.schema.json", "A `batch` shard's summary `OUT/.rigsynth-batch/shard-<I>-of-<N>.json` (format rigsynth.batch-summary/1): what became of each of its scans.")),
+        ("take.schema.json", schema_of(schemars::schema_for!(crate::take::json::TakeFile), "take.schema.json", "A take `<take>.json` (format rigsynth.take/1): blend shape weights over time, for `rigsynth animate`.")),
+        ("take-report.schema.json", schema_of(schemars::schema_for!(crate::take::output::TakeReport), "take-report.schema.json", "`rigsynth animate`'s report `TAKES/<take>/take.json` (format rigsynth.take-report/1): how a take's columns drove a cache, and the files written.")),
         ("batch-report.schema.json", schema_of(schemars::schema_for!(crate::pipeline::batch_report::BatchReport), "batch-report.schema.json", "`batch --collect`'s report `OUT/.rigsynth-batch/report.json` (format rigsynth.batch-report/1): the shard summaries merged.")),
     ]
 }

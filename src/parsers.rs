@@ -24,6 +24,9 @@ pub enum Parser {
     JobSidecar,
     /// The daemon's TOML config ([`crate::daemon::config::WatchConfig::parse`] and `validate`).
     Config,
+    /// A take, Live Link Face CSV or `rigsynth.take/1` JSON ([`crate::take::read_take`]'s
+    /// parsers: [`crate::take::live_link::parse_live_link`], [`crate::take::json::parse_json_take`]).
+    Take,
     /// A model file: the safetensors header, the metadata, every array, the content hash
     /// ([`crate::model::parse_model`]).
     ModelHeader,
@@ -31,7 +34,7 @@ pub enum Parser {
 
 impl Parser {
     /// Every parser, with the name of its fuzz target and seed folder (`tests/fuzz/seeds/<name>/`).
-    pub const ALL: [(Parser, &'static str); 9] = [
+    pub const ALL: [(Parser, &'static str); 10] = [
         (Parser::Obj, "obj"),
         (Parser::PlyAscii, "ply_ascii"),
         (Parser::PlyBinary, "ply_binary"),
@@ -41,6 +44,7 @@ impl Parser {
         (Parser::JobSidecar, "job_sidecar"),
         (Parser::Config, "config_toml"),
         (Parser::ModelHeader, "model_header"),
+        (Parser::Take, "take"),
     ];
 
     /// The parser of fuzz target `name`.
@@ -67,6 +71,15 @@ impl Parser {
                 c.validate(file).map_err(|e| e.to_string())
             }
             Parser::ModelHeader => crate::model::parse_model(data, true, file).map(drop).map_err(|e| e.to_string()),
+            Parser::Take => {
+                let text = text()?;
+                let parsed = if text.trim_start().starts_with('{') {
+                    crate::take::json::parse_json_take(text, file)
+                } else {
+                    crate::take::live_link::parse_live_link(text, file, crate::take::DEFAULT_FPS)
+                };
+                parsed.map(drop).map_err(|e| e.to_string())
+            }
         }
     }
 }

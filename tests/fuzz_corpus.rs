@@ -159,6 +159,17 @@ fn generated() -> Vec<(&'static str, &'static str, Vec<u8>)> {
     ));
     out.push(("config_toml", "full.toml", b"root = \"/shared/rigsynth\"\nmodel = \"faces.rsm\"\nlisten = \"127.0.0.1:9478\"\nnode = \"render-07\"\npoll_ms = 1000\nstable_ms = 2000\nnotify = true\nretries = 2\nretry_delay_ms = 500\nlease_s = 30\n\n[workers]\nlocal_expression = 2\n\n[job]\nformats = [\"glb\", \"usda\"]\n\n[[ingest]]\npath = \"ingest\"\n\n[[ingest]]\npath = \"ingest-preview\"\nmethod = \"transfer\"\nformats = [\"glb\", \"preview\"]\n".to_vec()));
     out.push(("config_toml", "empty.toml", Vec::new()));
+    out.push((
+        "take",
+        "live_link.csv",
+        b"Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen,HeadYaw\n10:20:30:00.000,2,0.25,0.5,0.1\n10:20:30:01.500,2,0.5,1,0.1\n".to_vec(),
+    ));
+    out.push((
+        "take",
+        "keyed.json",
+        br#"{"format": "rigsynth.take/1", "fps": 24, "shapes": ["jawOpen"], "frames": [{"weights": [0]}, {"time": 0.5, "weights": [1]}]}"#
+            .to_vec(),
+    ));
     // A tiny model: 3 identities × 2 expressions of an 8 × 8 grid, 2 patches.
     let ds = tiny_dataset();
     let settings = rigsynth::model::TrainSettings {

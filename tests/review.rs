@@ -104,6 +104,17 @@ fn serve_lists_the_caches_and_failures_and_serves_only_known_files() {
         s(&good[0]),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A take of anna (rigsynth animate's default folder out/anna-takes/): the jaw opening over a
+    // second at 60 fps.
+    let take = d.path().join("jaw.csv");
+    let mut csv = String::from("Timecode,BlendShapeCount,JawOpen,HeadYaw\n");
+    for k in 0..=60 {
+        csv.push_str(&format!("00:00:{:02}:{:02},1,{:.4},0.1\n", k / 60, k % 60, k as f64 / 60.0));
+    }
+    std::fs::write(&take, csv).unwrap();
+    let o = rigsynth(&["-q", "animate", "--cache", s(&out.join("anna")), "--take", s(&take)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::write(out.join("anna-takes/jaw/notes.txt"), b"not in the take's report").unwrap();
     std::fs::write(d.path().join("secret.txt"), b"not for the page").unwrap();
     std::fs::write(out.join("anna").join("notes.txt"), b"not in the manifest").unwrap();
 
@@ -126,7 +137,16 @@ fn serve_lists_the_caches_and_failures_and_serves_only_known_files() {
     let (code, kind, glb) = get(&serve.addr, "/files/anna/anna.glb");
     assert_eq!((code, kind.as_str()), (200, "model/gltf-binary"));
     assert_eq!(glb, std::fs::read(out.join("anna/anna.glb")).unwrap(), "the glb byte for byte");
-    assert_eq!(get(&serve.addr, "/cache/anna").0, 200);
+    let (code, _, viewer) = get(&serve.addr, "/cache/anna");
+    assert_eq!(code, 200);
+    assert!(
+        String::from_utf8_lossy(&viewer).contains("value=\"/takes/anna/jaw/jaw.glb\""),
+        "the viewer offers the take"
+    );
+    let (code, kind, take_glb) = get(&serve.addr, "/takes/anna/jaw/jaw.glb");
+    assert_eq!((code, kind.as_str()), (200, "model/gltf-binary"));
+    assert_eq!(take_glb, std::fs::read(out.join("anna-takes/jaw/jaw.glb")).unwrap());
+    assert_eq!(get(&serve.addr, "/takes/anna/jaw/take.json").0, 200);
     let (code, kind, js) = get(&serve.addr, "/assets/three/build/three.module.js");
     assert_eq!(code, 200);
     assert!(kind.starts_with("text/javascript") && js.len() > 100_000);
@@ -138,6 +158,11 @@ fn serve_lists_the_caches_and_failures_and_serves_only_known_files() {
         "/files/anna//etc/passwd",
         "/files/.rigsynth-batch/shard-0-of-1.json",
         "/files/broken/broken.glb",
+        "/takes/anna/jaw/notes.txt",
+        "/takes/anna/jaw/../../anna/anna.glb",
+        "/takes/anna/%2e%2e/anna/anna.glb",
+        "/takes/bob/jaw/jaw.glb",
+        "/takes/anna/.jaw.tmp-1/jaw.glb",
         "/cache/..",
         "/assets/../../Cargo.toml",
     ] {
@@ -158,6 +183,7 @@ fn serve_lists_the_caches_and_failures_and_serves_only_known_files() {
         let o = Command::new("node")
             .arg(&script)
             .args([&format!("http://{}", serve.addr), s(&shots), cache, "broken.obj"])
+            .args((cache == "anna").then_some("jaw"))
             .output()
             .expect("run node");
         let stdout = String::from_utf8_lossy(&o.stdout);
@@ -169,6 +195,9 @@ fn serve_lists_the_caches_and_failures_and_serves_only_known_files() {
         );
         let m: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
         assert!(m["jaw_open_changed_fraction"].as_f64().unwrap() > 0.05, "{m}");
+        if cache == "anna" {
+            assert!(m["take_changed_fraction"].as_f64().unwrap() > 0.05, "{m}");
+        }
         for f in ["index.png", "viewer-neutral.png", "viewer-jawOpen.png"] {
             assert!(shots.join(f).is_file(), "{f}");
         }

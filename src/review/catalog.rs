@@ -157,6 +157,83 @@ pub fn known_file(out: &Path, name: &str, file: &str) -> Option<PathBuf> {
     confine::resolve_inside(&out.join(name), Path::new(file)).ok()
 }
 
+/// A take of a cache (`rigsynth animate`'s default folder `OUT/<cache>-takes/<take>/`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TakeEntry {
+    /// The take's name (its folder).
+    pub name: String,
+    /// Its animated glb (relative to the take folder), if it has one.
+    pub glb: Option<String>,
+    /// Number of frames.
+    pub frames: u64,
+    /// Duration in seconds.
+    pub seconds: f64,
+    /// The files its report lists, and `take.json`: the only ones served.
+    pub files: BTreeSet<String>,
+}
+
+/// The folder of cache `name`'s takes.
+fn takes_dir(out: &Path, name: &str) -> PathBuf {
+    out.join(format!("{name}-takes"))
+}
+
+/// Take `take` of cache `name`, when its report says it drives that cache.
+pub fn take(out: &Path, name: &str, take: &str) -> Option<TakeEntry> {
+    crate::cache::names::check_cache_name(name).ok()?;
+    crate::cache::names::check_cache_name(take).ok()?;
+    if take.starts_with('.') {
+        return None;
+    }
+    let dir = takes_dir(out, name).join(take);
+    let text = confine::read_text(&dir.join("take.json"), confine::MAX_SMALL_BYTES).ok()?;
+    let r: serde_json::Value = serde_json::from_str(&text).ok()?;
+    if r["format"] != crate::take::output::TAKE_REPORT_FORMAT || r["cache"] != name {
+        return None;
+    }
+    let mut files: BTreeSet<String> = r["files"]
+        .as_array()?
+        .iter()
+        .filter_map(|o| o["path"].as_str().map(String::from))
+        .collect();
+    let glb = r["files"]
+        .as_array()?
+        .iter()
+        .find(|o| o["kind"] == "glb")
+        .and_then(|o| o["path"].as_str().map(String::from));
+    files.insert("take.json".into());
+    Some(TakeEntry {
+        name: take.to_string(),
+        glb,
+        frames: r["frames"].as_u64().unwrap_or(0),
+        seconds: r["seconds"].as_f64().unwrap_or(0.0),
+        files,
+    })
+}
+
+/// Every take of cache `name`, by name.
+pub fn takes(out: &Path, name: &str) -> Vec<TakeEntry> {
+    let Ok(entries) = std::fs::read_dir(takes_dir(out, name)) else {
+        return Vec::new();
+    };
+    let mut found: Vec<TakeEntry> = entries
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+        .filter_map(|e| take(out, name, e.file_name().to_str()?))
+        .collect();
+    found.sort_by(|a, b| a.name.cmp(&b.name));
+    found
+}
+
+/// The path of the known file `file` of take `take` of cache `name`: one its report lists (and
+/// inside the take folder).
+pub fn known_take_file(out: &Path, name: &str, take_name: &str, file: &str) -> Option<PathBuf> {
+    let entry = take(out, name, take_name)?;
+    if !entry.files.contains(file) {
+        return None;
+    }
+    confine::resolve_inside(&takes_dir(out, name).join(take_name), Path::new(file)).ok()
+}
+
 /// The failed scans of the batch summaries in `out` (every shard's), in scan order.
 pub fn batch_failures(out: &Path) -> Vec<FailedScan> {
     let Ok(entries) = std::fs::read_dir(out.join(BATCH_DIR)) else {

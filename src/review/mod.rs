@@ -6,6 +6,8 @@
 //! * `GET /cache/<name>` — the cache's 3D viewer ([`page::viewer`], `assets/viewer.js`);
 //! * `GET /files/<name>/<path>` — a file of a cache, only one its manifest lists
 //!   ([`catalog::known_file`]): nothing else of the disk is reachable;
+//! * `GET /takes/<name>/<take>/<file>` — a file of a take of the cache (`rigsynth animate`'s
+//!   `OUT/<name>-takes/<take>/`), only one its `take.json` lists ([`catalog::known_take_file`]);
 //! * `GET /assets/<path>` — the viewer's JavaScript, embedded in the binary ([`assets`]):
 //!   three.js 0.188.0 (MIT, vendored from npm with its licence) and `viewer.js`. Nothing is
 //!   fetched from elsewhere at run time.
@@ -84,9 +86,26 @@ impl Site {
             };
             return Some(match catalog::cache(&self.out, &name) {
                 Some(c) => match c.file_of_kind("glb") {
-                    Some(glb) => Reply::ok(HTML, page::viewer(&c, &glb).into_bytes()),
+                    Some(glb) => {
+                        let takes = catalog::takes(&self.out, &name);
+                        Reply::ok(HTML, page::viewer(&c, &glb, &takes).into_bytes())
+                    }
                     None => Reply::not_found(&format!("{name} has no .glb to view (write it with --formats glb)")),
                 },
+                None => Reply::not_found(path),
+            });
+        }
+        if let Some(rest) = path.strip_prefix("/takes/") {
+            let found = percent_decode(rest).and_then(|rest| {
+                let (name, rest) = rest.split_once('/')?;
+                let (take, file) = rest.split_once('/')?;
+                let at = catalog::known_take_file(&self.out, name, take, file)?;
+                crate::confine::read_regular(&at, crate::confine::MAX_MESH_BYTES)
+                    .ok()
+                    .map(|b| (file.to_string(), b))
+            });
+            return Some(match found {
+                Some((file, body)) => Reply::ok(content_type(&file), body),
                 None => Reply::not_found(path),
             });
         }

@@ -5,7 +5,7 @@
 
 use std::fmt::Write as _;
 
-use super::catalog::{CacheEntry, FailedScan};
+use super::catalog::{CacheEntry, FailedScan, TakeEntry};
 
 /// A job of the daemon's queue, as the index shows it.
 #[derive(Clone, Debug)]
@@ -140,7 +140,7 @@ pub fn index(title: &str, queue: Option<&[QueuedJob]>, failures: &[FailedScan], 
 }
 
 /// The viewer page of one cache (its glb: `glb`, a path inside the cache).
-pub fn viewer(cache: &CacheEntry, glb: &str) -> String {
+pub fn viewer(cache: &CacheEntry, glb: &str, takes: &[TakeEntry]) -> String {
     let mut h = head(&format!("{} — rigsynth", cache.name));
     let _ = write!(
         h,
@@ -149,11 +149,32 @@ pub fn viewer(cache: &CacheEntry, glb: &str) -> String {
 <p id=\"status\">loading…</p>\
 <p><label><input type=\"checkbox\" id=\"neutral\"> neutral</label> \
 <label><input type=\"checkbox\" id=\"wireframe\"> wireframe</label> \
-<button id=\"reset\">all to 0</button></p><div id=\"shapes\"></div><table>",
+<button id=\"reset\">all to 0</button></p>",
         name = esc(&cache.name),
         seg = url_segment(&cache.name),
         glb = url_segment(glb),
     );
+    let playable: Vec<&TakeEntry> = takes.iter().filter(|t| t.glb.is_some()).collect();
+    if !playable.is_empty() {
+        h.push_str("<p id=\"takes\"><select id=\"take\"><option value=\"\">no take</option>");
+        for t in playable {
+            let _ = write!(
+                h,
+                "<option value=\"/takes/{seg}/{take}/{glb}\">{label} ({frames} frames, {secs:.1} s)</option>",
+                seg = url_segment(&cache.name),
+                take = url_segment(&t.name),
+                glb = url_segment(t.glb.as_deref().unwrap_or_default()),
+                label = esc(&t.name),
+                frames = t.frames,
+                secs = t.seconds,
+            );
+        }
+        h.push_str(
+            "</select> <button id=\"play\" disabled>play</button> \
+<input type=\"range\" id=\"time\" min=\"0\" max=\"1\" step=\"0.001\" value=\"0\" disabled> <span id=\"clock\"></span></p>",
+        );
+    }
+    h.push_str("<div id=\"shapes\"></div><table>");
     for (k, v) in cache.qc() {
         let _ = write!(h, "<tr><th>{}</th><td>{}</td></tr>", esc(&k), esc(&v));
     }

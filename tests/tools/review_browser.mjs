@@ -1,14 +1,16 @@
 // Drives the review page in headless Chromium (Debian's chromium, through playwright-core):
-//   node tests/tools/review_browser.mjs BASE_URL SHOTS_DIR CACHE FAILED_SCAN
+//   node tests/tools/review_browser.mjs BASE_URL SHOTS_DIR CACHE FAILED_SCAN [TAKE]
 // Checks: the index lists CACHE and the failed scan FAILED_SCAN with its reason; the viewer of
 // CACHE loads its glb without a console error or failed request; moving the jawOpen slider
-// changes the pixels of the region jawOpen moves; the wireframe toggle changes the picture.
+// changes the pixels of the region jawOpen moves; the wireframe toggle changes the picture;
+// with TAKE (a take whose jawOpen rises from 0 to 1), the take loads, its last frame changes the
+// jaw region against its first, the jawOpen slider follows, and play advances the clock.
 // Screenshots go to SHOTS_DIR. Prints one JSON line of measurements; exits 1 on a failed check.
 import { chromium } from 'playwright-core';
 import { mkdirSync } from 'node:fs';
 import { join } from 'node:path';
 
-const [base, shots, cacheName, failedScan] = process.argv.slice(2);
+const [base, shots, cacheName, failedScan, takeName] = process.argv.slice(2);
 if (!failedScan) {
   console.error('usage: review_browser.mjs BASE_URL SHOTS_DIR CACHE FAILED_SCAN');
   process.exit(2);
@@ -92,6 +94,30 @@ try {
   measured.wireframe_changed_fraction = changed(after, await pixels());
   if (!(measured.wireframe_changed_fraction > 0.05)) fail('the wireframe toggle changed nothing');
   await page.screenshot({ path: join(shots, 'viewer-wireframe.png') });
+  await page.locator('#wireframe').uncheck();
+  if (takeName) {
+    const option = page.locator(`#take option[value*="/takes/"][value*="/${takeName}/"]`);
+    if ((await option.count()) !== 1) fail(`the viewer does not offer the take ${takeName}`);
+    await page.locator('#take').selectOption(await option.getAttribute('value'));
+    await page.waitForFunction(() => window.rigsynthViewer.take.ready || window.rigsynthViewer.take.error, null, { timeout: 60000 });
+    const t = await page.evaluate(() => ({ error: window.rigsynthViewer.take.error, duration: window.rigsynthViewer.take.duration, frames: window.rigsynthViewer.take.frames }));
+    if (t.error) fail(`the take failed: ${t.error}`);
+    measured.take_frames = t.frames;
+    await page.evaluate(() => window.rigsynthViewer.setTime(0));
+    const first = await pixels();
+    await page.evaluate((d) => window.rigsynthViewer.setTime(d), t.duration);
+    measured.take_changed_fraction = changed(first, await pixels());
+    if (!(measured.take_changed_fraction > 0.05)) fail(`the take's last frame changed ${measured.take_changed_fraction} of the jaw region`);
+    measured.take_jaw_slider = Number(await page.locator('input[data-shape="jawOpen"]').inputValue());
+    if (!(measured.take_jaw_slider > 0.95)) fail(`the jawOpen slider shows ${measured.take_jaw_slider} at the take's end`);
+    await page.screenshot({ path: join(shots, 'viewer-take-end.png') });
+    await page.evaluate(() => window.rigsynthViewer.setTime(0));
+    await page.locator('#play').click();
+    await page.waitForTimeout(400);
+    measured.take_clock = await page.locator('#clock').innerText();
+    if (measured.take_clock.startsWith('0.00 ')) fail(`play did not advance the clock (${measured.take_clock})`);
+    await page.locator('#play').click();
+  }
   if (problems.length) fail(`problems:\n  ${problems.join('\n  ')}`);
 } finally {
   await browser.close();

@@ -1,9 +1,12 @@
 // rigsynth review page: the 3D viewer of one cache's glb (three.js, vendored in
 // src/review/assets/three, MIT). Orbit, a slider per shape grouped by region, the neutral/shape
-// toggle, wireframe. Written by hand for rigsynth: no framework, one module.
+// toggle, wireframe, and the cache's takes (rigsynth animate) played: the take's glb holds the
+// same mesh with a glTF animation of the morph weights, whose keyframes drive the sliders.
+// Written by hand for rigsynth: no framework, one module.
 //
 // For the browser test (tests/browser/review.mjs) it exposes window.rigsynthViewer: `ready`,
-// `names`, `error`, and `regionPixels(name)`, the RGBA pixels of the screen rectangle the
+// `names`, `error`, `take` (the loaded take: `ready`, `duration`, `frames`, `error`),
+// `setTime(seconds)`, and `regionPixels(name)`, the RGBA pixels of the screen rectangle the
 // shape's moving vertices cover (so a test can see that a slider changes the mouth).
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
@@ -125,6 +128,96 @@ state.regionPixels = (rect) => {
   g.drawImage(renderer.domElement, rect.x, rect.y, rect.width, rect.height, 0, 0, rect.width, rect.height);
   return Array.from(g.getImageData(0, 0, rect.width, rect.height).data);
 };
+
+// Takes: the selected take's weight track, sampled linearly (as glTF's LINEAR sampler) at the
+// clock's time; the sliders follow.
+const take = { ready: false, error: null, duration: 0, frames: 0, times: null, values: null, playing: false };
+state.take = take;
+const takeSelect = document.getElementById('take');
+const playButton = document.getElementById('play');
+const timeInput = document.getElementById('time');
+const clock = document.getElementById('clock');
+
+function setTime(t) {
+  if (!take.ready) return;
+  const { times, values } = take;
+  const n = weights.length;
+  const tt = Math.min(Math.max(t, times[0]), times[times.length - 1]);
+  let i = 0;
+  while (i + 1 < times.length - 1 && times[i + 1] <= tt) i++;
+  const j = Math.min(i + 1, times.length - 1);
+  const f = j === i || times[j] === times[i] ? 0 : (tt - times[i]) / (times[j] - times[i]);
+  document.querySelectorAll('input[data-shape]').forEach((input) => {
+    const k = state.names.indexOf(input.dataset.shape);
+    if (k < 0 || k >= n) return;
+    weights[k] = (1 - f) * values[i * n + k] + f * values[j * n + k];
+    input.value = String(weights[k]);
+    input.nextSibling.textContent = weights[k].toFixed(2);
+  });
+  timeInput.value = String(take.duration > 0 ? tt / take.duration : 0);
+  clock.textContent = `${tt.toFixed(2)} / ${take.duration.toFixed(2)} s`;
+  render();
+}
+state.setTime = setTime;
+
+let started = 0;
+function tick(now) {
+  if (!take.playing) return;
+  const t = ((now - started) / 1000) % (take.duration || 1);
+  setTime(t);
+  requestAnimationFrame(tick);
+}
+
+if (takeSelect) {
+  takeSelect.addEventListener('change', () => {
+    take.ready = false;
+    take.playing = false;
+    playButton.textContent = 'play';
+    playButton.disabled = true;
+    timeInput.disabled = true;
+    if (!takeSelect.value) return;
+    new GLTFLoader().load(
+      takeSelect.value,
+      (gltf) => {
+        const clip = gltf.animations[0];
+        const track = clip && clip.tracks.find((t) => t.name.endsWith('.morphTargetInfluences'));
+        if (!track || track.values.length !== track.times.length * weights.length) {
+          take.error = 'the take has no weights animation for this rig';
+          clock.textContent = take.error;
+          return;
+        }
+        take.times = track.times;
+        take.values = track.values;
+        take.frames = track.times.length;
+        take.duration = track.times[track.times.length - 1];
+        take.error = null;
+        take.ready = true;
+        playButton.disabled = false;
+        timeInput.disabled = false;
+        setTime(0);
+      },
+      undefined,
+      (err) => {
+        take.error = String(err && err.message ? err.message : err);
+        clock.textContent = `cannot load the take: ${take.error}`;
+        console.error(take.error);
+      },
+    );
+  });
+  playButton.addEventListener('click', () => {
+    take.playing = !take.playing;
+    playButton.textContent = take.playing ? 'pause' : 'play';
+    if (take.playing) {
+      started = performance.now() - Number(timeInput.value) * take.duration * 1000;
+      requestAnimationFrame(tick);
+    }
+  });
+  timeInput.addEventListener('input', () => {
+    take.playing = false;
+    playButton.textContent = 'play';
+    setTime(Number(timeInput.value) * take.duration);
+  });
+}
 
 document.getElementById('neutral').addEventListener('change', (e) => {
   showNeutral = e.target.checked;

@@ -99,30 +99,32 @@ impl Site {
             let found = percent_decode(rest).and_then(|rest| {
                 let (name, rest) = rest.split_once('/')?;
                 let (take, file) = rest.split_once('/')?;
-                let at = catalog::known_take_file(&self.out, name, take, file)?;
-                crate::confine::read_regular(&at, crate::confine::MAX_MESH_BYTES)
-                    .ok()
-                    .map(|b| (file.to_string(), b))
+                Some((file.to_string(), catalog::known_take_file(&self.out, name, take, file)?))
             });
-            return Some(match found {
-                Some((file, body)) => Reply::ok(content_type(&file), body),
-                None => Reply::not_found(path),
-            });
+            return Some(file_reply(path, found));
         }
         if let Some(rest) = path.strip_prefix("/files/") {
             let found = percent_decode(rest).and_then(|rest| {
                 let (name, file) = rest.split_once('/')?;
-                let at = catalog::known_file(&self.out, name, file)?;
-                crate::confine::read_regular(&at, crate::confine::MAX_MESH_BYTES)
-                    .ok()
-                    .map(|b| (file.to_string(), b))
+                Some((file.to_string(), catalog::known_file(&self.out, name, file)?))
             });
-            return Some(match found {
-                Some((file, body)) => Reply::ok(content_type(&file), body),
-                None => Reply::not_found(path),
-            });
+            return Some(file_reply(path, found));
         }
         None
+    }
+}
+
+/// The reply for a known file `(name, path on disk)` (read as a regular file of bounded size),
+/// or 404 for `path` when there is none or it cannot be read.
+fn file_reply(path: &str, found: Option<(String, PathBuf)>) -> Reply {
+    let body = found.and_then(|(file, at)| {
+        crate::confine::read_regular(&at, crate::confine::MAX_MESH_BYTES)
+            .ok()
+            .map(|b| (file, b))
+    });
+    match body {
+        Some((file, body)) => Reply::ok(content_type(&file), body),
+        None => Reply::not_found(path),
     }
 }
 

@@ -77,6 +77,23 @@ pub struct UsdLayout {
     pub meters_per_unit: f64,
 }
 
+impl UsdLayout {
+    /// The prim paths and blend shape names of the stage of `data` whose SkelRoot `name` names
+    /// (`sparse_shapes` is 0: the writer counts them).
+    pub(crate) fn plan(data: &CacheData<'_>, name: &str) -> UsdLayout {
+        let root = usd_identifier(name);
+        UsdLayout {
+            root: format!("/{root}"),
+            mesh: format!("/{root}/Face"),
+            skeleton: format!("/{root}/Skel"),
+            animation: format!("/{root}/Anim"),
+            blend_shapes: usd_identifiers(&data.names),
+            sparse_shapes: 0,
+            meters_per_unit: data.meters_per_unit(),
+        }
+    }
+}
+
 impl ManifestSection for UsdLayout {
     fn record(self: Box<Self>, manifest: &mut Manifest) {
         manifest.usd = Some(*self);
@@ -224,15 +241,16 @@ pub(crate) fn shape_vertices(data: &CacheData<'_>, s: usize) -> (bool, Vec<usize
 fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Result<UsdLayout> {
     let mesh = data.mesh();
     let ns = data.n_shapes();
-    let root = usd_identifier(name);
-    let shapes = usd_identifiers(&data.names);
-    let mpu = data.meters_per_unit();
-    let (root_path, skel_path, anim_path, mesh_path) = (
-        format!("/{root}"),
-        format!("/{root}/Skel"),
-        format!("/{root}/Anim"),
-        format!("/{root}/Face"),
-    );
+    let UsdLayout {
+        root: root_path,
+        mesh: mesh_path,
+        skeleton: skel_path,
+        animation: anim_path,
+        blend_shapes: shapes,
+        meters_per_unit: mpu,
+        ..
+    } = UsdLayout::plan(data, name);
+    let root = root_path[1..].to_string();
 
     writeln!(w, "#usda 1.0")?;
     writeln!(w, "(")?;

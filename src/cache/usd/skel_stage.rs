@@ -13,7 +13,7 @@ use std::io::{self, Seek, Write};
 
 use super::crate_writer::{CrateWriter, SpecType, Specifier, Value, Variability};
 use crate::cache::data::CacheData;
-use crate::cache::formats::usda::{shape_vertices, usd_identifier, usd_identifiers, UsdLayout};
+use crate::cache::formats::usda::{shape_vertices, UsdLayout};
 use crate::cache::CACHE_FORMAT;
 
 const IDENTITY: [f64; 16] = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
@@ -66,15 +66,16 @@ fn relationship(cw: &mut CrateWriter<impl Write + Seek>, path: &str, targets: Ve
 pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_>, name: &str) -> io::Result<UsdLayout> {
     let mesh = data.mesh();
     let ns = data.n_shapes();
-    let root = usd_identifier(name);
-    let shapes = usd_identifiers(&data.names);
-    let mpu = data.meters_per_unit();
-    let (root_path, skel_path, anim_path, mesh_path) = (
-        format!("/{root}"),
-        format!("/{root}/Skel"),
-        format!("/{root}/Anim"),
-        format!("/{root}/Face"),
-    );
+    let UsdLayout {
+        root: root_path,
+        mesh: mesh_path,
+        skeleton: skel_path,
+        animation: anim_path,
+        blend_shapes: shapes,
+        meters_per_unit: mpu,
+        ..
+    } = UsdLayout::plan(data, name);
+    let root = root_path[1..].to_string();
     let uniform = Variability::Uniform;
     let varying = Variability::Varying;
 

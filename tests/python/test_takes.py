@@ -8,13 +8,17 @@
   shapes from the cache's OBJs;
 - every take's .glb: the Khronos glTF validator reports 0 errors and 0 warnings, and the
   animation's sampler at those frames, applied to the glb's morph targets (sparse accessors
-  included), gives the same points (in metres) as the weighted shapes.
+  included), gives the same points (in metres) as the weighted shapes;
+- where Blender is installed: its glTF importer makes one curve per driven shape key, keyed with
+  the take's weights.
 """
 
 import csv
 import json
 import os
+import shutil
 import struct
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -177,3 +181,52 @@ def read_accessor_uint(doc, bin_chunk, index):
     v = doc["bufferViews"][a["bufferView"]]
     base = v.get("byteOffset", 0) + a.get("byteOffset", 0)
     return [struct.unpack_from("<I", bin_chunk, base + 4 * i) for i in range(a["count"])]
+
+
+BLENDER_TAKE_SCRIPT = """
+import bpy, json, sys
+import numpy
+if not hasattr(numpy, "bool"):
+    numpy.bool = bool  # Debian bookworm: Blender 3.4.1's glTF importer uses np.bool, gone in numpy 1.24
+path = sys.argv[sys.argv.index("--") + 1]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=path)
+curves = {}
+for key in bpy.data.shape_keys:
+    action = key.animation_data and key.animation_data.action
+    for fc in (action.fcurves if action else []):
+        if fc.data_path.startswith('key_blocks["') and fc.data_path.endswith('"].value'):
+            name = fc.data_path[len('key_blocks["') : -len('"].value')]
+            curves[name] = [p.co[1] for p in fc.keyframe_points]
+print("RIGSYNTH_TAKE_CURVES " + json.dumps(curves))
+"""
+
+
+@needs_takes
+@pytest.mark.skipif(shutil.which("blender") is None, reason="blender is not installed (apt-get install blender)")
+@pytest.mark.parametrize("take", TAKES, ids=_id)
+def test_blender_imports_the_take_as_shape_key_curves(take, tmp_path):
+    """Blender's glTF importer turns the take's animation into one curve per shape key whose keys
+    are the take's weights."""
+    report = json.loads(take.read_text(encoding="utf-8"))
+    script = tmp_path / "take.py"
+    script.write_text(BLENDER_TAKE_SCRIPT, encoding="utf-8")
+    glb = take.parent / f"{report['take']}.glb"
+    run = subprocess.run(
+        [shutil.which("blender"), "--background", "--factory-startup", "--python", str(script), "--", str(glb)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    line = next((l for l in run.stdout.splitlines() if l.startswith("RIGSYNTH_TAKE_CURVES ")), None)
+    assert line is not None, run.stdout[-2000:]
+    curves = json.loads(line.split(" ", 1)[1])
+    rows = source_weights(report)
+    for col in report["mapping"]:
+        for shape in col["shapes"]:
+            assert shape in curves, (shape, sorted(curves))
+            keys = curves[shape]
+            assert len(keys) == report["frames"], (shape, len(keys))
+            for k in frames_to_check(report):
+                assert abs(keys[k] - rows[k][col["column"]]) < 1e-6, (shape, k, keys[k])

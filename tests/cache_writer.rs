@@ -821,3 +821,35 @@ fn truncated_or_corrupted_files_are_rejected_by_readers() {
     std::fs::write(out.dir.join("t.glb"), &bad).unwrap();
     assert!(verify_cache(&out.dir).is_err());
 }
+
+#[test]
+fn usdz_alone_packages_the_same_crate_file_as_usdc_writes() {
+    // Without usdc the package's layer is built in memory: it must be the very bytes the usdc
+    // format writes (the crate writer is deterministic), with the preview after it.
+    let tmp = tempfile::tempdir().unwrap();
+    let rig = grid_rig(6, true);
+    let mut both = CacheRequest::new("both");
+    both.formats = CacheFormat::parse_list("usdc,preview").unwrap();
+    write_cache(tmp.path(), &rig, &both).unwrap();
+    let mut alone = CacheRequest::new("both");
+    alone.formats = CacheFormat::parse_list("usdz,preview").unwrap();
+    let other = tmp.path().join("other");
+    write_cache(&other, &rig, &alone).unwrap();
+    let usdc = std::fs::read(tmp.path().join("both/both.usdc")).unwrap();
+    assert_eq!(&usdc[..8], b"PXR-USDC");
+    let usdz = std::fs::read(other.join("both/both.usdz")).unwrap();
+    // The first local header: "PK\3\4", name length at 26, extra length at 28, data after.
+    assert_eq!(&usdz[..4], b"PK\x03\x04");
+    let name_len = u16::from_le_bytes([usdz[26], usdz[27]]) as usize;
+    let extra_len = u16::from_le_bytes([usdz[28], usdz[29]]) as usize;
+    assert_eq!(&usdz[30..30 + name_len], b"both.usdc");
+    let start = 30 + name_len + extra_len;
+    assert_eq!(start % 64, 0, "the layer's data is 64-byte aligned");
+    assert_eq!(&usdz[start..start + usdc.len()], &usdc[..], "the packaged layer is the usdc");
+    let png = std::fs::read(other.join("both/preview.png")).unwrap();
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(&usdz[..])).unwrap();
+    assert_eq!(zip.len(), 2, "the usdc and the preview");
+    let mut packaged = Vec::new();
+    std::io::Read::read_to_end(&mut zip.by_name("preview.png").unwrap(), &mut packaged).unwrap();
+    assert_eq!(packaged, png, "the preview is packaged");
+}

@@ -203,6 +203,10 @@ fn a_json_take_drives_an_arkit_named_cache_and_a_rerun_replaces_it() {
     )
     .unwrap();
     let takes = f.root.join("takes");
+    // What a killed run left (pid 4194000 runs nowhere): cleared by the next run of that take.
+    let stale = takes.join(".keyed-apple.tmp-4194000");
+    std::fs::create_dir_all(&stale).unwrap();
+    std::fs::write(stale.join("keyed-apple.glb"), b"half").unwrap();
     for _ in 0..2 {
         ok(&[
             "-q",
@@ -217,6 +221,7 @@ fn a_json_take_drives_an_arkit_named_cache_and_a_rerun_replaces_it() {
             "keyed-apple",
         ]);
     }
+    assert!(!stale.exists(), "the killed run's temporary folder is cleared");
     let dir = takes.join("keyed-apple");
     let r = report(&dir);
     assert_eq!(r["fps"], 24.0);

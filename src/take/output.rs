@@ -88,6 +88,31 @@ fn write_err(path: &Path) -> impl Fn(std::io::Error) -> TakeError + '_ {
     }
 }
 
+/// Clears what a killed run writing take `name` left in `takes`: its temporary folders
+/// `.<name>.tmp-<pid>` (removed) and a replaced folder `.<name>.old-<pid>` (put back when the
+/// take is missing, else removed), for pids no longer running on this host.
+fn clear_leftovers(takes: &Path, name: &str, final_dir: &Path) {
+    let Ok(entries) = fs::read_dir(takes) else { return };
+    for e in entries.filter_map(|e| e.ok()) {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = atomic::temp_pid(&file) else { continue };
+        let ours = file
+            .strip_prefix('.')
+            .and_then(|f| f.strip_prefix(name))
+            .is_some_and(|rest| rest == format!(".tmp-{pid}") || rest == format!(".old-{pid}"));
+        if !ours || atomic::alive(pid) {
+            continue;
+        }
+        let path = e.path();
+        let restored = file.contains(".old-") && !final_dir.exists() && fs::rename(&path, final_dir).is_ok();
+        if !restored {
+            if let Err(err) = fs::remove_dir_all(&path) {
+                tracing::warn!(path = %path.display(), error = %err, "take: could not remove a killed run's leftover");
+            }
+        }
+    }
+}
+
 /// Writes the take folder `takes_dir/<name>/` for `take` over the cache `cache_dir`; returns its
 /// report (also written as `take.json`) and the folder.
 pub fn write_take(take: &Take, name: &str, cache_dir: &Path, takes_dir: &Path) -> Result<(TakeReport, PathBuf), TakeError> {
@@ -125,6 +150,7 @@ pub fn write_take(take: &Take, name: &str, cache_dir: &Path, takes_dir: &Path) -
     fs::create_dir_all(takes_dir).map_err(write_err(takes_dir))?;
     let takes_abs = fs::canonicalize(takes_dir).map_err(write_err(takes_dir))?;
     let final_dir = takes_abs.join(name);
+    clear_leftovers(&takes_abs, name, &final_dir);
     let tmp = takes_abs.join(format!(".{name}.tmp-{}", std::process::id()));
     if fs::symlink_metadata(&tmp).is_ok() {
         fs::remove_dir_all(&tmp).map_err(write_err(&tmp))?;

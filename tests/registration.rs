@@ -958,13 +958,48 @@ fn end_to_end_evaluation_starts_from_raw_scans() {
         landmark_names: Some(Vec::new()),
         ..RawScanSettings::default()
     });
-    match evaluate_from(&f.model, &f.ds, &[f.ds.identities[HELD].clone()], &methods, &settings, &[], &none) {
-        Ok((r, _)) => {
-            let e = &r.registration.unwrap().identities[0];
-            assert_eq!((e.landmarks, e.init.as_str()), (0, "automatic"));
-            assert!(e.init_confidence.is_some_and(|c| c > 0.0 && c <= 1.0), "{e:?}");
-        }
-        // Without landmarks an unsure automatic alignment is refused: an error naming the identity.
+    // Without landmarks an unsure automatic alignment is refused: that identity's failure,
+    // reported (block and warnings) and left out, while the others are evaluated.
+    let ids = [f.ds.identities[0].clone(), f.ds.identities[HELD].clone()];
+    let (r, _) = evaluate_from(&f.model, &f.ds, &ids, &methods, &settings, &[], &none).unwrap();
+    let reg = r.registration.as_ref().unwrap();
+    eprintln!("without landmarks: registered {:?}, refused {:?}", reg.identities, reg.failures);
+    assert_eq!(reg.identities.len() + reg.failures.len(), 2);
+    for e in &reg.identities {
+        assert_eq!((e.landmarks, e.init.as_str()), (0, "automatic"));
+        assert!(e.init_confidence.is_some_and(|c| c > 0.0 && c <= 1.0), "{e:?}");
+    }
+    let evaluated: Vec<&String> = reg.identities.iter().map(|e| &e.identity).collect();
+    assert_eq!(
+        r.identities.iter().collect::<Vec<_>>(),
+        evaluated,
+        "the report's identities are the registered ones"
+    );
+    for fail in &reg.failures {
+        assert!(fail.error.contains(&fail.identity), "{fail:?}");
+        assert!(!r.identities.contains(&fail.identity));
+        assert!(
+            r.warnings.iter().any(|w| w.contains(&fail.identity) && w.contains("left out")),
+            "{:?}",
+            r.warnings
+        );
+    }
+    // All refused: the evaluation has nothing to report and fails, naming the identity.
+    let hopeless = NeutralInput::RawScans(RawScanSettings {
+        landmark_names: Some(Vec::new()),
+        noise_mm: 40.0,
+        ..RawScanSettings::default()
+    });
+    match evaluate_from(
+        &f.model,
+        &f.ds,
+        &[f.ds.identities[HELD].clone()],
+        &methods,
+        &settings,
+        &[],
+        &hopeless,
+    ) {
         Err(e) => assert!(e.to_string().contains(&f.ds.identities[HELD]), "{e}"),
+        Ok((r, _)) => panic!("a 40 mm-noise scan without landmarks was registered: {:?}", r.registration),
     }
 }

@@ -104,6 +104,19 @@ pub struct RegistrationSummary {
     pub simulated: Option<RawScanSettings>,
     /// Per identity, in the report's order.
     pub identities: Vec<RegistrationEntry>,
+    /// The identities whose raw scan registration refused (left out of the evaluation, named in
+    /// the report's `warnings` too), in evaluation order. Absent in older reports.
+    #[serde(default)]
+    pub failures: Vec<RegistrationFailure>,
+}
+
+/// An identity whose raw scan could not be registered.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RegistrationFailure {
+    /// The identity.
+    pub identity: String,
+    /// Why (the registration's error, naming the identity).
+    pub error: String,
 }
 
 impl RegistrationSummary {
@@ -117,6 +130,7 @@ impl RegistrationSummary {
             seconds: mean(|e| e.seconds),
             simulated,
             identities,
+            failures: Vec::new(),
         }
     }
 }

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::dataset::Dataset;
 use crate::eval::metrics::{Evaluator, ShapeErrors};
-use crate::eval::raw::{register_scan, simulate_scan, RawScanSettings, RegistrationSummary};
+use crate::eval::raw::{register_scan, simulate_scan, RawScanSettings, RegistrationFailure, RegistrationSummary};
 use crate::eval::report::{Accumulator, EvalReport};
 use crate::model::Model;
 use crate::synth::{synthesize_expression, ModelContext, TargetContext};
@@ -171,6 +171,7 @@ pub fn evaluate_from(
         }
     }
     let mut registrations = Vec::new();
+    let (mut failures, mut first_failure, mut evaluated) = (Vec::new(), None, Vec::new());
     let task = crate::progress::Task::begin("evaluating identities", identities.len());
     for (k, (id, &i)) in identities.iter().zip(&id_idx).enumerate() {
         let t0 = Instant::now();
@@ -181,10 +182,26 @@ pub fn evaluate_from(
             NeutralInput::Clean => (neutral.clone(), None),
             NeutralInput::RawScans(s) => {
                 let scan = simulate_scan(model, &ds.template, &neutral, k as u64, s);
-                let (registered, entry) = register_scan(model, ds, id, &scan, &neutral).map_err(|source| EvalError::Register {
-                    identity: id.clone(),
-                    source,
-                })?;
+                let (registered, entry) = match register_scan(model, ds, id, &scan, &neutral) {
+                    Ok(r) => r,
+                    Err(source) => {
+                        // A refused registration (an unsure automatic alignment, a failed
+                        // gate) is this identity's failure: reported, and the others go on.
+                        let e = EvalError::Register {
+                            identity: id.clone(),
+                            source,
+                        };
+                        tracing::warn!("{e}: left out of the evaluation");
+                        failures.push(RegistrationFailure {
+                            identity: id.clone(),
+                            error: e.to_string(),
+                        });
+                        warnings.push(format!("{e}: left out of the evaluation"));
+                        first_failure.get_or_insert(e);
+                        task.inc();
+                        continue;
+                    }
+                };
                 tracing::info!(identity = %id, vertex_error_mm = entry.vertex_error_mm, surface_error_mm = entry.surface_error_mm, "registered its raw scan");
                 registrations.push(entry);
                 (registered.points, Some(scan.to_dataset))
@@ -245,20 +262,29 @@ pub fn evaluate_from(
             }
         }
         tracing::info!(identity = %id, seconds = t0.elapsed().as_secs_f64(), "evaluated");
+        evaluated.push(id.clone());
         task.inc();
     }
     drop(task);
+    if evaluated.is_empty() {
+        if let Some(e) = first_failure {
+            return Err(e);
+        }
+    }
     kept.sort_by_key(|k| keep.iter().position(|(i, e)| *i == k.identity && *e == k.expression));
     let report = EvalReport {
         methods: acc.iter().map(|(m, a)| (m.name().to_string(), a.finish())).collect(),
-        identities: identities.to_vec(),
+        identities: evaluated,
         expressions: evaluated_expressions.into_iter().map(|x| x.2).collect(),
         model: model.info.id(),
         seconds,
         warnings,
         registration: match input {
             NeutralInput::Clean => None,
-            NeutralInput::RawScans(s) => Some(RegistrationSummary::new(Some(s.clone()), registrations)),
+            NeutralInput::RawScans(s) => Some(RegistrationSummary {
+                failures,
+                ..RegistrationSummary::new(Some(s.clone()), registrations)
+            }),
         },
     };
     Ok((report, kept))

@@ -496,7 +496,7 @@ def test_usda_with_broken_binding_fails(tmp_path):
 # elsewhere: tests/run.sh does not install it, ~70 s of apt)
 
 BLENDER = shutil.which("blender")
-BLENDER_SCRIPT = """
+BLENDER_IMPORT = """
 import bpy, json, sys
 import numpy
 if not hasattr(numpy, "bool"):
@@ -504,11 +504,32 @@ if not hasattr(numpy, "bool"):
 path = sys.argv[sys.argv.index("--") + 1]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath=path)
+"""
+
+
+def blender_report(glb, body, tmp_path):
+    """Runs Blender in the background: imports `glb`, then runs `body`, which prints one line
+    `RIGSYNTH_RESULT <json>`; returns that JSON."""
+    script = tmp_path / "blender_check.py"
+    script.write_text(BLENDER_IMPORT + body, encoding="utf-8")
+    run = subprocess.run(
+        [BLENDER, "--background", "--factory-startup", "--python", str(script), "--", str(glb)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    line = next((l for l in run.stdout.splitlines() if l.startswith("RIGSYNTH_RESULT ")), None)
+    assert line is not None, run.stdout[-2000:]
+    return json.loads(line.split(" ", 1)[1])
+
+
+SHAPE_KEYS = """
 keys = {}
 for ob in bpy.data.objects:
     if ob.type == "MESH" and ob.data.shape_keys:
         keys[ob.name] = [k.name for k in ob.data.shape_keys.key_blocks]
-print("RIGSYNTH_SHAPE_KEYS " + json.dumps(keys))
+print("RIGSYNTH_RESULT " + json.dumps(keys))
 """
 
 
@@ -518,18 +539,7 @@ print("RIGSYNTH_SHAPE_KEYS " + json.dumps(keys))
 def test_blender_imports_the_shape_keys_by_name(glb, tmp_path):
     """The ICT- and the ARKit-named cache of tests/conventions.rs: Blender's glTF importer makes one
     shape key per morph target, with the cache's names."""
-    script = tmp_path / "keys.py"
-    script.write_text(BLENDER_SCRIPT, encoding="utf-8")
-    run = subprocess.run(
-        [BLENDER, "--background", "--factory-startup", "--python", str(script), "--", str(glb)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-    line = next((l for l in run.stdout.splitlines() if l.startswith("RIGSYNTH_SHAPE_KEYS ")), None)
-    assert line is not None, run.stdout[-2000:]
-    keys = json.loads(line.split(" ", 1)[1])
+    keys = blender_report(glb, SHAPE_KEYS, tmp_path)
     assert len(keys) == 1, keys
     (names,) = keys.values()
     want = [e["name"] for e in manifest_of(glb)["expressions"]]

@@ -18,13 +18,12 @@ import json
 import os
 import shutil
 import struct
-import subprocess
 from pathlib import Path
 
 import pytest
 from pxr import Usd, UsdGeom, UsdSkel, Vt
 
-from test_caches import find_skinned_mesh, glb_json, read_obj_points, run_gltf_validator, validate_stage
+from test_caches import blender_report, find_skinned_mesh, glb_json, read_obj_points, run_gltf_validator, validate_stage
 
 OUT = os.environ.get("RIGSYNTH_CACHE_TEST_OUT", "")
 TAKES = sorted(Path(OUT).glob("takes/*/take.json")) if OUT else []
@@ -183,14 +182,7 @@ def read_accessor_uint(doc, bin_chunk, index):
     return [struct.unpack_from("<I", bin_chunk, base + 4 * i) for i in range(a["count"])]
 
 
-BLENDER_TAKE_SCRIPT = """
-import bpy, json, sys
-import numpy
-if not hasattr(numpy, "bool"):
-    numpy.bool = bool  # Debian bookworm: Blender 3.4.1's glTF importer uses np.bool, gone in numpy 1.24
-path = sys.argv[sys.argv.index("--") + 1]
-bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.ops.import_scene.gltf(filepath=path)
+TAKE_CURVES = """
 curves = {}
 for key in bpy.data.shape_keys:
     action = key.animation_data and key.animation_data.action
@@ -198,7 +190,7 @@ for key in bpy.data.shape_keys:
         if fc.data_path.startswith('key_blocks["') and fc.data_path.endswith('"].value'):
             name = fc.data_path[len('key_blocks["') : -len('"].value')]
             curves[name] = [p.co[1] for p in fc.keyframe_points]
-print("RIGSYNTH_TAKE_CURVES " + json.dumps(curves))
+print("RIGSYNTH_RESULT " + json.dumps(curves))
 """
 
 
@@ -209,19 +201,7 @@ def test_blender_imports_the_take_as_shape_key_curves(take, tmp_path):
     """Blender's glTF importer turns the take's animation into one curve per shape key whose keys
     are the take's weights."""
     report = json.loads(take.read_text(encoding="utf-8"))
-    script = tmp_path / "take.py"
-    script.write_text(BLENDER_TAKE_SCRIPT, encoding="utf-8")
-    glb = take.parent / f"{report['take']}.glb"
-    run = subprocess.run(
-        [shutil.which("blender"), "--background", "--factory-startup", "--python", str(script), "--", str(glb)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-    line = next((l for l in run.stdout.splitlines() if l.startswith("RIGSYNTH_TAKE_CURVES ")), None)
-    assert line is not None, run.stdout[-2000:]
-    curves = json.loads(line.split(" ", 1)[1])
+    curves = blender_report(take.parent / f"{report['take']}.glb", TAKE_CURVES, tmp_path)
     rows = source_weights(report)
     for col in report["mapping"]:
         for shape in col["shapes"]:

@@ -9,7 +9,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use common::cli::{ok, rigsynth, s};
+use common::cli::{ok, procedural_model, rigsynth, s};
 use serde_json::Value;
 
 struct Fixture {
@@ -36,24 +36,7 @@ fn fixture() -> &'static Fixture {
         let src = root.join("takes-src");
         let _ = std::fs::remove_dir_all(&src);
         let _ = std::fs::remove_dir_all(root.join("takes"));
-        let ds = src.join("faces");
-        ok(&[
-            "-q",
-            "dataset",
-            "synth",
-            "--out",
-            s(&ds),
-            "--identities",
-            "6",
-            "--expressions",
-            "12",
-            "--vertices",
-            "1500",
-            "--seed",
-            "11",
-        ]);
-        let model = src.join("faces.rsm");
-        ok(&["-q", "train", "--dataset", s(&ds), "--out", s(&model), "--patches", "12"]);
+        let (ds, model) = procedural_model(&src, 6, 12, 11);
         let neutral = ds.join("id002/neutral.obj");
         let caches = src.join("caches");
         for (name, names, formats) in [("ict", "ict", "glb,usdc,usda,obj"), ("apple", "arkit", "glb,usdc,obj")] {

@@ -34,12 +34,7 @@ const NOT_SHAPES: [(&str, &str); 10] = [
     ("righteyeroll", "an eye rotation, not a blend shape"),
 ];
 
-/// Seconds of a timecode (see the module documentation), `None` when it is not one.
-pub fn parse_timecode(s: &str, fps: f64) -> Option<f64> {
-    timecode_frames(s, fps).map(|f| f / fps)
-}
-
-/// A timecode in frames at `fps` (whole seconds × fps + the frame field, so that the frames of
+/// A timecode (see the module documentation) in frames at `fps` (whole seconds × fps + the frame field, so that the frames of
 /// timecodes an hour in stay exact integers and their differences exact).
 fn timecode_frames(s: &str, fps: f64) -> Option<f64> {
     let fields: Vec<&str> = s.trim().split(':').collect();
@@ -187,12 +182,12 @@ mod tests {
 
     #[test]
     fn timecodes() {
-        assert_eq!(parse_timecode("00:00:01:30", 60.0), Some(1.5));
-        assert_eq!(parse_timecode("01:02:03:06.5", 10.0), Some(3723.65));
-        assert_eq!(parse_timecode("00:01:02.25", 60.0), Some(62.25));
-        assert_eq!(parse_timecode("2.5", 60.0), Some(2.5));
+        assert_eq!(timecode_frames("00:00:01:30", 60.0), Some(90.0));
+        assert_eq!(timecode_frames("01:02:03:06.5", 10.0), Some(37236.5));
+        assert_eq!(timecode_frames("00:01:02.25", 60.0), Some(3735.0));
+        assert_eq!(timecode_frames("2.5", 60.0), Some(150.0));
         for bad in ["", "a", "1:2:3:4:5", "-1", "00:-1:00:00", "nan", "+1", "00:00:0x:00"] {
-            assert_eq!(parse_timecode(bad, 60.0), None, "{bad:?}");
+            assert_eq!(timecode_frames(bad, 60.0), None, "{bad:?}");
         }
     }
 

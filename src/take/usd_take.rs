@@ -12,6 +12,7 @@ use std::io::{self, Write};
 use std::path::Path;
 
 use crate::atomic;
+use crate::cache::formats::usda::usd_string;
 
 /// What the layer needs to know about the cache's stage.
 #[derive(Clone, Debug)]
@@ -43,21 +44,6 @@ fn asset_path(p: &str) -> String {
     }
 }
 
-fn quoted(s: &str) -> String {
-    let mut out = String::from("\"");
-    for c in s.chars() {
-        match c {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            '\n' => out.push_str("\\n"),
-            c if (c as u32) < 0x20 => out.push_str(&format!("\\x{:02x}", c as u32)),
-            c => out.push(c),
-        }
-    }
-    out.push('"');
-    out
-}
-
 /// Writes the take layer to `path` (atomically): `times` in seconds, `weights` one row of the
 /// cache's shape weights per frame, `take` the take's name.
 pub fn write_take_layer(path: &Path, target: &UsdTarget<'_>, take: &str, fps: f64, times: &[f64], weights: &[Vec<f32>]) -> io::Result<()> {
@@ -76,12 +62,12 @@ pub fn write_take_layer(path: &Path, target: &UsdTarget<'_>, take: &str, fps: f6
         writeln!(
             w,
             "        string generator = {}",
-            quoted(&format!("rigsynth {}", env!("CARGO_PKG_VERSION")))
+            usd_string(&format!("rigsynth {}", env!("CARGO_PKG_VERSION")))
         )?;
-        writeln!(w, "        string rigsynthCache = {}", quoted(target.cache))?;
-        writeln!(w, "        string rigsynthTake = {}", quoted(take))?;
+        writeln!(w, "        string rigsynthCache = {}", usd_string(target.cache))?;
+        writeln!(w, "        string rigsynthTake = {}", usd_string(take))?;
         writeln!(w, "    }}")?;
-        writeln!(w, "    defaultPrim = {}", quoted(root))?;
+        writeln!(w, "    defaultPrim = {}", usd_string(root))?;
         writeln!(
             w,
             "    doc = \"A take over a rigsynth rig: the SkelAnimation's blend shape weights over time.\""
@@ -101,7 +87,7 @@ pub fn write_take_layer(path: &Path, target: &UsdTarget<'_>, take: &str, fps: f6
             if depth == 0 {
                 writeln!(w)?;
             }
-            writeln!(w, "{ind}over {}", quoted(prim))?;
+            writeln!(w, "{ind}over {}", usd_string(prim))?;
             writeln!(w, "{ind}{{")?;
         }
         let ind = "    ".repeat(prims.len());

@@ -27,9 +27,9 @@ pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// In `root`: a procedural dataset of `n` identities (4 expressions, 1500 vertices), its model
-/// `faces.rsm`, and the neutrals copied to `scans/id000.obj` …; returns the model and the scans.
-pub fn model_and_scans(root: &Path, n: usize) -> (PathBuf, Vec<PathBuf>) {
+/// In `root`: a procedural dataset `faces/` of `identities` × `expressions` (1500 vertices,
+/// generator seed `seed`) and its model `faces.rsm`; returns both paths.
+pub fn procedural_model(root: &Path, identities: usize, expressions: usize, seed: u64) -> (PathBuf, PathBuf) {
     let ds = root.join("faces");
     let model = root.join("faces.rsm");
     ok(&[
@@ -39,15 +39,22 @@ pub fn model_and_scans(root: &Path, n: usize) -> (PathBuf, Vec<PathBuf>) {
         "--out",
         s(&ds),
         "--identities",
-        &n.to_string(),
+        &identities.to_string(),
         "--expressions",
-        "4",
+        &expressions.to_string(),
         "--vertices",
         "1500",
         "--seed",
-        "5",
+        &seed.to_string(),
     ]);
     ok(&["-q", "train", "--dataset", s(&ds), "--out", s(&model), "--patches", "12"]);
+    (ds, model)
+}
+
+/// In `root`: a procedural dataset of `n` identities (4 expressions, 1500 vertices), its model
+/// `faces.rsm`, and the neutrals copied to `scans/id000.obj` …; returns the model and the scans.
+pub fn model_and_scans(root: &Path, n: usize) -> (PathBuf, Vec<PathBuf>) {
+    let (ds, model) = procedural_model(root, n, 4, 5);
     let scans = root.join("scans");
     std::fs::create_dir_all(&scans).unwrap();
     let good = (0..n)

@@ -161,7 +161,7 @@ pub fn usd_identifiers(names: &[String]) -> Vec<String> {
 }
 
 /// A USD string literal (double-quoted, escaped).
-fn usd_string(s: &str) -> String {
+pub(crate) fn usd_string(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + 2);
     out.push('"');
     for c in s.chars() {
@@ -241,16 +241,10 @@ pub(crate) fn shape_vertices(data: &CacheData<'_>, s: usize) -> (bool, Vec<usize
 fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Result<UsdLayout> {
     let mesh = data.mesh();
     let ns = data.n_shapes();
-    let UsdLayout {
-        root: root_path,
-        mesh: mesh_path,
-        skeleton: skel_path,
-        animation: anim_path,
-        blend_shapes: shapes,
-        meters_per_unit: mpu,
-        ..
-    } = UsdLayout::plan(data, name);
-    let root = root_path[1..].to_string();
+    let plan = UsdLayout::plan(data, name);
+    let (root_path, skel_path, anim_path, mesh_path) = (&plan.root, &plan.skeleton, &plan.animation, &plan.mesh);
+    let (shapes, mpu) = (&plan.blend_shapes, plan.meters_per_unit);
+    let root = &root_path[1..];
 
     writeln!(w, "#usda 1.0")?;
     writeln!(w, "(")?;
@@ -264,7 +258,7 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
     writeln!(w, "        string rigsynthName = {}", usd_string(name))?;
     writeln!(w, "        string rigsynthUnits = {}", usd_string(data.units.as_str()))?;
     writeln!(w, "    }}")?;
-    writeln!(w, "    defaultPrim = {}", usd_string(&root))?;
+    writeln!(w, "    defaultPrim = {}", usd_string(root))?;
     writeln!(
         w,
         "    doc = \"Blendshape rig: one BlendShape per expression; time code k shows shape k.\""
@@ -278,7 +272,7 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
     writeln!(w, ")")?;
     writeln!(w)?;
 
-    writeln!(w, "def SkelRoot {}", usd_string(&root))?;
+    writeln!(w, "def SkelRoot {}", usd_string(root))?;
     writeln!(w, "{{")?;
 
     // Skeleton: one joint at the origin.
@@ -297,7 +291,7 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
     writeln!(w, "    def SkelAnimation \"Anim\"")?;
     writeln!(w, "    {{")?;
     write!(w, "        uniform token[] blendShapes = ")?;
-    write_array(w, &shapes, 8, "        ", |w, s| w.write_all(usd_string(s).as_bytes()))?;
+    write_array(w, shapes, 8, "        ", |w, s| w.write_all(usd_string(s).as_bytes()))?;
     writeln!(w)?;
     writeln!(w, "        float[] blendShapeWeights.timeSamples = {{")?;
     for k in 0..ns {
@@ -355,10 +349,10 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
         "{ind}float[] primvars:skel:jointWeights = [1] (\n{ind}    elementSize = 1\n{ind}    interpolation = \"constant\"\n{ind})"
     )?;
     write!(w, "{ind}uniform token[] skel:blendShapes = ")?;
-    write_array(w, &shapes, 8, ind, |w, s| w.write_all(usd_string(s).as_bytes()))?;
+    write_array(w, shapes, 8, ind, |w, s| w.write_all(usd_string(s).as_bytes()))?;
     writeln!(w)?;
     write!(w, "{ind}rel skel:blendShapeTargets = ")?;
-    write_array(w, &shapes, 4, ind, |w, s| write!(w, "<{mesh_path}/{s}>"))?;
+    write_array(w, shapes, 4, ind, |w, s| write!(w, "<{mesh_path}/{s}>"))?;
     writeln!(w)?;
     writeln!(w, "{ind}rel skel:skeleton = <{skel_path}>")?;
     writeln!(w, "{ind}uniform token subdivisionScheme = \"none\"")?;
@@ -393,15 +387,7 @@ fn write_stage<W: Write>(w: &mut W, data: &CacheData<'_>, name: &str) -> io::Res
     writeln!(w, "    }}")?;
     writeln!(w, "}}")?;
 
-    Ok(UsdLayout {
-        root: root_path,
-        mesh: mesh_path,
-        skeleton: skel_path,
-        animation: anim_path,
-        blend_shapes: shapes,
-        sparse_shapes,
-        meters_per_unit: mpu,
-    })
+    Ok(UsdLayout { sparse_shapes, ..plan })
 }
 
 /// `p` as an `f32` tuple (for `{:?}` printing as a USD `float3`).

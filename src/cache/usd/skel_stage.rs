@@ -66,16 +66,10 @@ fn relationship(cw: &mut CrateWriter<impl Write + Seek>, path: &str, targets: Ve
 pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_>, name: &str) -> io::Result<UsdLayout> {
     let mesh = data.mesh();
     let ns = data.n_shapes();
-    let UsdLayout {
-        root: root_path,
-        mesh: mesh_path,
-        skeleton: skel_path,
-        animation: anim_path,
-        blend_shapes: shapes,
-        meters_per_unit: mpu,
-        ..
-    } = UsdLayout::plan(data, name);
-    let root = root_path[1..].to_string();
+    let plan = UsdLayout::plan(data, name);
+    let (root_path, skel_path, anim_path, mesh_path) = (&plan.root, &plan.skeleton, &plan.animation, &plan.mesh);
+    let (shapes, mpu) = (&plan.blend_shapes, plan.meters_per_unit);
+    let root = &root_path[1..];
     let uniform = Variability::Uniform;
     let varying = Variability::Varying;
 
@@ -90,7 +84,7 @@ pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_
         SpecType::PseudoRoot,
         &[
             ("customLayerData", layer_data),
-            ("defaultPrim", tok(&root)),
+            ("defaultPrim", tok(root)),
             (
                 "documentation",
                 Value::String("Blendshape rig: one BlendShape per expression; time code k shows shape k.".into()),
@@ -101,11 +95,11 @@ pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_
             ("startTimeCode", Value::Double(0.0)),
             ("timeCodesPerSecond", Value::Double(24.0)),
             ("upAxis", tok("Y")),
-            ("primChildren", Value::TokenVector(vec![root.clone()])),
+            ("primChildren", Value::TokenVector(vec![root.to_string()])),
         ],
     )?;
     cw.spec(
-        &root_path,
+        root_path,
         SpecType::Prim,
         &[
             ("specifier", Value::Specifier(Specifier::Def)),
@@ -116,7 +110,7 @@ pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_
 
     // Skeleton: one joint at the origin.
     cw.spec(
-        &skel_path,
+        skel_path,
         SpecType::Prim,
         &[
             ("specifier", Value::Specifier(Specifier::Def)),
@@ -150,7 +144,7 @@ pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_
 
     // Animation: frame k fires shape k.
     cw.spec(
-        &anim_path,
+        anim_path,
         SpecType::Prim,
         &[
             ("specifier", Value::Specifier(Specifier::Def)),
@@ -196,7 +190,7 @@ pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_
         "subdivisionScheme",
     ]);
     cw.spec(
-        &mesh_path,
+        mesh_path,
         SpecType::Prim,
         &[
             ("specifier", Value::Specifier(Specifier::Def)),
@@ -311,13 +305,5 @@ pub fn write_stage<W: Write + Seek>(cw: &mut CrateWriter<W>, data: &CacheData<'_
         }
     }
 
-    Ok(UsdLayout {
-        root: root_path,
-        mesh: mesh_path,
-        skeleton: skel_path,
-        animation: anim_path,
-        blend_shapes: shapes,
-        sparse_shapes,
-        meters_per_unit: mpu,
-    })
+    Ok(UsdLayout { sparse_shapes, ..plan })
 }

@@ -294,9 +294,10 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     for m in [Method::GLOBAL_LOCAL, Method::GLOBAL, Method::TRANSFER] {
         let t = Instant::now();
         let rig = synthesize(&ctx, &neutral, &all, m, &s)?;
+        let total_s = t.elapsed().as_secs_f64();
         methods.insert(
             m.name().to_string(),
-            serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}),
+            serde_json::json!({"total_s": total_s, "stages_s": rig.seconds, "position_error_mm": held_out_error(&ds, ni - 1, &rig)}),
         );
     }
     // What the motion fade and the fold guard cost, in the same process.
@@ -307,14 +308,32 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     };
     let t = Instant::now();
     let rig = synthesize(&ctx, &neutral, &all, Method::GLOBAL_LOCAL, &plain)?;
+    let total_s = t.elapsed().as_secs_f64();
     methods.insert(
         "global-local, fade and guard off".to_string(),
-        serde_json::json!({"total_s": t.elapsed().as_secs_f64(), "stages_s": rig.seconds}),
+        serde_json::json!({"total_s": total_s, "stages_s": rig.seconds, "position_error_mm": held_out_error(&ds, ni - 1, &rig)}),
     );
     Ok(serde_json::to_string(&serde_json::json!({
         "vertices": ds.n_vertices(), "identities": ni - 1, "expressions": ne, "model_context_s": ctx_s,
         "methods": methods, "peak_rss_mib": peak_rss_mib(), "threads": rayon::current_num_threads(),
     }))?)
+}
+
+/// Mean vertex distance (mm) of the rig's non-neutral shapes to the held-out identity `id`'s
+/// true shapes, so that a speed-up shows in the same run whether it changed the result.
+fn held_out_error(ds: &rigsynth::dataset::Dataset, id: usize, rig: &rigsynth::synth::Rig) -> f64 {
+    let (mut sum, mut count) = (0.0, 0usize);
+    for shape in &rig.shapes {
+        let Some(e) = ds.expressions.iter().position(|n| *n == shape.name) else { continue };
+        if e == ds.neutral {
+            continue;
+        }
+        for (p, q) in shape.points.iter().zip(ds.shape_points(id, e)) {
+            sum += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+            count += 1;
+        }
+    }
+    sum / count.max(1) as f64
 }
 
 /// Peak resident memory (VmHWM, MiB) of process `pid`, while it runs.

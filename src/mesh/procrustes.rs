@@ -197,22 +197,62 @@ pub fn procrustes(src: &[[f64; 3]], dst: &[[f64; 3]], weights: Option<&[f64]>, m
         }
         var_src += wj * (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
     }
-    if var_src <= f64::EPSILON * wsum * (1.0 + cs.iter().map(|c| c * c).sum::<f64>()) {
-        return Err(ProcrustesError::Degenerate);
+    PointMoments {
+        count: active,
+        weight: wsum,
+        src_centroid: cs,
+        dst_centroid: cd,
+        covariance: cov,
+        src_variance: var_src,
     }
-    let (rotation, trace_ds) = rotation_from_covariance(&cov)?;
-    let scale = match motion {
-        Motion::Rigid => 1.0,
-        Motion::Similarity => (trace_ds / var_src).max(f64::MIN_POSITIVE),
-    };
-    let mut t = Similarity {
-        scale,
-        rotation,
-        translation: [0.0; 3],
-    };
-    let rc = t.apply_vector(cs);
-    t.translation = [cd[0] - rc[0], cd[1] - rc[1], cd[2] - rc[2]];
-    Ok(t)
+    .transform(motion)
+}
+
+/// The weighted first and second moments of a correspondence set that Procrustes needs, so
+/// that callers holding them in closed form (sums over many points kept per set, as the local
+/// solve does) need not list the points.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointMoments {
+    /// Number of points with positive weight.
+    pub count: usize,
+    /// `W = Σ_j w_j`.
+    pub weight: f64,
+    /// `c_s = Σ_j w_j src_j / W`.
+    pub src_centroid: [f64; 3],
+    /// `c_d = Σ_j w_j dst_j / W`.
+    pub dst_centroid: [f64; 3],
+    /// `Σ = Σ_j w_j (dst_j − c_d)(src_j − c_s)ᵀ`, row-major (`[r][c]`: dst coordinate `r`,
+    /// src coordinate `c`).
+    pub covariance: [[f64; 3]; 3],
+    /// `Σ_j w_j ‖src_j − c_s‖²`.
+    pub src_variance: f64,
+}
+
+impl PointMoments {
+    /// The transform of [`procrustes`] for point sets with these moments.
+    pub fn transform(&self, motion: Motion) -> Result<Similarity, ProcrustesError> {
+        if self.count < 3 {
+            return Err(ProcrustesError::TooFewPoints(self.count));
+        }
+        let (cs, cd) = (self.src_centroid, self.dst_centroid);
+        let var_src = self.src_variance;
+        if !(var_src > f64::EPSILON * self.weight * (1.0 + cs.iter().map(|c| c * c).sum::<f64>())) {
+            return Err(ProcrustesError::Degenerate);
+        }
+        let (rotation, trace_ds) = rotation_from_covariance(&self.covariance)?;
+        let scale = match motion {
+            Motion::Rigid => 1.0,
+            Motion::Similarity => (trace_ds / var_src).max(f64::MIN_POSITIVE),
+        };
+        let mut t = Similarity {
+            scale,
+            rotation,
+            translation: [0.0; 3],
+        };
+        let rc = t.apply_vector(cs);
+        t.translation = [cd[0] - rc[0], cd[1] - rc[1], cd[2] - rc[2]];
+        Ok(t)
+    }
 }
 
 /// The rotation `R = U · diag(1, 1, det(U V^T)) · V^T` maximising `tr(R^T Σ)` for the 3 × 3

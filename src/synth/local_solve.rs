@@ -23,12 +23,52 @@
 use std::sync::OnceLock;
 
 use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::BlockStructure;
 use faer::{Accum, Mat, Par};
 use rayon::prelude::*;
 
-use crate::mesh::procrustes::{procrustes, Motion, Similarity};
+use crate::mesh::procrustes::Similarity;
 use crate::model::patches::PatchLayout;
 use crate::sparse::{SparseError, SpdPattern};
+use crate::synth::patch_moments::{position_energy, position_rhs, rigid_with, RestMoments, ShapeMoments, TargetMoments};
+
+/// The shapes at one coefficient state, as far as a round uses them.
+struct ShapeState {
+    /// Per patch, the sums over its constrained vertices.
+    moments: Vec<ShapeMoments>,
+    /// Per patch, its local points at its sample rows.
+    samples: Vec<Vec<[f64; 3]>>,
+}
+
+/// One patch's rest points and basis rows at a subset of its local vertices.
+struct SampleRows {
+    /// `3 · |locals|` rest coordinates (the patch's sampled local vertices, sorted, unique).
+    mean: Vec<f64>,
+    /// `3 · |locals| × n` basis rows.
+    rows: Mat<f64>,
+}
+
+impl SampleRows {
+    fn new(patch: &PatchModel, locals: Vec<u32>) -> SampleRows {
+        let mean = locals
+            .iter()
+            .flat_map(|&a| (0..3).map(move |k| patch.mean[3 * a as usize + k]))
+            .collect();
+        let rows = gather_rows(&patch.basis, &locals);
+        SampleRows { mean, rows }
+    }
+
+    /// `mean + rows · α` as points.
+    fn shape(&self, alpha: &[f64]) -> Vec<[f64; 3]> {
+        let mut flat = self.mean.clone();
+        for (c, &w) in alpha.iter().enumerate() {
+            for (f, b) in flat.iter_mut().zip(self.rows.col_as_slice(c)) {
+                *f += w * b;
+            }
+        }
+        flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    }
+}
 
 /// Settings of the local solves.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -274,6 +314,77 @@ impl PatchConstraints {
     }
 }
 
+/// `Σ_a w_a B_aᵀ B_a` over the constrained vertices `c` (`n × n`; negative weights count as 0).
+///
+/// Most weights share one value `w₀` (the coarse weight; the markers are heavier), so the sum is
+/// `w₀ BᵀB` over the constrained rows, read in place when they are the whole patch, plus
+/// `Σ (w_a − w₀) B_aᵀ B_a` over the few heavier ones; each product fills only its lower
+/// triangle (half the flops). At 95 000 vertices this is most of a local system's set-up.
+fn weighted_gram(basis: &Mat<f64>, c: &PatchConstraints) -> Mat<f64> {
+    let n = basis.ncols();
+    let w: Vec<f64> = c.weights.iter().map(|w| w.max(0.0)).collect();
+    let base = w.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut g = Mat::<f64>::zeros(n, n);
+    if w.is_empty() {
+        return g;
+    }
+    let heavier: Vec<usize> = (0..w.len()).filter(|&q| w[q] > base).collect();
+    let whole = c.locals.len() * 3 == basis.nrows() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize);
+    let lower = |dst: &mut Mat<f64>, rows: faer::MatRef<'_, f64>, alpha: f64, accum: Accum| {
+        faer::linalg::matmul::triangular::matmul(
+            dst.as_mut(),
+            BlockStructure::TriangularLower,
+            accum,
+            rows.transpose(),
+            BlockStructure::Rectangular,
+            rows,
+            BlockStructure::Rectangular,
+            alpha,
+            Par::Seq,
+        )
+    };
+    if heavier.len() * 2 > w.len() {
+        // Weights of many values: one product of the rows scaled by √w.
+        let mut rows = gather_rows(basis, &c.locals);
+        for (q, &wq) in w.iter().enumerate() {
+            let sw = wq.sqrt();
+            for col in 0..n {
+                for k in 0..3 {
+                    rows[(3 * q + k, col)] *= sw;
+                }
+            }
+        }
+        lower(&mut g, rows.as_ref(), 1.0, Accum::Replace);
+    } else {
+        if base > 0.0 {
+            if whole {
+                lower(&mut g, basis.as_ref(), base, Accum::Replace);
+            } else {
+                lower(&mut g, gather_rows(basis, &c.locals).as_ref(), base, Accum::Replace);
+            }
+        }
+        if !heavier.is_empty() {
+            let locals: Vec<u32> = heavier.iter().map(|&q| c.locals[q]).collect();
+            let mut rows = gather_rows(basis, &locals);
+            for (r, &q) in heavier.iter().enumerate() {
+                let sw = (w[q] - base).sqrt();
+                for col in 0..n {
+                    for k in 0..3 {
+                        rows[(3 * r + k, col)] *= sw;
+                    }
+                }
+            }
+            lower(&mut g, rows.as_ref(), 1.0, Accum::Add);
+        }
+    }
+    for col in 0..n {
+        for r in 0..col {
+            g[(r, col)] = g[(col, r)];
+        }
+    }
+    g
+}
+
 /// The `3·|locals| × n` matrix of basis rows at `locals`.
 fn gather_rows(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
     Mat::from_fn(3 * locals.len(), basis.ncols(), |r, c| {
@@ -291,7 +402,14 @@ pub struct LocalSystem<'a> {
     pub constrained: Vec<PatchConstraints>,
     n: usize,
     gram: Vec<Mat<f64>>,
-    sum_b: Vec<Mat<f64>>,
+    /// Per patch, the target-independent sums over its constrained vertices (Eq. 14 in closed
+    /// form, [`crate::synth::patch_moments`]).
+    moments: Vec<RestMoments>,
+    /// Per patch, the local vertices used by its overlap samples, with their rest points and
+    /// basis rows: the only places a round evaluates the shapes at.
+    samples: Vec<SampleRows>,
+    /// Per pair, the positions of its samples `a` in `samples[i]` and `b` in `samples[j]`.
+    pair_pos: Vec<(Vec<u32>, Vec<u32>)>,
     /// Per pair, `K^{kl} = Σ_v B_j(b_v, k)ᵀ B_i(a_v, l)` (`n × n`, index `3k + l`), so that the
     /// rotated coupling `Σ_v B_j(b_v)ᵀ Q B_i(a_v) = Σ_kl Q_kl K^{kl}` costs `9 n²` per round.
     pair_cross: Vec<Vec<Mat<f64>>>,
@@ -349,39 +467,39 @@ impl<'a> LocalSystem<'a> {
                 want: n,
             });
         }
-        let gram: Vec<Mat<f64>> = patches
+        let gram: Vec<Mat<f64>> = patches.par_iter().zip(&constrained).map(|(p, c)| weighted_gram(&p.basis, c)).collect();
+        let moments: Vec<RestMoments> = patches
             .par_iter()
             .zip(&constrained)
-            .map(|(p, c)| {
-                let mut rows = if c.locals.len() * 3 == p.basis.nrows() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize) {
-                    p.basis.clone()
-                } else {
-                    gather_rows(&p.basis, &c.locals)
-                };
-                for (q, &w) in c.weights.iter().enumerate() {
-                    if w != 1.0 {
-                        let sw = w.max(0.0).sqrt();
-                        for col in 0..n {
-                            for k in 0..3 {
-                                rows[(3 * q + k, col)] *= sw;
-                            }
-                        }
-                    }
-                }
-                let mut g = Mat::<f64>::zeros(n, n);
-                matmul(g.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0, Par::Seq);
-                g
-            })
+            .zip(&gram)
+            .map(|((p, c), g)| RestMoments::new(p, c, g))
             .collect();
-        let sum_b = patches
+        let mut sample_locals: Vec<Vec<u32>> = vec![Vec::new(); patches.len()];
+        for q in &cache.pairs {
+            sample_locals[q.i].extend(&q.a);
+            sample_locals[q.j].extend(&q.b);
+        }
+        for l in &mut sample_locals {
+            l.sort_unstable();
+            l.dedup();
+        }
+        let pos = |p: usize, a: u32| sample_locals[p].binary_search(&a).unwrap_or(0) as u32;
+        let pair_pos: Vec<(Vec<u32>, Vec<u32>)> = cache
+            .pairs
             .iter()
-            .zip(&constrained)
-            .map(|(p, c)| row_sum(&p.basis, &c.locals, Some(&c.weights)))
+            .map(|q| (q.a.iter().map(|&a| pos(q.i, a)).collect(), q.b.iter().map(|&b| pos(q.j, b)).collect()))
             .collect();
+        let samples: Vec<SampleRows> = patches
+            .par_iter()
+            .zip(sample_locals)
+            .map(|(p, l)| SampleRows::new(p, l))
+            .collect();
+        // The pair products read the (small) sample rows, not the whole bases.
         let pair_rows: Vec<(Mat<f64>, Mat<f64>)> = cache
             .pairs
             .par_iter()
-            .map(|q| (gather_rows(&patches[q.i].basis, &q.a), gather_rows(&patches[q.j].basis, &q.b)))
+            .zip(&pair_pos)
+            .map(|(q, pp)| (gather_rows(&samples[q.i].rows, &pp.0), gather_rows(&samples[q.j].rows, &pp.1)))
             .collect();
         let pair_gram = pair_rows
             .par_iter()
@@ -393,32 +511,26 @@ impl<'a> LocalSystem<'a> {
                 (gi, gj)
             })
             .collect();
+        // All nine `K^{kl}` of a pair from one product of the coordinate-stacked rows
+        // (`k × 3n`: column `l·n + c` holds coordinate `l` of basis column `c`).
         let pair_cross = pair_rows
             .par_iter()
             .map(|(ai, aj)| {
                 let rows = ai.nrows() / 3;
-                let split = |m: &Mat<f64>, k: usize| Mat::<f64>::from_fn(rows, n, |v, c| m[(3 * v + k, c)]);
-                let (ai_k, aj_k): (Vec<Mat<f64>>, Vec<Mat<f64>>) = (0..3).map(|k| (split(ai, k), split(aj, k))).unzip();
+                let stack = |m: &Mat<f64>| Mat::<f64>::from_fn(rows, 3 * n, |v, lc| m[(3 * v + lc / n, lc % n)]);
+                let (si, sj) = (stack(ai), stack(aj));
+                let mut all = Mat::<f64>::zeros(3 * n, 3 * n);
+                matmul(all.as_mut(), Accum::Replace, sj.transpose(), si.as_ref(), 1.0, Par::Seq);
                 (0..9)
-                    .map(|kl| {
-                        let mut m = Mat::<f64>::zeros(n, n);
-                        matmul(
-                            m.as_mut(),
-                            Accum::Replace,
-                            aj_k[kl / 3].transpose(),
-                            ai_k[kl % 3].as_ref(),
-                            1.0,
-                            Par::Seq,
-                        );
-                        m
-                    })
+                    .map(|kl| all.as_ref().submatrix((kl / 3) * n, (kl % 3) * n, n, n).to_owned())
                     .collect()
             })
             .collect();
         let pair_sum = cache
             .pairs
             .iter()
-            .map(|q| (row_sum(&patches[q.i].basis, &q.a, None), row_sum(&patches[q.j].basis, &q.b, None)))
+            .zip(&pair_pos)
+            .map(|(q, pp)| (row_sum(&samples[q.i].rows, &pp.0, None), row_sum(&samples[q.j].rows, &pp.1, None)))
             .collect();
         // Scale of the prior: the mean diagonal of the position term's normal matrix (or, with no
         // constraints at all, the mean squared basis column norm per vertex).
@@ -445,7 +557,9 @@ impl<'a> LocalSystem<'a> {
             constrained,
             n,
             gram,
-            sum_b,
+            moments,
+            samples,
+            pair_pos,
             pair_cross,
             pair_gram,
             pair_sum,
@@ -470,14 +584,15 @@ impl<'a> LocalSystem<'a> {
         let mut motions: Vec<Similarity> = init.to_vec();
         let mut coefficients: Vec<Vec<f64>> = priors.to_vec();
         let eps = s.prior_weight * self.prior_scale;
-        let mut shapes = self.local_shapes(&coefficients);
-        let mut energy = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
+        let tm = self.target_moments(targets);
+        let mut state = self.state(&tm, &coefficients);
+        let mut energy = self.energy(&tm, &state, &motions, &coefficients, priors, s, eps);
         let mut iterations = 0;
         let mut values = vec![0.0f64; self.cache.entries(n)?.len()];
         for _ in 0..s.max_iterations {
             iterations += 1;
             // 1. Coefficients and translations, rotations fixed: one sparse SPD solve.
-            let rhs = self.assemble(targets, &motions, priors, s, eps, &mut values);
+            let rhs = self.assemble(&tm, &motions, priors, s, eps, &mut values);
             let factor = pattern.factor(&values)?;
             let mut z = rhs;
             factor.solve_in_place(&mut z);
@@ -491,14 +606,14 @@ impl<'a> LocalSystem<'a> {
             // 2. Rotations (and translations), coefficients fixed: per-patch Procrustes. The
             // patches move simultaneously against their neighbours' previous poses, which can
             // (rarely) raise the energy: then the state after step 1 is kept and we stop.
-            shapes = self.local_shapes(&coefficients);
-            let after_linear = self.energy(targets, &motions, &coefficients, &shapes, priors, s, eps);
-            let posed: Vec<Vec<[f64; 3]>> = self.pose_overlaps(&motions, &shapes);
+            state = self.state(&tm, &coefficients);
+            let after_linear = self.energy(&tm, &state, &motions, &coefficients, priors, s, eps);
+            let posed: Vec<Vec<[f64; 3]>> = self.pose_overlaps(&motions, &state.samples);
             let rotated: Vec<Similarity> = (0..np)
                 .into_par_iter()
-                .map(|p| self.best_motion(p, targets, &shapes, &posed, s).unwrap_or(motions[p]))
+                .map(|p| self.best_motion(p, &tm, &state, &posed, s).unwrap_or(motions[p]))
                 .collect();
-            let e = self.energy(targets, &rotated, &coefficients, &shapes, priors, s, eps);
+            let e = self.energy(&tm, &state, &rotated, &coefficients, priors, s, eps);
             if e.total > after_linear.total {
                 energy = after_linear;
                 break;
@@ -521,10 +636,35 @@ impl<'a> LocalSystem<'a> {
         })
     }
 
+    /// Per patch, the sums with the targets of one solve.
+    fn target_moments(&self, targets: &[Vec<[f64; 3]>]) -> Vec<TargetMoments> {
+        self.patches
+            .par_iter()
+            .zip(&self.constrained)
+            .zip(&self.moments)
+            .zip(targets)
+            .map(|(((p, c), m), t)| TargetMoments::new(p, c, m, t))
+            .collect()
+    }
+
+    /// What a round needs of the shapes at `coefficients`: per patch, the sums over its
+    /// constrained vertices and its points at the overlap samples.
+    fn state(&self, tm: &[TargetMoments], coefficients: &[Vec<f64>]) -> ShapeState {
+        let (moments, samples) = self
+            .moments
+            .par_iter()
+            .zip(tm)
+            .zip(&self.samples)
+            .zip(coefficients)
+            .map(|(((m, t), rows), a)| (m.at(t, a), rows.shape(a)))
+            .unzip();
+        ShapeState { moments, samples }
+    }
+
     /// Fills `values` (the block pattern) and returns the right-hand side for fixed rotations.
     fn assemble(
         &self,
-        targets: &[Vec<[f64; 3]>],
+        tm: &[TargetMoments],
         motions: &[Similarity],
         priors: &[Vec<f64>],
         s: &SolveSettings,
@@ -541,7 +681,7 @@ impl<'a> LocalSystem<'a> {
             let r = &motions[p];
             let h = &mut diag[p];
             let rt = rotation_t(r);
-            let srt = mul_nx3_3x3(&self.sum_b[p], &rt); // (Σ B)ᵀ Rᵀ is n × 3: we store (R ΣB) later.
+            let srt = mul_nx3_3x3(&self.moments[p].basis_sum, &rt); // (Σ B)ᵀ Rᵀ, n × 3.
             for a in 0..n {
                 for b in 0..n {
                     h[(a, b)] += self.gram[p][(a, b)];
@@ -560,30 +700,16 @@ impl<'a> LocalSystem<'a> {
                 h[(n + k, n + k)] += nc + eps_t;
                 rhs[(p * d + n + k, 0)] += eps_t * r.translation[k];
             }
-            // Position rhs: [Σ Bᵀ (Rᵀ p − m); Σ (p − R m)], the first part as column dot products
-            // with the weighted local differences (contiguous in memory).
-            let patch = &self.patches[p];
-            let mut dfull = vec![0.0f64; patch.mean.len()];
-            for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
-                let a = a as usize;
-                let target = targets[p][idx];
-                // `Bᵀ (Rᵀ p − m)`: the translation is an unknown of this same system (its coupling
-                // `Bᵀ Rᵀ t` is in the matrix), so the target is only rotated back, not moved.
-                let local = r.rotate_t(target);
-                let m = [patch.mean[3 * a], patch.mean[3 * a + 1], patch.mean[3 * a + 2]];
-                for k in 0..3 {
-                    dfull[3 * a + k] += wc * (local[k] - m[k]);
-                }
-                let rm = r.rotate(m);
-                for k in 0..3 {
-                    rhs[(p * d + n + k, 0)] += wc * (target[k] - rm[k]);
-                }
-            }
+            // Position rhs `[Σ Bᵀ (Rᵀ p − m); Σ (p − R m)]` from the sums (the translation is an
+            // unknown of this same system, its coupling `Bᵀ Rᵀ t` is in the matrix).
+            let mut coef = vec![0.0f64; n];
+            let mut tr = [0.0f64; 3];
+            position_rhs(&self.moments[p], &tm[p], r, &mut coef, &mut tr);
             for c in 0..n {
-                rhs[(p * d + c, 0)] += patch.basis.col_as_slice(c).iter().zip(&dfull).map(|(b, x)| b * x).sum::<f64>();
+                rhs[(p * d + c, 0)] += coef[c] + eps * priors[p][c];
             }
-            for c in 0..n {
-                rhs[(p * d + c, 0)] += eps * priors[p][c];
+            for k in 0..3 {
+                rhs[(p * d + n + k, 0)] += tr[k];
             }
         }
         // Overlap pairs: diagonal contributions, coupling blocks, rhs.
@@ -629,6 +755,7 @@ impl<'a> LocalSystem<'a> {
                 hji
             })
             .collect();
+        let mut gsum: Vec<Vec<f64>> = self.samples.iter().map(|t| vec![0.0; t.mean.len()]).collect();
         for (q, pair) in self.cache.pairs.iter().enumerate() {
             let w = lo * pair.measure / pair.a.len().max(1) as f64;
             let (ri, rj) = (&motions[pair.i], &motions[pair.j]);
@@ -652,25 +779,40 @@ impl<'a> LocalSystem<'a> {
                     h[(n + k, n + k)] += w * cnt;
                 }
             }
-            // rhs: g_i −= w Σ J_iᵀ (c_i − c_j), g_j += w Σ J_jᵀ (c_i − c_j), c = R m.
-            let (mi, mj) = (&self.patches[pair.i], &self.patches[pair.j]);
-            for (&a, &b) in pair.a.iter().zip(&pair.b) {
+            // rhs: g_i −= w Σ J_iᵀ (c_i − c_j), g_j += w Σ J_jᵀ (c_i − c_j), c = R m; the basis
+            // part gathered per patch over its sample rows, then one product per patch.
+            let (ti, tj) = (&self.samples[pair.i], &self.samples[pair.j]);
+            let (pa, pb) = &self.pair_pos[q];
+            for (&a, &b) in pa.iter().zip(pb) {
                 let (a, b) = (a as usize, b as usize);
-                let ci = ri.rotate([mi.mean[3 * a], mi.mean[3 * a + 1], mi.mean[3 * a + 2]]);
-                let cj = rj.rotate([mj.mean[3 * b], mj.mean[3 * b + 1], mj.mean[3 * b + 2]]);
+                let ci = ri.rotate([ti.mean[3 * a], ti.mean[3 * a + 1], ti.mean[3 * a + 2]]);
+                let cj = rj.rotate([tj.mean[3 * b], tj.mean[3 * b + 1], tj.mean[3 * b + 2]]);
                 let diff = [ci[0] - cj[0], ci[1] - cj[1], ci[2] - cj[2]];
                 let li = ri.rotate_t(diff);
                 let lj = rj.rotate_t(diff);
-                for c in 0..n {
-                    let coli = mi.basis.col_as_slice(c);
-                    let colj = mj.basis.col_as_slice(c);
-                    rhs[(pair.i * d + c, 0)] -= w * (coli[3 * a] * li[0] + coli[3 * a + 1] * li[1] + coli[3 * a + 2] * li[2]);
-                    rhs[(pair.j * d + c, 0)] += w * (colj[3 * b] * lj[0] + colj[3 * b + 1] * lj[1] + colj[3 * b + 2] * lj[2]);
-                }
                 for k in 0..3 {
+                    gsum[pair.i][3 * a + k] -= w * li[k];
+                    gsum[pair.j][3 * b + k] += w * lj[k];
                     rhs[(pair.i * d + n + k, 0)] -= w * diff[k];
                     rhs[(pair.j * d + n + k, 0)] += w * diff[k];
                 }
+            }
+        }
+        for (p, gp) in gsum.iter().enumerate() {
+            if gp.is_empty() {
+                continue;
+            }
+            let mut out = Mat::<f64>::zeros(n, 1);
+            matmul(
+                out.as_mut(),
+                Accum::Replace,
+                self.samples[p].rows.transpose(),
+                faer::MatRef::from_column_major_slice(gp, gp.len(), 1),
+                1.0,
+                Par::Seq,
+            );
+            for c in 0..n {
+                rhs[(p * d + c, 0)] += out[(c, 0)];
             }
         }
         // Write values in pattern order: diagonal lower triangles, then pair blocks.
@@ -695,87 +837,71 @@ impl<'a> LocalSystem<'a> {
     }
 
     /// Current posed positions of every patch at its overlap samples: `posed[q]` holds the
-    /// samples of pair `q` as `[x_i(a) for each sample] ++ [x_j(b) for each sample]`.
-    fn pose_overlaps(&self, motions: &[Similarity], shapes: &[Vec<[f64; 3]>]) -> Vec<Vec<[f64; 3]>> {
+    /// samples of pair `q` as `[x_i(a) for each sample] ++ [x_j(b) for each sample]`;
+    /// `samples[p]` are patch `p`'s local points at its sample rows.
+    fn pose_overlaps(&self, motions: &[Similarity], samples: &[Vec<[f64; 3]>]) -> Vec<Vec<[f64; 3]>> {
         self.cache
             .pairs
             .iter()
-            .map(|q| {
-                let mut v: Vec<[f64; 3]> = q.a.iter().map(|&a| motions[q.i].apply(shapes[q.i][a as usize])).collect();
-                v.extend(q.b.iter().map(|&b| motions[q.j].apply(shapes[q.j][b as usize])));
+            .zip(&self.pair_pos)
+            .map(|(q, (pa, pb))| {
+                let mut v: Vec<[f64; 3]> = pa.iter().map(|&a| motions[q.i].apply(samples[q.i][a as usize])).collect();
+                v.extend(pb.iter().map(|&b| motions[q.j].apply(samples[q.j][b as usize])));
                 v
             })
             .collect()
     }
 
-    /// Every patch's local shape `mean + basis · α` (local frame).
-    fn local_shapes(&self, coefficients: &[Vec<f64>]) -> Vec<Vec<[f64; 3]>> {
-        self.patches.par_iter().zip(coefficients).map(|(p, a)| p.shape(a)).collect()
-    }
-
     /// The rigid motion of patch `p` best matching its constraints and its neighbours' current
-    /// positions in the overlaps (weighted Procrustes).
-    fn best_motion(
-        &self,
-        p: usize,
-        targets: &[Vec<[f64; 3]>],
-        shapes: &[Vec<[f64; 3]>],
-        posed: &[Vec<[f64; 3]>],
-        s: &SolveSettings,
-    ) -> Option<Similarity> {
-        let shape = &shapes[p];
+    /// positions in the overlaps (weighted Procrustes, the constraints through their sums).
+    fn best_motion(&self, p: usize, tm: &[TargetMoments], state: &ShapeState, posed: &[Vec<[f64; 3]>], s: &SolveSettings) -> Option<Similarity> {
+        let shape = &state.samples[p];
         let mut src = Vec::new();
         let mut dst = Vec::new();
         let mut w = Vec::new();
-        for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
-            src.push(shape[a as usize]);
-            dst.push(targets[p][idx]);
-            w.push(wc);
-        }
         for (q, pair) in self.cache.pairs.iter().enumerate() {
             let k = pair.a.len();
             let wq = s.lambda_overlap * pair.measure / k.max(1) as f64;
+            let (pa, pb) = &self.pair_pos[q];
             if pair.i == p {
-                for (t, &a) in pair.a.iter().enumerate() {
+                for (t, &a) in pa.iter().enumerate() {
                     src.push(shape[a as usize]);
                     dst.push(posed[q][k + t]);
                     w.push(wq);
                 }
             } else if pair.j == p {
-                for (t, &b) in pair.b.iter().enumerate() {
+                for (t, &b) in pb.iter().enumerate() {
                     src.push(shape[b as usize]);
                     dst.push(posed[q][t]);
                     w.push(wq);
                 }
             }
         }
-        procrustes(&src, &dst, Some(&w), Motion::Rigid).ok()
+        rigid_with(&self.moments[p], &tm[p], &state.moments[p], &src, &dst, &w).ok()
     }
 
     /// The energy terms for a state.
+    #[allow(clippy::too_many_arguments)]
     fn energy(
         &self,
-        targets: &[Vec<[f64; 3]>],
+        tm: &[TargetMoments],
+        state: &ShapeState,
         motions: &[Similarity],
         coefficients: &[Vec<f64>],
-        shapes: &[Vec<[f64; 3]>],
         priors: &[Vec<f64>],
         s: &SolveSettings,
         eps: f64,
     ) -> Energy {
         let mut e = Energy::default();
         for p in 0..self.patches.len() {
-            for (idx, (&a, &wc)) in self.constrained[p].locals.iter().zip(&self.constrained[p].weights).enumerate() {
-                let x = motions[p].apply(shapes[p][a as usize]);
-                e.position += wc * dist2(x, targets[p][idx]);
-            }
+            e.position += position_energy(&self.moments[p], &tm[p], &state.moments[p], &motions[p]);
             e.prior += eps * coefficients[p].iter().zip(&priors[p]).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
         }
-        for pair in &self.cache.pairs {
+        for (pair, (pa, pb)) in self.cache.pairs.iter().zip(&self.pair_pos) {
             let w = s.lambda_overlap * pair.measure / pair.a.len().max(1) as f64;
-            for (&a, &b) in pair.a.iter().zip(&pair.b) {
-                let xi = motions[pair.i].apply(shapes[pair.i][a as usize]);
-                let xj = motions[pair.j].apply(shapes[pair.j][b as usize]);
+            for (&a, &b) in pa.iter().zip(pb) {
+                let xi = motions[pair.i].apply(state.samples[pair.i][a as usize]);
+                let xj = motions[pair.j].apply(state.samples[pair.j][b as usize]);
                 e.overlap += w * dist2(xi, xj);
             }
             e.consistency += s.lambda_consistency
@@ -929,8 +1055,9 @@ mod tests {
         let priors = vec![vec![0.1, -0.2], vec![0.0, 0.3]];
         // Values at an arbitrary state.
         let alpha = vec![vec![0.7, -0.4], vec![0.2, 0.9]];
-        let shapes = sys.local_shapes(&alpha);
-        let e = sys.energy(&targets, &motions, &alpha, &shapes, &priors, &s, eps);
+        let tm = sys.target_moments(&targets);
+        let state = sys.state(&tm, &alpha);
+        let e = sys.energy(&tm, &state, &motions, &alpha, &priors, &s, eps);
         let d = direct(&models, &layout, &targets, &motions, &alpha, &priors, &s, eps);
         for (got, want, name) in [
             (e.position, d[0], "E_P"),
@@ -943,7 +1070,7 @@ mod tests {
         assert!(d[1] > 0.0 && d[2] > 0.0);
         // The linear step: coefficients and translations minimising E with rotations fixed.
         let mut values = vec![0.0f64; cache.entries(2).unwrap().len()];
-        let mut z = sys.assemble(&targets, &motions, &priors, &s, eps, &mut values);
+        let mut z = sys.assemble(&tm, &motions, &priors, &s, eps, &mut values);
         cache.pattern(2).unwrap().factor(&values).unwrap().solve_in_place(&mut z);
         let unpack = |z: &[f64]| -> (Vec<Vec<f64>>, Vec<Similarity>) {
             let a = (0..2).map(|p| vec![z[p * 5], z[p * 5 + 1]]).collect();

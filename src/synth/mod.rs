@@ -18,6 +18,7 @@ pub mod guard;
 pub mod local_identity;
 pub mod local_solve;
 pub mod methods;
+pub(crate) mod patch_moments;
 pub mod quality;
 pub mod reconstruct;
 pub mod rig;

@@ -44,6 +44,9 @@ pub struct WatchBenchArgs {
     /// Cache formats written by the daemon.
     #[arg(long, default_value = "glb,usda")]
     pub formats: String,
+    /// Synthesis method the daemon runs (default: the model's, as `watch` would).
+    #[arg(long)]
+    pub method: Option<String>,
     /// Work folder (default: a temporary folder, removed afterwards).
     #[arg(long)]
     pub dir: Option<PathBuf>,
@@ -408,6 +411,7 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
                 "--node",
                 "bench",
             ])
+            .args(a.method.iter().flat_map(|m| ["--method", m.as_str()]))
             .stdout(std::process::Stdio::piped())
             .spawn()?;
         // The JSON log lines; the last one ("stopped") holds the mean seconds per stage.
@@ -442,7 +446,7 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
         }
         let row = serde_json::json!({
             "scans": a.scans, "vertices": ds.n_vertices(), "expressions": model.n_expressions(), "workers_per_stage": w,
-            "formats": a.formats, "seconds": secs, "scans_per_minute": a.scans as f64 * 60.0 / secs,
+            "formats": a.formats, "method": a.method.as_deref().unwrap_or("the model's"), "seconds": secs, "scans_per_minute": a.scans as f64 * 60.0 / secs,
             "peak_rss_mib": peak, "threads": rayon::current_num_threads(),
             "stage_seconds_mean": stopped["stage_seconds_mean"].clone(),
         });

@@ -329,7 +329,7 @@ fn weighted_gram(basis: &Mat<f64>, c: &PatchConstraints) -> Mat<f64> {
         return g;
     }
     let heavier: Vec<usize> = (0..w.len()).filter(|&q| w[q] > base).collect();
-    let whole = c.locals.len() * 3 == basis.nrows() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize);
+    let whole = c.locals.len() * 3 == basis.nrows() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize); // patch_moments::is_whole, for a bare basis
     let lower = |dst: &mut Mat<f64>, rows: faer::MatRef<'_, f64>, alpha: f64, accum: Accum| {
         faer::linalg::matmul::triangular::matmul(
             dst.as_mut(),
@@ -387,9 +387,15 @@ fn weighted_gram(basis: &Mat<f64>, c: &PatchConstraints) -> Mat<f64> {
 
 /// The `3·|locals| × n` matrix of basis rows at `locals`.
 fn gather_rows(basis: &Mat<f64>, locals: &[u32]) -> Mat<f64> {
-    Mat::from_fn(3 * locals.len(), basis.ncols(), |r, c| {
-        basis[(3 * locals[r / 3] as usize + r % 3, c)]
-    })
+    let mut out = Mat::<f64>::zeros(3 * locals.len(), basis.ncols());
+    for c in 0..basis.ncols() {
+        let src = basis.col_as_slice(c);
+        for (dst, &a) in out.col_as_slice_mut(c).chunks_exact_mut(3).zip(locals) {
+            let a = 3 * a as usize;
+            dst.copy_from_slice(&src[a..a + 3]);
+        }
+    }
+    out
 }
 
 /// Everything about one solve set-up that does not change with the constraint positions:

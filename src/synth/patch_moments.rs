@@ -91,16 +91,26 @@ impl RestMoments {
         // `Σ w B_a` and `Σ w B_aᵀ m_a` in one pass over each basis column.
         let mut basis_sum = Mat::<f64>::zeros(3, n);
         let mut basis_rest = vec![0.0f64; n];
+        let whole = is_whole(patch, c);
         for col in 0..n {
             let b = patch.basis.col_as_slice(col);
             let (mut s0, mut s1, mut s2, mut r) = (0.0, 0.0, 0.0, 0.0);
-            for (&a, &w) in c.locals.iter().zip(&c.weights) {
-                let (a, w) = (3 * a as usize, w.max(0.0));
-                let (b0, b1, b2) = (w * b[a], w * b[a + 1], w * b[a + 2]);
+            let mut add = |b: &[f64], m: &[f64], w: f64| {
+                let (b0, b1, b2) = (w * b[0], w * b[1], w * b[2]);
                 s0 += b0;
                 s1 += b1;
                 s2 += b2;
-                r += b0 * patch.mean[a] + b1 * patch.mean[a + 1] + b2 * patch.mean[a + 2];
+                r += b0 * m[0] + b1 * m[1] + b2 * m[2];
+            };
+            if whole {
+                for ((b, m), &w) in b.chunks_exact(3).zip(patch.mean.chunks_exact(3)).zip(&c.weights) {
+                    add(b, m, w.max(0.0));
+                }
+            } else {
+                for (&a, &w) in c.locals.iter().zip(&c.weights) {
+                    let a = 3 * a as usize;
+                    add(&b[a..a + 3], &patch.mean[a..a + 3], w.max(0.0));
+                }
             }
             basis_sum[(0, col)] = s0;
             basis_sum[(1, col)] = s1;
@@ -191,23 +201,29 @@ impl TargetMoments {
                 }
             }
         }
-        // One sweep over the basis, nine sums per coefficient.
+        // One sweep over the basis, nine sums per coefficient (in memory order when the
+        // constrained vertices are the whole patch).
+        let whole = is_whole(patch, c);
         let mut basis_cross = Mat::<f64>::zeros(n, 9);
         for col in 0..n {
             let b = patch.basis.col_as_slice(col);
             let mut acc = [0.0f64; 9];
-            for (&a, q) in c.locals.iter().zip(&centred) {
-                let a = 3 * a as usize;
-                let (b0, b1, b2) = (b[a], b[a + 1], b[a + 2]);
-                acc[0] += b0 * q[0];
-                acc[1] += b0 * q[1];
-                acc[2] += b0 * q[2];
-                acc[3] += b1 * q[0];
-                acc[4] += b1 * q[1];
-                acc[5] += b1 * q[2];
-                acc[6] += b2 * q[0];
-                acc[7] += b2 * q[1];
-                acc[8] += b2 * q[2];
+            let mut add = |b: &[f64], q: &[f64; 3]| {
+                for k in 0..3 {
+                    for l in 0..3 {
+                        acc[3 * k + l] += b[k] * q[l];
+                    }
+                }
+            };
+            if whole {
+                for (b, q) in b.chunks_exact(3).zip(&centred) {
+                    add(b, q);
+                }
+            } else {
+                for (&a, q) in c.locals.iter().zip(&centred) {
+                    let a = 3 * a as usize;
+                    add(&b[a..a + 3], q);
+                }
             }
             for (kl, v) in acc.into_iter().enumerate() {
                 basis_cross[(col, kl)] = v;
@@ -220,6 +236,11 @@ impl TargetMoments {
             basis_cross,
         }
     }
+}
+
+/// Whether the constrained vertices are every vertex of the patch, in order.
+pub(crate) fn is_whole(patch: &PatchModel, c: &PatchConstraints) -> bool {
+    c.locals.len() * 3 == patch.mean.len() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize)
 }
 
 /// `Σ w ‖R x_a + t − p_a‖²` for the motion `m` (rotation and translation; mm²).

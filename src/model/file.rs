@@ -87,49 +87,94 @@ pub enum ModelFileError {
 }
 
 /// One array to write.
-struct Array {
+struct Array<'a> {
     dtype: Dtype,
     shape: Vec<usize>,
-    bytes: Vec<u8>,
+    data: ArrayData<'a>,
 }
 
-fn f32s(shape: Vec<usize>, v: &[f32]) -> Array {
+/// An array's values: borrowed from the model where it holds them as stored, else owned (built
+/// for the file). Saving must not copy the model's large arrays (the local models' tensors are
+/// gigabytes at 95 000 vertices): their bytes are viewed in place.
+enum ArrayData<'a> {
+    Borrowed(&'a [u8]),
+    F32(Vec<f32>),
+    F64(Vec<f64>),
+    U32(Vec<u32>),
+}
+
+// The file is little-endian; values are viewed in memory as they are.
+const _: () = assert!(cfg!(target_endian = "little"), "model files are little-endian: a big-endian build needs byte swapping here");
+
+impl Array<'_> {
+    fn bytes(&self) -> &[u8] {
+        match &self.data {
+            ArrayData::Borrowed(b) => b,
+            ArrayData::F32(v) => bytemuck::cast_slice(v),
+            ArrayData::F64(v) => bytemuck::cast_slice(v),
+            ArrayData::U32(v) => bytemuck::cast_slice(v),
+        }
+    }
+}
+
+fn f32s(shape: Vec<usize>, v: &[f32]) -> Array<'_> {
     Array {
         dtype: Dtype::F32,
         shape,
-        bytes: bytemuck::cast_slice(v).to_vec(),
+        data: ArrayData::Borrowed(bytemuck::cast_slice(v)),
     }
 }
-fn f64s(shape: Vec<usize>, v: &[f64]) -> Array {
+fn f64s(shape: Vec<usize>, v: &[f64]) -> Array<'_> {
     Array {
         dtype: Dtype::F64,
         shape,
-        bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        data: ArrayData::Borrowed(bytemuck::cast_slice(v)),
     }
 }
-fn u32s(shape: Vec<usize>, v: &[u32]) -> Array {
+fn u32s(shape: Vec<usize>, v: &[u32]) -> Array<'_> {
     Array {
         dtype: Dtype::U32,
         shape,
-        bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        data: ArrayData::Borrowed(bytemuck::cast_slice(v)),
+    }
+}
+fn f32s_owned(shape: Vec<usize>, v: Vec<f32>) -> Array<'static> {
+    Array {
+        dtype: Dtype::F32,
+        shape,
+        data: ArrayData::F32(v),
+    }
+}
+fn f64s_owned(shape: Vec<usize>, v: Vec<f64>) -> Array<'static> {
+    Array {
+        dtype: Dtype::F64,
+        shape,
+        data: ArrayData::F64(v),
+    }
+}
+fn u32s_owned(shape: Vec<usize>, v: Vec<u32>) -> Array<'static> {
+    Array {
+        dtype: Dtype::U32,
+        shape,
+        data: ArrayData::U32(v),
     }
 }
 fn mat_rows(m: &Mat<f64>) -> Vec<f64> {
     (0..m.nrows()).flat_map(|r| (0..m.ncols()).map(move |c| m[(r, c)])).collect()
 }
 
-fn arrays(model: &Model) -> Vec<(String, Array)> {
+fn arrays(model: &Model) -> Vec<(String, Array<'_>)> {
     let t = &model.template;
     let nv = t.n_vertices();
     let g = &model.global.tucker;
-    let mut a: Vec<(String, Array)> = Vec::new();
+    let mut a: Vec<(String, Array<'_>)> = Vec::new();
     let pts: Vec<f32> = t.points.iter().flat_map(|p| p.map(|x| x as f32)).collect();
-    a.push(("template.points".into(), f32s(vec![nv, 3], &pts)));
+    a.push(("template.points".into(), f32s_owned(vec![nv, 3], pts)));
     a.push(("template.face_offsets".into(), u32s(vec![t.face_offsets.len()], &t.face_offsets)));
     a.push(("template.face_indices".into(), u32s(vec![t.face_indices.len()], &t.face_indices)));
     if let Some(uv) = &t.uvs {
         let c: Vec<f32> = uv.coords.iter().flat_map(|p| p.map(|x| x as f32)).collect();
-        a.push(("template.uv_coords".into(), f32s(vec![uv.coords.len(), 2], &c)));
+        a.push(("template.uv_coords".into(), f32s_owned(vec![uv.coords.len(), 2], c)));
         a.push((
             "template.uv_indices".into(),
             u32s(vec![uv.corner_indices.len()], &uv.corner_indices),
@@ -142,18 +187,18 @@ fn arrays(model: &Model) -> Vec<(String, Array)> {
     ));
     a.push((
         "global.u_identity".into(),
-        f64s(vec![g.u_identity.nrows(), g.u_identity.ncols()], &mat_rows(&g.u_identity)),
+        f64s_owned(vec![g.u_identity.nrows(), g.u_identity.ncols()], mat_rows(&g.u_identity)),
     ));
     a.push((
         "global.u_expression".into(),
-        f64s(vec![g.u_expression.nrows(), g.u_expression.ncols()], &mat_rows(&g.u_expression)),
+        f64s_owned(vec![g.u_expression.nrows(), g.u_expression.ncols()], mat_rows(&g.u_expression)),
     ));
     a.push(("global.sv_identity".into(), f64s(vec![g.sv_identity.len()], &g.sv_identity)));
     a.push(("global.sv_expression".into(), f64s(vec![g.sv_expression.len()], &g.sv_expression)));
     a.push(("vertex_motion".into(), f32s(vec![nv], &model.vertex_motion)));
     if !model.regression_labels.is_empty() {
         let flat: Vec<u32> = model.regression_labels.iter().flatten().copied().collect();
-        a.push(("regression.labels".into(), u32s(vec![model.regression_labels.len(), nv], &flat)));
+        a.push(("regression.labels".into(), u32s_owned(vec![model.regression_labels.len(), nv], flat)));
     }
     a.push(("markers".into(), u32s(vec![model.markers.len()], &model.markers)));
     a.push(("eval_vertices".into(), u32s(vec![model.eval_vertices.len()], &model.eval_vertices)));
@@ -167,16 +212,16 @@ fn arrays(model: &Model) -> Vec<(String, Array)> {
         weights.extend_from_slice(&p.weights);
         offsets.push(verts.len() as u32);
     }
-    a.push(("patches.offsets".into(), u32s(vec![offsets.len()], &offsets)));
-    a.push(("patches.vertices".into(), u32s(vec![verts.len()], &verts)));
-    a.push(("patches.weights".into(), f32s(vec![weights.len()], &weights)));
+    a.push(("patches.offsets".into(), u32s_owned(vec![offsets.len()], offsets)));
+    a.push(("patches.vertices".into(), u32s_owned(vec![verts.len()], verts)));
+    a.push(("patches.weights".into(), f32s_owned(vec![weights.len()], weights)));
     let means: Vec<f32> = model.local.iter().flat_map(|m| m.mean.iter().copied()).collect();
     let tensors: Vec<f32> = model.local.iter().flat_map(|m| m.tensor.iter().copied()).collect();
-    a.push(("local.means".into(), f32s(vec![means.len()], &means)));
-    a.push(("local.tensors".into(), f32s(vec![tensors.len()], &tensors)));
+    a.push(("local.means".into(), f32s_owned(vec![means.len()], means)));
+    a.push(("local.tensors".into(), f32s_owned(vec![tensors.len()], tensors)));
     a.push((
         "local.energy".into(),
-        f64s(vec![model.local.len()], &model.local.iter().map(|m| m.energy).collect::<Vec<_>>()),
+        f64s_owned(vec![model.local.len()], model.local.iter().map(|m| m.energy).collect::<Vec<_>>()),
     ));
     a
 }
@@ -247,23 +292,33 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
         file: path.to_path_buf(),
         source,
     };
-    let arrays = arrays(model);
-    let hash = content_hash(
-        &serde_json::to_value(&model.info).unwrap_or_default(),
-        arrays
-            .iter()
-            .map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes.as_slice())),
-    );
-    model.info.content_hash = hash.clone();
-    let meta = serde_json::to_string(&model.info).map_err(|e| io(std::io::Error::other(e)))?;
-    let views: Vec<(String, TensorView<'_>)> = arrays
-        .iter()
-        .map(|(n, a)| TensorView::new(a.dtype, a.shape.clone(), &a.bytes).map(|v| (n.clone(), v)))
-        .collect::<Result<_, _>>()
-        .map_err(|e| io(std::io::Error::other(e.to_string())))?;
     let tmp = crate::atomic::temp_sibling(path);
-    safetensors::serialize_to_file(views, Some(HashMap::from([(META_KEY.to_string(), meta)])), &tmp)
-        .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+    // The arrays borrow the model (no copy of its large arrays), so the hash goes into a copy
+    // of the info for the file and into the model once they are written.
+    let (hash, written) = {
+        let arrays = arrays(model);
+        let hash = content_hash(
+            &serde_json::to_value(&model.info).unwrap_or_default(),
+            arrays
+                .iter()
+                .map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes())),
+        );
+        let mut info = model.info.clone();
+        info.content_hash = hash.clone();
+        let write = || -> Result<(), ModelFileError> {
+            let meta = serde_json::to_string(&info).map_err(|e| io(std::io::Error::other(e)))?;
+            let views: Vec<(String, TensorView<'_>)> = arrays
+                .iter()
+                .map(|(n, a)| TensorView::new(a.dtype, a.shape.clone(), a.bytes()).map(|v| (n.clone(), v)))
+                .collect::<Result<_, _>>()
+                .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+            safetensors::serialize_to_file(views, Some(HashMap::from([(META_KEY.to_string(), meta)])), &tmp)
+                .map_err(|e| io(std::io::Error::other(e.to_string())))
+        };
+        (hash, write())
+    };
+    model.info.content_hash = hash.clone();
+    written?;
     crate::atomic::sync_file(&tmp).map_err(io)?;
     crate::atomic::commit(&tmp, path).map_err(io)?;
     Ok(hash)

@@ -145,87 +145,6 @@ impl System {
     }
 }
 
-/// `A x` for the symmetric matrix with lower-triangle `entries`/`values`, `x` with 3 columns.
-fn matvec(entries: &[(usize, usize)], values: &[f64], x: &Mat<f64>) -> Mat<f64> {
-    let mut y = Mat::<f64>::zeros(x.nrows(), x.ncols());
-    for (&(r, c), &v) in entries.iter().zip(values) {
-        for k in 0..x.ncols() {
-            y[(r, k)] += v * x[(c, k)];
-            if r != c {
-                y[(c, k)] += v * x[(r, k)];
-            }
-        }
-    }
-    y
-}
-
-/// Solves `A x = b` by conjugate gradients preconditioned with the factorisation of a nearby
-/// matrix (the same stiffness level with a slightly different set of accepted
-/// correspondences), from `x` (warm start). Every column separately; stops at a relative
-/// residual of `1e-10` or after `max_iterations`. Returns the iterations of the slowest column
-/// and whether every column converged.
-fn pcg(
-    entries: &[(usize, usize)],
-    values: &[f64],
-    b: &Mat<f64>,
-    pre: &crate::sparse::SpdFactor,
-    x: &mut Mat<f64>,
-    max_iterations: usize,
-) -> (usize, bool) {
-    let (n, m) = (b.nrows(), b.ncols());
-    let ax = matvec(entries, values, x);
-    let mut r = Mat::<f64>::from_fn(n, m, |i, k| b[(i, k)] - ax[(i, k)]);
-    let mut z = r.clone();
-    pre.solve_in_place(&mut z);
-    let mut p = z.clone();
-    let dotc = |a: &Mat<f64>, c: &Mat<f64>, k: usize| (0..n).map(|i| a[(i, k)] * c[(i, k)]).sum::<f64>();
-    let mut rz: Vec<f64> = (0..m).map(|k| dotc(&r, &z, k)).collect();
-    let bnorm: Vec<f64> = (0..m).map(|k| dotc(b, b, k).sqrt().max(f64::MIN_POSITIVE)).collect();
-    let mut done = vec![false; m];
-    let mut iterations = 0;
-    for it in 0..=max_iterations {
-        for k in 0..m {
-            if !done[k] && dotc(&r, &r, k).sqrt() <= 1e-10 * bnorm[k] {
-                done[k] = true;
-            }
-        }
-        if done.iter().all(|&d| d) || it == max_iterations {
-            break;
-        }
-        iterations = it + 1;
-        let ap = matvec(entries, values, &p);
-        for k in 0..m {
-            if done[k] {
-                continue;
-            }
-            let pap = dotc(&p, &ap, k);
-            if pap.is_nan() || pap <= 0.0 {
-                done[k] = true;
-                continue;
-            }
-            let alpha = rz[k] / pap;
-            for i in 0..n {
-                x[(i, k)] += alpha * p[(i, k)];
-                r[(i, k)] -= alpha * ap[(i, k)];
-            }
-        }
-        z.copy_from(&r);
-        pre.solve_in_place(&mut z);
-        for k in 0..m {
-            if done[k] {
-                continue;
-            }
-            let rz_new = dotc(&r, &z, k);
-            let beta = rz_new / rz[k].max(f64::MIN_POSITIVE);
-            rz[k] = rz_new;
-            for i in 0..n {
-                p[(i, k)] = z[(i, k)] + beta * p[(i, k)];
-            }
-        }
-    }
-    (iterations, done.iter().all(|&d| d))
-}
-
 /// Normalised coordinates of the rest shape: centroid and RMS radius.
 fn normalisation(rest: &[[f64; 3]]) -> ([f64; 3], f64) {
     let n = rest.len().max(1) as f64;
@@ -391,7 +310,7 @@ pub fn nicp(
                     solved = true;
                 } else {
                     let mut xs = x.clone();
-                    let (it, converged) = pcg(&system.entries, &values, &rhs, f, &mut xs, 4);
+                    let (it, converged) = crate::sparse::pcg(&system.entries, &values, &rhs, f, &mut xs, 4);
                     report.pcg_iterations += it;
                     if converged {
                         rhs = xs;

@@ -136,6 +136,10 @@ pub enum SolveError {
     NotFinite,
 }
 
+/// Conjugate-gradient iterations a later round may take with the first round's factorisation
+/// before it factors its own matrix (a factorisation costs about as much as 4–6 of them).
+const PCG_ITERATIONS: usize = 4;
+
 /// One sampled overlap between patches `i < j`.
 #[derive(Clone, Debug)]
 pub struct OverlapPair {
@@ -594,14 +598,38 @@ impl<'a> LocalSystem<'a> {
         let mut state = self.state(&tm, &coefficients);
         let mut energy = self.energy(&tm, &state, &motions, &coefficients, priors, s, eps);
         let mut iterations = 0;
-        let mut values = vec![0.0f64; self.cache.entries(n)?.len()];
+        let entries = self.cache.entries(n)?;
+        let mut values = vec![0.0f64; entries.len()];
+        // The first round's factorisation preconditions the later rounds' systems, which differ
+        // only by the patches' new rotations: conjugate gradients from the last solution while
+        // that converges within a few iterations, else a fresh factorisation.
+        let mut last: Option<(crate::sparse::SpdFactor, Mat<f64>)> = None;
         for _ in 0..s.max_iterations {
             iterations += 1;
             // 1. Coefficients and translations, rotations fixed: one sparse SPD solve.
             let rhs = self.assemble(&tm, &motions, priors, s, eps, &mut values);
-            let factor = pattern.factor(&values)?;
-            let mut z = rhs;
-            factor.solve_in_place(&mut z);
+            let mut solved = None;
+            if let Some((f, x)) = &last {
+                let mut z = x.clone();
+                if crate::sparse::pcg(entries, &values, &rhs, f, &mut z, PCG_ITERATIONS).1 {
+                    solved = Some(z);
+                }
+            }
+            let z = match solved {
+                Some(z) => {
+                    if let Some((_, x)) = &mut last {
+                        x.copy_from(&z);
+                    }
+                    z
+                }
+                None => {
+                    let factor = pattern.factor(&values)?;
+                    let mut z = rhs;
+                    factor.solve_in_place(&mut z);
+                    last = Some((factor, z.clone()));
+                    z
+                }
+            };
             if (0..z.nrows()).any(|r| !z[(r, 0)].is_finite()) {
                 return Err(SolveError::NotFinite);
             }

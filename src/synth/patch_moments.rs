@@ -410,32 +410,19 @@ mod tests {
         // Right-hand side.
         let (mut coef, mut tr) = (vec![0.0; 3], [0.0; 3]);
         position_rhs(&rest, &tm, &m, &mut coef, &mut tr);
+        let over = |f: &dyn Fn(usize, [f64; 3], f64) -> f64| -> f64 {
+            c.locals.iter().zip(&targets).zip(&c.weights).map(|((&a, p), &w)| f(a as usize, *p, w)).sum()
+        };
+        let rest_point = |a: usize| [patch.mean[3 * a], patch.mean[3 * a + 1], patch.mean[3 * a + 2]];
         for col in 0..3 {
-            let want: f64 = c
-                .locals
-                .iter()
-                .zip(&targets)
-                .zip(&c.weights)
-                .map(|((&a, p), w)| {
-                    let local = m.rotate_t(*p);
-                    (0..3)
-                        .map(|k| w * patch.basis[(3 * a as usize + k, col)] * (local[k] - patch.mean[3 * a as usize + k]))
-                        .sum::<f64>()
-                })
-                .sum();
+            let want = over(&|a, p, w| {
+                let local = m.rotate_t(p);
+                (0..3).map(|k| w * patch.basis[(3 * a + k, col)] * (local[k] - patch.mean[3 * a + k])).sum::<f64>()
+            });
             assert!((coef[col] - want).abs() <= 1e-9 * want.abs().max(1.0), "rhs {col}: {} vs {want}", coef[col]);
         }
         for k in 0..3 {
-            let want: f64 = c
-                .locals
-                .iter()
-                .zip(&targets)
-                .zip(&c.weights)
-                .map(|((&a, p), w)| {
-                    let a = a as usize;
-                    w * (p[k] - m.rotate([patch.mean[3 * a], patch.mean[3 * a + 1], patch.mean[3 * a + 2]])[k])
-                })
-                .sum();
+            let want = over(&|a, p, w| w * (p[k] - m.rotate(rest_point(a))[k]));
             assert!((tr[k] - want).abs() <= 1e-9 * want.abs().max(1.0), "translation rhs {k}: {} vs {want}", tr[k]);
         }
         // Procrustes with two extra weighted points, against the explicit point lists.

@@ -327,7 +327,9 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
 fn held_out_error(ds: &rigsynth::dataset::Dataset, id: usize, rig: &rigsynth::synth::Rig) -> f64 {
     let (mut sum, mut count) = (0.0, 0usize);
     for shape in &rig.shapes {
-        let Some(e) = ds.expressions.iter().position(|n| *n == shape.name) else { continue };
+        let Some(e) = ds.expressions.iter().position(|n| *n == shape.name) else {
+            continue;
+        };
         if e == ds.neutral {
             continue;
         }

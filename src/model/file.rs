@@ -104,7 +104,10 @@ enum ArrayData<'a> {
 }
 
 // The file is little-endian; values are viewed in memory as they are.
-const _: () = assert!(cfg!(target_endian = "little"), "model files are little-endian: a big-endian build needs byte swapping here");
+const _: () = assert!(
+    cfg!(target_endian = "little"),
+    "model files are little-endian: a big-endian build needs byte swapping here"
+);
 
 impl Array<'_> {
     fn bytes(&self) -> &[u8] {
@@ -198,7 +201,10 @@ fn arrays(model: &Model) -> Vec<(String, Array<'_>)> {
     a.push(("vertex_motion".into(), f32s(vec![nv], &model.vertex_motion)));
     if !model.regression_labels.is_empty() {
         let flat: Vec<u32> = model.regression_labels.iter().flatten().copied().collect();
-        a.push(("regression.labels".into(), u32s_owned(vec![model.regression_labels.len(), nv], flat)));
+        a.push((
+            "regression.labels".into(),
+            u32s_owned(vec![model.regression_labels.len(), nv], flat),
+        ));
     }
     a.push(("markers".into(), u32s(vec![model.markers.len()], &model.markers)));
     a.push(("eval_vertices".into(), u32s(vec![model.eval_vertices.len()], &model.eval_vertices)));
@@ -299,9 +305,7 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
         let arrays = arrays(model);
         let hash = content_hash(
             &serde_json::to_value(&model.info).unwrap_or_default(),
-            arrays
-                .iter()
-                .map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes())),
+            arrays.iter().map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes())),
         );
         let mut info = model.info.clone();
         info.content_hash = hash.clone();

@@ -477,7 +477,11 @@ impl<'a> LocalSystem<'a> {
                 want: n,
             });
         }
-        let gram: Vec<Mat<f64>> = patches.par_iter().zip(&constrained).map(|(p, c)| weighted_gram(&p.basis, c)).collect();
+        let gram: Vec<Mat<f64>> = patches
+            .par_iter()
+            .zip(&constrained)
+            .map(|(p, c)| weighted_gram(&p.basis, c))
+            .collect();
         let moments: Vec<RestMoments> = patches
             .par_iter()
             .zip(&constrained)
@@ -497,13 +501,14 @@ impl<'a> LocalSystem<'a> {
         let pair_pos: Vec<(Vec<u32>, Vec<u32>)> = cache
             .pairs
             .iter()
-            .map(|q| (q.a.iter().map(|&a| pos(q.i, a)).collect(), q.b.iter().map(|&b| pos(q.j, b)).collect()))
+            .map(|q| {
+                (
+                    q.a.iter().map(|&a| pos(q.i, a)).collect(),
+                    q.b.iter().map(|&b| pos(q.j, b)).collect(),
+                )
+            })
             .collect();
-        let samples: Vec<SampleRows> = patches
-            .par_iter()
-            .zip(sample_locals)
-            .map(|(p, l)| SampleRows::new(p, l))
-            .collect();
+        let samples: Vec<SampleRows> = patches.par_iter().zip(sample_locals).map(|(p, l)| SampleRows::new(p, l)).collect();
         // The pair products read the (small) sample rows, not the whole bases.
         let pair_rows: Vec<(Mat<f64>, Mat<f64>)> = cache
             .pairs
@@ -888,7 +893,14 @@ impl<'a> LocalSystem<'a> {
 
     /// The rigid motion of patch `p` best matching its constraints and its neighbours' current
     /// positions in the overlaps (weighted Procrustes, the constraints through their sums).
-    fn best_motion(&self, p: usize, tm: &[TargetMoments], state: &ShapeState, posed: &[Vec<[f64; 3]>], s: &SolveSettings) -> Option<Similarity> {
+    fn best_motion(
+        &self,
+        p: usize,
+        tm: &[TargetMoments],
+        state: &ShapeState,
+        posed: &[Vec<[f64; 3]>],
+        s: &SolveSettings,
+    ) -> Option<Similarity> {
         let shape = &state.samples[p];
         let mut src = Vec::new();
         let mut dst = Vec::new();

@@ -178,7 +178,11 @@ impl TargetMoments {
                 sum[k] += w.max(0.0) * p[k];
             }
         }
-        let mean = if rest.weight > 0.0 { sum.map(|s| s / rest.weight) } else { [0.0; 3] };
+        let mean = if rest.weight > 0.0 {
+            sum.map(|s| s / rest.weight)
+        } else {
+            [0.0; 3]
+        };
         // Weighted centred targets, one row per constrained vertex.
         let centred: Vec<[f64; 3]> = targets
             .iter()
@@ -250,7 +254,10 @@ pub(crate) fn position_energy(rest: &RestMoments, t: &TargetMoments, s: &ShapeMo
     }
     // Σ w ‖R x̃ − p̃‖² + W ‖R x̄ + t − p̄‖², with Σ w p̃ᵀ R x̃ = Σ_kl R_lk X_kl.
     let r = &m.rotation;
-    let trace: f64 = (0..3).flat_map(|k| (0..3).map(move |l| (k, l))).map(|(k, l)| r[l][k] * s.cross[k][l]).sum();
+    let trace: f64 = (0..3)
+        .flat_map(|k| (0..3).map(move |l| (k, l)))
+        .map(|(k, l)| r[l][k] * s.cross[k][l])
+        .sum();
     let spread = (s.spread + t.spread - 2.0 * trace).max(0.0);
     let c = m.apply(s.mean);
     spread + rest.weight * ((c[0] - t.mean[0]).powi(2) + (c[1] - t.mean[1]).powi(2) + (c[2] - t.mean[2]).powi(2))
@@ -382,7 +389,11 @@ mod tests {
             c.locals
                 .iter()
                 .zip(&c.weights)
-                .map(|(&a, &w)| (0..3).map(|k| w * patch.basis[(3 * a as usize + k, i)] * patch.basis[(3 * a as usize + k, j)]).sum::<f64>())
+                .map(|(&a, &w)| {
+                    (0..3)
+                        .map(|k| w * patch.basis[(3 * a as usize + k, i)] * patch.basis[(3 * a as usize + k, j)])
+                        .sum::<f64>()
+                })
                 .sum()
         })
     }
@@ -411,19 +422,34 @@ mod tests {
         let (mut coef, mut tr) = (vec![0.0; 3], [0.0; 3]);
         position_rhs(&rest, &tm, &m, &mut coef, &mut tr);
         let over = |f: &dyn Fn(usize, [f64; 3], f64) -> f64| -> f64 {
-            c.locals.iter().zip(&targets).zip(&c.weights).map(|((&a, p), &w)| f(a as usize, *p, w)).sum()
+            c.locals
+                .iter()
+                .zip(&targets)
+                .zip(&c.weights)
+                .map(|((&a, p), &w)| f(a as usize, *p, w))
+                .sum()
         };
         let rest_point = |a: usize| [patch.mean[3 * a], patch.mean[3 * a + 1], patch.mean[3 * a + 2]];
         for col in 0..3 {
             let want = over(&|a, p, w| {
                 let local = m.rotate_t(p);
-                (0..3).map(|k| w * patch.basis[(3 * a + k, col)] * (local[k] - patch.mean[3 * a + k])).sum::<f64>()
+                (0..3)
+                    .map(|k| w * patch.basis[(3 * a + k, col)] * (local[k] - patch.mean[3 * a + k]))
+                    .sum::<f64>()
             });
-            assert!((coef[col] - want).abs() <= 1e-9 * want.abs().max(1.0), "rhs {col}: {} vs {want}", coef[col]);
+            assert!(
+                (coef[col] - want).abs() <= 1e-9 * want.abs().max(1.0),
+                "rhs {col}: {} vs {want}",
+                coef[col]
+            );
         }
         for k in 0..3 {
             let want = over(&|a, p, w| w * (p[k] - m.rotate(rest_point(a))[k]));
-            assert!((tr[k] - want).abs() <= 1e-9 * want.abs().max(1.0), "translation rhs {k}: {} vs {want}", tr[k]);
+            assert!(
+                (tr[k] - want).abs() <= 1e-9 * want.abs().max(1.0),
+                "translation rhs {k}: {} vs {want}",
+                tr[k]
+            );
         }
         // Procrustes with two extra weighted points, against the explicit point lists.
         let extra_src = [[1.0, 2.0, 3.0], [-4.0, 0.5, 2.0]];
@@ -436,9 +462,15 @@ mod tests {
         let want = procrustes(&src, &dst, Some(&w), Motion::Rigid).unwrap();
         for r in 0..3 {
             for k in 0..3 {
-                assert!((got.rotation[r][k] - want.rotation[r][k]).abs() < 1e-9, "rotation {got:?} vs {want:?}");
+                assert!(
+                    (got.rotation[r][k] - want.rotation[r][k]).abs() < 1e-9,
+                    "rotation {got:?} vs {want:?}"
+                );
             }
-            assert!((got.translation[r] - want.translation[r]).abs() < 1e-7, "translation {got:?} vs {want:?}");
+            assert!(
+                (got.translation[r] - want.translation[r]).abs() < 1e-7,
+                "translation {got:?} vs {want:?}"
+            );
         }
     }
 

@@ -236,7 +236,7 @@ impl PointMoments {
         }
         let (cs, cd) = (self.src_centroid, self.dst_centroid);
         let var_src = self.src_variance;
-        if !(var_src > f64::EPSILON * self.weight * (1.0 + cs.iter().map(|c| c * c).sum::<f64>())) {
+        if var_src.is_nan() || var_src <= f64::EPSILON * self.weight * (1.0 + cs.iter().map(|c| c * c).sum::<f64>()) {
             return Err(ProcrustesError::Degenerate);
         }
         let (rotation, trace_ds) = rotation_from_covariance(&self.covariance)?;

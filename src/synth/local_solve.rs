@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use crate::mesh::procrustes::Similarity;
 use crate::model::patches::PatchLayout;
 use crate::sparse::{SparseError, SpdPattern};
-use crate::synth::patch_moments::{position_energy, position_rhs, rigid_with, RestMoments, ShapeMoments, TargetMoments};
+use crate::synth::patch_moments::{is_whole, position_energy, position_rhs, rigid_with, RestMoments, ShapeMoments, TargetMoments};
 
 /// The shapes at one coefficient state, as far as a round uses them.
 struct ShapeState {
@@ -38,36 +38,6 @@ struct ShapeState {
     moments: Vec<ShapeMoments>,
     /// Per patch, its local points at its sample rows.
     samples: Vec<Vec<[f64; 3]>>,
-}
-
-/// One patch's rest points and basis rows at a subset of its local vertices.
-struct SampleRows {
-    /// `3 · |locals|` rest coordinates (the patch's sampled local vertices, sorted, unique).
-    mean: Vec<f64>,
-    /// `3 · |locals| × n` basis rows.
-    rows: Mat<f64>,
-}
-
-impl SampleRows {
-    fn new(patch: &PatchModel, locals: Vec<u32>) -> SampleRows {
-        let mean = locals
-            .iter()
-            .flat_map(|&a| (0..3).map(move |k| patch.mean[3 * a as usize + k]))
-            .collect();
-        let rows = gather_rows(&patch.basis, &locals);
-        SampleRows { mean, rows }
-    }
-
-    /// `mean + rows · α` as points.
-    fn shape(&self, alpha: &[f64]) -> Vec<[f64; 3]> {
-        let mut flat = self.mean.clone();
-        for (c, &w) in alpha.iter().enumerate() {
-            for (f, b) in flat.iter_mut().zip(self.rows.col_as_slice(c)) {
-                *f += w * b;
-            }
-        }
-        flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
-    }
 }
 
 /// Settings of the local solves.
@@ -333,7 +303,7 @@ fn weighted_gram(basis: &Mat<f64>, c: &PatchConstraints) -> Mat<f64> {
         return g;
     }
     let heavier: Vec<usize> = (0..w.len()).filter(|&q| w[q] > base).collect();
-    let whole = c.locals.len() * 3 == basis.nrows() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize); // patch_moments::is_whole, for a bare basis
+    let whole = is_whole(basis.nrows(), c);
     let lower = |dst: &mut Mat<f64>, rows: faer::MatRef<'_, f64>, alpha: f64, accum: Accum| {
         faer::linalg::matmul::triangular::matmul(
             dst.as_mut(),
@@ -349,15 +319,7 @@ fn weighted_gram(basis: &Mat<f64>, c: &PatchConstraints) -> Mat<f64> {
     };
     if heavier.len() * 2 > w.len() {
         // Weights of many values: one product of the rows scaled by √w.
-        let mut rows = gather_rows(basis, &c.locals);
-        for (q, &wq) in w.iter().enumerate() {
-            let sw = wq.sqrt();
-            for col in 0..n {
-                for k in 0..3 {
-                    rows[(3 * q + k, col)] *= sw;
-                }
-            }
-        }
+        let rows = scaled_rows(basis, &c.locals, &w.iter().map(|w| w.sqrt()).collect::<Vec<_>>());
         lower(&mut g, rows.as_ref(), 1.0, Accum::Replace);
     } else {
         if base > 0.0 {
@@ -369,16 +331,8 @@ fn weighted_gram(basis: &Mat<f64>, c: &PatchConstraints) -> Mat<f64> {
         }
         if !heavier.is_empty() {
             let locals: Vec<u32> = heavier.iter().map(|&q| c.locals[q]).collect();
-            let mut rows = gather_rows(basis, &locals);
-            for (r, &q) in heavier.iter().enumerate() {
-                let sw = (w[q] - base).sqrt();
-                for col in 0..n {
-                    for k in 0..3 {
-                        rows[(3 * r + k, col)] *= sw;
-                    }
-                }
-            }
-            lower(&mut g, rows.as_ref(), 1.0, Accum::Add);
+            let scale: Vec<f64> = heavier.iter().map(|&q| (w[q] - base).sqrt()).collect();
+            lower(&mut g, scaled_rows(basis, &locals, &scale).as_ref(), 1.0, Accum::Add);
         }
     }
     for col in 0..n {
@@ -387,6 +341,17 @@ fn weighted_gram(basis: &Mat<f64>, c: &PatchConstraints) -> Mat<f64> {
         }
     }
     g
+}
+
+/// [`gather_rows`] with vertex `q`'s three rows multiplied by `scale[q]`.
+fn scaled_rows(basis: &Mat<f64>, locals: &[u32], scale: &[f64]) -> Mat<f64> {
+    let mut rows = gather_rows(basis, locals);
+    for c in 0..rows.ncols() {
+        for (r, &s) in rows.col_as_slice_mut(c).chunks_exact_mut(3).zip(scale) {
+            r.iter_mut().for_each(|x| *x *= s);
+        }
+    }
+    rows
 }
 
 /// The `3·|locals| × n` matrix of basis rows at `locals`.
@@ -417,7 +382,7 @@ pub struct LocalSystem<'a> {
     moments: Vec<RestMoments>,
     /// Per patch, the local vertices used by its overlap samples, with their rest points and
     /// basis rows: the only places a round evaluates the shapes at.
-    samples: Vec<SampleRows>,
+    samples: Vec<PatchModel>,
     /// Per pair, the positions of its samples `a` in `samples[i]` and `b` in `samples[j]`.
     pair_pos: Vec<(Vec<u32>, Vec<u32>)>,
     /// Per pair, `K^{kl} = Σ_v B_j(b_v, k)ᵀ B_i(a_v, l)` (`n × n`, index `3k + l`), so that the
@@ -508,13 +473,21 @@ impl<'a> LocalSystem<'a> {
                 )
             })
             .collect();
-        let samples: Vec<SampleRows> = patches.par_iter().zip(sample_locals).map(|(p, l)| SampleRows::new(p, l)).collect();
+        // Each patch's model restricted to its sample vertices.
+        let samples: Vec<PatchModel> = patches
+            .par_iter()
+            .zip(sample_locals)
+            .map(|(p, l)| PatchModel {
+                mean: l.iter().flat_map(|&a| (0..3).map(move |k| p.mean[3 * a as usize + k])).collect(),
+                basis: gather_rows(&p.basis, &l),
+            })
+            .collect();
         // The pair products read the (small) sample rows, not the whole bases.
         let pair_rows: Vec<(Mat<f64>, Mat<f64>)> = cache
             .pairs
             .par_iter()
             .zip(&pair_pos)
-            .map(|(q, pp)| (gather_rows(&samples[q.i].rows, &pp.0), gather_rows(&samples[q.j].rows, &pp.1)))
+            .map(|(q, pp)| (gather_rows(&samples[q.i].basis, &pp.0), gather_rows(&samples[q.j].basis, &pp.1)))
             .collect();
         let pair_gram = pair_rows
             .par_iter()
@@ -545,7 +518,7 @@ impl<'a> LocalSystem<'a> {
             .pairs
             .iter()
             .zip(&pair_pos)
-            .map(|(q, pp)| (row_sum(&samples[q.i].rows, &pp.0, None), row_sum(&samples[q.j].rows, &pp.1, None)))
+            .map(|(q, pp)| (row_sum(&samples[q.i].basis, &pp.0, None), row_sum(&samples[q.j].basis, &pp.1, None)))
             .collect();
         // Scale of the prior: the mean diagonal of the position term's normal matrix (or, with no
         // constraints at all, the mean squared basis column norm per vertex).
@@ -845,7 +818,7 @@ impl<'a> LocalSystem<'a> {
             matmul(
                 out.as_mut(),
                 Accum::Replace,
-                self.samples[p].rows.transpose(),
+                self.samples[p].basis.transpose(),
                 faer::MatRef::from_column_major_slice(gp, gp.len(), 1),
                 1.0,
                 Par::Seq,

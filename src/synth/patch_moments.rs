@@ -91,7 +91,7 @@ impl RestMoments {
         // `Σ w B_a` and `Σ w B_aᵀ m_a` in one pass over each basis column.
         let mut basis_sum = Mat::<f64>::zeros(3, n);
         let mut basis_rest = vec![0.0f64; n];
-        let whole = is_whole(patch, c);
+        let whole = is_whole(patch.mean.len(), c);
         for col in 0..n {
             let b = patch.basis.col_as_slice(col);
             let (mut s0, mut s1, mut s2, mut r) = (0.0, 0.0, 0.0, 0.0);
@@ -207,7 +207,7 @@ impl TargetMoments {
         }
         // One sweep over the basis, nine sums per coefficient (in memory order when the
         // constrained vertices are the whole patch).
-        let whole = is_whole(patch, c);
+        let whole = is_whole(patch.mean.len(), c);
         let mut basis_cross = Mat::<f64>::zeros(n, 9);
         for col in 0..n {
             let b = patch.basis.col_as_slice(col);
@@ -242,9 +242,9 @@ impl TargetMoments {
     }
 }
 
-/// Whether the constrained vertices are every vertex of the patch, in order.
-pub(crate) fn is_whole(patch: &PatchModel, c: &PatchConstraints) -> bool {
-    c.locals.len() * 3 == patch.mean.len() && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize)
+/// Whether the constrained vertices are every vertex of a patch with `rows = 3 · #Vi`, in order.
+pub(crate) fn is_whole(rows: usize, c: &PatchConstraints) -> bool {
+    c.locals.len() * 3 == rows && c.locals.iter().enumerate().all(|(q, &a)| q == a as usize)
 }
 
 /// `Σ w ‖R x_a + t − p_a‖²` for the motion `m` (rotation and translation; mm²).

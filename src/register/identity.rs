@@ -21,6 +21,8 @@ pub struct IdentitySpace {
     u_bar: Vec<f64>,
     /// Standard deviation of each coefficient over the training identities (`r_id`).
     u_spread: Vec<f64>,
+    /// `AᵀA` (`r_id × r_id`), computed on first use by [`IdentitySpace::posed_system`].
+    gram: std::sync::OnceLock<Mat<f64>>,
 }
 
 impl IdentitySpace {
@@ -75,6 +77,7 @@ impl IdentitySpace {
             mean: model.global.mean.clone(),
             u_bar,
             u_spread,
+            gram: std::sync::OnceLock::new(),
         }
     }
 
@@ -210,38 +213,179 @@ impl IdentitySpace {
 
     /// The normal equations of the Gauss–Newton step of identity and pose under `constraints`,
     /// linearised at `S(u_now)` (see [`IdentitySpace::fit_constraints_posed`]).
+    ///
+    /// Vertex `v`'s rows are `nᵀ J_v` with `J_v = [A_v, P_v]` (`3 × (r_id + 7)`: its identity
+    /// block and the pose block `P_v = [d, −[d]ₓ, I]`, `d = S_v(u_now) − c`), so the system is
+    /// `Σ_v J_vᵀ M_v J_v` with `M_v = p_v I + Σ w n nᵀ` (`p_v` the summed point-to-point
+    /// weights, the sum over its point-to-plane constraints), and the right-hand side
+    /// `Σ_v J_vᵀ m_v`, `m_v = Σ w N (t − μ_v)` (`N` = `n nᵀ` or `I`). Built blockwise instead of
+    /// row by row: the identity block as `p̂ AᵀA` (the product computed once per space, `p̂`
+    /// the median `p_v`) corrected by the vertices whose `p_v` differs, plus `BᵀB` of the
+    /// point-to-plane rows `B = nᵀ A_v`; the pose blocks from `Q_v = M_v P_v` (one `r_id × 7`
+    /// product). The same sums as the rows' `AᵀA`, in another order.
     pub fn posed_system(&self, constraints: &[Constraint], u_now: &[f64]) -> PosedSystem {
-        let cols = self.a.ncols() + 7;
+        let r = self.a.ncols();
+        let cols = r + 7;
         let s0 = self.shape(u_now);
-        let nv = s0.len().max(1) as f64;
+        let nv = s0.len();
         let mut c = [0.0f64; 3];
         for p in &s0 {
             for k in 0..3 {
-                c[k] += p[k] / nv;
+                c[k] += p[k] / nv.max(1) as f64;
             }
         }
-        // Rows gathered as √w-scaled matrices (a row per direction), then `AᵀA`, `Aᵀb` by
-        // matrix products.
-        let (mut data, mut rhs) = (Vec::<f64>::new(), Vec::<f64>::new());
+        // Per vertex: point-to-point weight, summed plane outer products, right-hand side.
+        let mut point = vec![0.0f64; nv];
+        let mut plane_outer = vec![[0.0f64; 6]; nv];
+        let mut m = vec![[0.0f64; 3]; nv];
+        let mut planes: Vec<(usize, [f64; 3])> = Vec::new();
         let mut count = 0;
         for con in constraints.iter().filter(|c| self.usable(c)) {
-            let sw = con.weight.sqrt();
-            self.posed_rows(con, &s0, c, |row, b| {
-                data.extend(row.iter().map(|x| sw * x));
-                rhs.push(sw * b);
-            });
+            let v = con.vertex as usize;
+            let w = con.weight;
+            let e = [
+                con.target[0] - self.mean[3 * v],
+                con.target[1] - self.mean[3 * v + 1],
+                con.target[2] - self.mean[3 * v + 2],
+            ];
+            match con.normal {
+                Some(n) => {
+                    let ne = n[0] * e[0] + n[1] * e[1] + n[2] * e[2];
+                    for k in 0..3 {
+                        m[v][k] += w * n[k] * ne;
+                    }
+                    let o = &mut plane_outer[v];
+                    let pairs = [(0, 0), (1, 0), (1, 1), (2, 0), (2, 1), (2, 2)];
+                    for (slot, (i, j)) in pairs.into_iter().enumerate() {
+                        o[slot] += w * n[i] * n[j];
+                    }
+                    let sw = w.sqrt();
+                    planes.push((v, [sw * n[0], sw * n[1], sw * n[2]]));
+                }
+                None => {
+                    point[v] += w;
+                    for k in 0..3 {
+                        m[v][k] += w * e[k];
+                    }
+                }
+            }
             count += 1;
         }
-        let m = rhs.len();
-        let a = Mat::<f64>::from_fn(m, cols, |i, j| data[i * cols + j]);
-        let b = Mat::<f64>::from_fn(m, 1, |i, _| rhs[i]);
-        let sys = PosedSystem {
-            ata: a.transpose() * &a,
-            atb: a.transpose() * &b,
+        let mut ata = Mat::<f64>::zeros(cols, cols);
+        let mut atb = Mat::<f64>::zeros(cols, 1);
+        if count > 0 && r > 0 {
+            self.identity_block(&point, &planes, &mut ata);
+            // Q_v = M_v P_v (3 × 7 per vertex, stacked), then Aᵀ Q and Σ P_vᵀ Q_v.
+            let mut q = Mat::<f64>::zeros(3 * nv, 7);
+            let mut mm = Mat::<f64>::zeros(3 * nv, 1);
+            let mut pose = [[0.0f64; 7]; 7];
+            let mut pose_rhs = [0.0f64; 7];
+            for v in 0..nv {
+                let o = plane_outer[v];
+                let pv = point[v];
+                if pv == 0.0 && o == [0.0; 6] {
+                    continue;
+                }
+                let mv = [[pv + o[0], o[1], o[3]], [o[1], pv + o[2], o[4]], [o[3], o[4], pv + o[5]]];
+                let d = [s0[v][0] - c[0], s0[v][1] - c[1], s0[v][2] - c[2]];
+                let pmat = pose_block(d);
+                let mut qv = [[0.0f64; 7]; 3];
+                for i in 0..3 {
+                    for j in 0..7 {
+                        qv[i][j] = (0..3).map(|k| mv[i][k] * pmat[k][j]).sum();
+                        q[(3 * v + i, j)] = qv[i][j];
+                    }
+                    mm[(3 * v + i, 0)] = m[v][i];
+                }
+                for i in 0..7 {
+                    for j in 0..7 {
+                        pose[i][j] += (0..3).map(|k| pmat[k][i] * qv[k][j]).sum::<f64>();
+                    }
+                    pose_rhs[i] += (0..3).map(|k| pmat[k][i] * m[v][k]).sum::<f64>();
+                }
+            }
+            let cross = self.a.transpose() * &q;
+            let rhs_id = self.a.transpose() * &mm;
+            for i in 0..r {
+                for j in 0..7 {
+                    ata[(i, r + j)] = cross[(i, j)];
+                    ata[(r + j, i)] = cross[(i, j)];
+                }
+                atb[(i, 0)] = rhs_id[(i, 0)];
+            }
+            for i in 0..7 {
+                for j in 0..7 {
+                    ata[(r + i, r + j)] = pose[i][j];
+                }
+                atb[(r + i, 0)] = pose_rhs[i];
+            }
+        }
+        PosedSystem {
+            ata,
+            atb,
             centre: c,
             rows: count,
-        };
-        sys
+        }
+    }
+
+    /// Adds the identity block `Σ_v p_v A_vᵀ A_v + BᵀB` of [`IdentitySpace::posed_system`] to
+    /// `ata`'s top-left `r_id × r_id`: `p̂ AᵀA` with `p̂` the median of `point` (`#V`
+    /// point-to-point weights), plus `(p_v − p̂) A_vᵀA_v` of the vertices that differ from it
+    /// (so the work follows the smaller of the accepted and rejected sets), plus the
+    /// point-to-plane rows `B` (`planes`: vertex and `√w n`).
+    fn identity_block(&self, point: &[f64], planes: &[(usize, [f64; 3])], ata: &mut Mat<f64>) {
+        use faer::linalg::matmul::matmul;
+        use faer::{Accum, Par};
+        let r = self.a.ncols();
+        let mut sorted = point.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let p_hat = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+        if p_hat != 0.0 {
+            let g = self.gram.get_or_init(|| self.a.transpose() * &self.a);
+            for i in 0..r {
+                for j in 0..r {
+                    ata[(i, j)] += p_hat * g[(i, j)];
+                }
+            }
+        }
+        // The vertices off the median, split by the sign of their correction.
+        for sign in [1.0, -1.0] {
+            let off: Vec<(usize, f64)> = point
+                .iter()
+                .enumerate()
+                .filter(|(_, &p)| (p - p_hat) * sign > 0.0)
+                .map(|(v, &p)| (v, ((p - p_hat) * sign).sqrt()))
+                .collect();
+            if off.is_empty() {
+                continue;
+            }
+            let rows = Mat::<f64>::from_fn(3 * off.len(), r, |i, j| off[i / 3].1 * self.a[(3 * off[i / 3].0 + i % 3, j)]);
+            matmul(
+                ata.as_mut().submatrix_mut(0, 0, r, r),
+                Accum::Add,
+                rows.transpose(),
+                rows.as_ref(),
+                sign,
+                Par::Seq,
+            );
+        }
+        if !planes.is_empty() {
+            let mut b = Mat::<f64>::zeros(planes.len(), r);
+            for j in 0..r {
+                let col = self.a.col_as_slice(j);
+                for (i, &(v, n)) in planes.iter().enumerate() {
+                    b[(i, j)] = n[0] * col[3 * v] + n[1] * col[3 * v + 1] + n[2] * col[3 * v + 2];
+                }
+            }
+            matmul(
+                ata.as_mut().submatrix_mut(0, 0, r, r),
+                Accum::Add,
+                b.transpose(),
+                b.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+        }
     }
 
     /// Solves a [`PosedSystem`] with the ridge `λ s² ‖u − ū‖²` on the identity only (`s²` the
@@ -380,6 +524,16 @@ impl IdentitySpace {
             })
             .collect()
     }
+}
+
+/// The pose block `P = [d, −[d]ₓ, I]` (`3 × 7`) of a vertex at `d` from the centre: row `k` holds
+/// the coefficients of `[σ, ω, τ]` in coordinate `k` of `σ d + ω × d + τ`.
+fn pose_block(d: [f64; 3]) -> [[f64; 7]; 3] {
+    [
+        [d[0], 0.0, d[2], -d[1], 1.0, 0.0, 0.0],
+        [d[1], -d[2], 0.0, d[0], 0.0, 1.0, 0.0],
+        [d[2], d[1], -d[0], 0.0, 0.0, 0.0, 1.0],
+    ]
 }
 
 /// Weights and rounds of [`fit_to_scan`].
@@ -597,6 +751,81 @@ mod tests {
     fn training_u(model: &Model, j: usize) -> Vec<f64> {
         let t = &model.global.tucker;
         (0..t.rank_identity()).map(|c| t.u_identity[(j, c)]).collect()
+    }
+
+    #[test]
+    fn the_blockwise_system_equals_the_sum_over_its_rows() {
+        let (model, space) = space();
+        let u_now = training_u(&model, 2);
+        let shape = space.shape(&u_now);
+        let nv = shape.len();
+        // Mixed constraints: point-to-plane and point-to-point at most vertices, several on one
+        // vertex, heavy landmarks, a rejected band (no constraint), an ignored out-of-range one.
+        let mut cs = Vec::new();
+        for (v, p) in shape.iter().enumerate() {
+            if v % 7 == 3 {
+                continue;
+            }
+            let f = v as f64;
+            let t = [p[0] + (0.3 * f).sin(), p[1] + (0.7 * f).cos(), p[2] + 0.1 * (1.3 * f).sin()];
+            let n0 = [(0.2 * f).sin(), (0.5 * f).cos(), 1.0];
+            let n = crate::mesh::scale(n0, 1.0 / crate::mesh::norm(n0));
+            cs.push(Constraint {
+                vertex: v as u32,
+                target: t,
+                normal: Some(n),
+                weight: 1.0,
+            });
+            cs.push(Constraint {
+                vertex: v as u32,
+                target: t,
+                normal: None,
+                weight: 0.2,
+            });
+            if v % 97 == 0 {
+                cs.push(Constraint {
+                    vertex: v as u32,
+                    target: [t[0] + 1.0, t[1], t[2]],
+                    normal: None,
+                    weight: 40.0,
+                });
+            }
+        }
+        cs.push(Constraint {
+            vertex: nv as u32 + 5,
+            target: [0.0; 3],
+            normal: None,
+            weight: 1.0,
+        });
+        let sys = space.posed_system(&cs, &u_now);
+        // The reference: every row written out.
+        let cols = space.a.ncols() + 7;
+        let (mut ata, mut atb, mut rows) = (Mat::<f64>::zeros(cols, cols), Mat::<f64>::zeros(cols, 1), 0);
+        for con in cs.iter().filter(|c| space.usable(c)) {
+            space.posed_rows(con, &shape, sys.centre, |row, b| {
+                for i in 0..cols {
+                    for j in 0..cols {
+                        ata[(i, j)] += con.weight * row[i] * row[j];
+                    }
+                    atb[(i, 0)] += con.weight * row[i] * b;
+                }
+            });
+            rows += 1;
+        }
+        assert_eq!(sys.rows, rows);
+        let scale = (0..cols).map(|i| ata[(i, i)].abs()).fold(0.0, f64::max);
+        for i in 0..cols {
+            for j in 0..cols {
+                assert!(
+                    (sys.ata[(i, j)] - ata[(i, j)]).abs() <= 1e-10 * scale,
+                    "ata ({i}, {j}): {} vs {}",
+                    sys.ata[(i, j)],
+                    ata[(i, j)]
+                );
+            }
+            let bs = (0..cols).map(|k| atb[(k, 0)].abs()).fold(0.0, f64::max);
+            assert!((sys.atb[(i, 0)] - atb[(i, 0)]).abs() <= 1e-10 * bs, "atb {i}");
+        }
     }
 
     #[test]

@@ -19,6 +19,7 @@
 //! closest points are mapped there by the inverse of the current similarity; every reported
 //! length is in model-frame mm. Shapes: `#V` = template vertices, `#S` = scan vertices.
 
+pub mod aggregate;
 pub mod fill;
 pub mod identity;
 pub mod init;

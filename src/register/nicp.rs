@@ -27,6 +27,7 @@ use faer::Mat;
 use crate::mesh::adjacency::edges;
 use crate::mesh::normals::vertex_normals_for;
 use crate::mesh::{norm, sub, Mesh};
+use crate::register::aggregate::{clusters, Clusters, Graph};
 use crate::register::surface::{Correspondences, Rejection, Target};
 use crate::sparse::{SparseError, SpdPattern};
 
@@ -49,6 +50,12 @@ pub struct NicpSettings {
     pub gamma: f64,
     /// Correspondence rejection.
     pub rejection: Rejection,
+    /// Aggregation passes per stiffness level (parallel to `stiffness`; missing entries 0):
+    /// level `s` solves one transform per cluster of the template graph aggregated that many
+    /// times ([`crate::register::aggregate`]; 0: per vertex). Coarse-to-fine: the stiff levels,
+    /// whose solution is smooth anyway, on a system a fraction of the size.
+    #[serde(default)]
+    pub coarsening: Vec<usize>,
 }
 
 impl Default for NicpSettings {
@@ -61,6 +68,7 @@ impl Default for NicpSettings {
             landmark_falloff: 0.0,
             gamma: 1.0,
             rejection: Rejection::default(),
+            coarsening: vec![1, 1, 1, 1, 1, 1, 0],
         }
     }
 }
@@ -87,6 +95,10 @@ pub struct LevelReport {
     pub pcg_iterations: usize,
     /// Wall-clock time of the level, seconds.
     pub seconds: f64,
+    /// Transforms solved for at this level: template vertices, or clusters of them on a
+    /// coarsened level ([`NicpSettings::coarsening`]).
+    #[serde(default)]
+    pub transforms: usize,
 }
 
 /// The result of [`nicp`].
@@ -103,22 +115,30 @@ pub struct NicpResult {
     pub query_seconds: f64,
 }
 
-/// The fixed sparse pattern of the normal equations and its symbolic factorisation.
+/// The fixed sparse pattern of the normal equations over one graph of transforms (the template's
+/// vertices, or clusters of them) and its symbolic factorisation.
 struct System {
-    n: usize,
-    edges: Vec<[u32; 2]>,
+    /// Template vertices, clusters of them, and the clusters' weighted graph.
+    clusters: Clusters,
+    /// Summed weight of each node's edges.
     degree: Vec<f64>,
-    /// Lower-triangle entries, parallel to the values.
+    /// Lower-triangle entries, parallel to the values: 10 per node (its `4 × 4` block), then 4
+    /// per edge (the diagonal of its block).
     entries: Vec<(usize, usize)>,
     pattern: SpdPattern,
 }
 
+/// Position of entry `(a, b)`, `b ≤ a < 4`, in a node's 10 block entries.
+fn slot(a: usize, b: usize) -> usize {
+    a * (a + 1) / 2 + b
+}
+
 impl System {
-    fn new(template: &Mesh) -> Result<System, SparseError> {
-        let n = template.n_vertices();
-        let edges = edges(template);
+    fn new(clusters: Clusters) -> Result<System, SparseError> {
+        let graph = &clusters.graph;
+        let n = graph.n;
         let mut degree = vec![0.0; n];
-        let mut entries = Vec::with_capacity(10 * n + 4 * edges.len());
+        let mut entries = Vec::with_capacity(10 * n + 4 * graph.edges.len());
         for i in 0..n {
             for a in 0..4 {
                 for b in 0..=a {
@@ -126,22 +146,26 @@ impl System {
                 }
             }
         }
-        for &[i, j] in &edges {
+        for (&[i, j], &w) in graph.edges.iter().zip(&graph.weights) {
             let (i, j) = (i as usize, j as usize);
-            degree[i] += 1.0;
-            degree[j] += 1.0;
+            degree[i] += w;
+            degree[j] += w;
             for a in 0..4 {
                 entries.push((4 * j.max(i) + a, 4 * j.min(i) + a));
             }
         }
         let pattern = SpdPattern::new(4 * n, &entries)?;
         Ok(System {
-            n,
-            edges,
+            clusters,
             degree,
             entries,
             pattern,
         })
+    }
+
+    /// Number of transforms.
+    fn n(&self) -> usize {
+        self.clusters.graph.n
     }
 }
 
@@ -161,6 +185,12 @@ fn normalisation(rest: &[[f64; 3]]) -> ([f64; 3], f64) {
 /// Deforms `rest` (`#V` points in the topology of `template`, model frame) onto `target`,
 /// pulled by `landmarks` (`(template vertex, model-frame point)`). `exclude`: `#V` flags of
 /// template vertices that never get a data term (or empty).
+///
+/// A coarsened level ([`NicpSettings::coarsening`]) minimises the same energy over transforms
+/// that are constant on each cluster (`X = P Y`, `P` the cluster membership): the data term of
+/// every template vertex lands in its cluster's block, the stiffness acts on the template edges
+/// between clusters (the Galerkin system `PᵀAP`). When the level is finer than the previous
+/// one, the vertices start from their cluster's transform.
 pub fn nicp(
     template: &Mesh,
     rest: &[[f64; 3]],
@@ -169,14 +199,14 @@ pub fn nicp(
     exclude: &[bool],
     settings: &NicpSettings,
 ) -> Result<NicpResult, SparseError> {
-    let system = System::new(template)?;
-    let n = system.n;
+    let n = template.n_vertices();
+    let graph = Graph::unit(n, edges(template));
     let (c, r) = normalisation(rest);
     let v: Vec<[f64; 4]> = rest
         .iter()
         .map(|p| [(p[0] - c[0]) / r, (p[1] - c[1]) / r, (p[2] - c[2]) / r, 1.0])
         .collect();
-    let mut lengths: Vec<f64> = system
+    let mut lengths: Vec<f64> = graph
         .edges
         .iter()
         .map(|&[i, j]| norm(sub(rest[i as usize], rest[j as usize])) / r)
@@ -189,13 +219,17 @@ pub fn nicp(
     };
     let g2 = [1.0, 1.0, 1.0, settings.gamma * settings.gamma];
     let eps = 1e-6;
-    // X = identity transforms.
-    let mut x = Mat::<f64>::zeros(4 * n, 3);
+    // The transforms of every template vertex (`4#V × 3`), identity to start with.
+    let mut x_vertices = Mat::<f64>::zeros(4 * n, 3);
     for i in 0..n {
         for k in 0..3 {
-            x[(4 * i + k, k)] = 1.0;
+            x_vertices[(4 * i + k, k)] = 1.0;
         }
     }
+    // Per template vertex, the transform of its node in `system` (`x`: `4 n_nodes × 3`).
+    let spread = |system: &System, x: &Mat<f64>| -> Mat<f64> {
+        Mat::<f64>::from_fn(4 * n, 3, |row, k| x[(4 * system.clusters.of[row / 4] as usize + row % 4, k)])
+    };
     let apply = |x: &Mat<f64>| -> Vec<[f64; 3]> {
         (0..n)
             .map(|i| {
@@ -216,9 +250,37 @@ pub fn nicp(
     let mut levels = Vec::new();
     let (mut solve_s, mut query_s) = (0.0, 0.0);
     let mut points = rest.to_vec();
-    let mut values = vec![0.0; 10 * n + 4 * system.edges.len()];
+    // One system (pattern and symbolic factorisation) per coarsening, built when first used.
+    let mut systems: Vec<Option<System>> = Vec::new();
+    let mut previous_passes: Option<usize> = None;
     for (level, &s) in settings.stiffness.iter().enumerate() {
         let t_level = Instant::now();
+        let passes = settings.coarsening.get(level).copied().unwrap_or(0);
+        if systems.len() <= passes {
+            systems.resize_with(passes + 1, || None);
+        }
+        if systems[passes].is_none() {
+            systems[passes] = Some(System::new(clusters(&graph, passes))?);
+        }
+        let Some(system) = systems[passes].as_ref() else {
+            continue;
+        };
+        let nodes = system.n();
+        // The level's unknowns: each node's transform, the mean of its vertices' transforms
+        // (theirs exactly when they share one, as after a coarser level or on the template).
+        let mut x = Mat::<f64>::zeros(4 * nodes, 3);
+        for i in 0..n {
+            let node = system.clusters.of[i] as usize;
+            for a in 0..4 {
+                for k in 0..3 {
+                    x[(4 * node + a, k)] += x_vertices[(4 * i + a, k)] / system.clusters.members[node];
+                }
+            }
+        }
+        if previous_passes.is_some_and(|p| p != passes) {
+            points = apply(&spread(system, &x));
+        }
+        previous_passes = Some(passes);
         // Accept farther correspondences at the stiff levels, the rule's own at the soft ones.
         let rule = Rejection {
             min_distance_mm: settings.rejection.min_distance_mm.max(4.0 * 0.5f64.powi(level as i32)),
@@ -239,7 +301,9 @@ pub fn nicp(
             factorizations: 0,
             pcg_iterations: 0,
             seconds: 0.0,
+            transforms: nodes,
         };
+        let mut values = vec![0.0; system.entries.len()];
         // One numeric factorisation per level; later iterations of the level, whose accepted
         // correspondences differ a little, are solved by PCG preconditioned with it.
         let mut level_factor: Option<(crate::sparse::SpdFactor, Vec<bool>)> = None;
@@ -253,50 +317,56 @@ pub fn nicp(
             report.mean_distance_mm = corr.mean_valid_distance();
             report.threshold_mm = corr.threshold;
             let ts = Instant::now();
-            // Assemble the values (same order as the pattern entries) and the right-hand side.
-            let mut rhs = Mat::<f64>::zeros(4 * n, 3);
-            let mut o = 0;
+            // Assemble the values (same order as the pattern entries) and the right-hand side:
+            // stiffness and damping per node, the data term of each vertex in its node's block.
+            values.fill(0.0);
+            let mut rhs = Mat::<f64>::zeros(4 * nodes, 3);
+            for node in 0..nodes {
+                let damping = eps * system.clusters.members[node];
+                for a in 0..4 {
+                    values[10 * node + slot(a, a)] = alpha2 * system.degree[node] * g2[a] + damping;
+                    for k in 0..3 {
+                        rhs[(4 * node + a, k)] = damping * x[(4 * node + a, k)];
+                    }
+                }
+            }
             for i in 0..n {
                 weights[i] = corr.valid[i] && !exclude.get(i).copied().unwrap_or(false);
-                let w = if weights[i] { 1.0 } else { 0.0 };
+                if !weights[i] {
+                    continue;
+                }
+                let node = system.clusters.of[i] as usize;
                 let vi = v[i];
                 for a in 0..4 {
                     for b in 0..=a {
-                        let mut val = w * vi[a] * vi[b];
-                        if a == b {
-                            val += alpha2 * system.degree[i] * g2[a] + eps;
-                        }
-                        values[o] = val;
-                        o += 1;
+                        values[10 * node + slot(a, b)] += vi[a] * vi[b];
                     }
                 }
                 let u = corr.hits[i].point;
                 let un = [(u[0] - c[0]) / r, (u[1] - c[1]) / r, (u[2] - c[2]) / r];
                 for a in 0..4 {
                     for k in 0..3 {
-                        rhs[(4 * i + a, k)] = w * vi[a] * un[k] + eps * x[(4 * i + a, k)];
+                        rhs[(4 * node + a, k)] += vi[a] * un[k];
                     }
                 }
             }
-            for _ in &system.edges {
+            let mut o = 10 * nodes;
+            for &w in &system.clusters.graph.weights {
                 for g in g2 {
-                    values[o] = -alpha2 * g;
+                    values[o] = -alpha2 * w * g;
                     o += 1;
                 }
             }
-            // Landmarks add to their vertex's diagonal block (entries at 10·l ..).
+            // Landmarks add to their node's diagonal block.
             for &(l, p) in &lm_norm {
+                let node = system.clusters.of[l] as usize;
                 let vl = v[l];
-                let mut k0 = 10 * l;
                 for a in 0..4 {
                     for b in 0..=a {
-                        values[k0] += beta2 * vl[a] * vl[b];
-                        k0 += 1;
+                        values[10 * node + slot(a, b)] += beta2 * vl[a] * vl[b];
                     }
-                }
-                for a in 0..4 {
                     for k in 0..3 {
-                        rhs[(4 * l + a, k)] += beta2 * vl[a] * p[k];
+                        rhs[(4 * node + a, k)] += beta2 * vl[a] * p[k];
                     }
                 }
             }
@@ -325,11 +395,12 @@ pub fn nicp(
                 level_factor = Some((f, weights));
             }
             solve_s += ts.elapsed().as_secs_f64();
-            if !(0..4 * n).all(|i| (0..3).all(|k| rhs[(i, k)].is_finite())) {
+            if !(0..4 * nodes).all(|i| (0..3).all(|k| rhs[(i, k)].is_finite())) {
                 return Err(SparseError::NotPositiveDefinite);
             }
             x = rhs;
-            let new_points = apply(&x);
+            x_vertices = spread(system, &x);
+            let new_points = apply(&x_vertices);
             let moved = new_points.iter().zip(&points).map(|(a, b)| norm(sub(*a, *b))).fold(0.0, f64::max);
             points = new_points;
             report.iterations += 1;

@@ -56,6 +56,15 @@ pub struct NicpSettings {
     /// whose solution is smooth anyway, on a system a fraction of the size.
     #[serde(default)]
     pub coarsening: Vec<usize>,
+    /// Factor on `α²` at the coarsened levels: transforms constant per cluster bend only across
+    /// cluster borders, which overstates the bending energy of a smooth field by about the
+    /// cluster diameter in edges (chosen on one ICT family, `docs/method.md`).
+    #[serde(default = "default_coarse_stiffness")]
+    pub coarse_stiffness: f64,
+}
+
+fn default_coarse_stiffness() -> f64 {
+    0.125
 }
 
 impl Default for NicpSettings {
@@ -69,6 +78,7 @@ impl Default for NicpSettings {
             gamma: 1.0,
             rejection: Rejection::default(),
             coarsening: vec![1, 1, 1, 1, 1, 1, 0],
+            coarse_stiffness: default_coarse_stiffness(),
         }
     }
 }
@@ -286,7 +296,7 @@ pub fn nicp(
             min_distance_mm: settings.rejection.min_distance_mm.max(4.0 * 0.5f64.powi(level as i32)),
             ..settings.rejection
         };
-        let alpha2 = (s / h).powi(2);
+        let alpha2 = (s / h).powi(2) * if passes > 0 { settings.coarse_stiffness } else { 1.0 };
         let beta2 = if lm_norm.is_empty() {
             0.0
         } else {

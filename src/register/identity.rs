@@ -334,17 +334,32 @@ impl IdentitySpace {
     /// (so the work follows the smaller of the accepted and rejected sets), plus the
     /// point-to-plane rows `B` (`planes`: vertex and `√w n`).
     fn identity_block(&self, point: &[f64], planes: &[(usize, [f64; 3])], ata: &mut Mat<f64>) {
-        use faer::linalg::matmul::matmul;
+        use faer::linalg::matmul::triangular::{matmul, BlockStructure};
         use faer::{Accum, Par};
         let r = self.a.ncols();
+        // The products' lower triangles, accumulated, then mirrored into `ata`.
+        let mut block = Mat::<f64>::zeros(r, r);
+        let lower = |dst: &mut Mat<f64>, rows: faer::MatRef<'_, f64>, alpha: f64| {
+            matmul(
+                dst.as_mut(),
+                BlockStructure::TriangularLower,
+                Accum::Add,
+                rows.transpose(),
+                BlockStructure::Rectangular,
+                rows,
+                BlockStructure::Rectangular,
+                alpha,
+                Par::Seq,
+            )
+        };
         let mut sorted = point.to_vec();
         sorted.sort_by(f64::total_cmp);
         let p_hat = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
         if p_hat != 0.0 {
             let g = self.gram.get_or_init(|| self.a.transpose() * &self.a);
             for i in 0..r {
-                for j in 0..r {
-                    ata[(i, j)] += p_hat * g[(i, j)];
+                for j in 0..=i {
+                    block[(i, j)] += p_hat * g[(i, j)];
                 }
             }
         }
@@ -360,14 +375,7 @@ impl IdentitySpace {
                 continue;
             }
             let rows = Mat::<f64>::from_fn(3 * off.len(), r, |i, j| off[i / 3].1 * self.a[(3 * off[i / 3].0 + i % 3, j)]);
-            matmul(
-                ata.as_mut().submatrix_mut(0, 0, r, r),
-                Accum::Add,
-                rows.transpose(),
-                rows.as_ref(),
-                sign,
-                Par::Seq,
-            );
+            lower(&mut block, rows.as_ref(), sign);
         }
         if !planes.is_empty() {
             let mut b = Mat::<f64>::zeros(planes.len(), r);
@@ -377,14 +385,15 @@ impl IdentitySpace {
                     b[(i, j)] = n[0] * col[3 * v] + n[1] * col[3 * v + 1] + n[2] * col[3 * v + 2];
                 }
             }
-            matmul(
-                ata.as_mut().submatrix_mut(0, 0, r, r),
-                Accum::Add,
-                b.transpose(),
-                b.as_ref(),
-                1.0,
-                Par::Seq,
-            );
+            lower(&mut block, b.as_ref(), 1.0);
+        }
+        for i in 0..r {
+            for j in 0..=i {
+                ata[(i, j)] += block[(i, j)];
+                if i != j {
+                    ata[(j, i)] += block[(i, j)];
+                }
+            }
         }
     }
 

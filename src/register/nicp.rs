@@ -61,6 +61,10 @@ pub struct NicpSettings {
     /// cluster diameter in edges (chosen on one ICT family, `docs/method.md`).
     #[serde(default = "default_coarse_stiffness")]
     pub coarse_stiffness: f64,
+    /// Iterations per level where they differ from `iterations_per_level` (parallel to
+    /// `stiffness`; missing entries: `iterations_per_level`).
+    #[serde(default)]
+    pub iterations: Vec<usize>,
 }
 
 fn default_coarse_stiffness() -> f64 {
@@ -70,15 +74,16 @@ fn default_coarse_stiffness() -> f64 {
 impl Default for NicpSettings {
     fn default() -> Self {
         NicpSettings {
-            stiffness: vec![1.0, 0.5, 0.25, 0.12, 0.06, 0.03, 0.015],
+            stiffness: vec![1.0, 0.5, 0.25, 0.12, 0.06, 0.03, 0.015, 0.015],
             iterations_per_level: 2,
             tolerance: 1e-4,
             landmark_weight: 5.0,
             landmark_falloff: 0.0,
             gamma: 1.0,
             rejection: Rejection::default(),
-            coarsening: vec![1, 1, 1, 1, 1, 1, 0],
+            coarsening: vec![1, 1, 1, 1, 1, 1, 1, 0],
             coarse_stiffness: default_coarse_stiffness(),
+            iterations: vec![2, 2, 2, 2, 2, 2, 2, 1],
         }
     }
 }
@@ -317,7 +322,8 @@ pub fn nicp(
         // One numeric factorisation per level; later iterations of the level, whose accepted
         // correspondences differ a little, are solved by PCG preconditioned with it.
         let mut level_factor: Option<(crate::sparse::SpdFactor, Vec<bool>)> = None;
-        for _ in 0..settings.iterations_per_level.max(1) {
+        let iterations = settings.iterations.get(level).copied().unwrap_or(settings.iterations_per_level);
+        for _ in 0..iterations.max(1) {
             let mut weights = vec![false; n];
             let tq = Instant::now();
             let normals = vertex_normals_for(template, &points);

@@ -353,8 +353,12 @@ impl IdentitySpace {
             )
         };
         let mut sorted = point.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let p_hat = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+        let mid = sorted.len() / 2;
+        let p_hat = if sorted.is_empty() {
+            0.0
+        } else {
+            *sorted.select_nth_unstable_by(mid, f64::total_cmp).1
+        };
         if p_hat != 0.0 {
             let g = self.gram.get_or_init(|| self.a.transpose() * &self.a);
             for i in 0..r {

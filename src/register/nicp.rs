@@ -274,11 +274,9 @@ pub fn nicp(
         if systems.len() <= passes {
             systems.resize_with(passes + 1, || None);
         }
-        if systems[passes].is_none() {
-            systems[passes] = Some(System::new(clusters(&graph, passes))?);
-        }
-        let Some(system) = systems[passes].as_ref() else {
-            continue;
+        let system = match &mut systems[passes] {
+            Some(system) => &*system,
+            empty => &*empty.insert(System::new(clusters(&graph, passes))?),
         };
         let nodes = system.n();
         // The level's unknowns: each node's transform, the mean of its vertices' transforms

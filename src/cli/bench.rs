@@ -97,6 +97,11 @@ pub struct BenchArgs {
     /// generated data).
     #[arg(long)]
     pub from_disk: bool,
+    /// `bench synth` only: synthesize each method's full rig this many times in the same
+    /// process (methods alternated per round, so each round's ratio to `transfer` compares runs
+    /// under the same machine state); `total_s` is then the median and `runs_s` every run.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=50))]
+    pub repeat: u32,
     /// Internal: run one size in this process and print one JSON line.
     #[arg(long, hide = true)]
     pub child: bool,
@@ -145,7 +150,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
         let line = match (kind, &a.write_to) {
             ("train", Some(dir)) => child_write(v, a.identities, a.expressions, dir)?,
             ("train", None) => child_train(v, a.identities, a.expressions, a.read_from.as_deref())?,
-            _ => child_synth(v, a.identities, a.expressions)?,
+            _ => child_synth(v, a.identities, a.expressions, a.repeat as usize)?,
         };
         println!("{line}");
         return Ok(true);
@@ -168,6 +173,8 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
             a.identities.to_string(),
             "--expressions".to_string(),
             a.expressions.to_string(),
+            "--repeat".to_string(),
+            a.repeat.to_string(),
         ];
         let child = |extra: &[String]| -> anyhow::Result<serde_json::Value> {
             let out = Command::new(&exe)
@@ -272,7 +279,19 @@ fn child_train(v: usize, ni: usize, ne: usize, read_from: Option<&std::path::Pat
     }))?)
 }
 
-fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
+/// The median of `x` (non-empty; the mean of the middle two for an even count).
+fn median(x: &[f64]) -> f64 {
+    let mut v = x.to_vec();
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
+}
+
+fn child_synth(v: usize, ni: usize, ne: usize, repeat: usize) -> anyhow::Result<String> {
     let ds = generate(&GeneratorConfig {
         identities: ni,
         expressions: ne,
@@ -294,15 +313,30 @@ fn child_synth(v: usize, ni: usize, ne: usize) -> anyhow::Result<String> {
     let neutral = ds.template.with_points(ds.shape_points(ni - 1, ds.neutral));
     let all: Vec<usize> = (0..model.n_expressions()).collect();
     let mut methods = serde_json::Map::new();
-    for m in [Method::GLOBAL_LOCAL, Method::GLOBAL, Method::TRANSFER] {
-        let t = Instant::now();
-        let rig = synthesize(&ctx, &neutral, &all, m, &s)?;
-        let total_s = t.elapsed().as_secs_f64();
-        methods.insert(
-            m.name().to_string(),
-            serde_json::json!({"total_s": total_s, "stages_s": rig.seconds, "position_error_mm": held_out_error(&ds, ni - 1, &rig)}),
-        );
+    let compared = [Method::GLOBAL_LOCAL, Method::GLOBAL, Method::TRANSFER];
+    let mut runs: Vec<Vec<f64>> = vec![Vec::new(); compared.len()];
+    for round in 0..repeat {
+        for (k, m) in compared.into_iter().enumerate() {
+            let t = Instant::now();
+            let rig = synthesize(&ctx, &neutral, &all, m, &s)?;
+            runs[k].push(t.elapsed().as_secs_f64());
+            if round == 0 {
+                methods.insert(
+                    m.name().to_string(),
+                    serde_json::json!({"stages_s": rig.seconds, "position_error_mm": held_out_error(&ds, ni - 1, &rig)}),
+                );
+            }
+        }
     }
+    for (k, m) in compared.into_iter().enumerate() {
+        let row = &mut methods[m.name()];
+        row["total_s"] = median(&runs[k]).into();
+        row["runs_s"] = runs[k].clone().into();
+    }
+    // Per round, global-local over transfer (same machine state), and their median.
+    let ratios: Vec<f64> = runs[0].iter().zip(&runs[2]).map(|(g, t)| g / t.max(1e-12)).collect();
+    methods["global-local"]["ratio_to_transfer"] = ratios.clone().into();
+    methods["global-local"]["median_ratio_to_transfer"] = median(&ratios).into();
     // What the motion fade and the fold guard cost, in the same process.
     let plain = SynthSettings {
         motion_fade_mm: 0.0,

@@ -4,11 +4,20 @@
 //!
 //! Values are given as a flat list parallel to the `(row, col)` entries passed at construction
 //! (lower triangle, `row ≥ col`); duplicate entries are summed.
+//!
+//! Solves run sequentially (`Par::Seq`): every caller already runs them inside a parallel loop
+//! (expressions, patches), and faer's parallel supernodal triangular solve was far slower with
+//! a few right-hand sides (95k-vertex Laplacian, 3 columns: 0.021 s sequential, 0.51 s on the
+//! 2-thread pool; `docs/performance.md`). The numeric factorisation keeps faer's global
+//! parallelism.
 
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use std::sync::Arc;
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering};
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
-use faer::{Mat, Side};
+use faer::{Conj, Mat, Par, Side};
 
 /// Errors of the sparse solver.
 #[derive(Debug, thiserror::Error)]
@@ -29,6 +38,22 @@ pub enum SparseError {
         /// Number of `(row, col)` entries of the pattern (duplicates counted).
         want: usize,
     },
+    /// The factorisation's workspace could not be allocated.
+    #[error("out of memory for the sparse factorisation")]
+    OutOfMemory,
+}
+
+/// Which form of the factor to build: the supernodal one factors faster, the simplicial one
+/// solves faster with a few right-hand sides (95k-vertex mesh Laplacian, 3 columns: factor
+/// 0.11 vs 0.25 s, solve 0.021 vs 0.009 s, `docs/performance.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FactorUse {
+    /// Factored often, solved a few times per factorisation: faer chooses (supernodal for
+    /// large fill).
+    Refactored,
+    /// Factored once, solved many times (a per-model reconstruction, a per-target transfer
+    /// system): simplicial.
+    ManySolves,
 }
 
 /// A fixed sparsity pattern with its symbolic factorisation.
@@ -38,18 +63,25 @@ pub struct SpdPattern {
     entries: usize,
     symbolic: SymbolicSparseColMat<usize>,
     argsort: Argsort<usize>,
-    llt: SymbolicLlt<usize>,
+    llt: Arc<SymbolicCholesky<usize>>,
 }
 
 /// A numeric factorisation, ready to solve.
 #[derive(Clone, Debug)]
 pub struct SpdFactor {
-    llt: Llt<usize, f64>,
+    symbolic: Arc<SymbolicCholesky<usize>>,
+    values: Vec<f64>,
 }
 
 impl SpdPattern {
-    /// The pattern of an `n × n` matrix from its lower-triangle entries `(row, col)`, `row ≥ col`.
+    /// The pattern of an `n × n` matrix from its lower-triangle entries `(row, col)`, `row ≥ col`,
+    /// to be factored often ([`FactorUse::Refactored`]).
     pub fn new(n: usize, lower_entries: &[(usize, usize)]) -> Result<SpdPattern, SparseError> {
+        SpdPattern::with_use(n, lower_entries, FactorUse::Refactored)
+    }
+
+    /// As [`Self::new`], the factor's form chosen for `usage`.
+    pub fn with_use(n: usize, lower_entries: &[(usize, usize)], usage: FactorUse) -> Result<SpdPattern, SparseError> {
         let pairs: Vec<Pair<usize, usize>> = lower_entries.iter().map(|&(r, c)| Pair::new(r, c)).collect();
         if let Some(&(r, c)) = lower_entries.iter().find(|&&(r, c)| r < c || r >= n) {
             return Err(SparseError::Pattern(format!(
@@ -58,13 +90,21 @@ impl SpdPattern {
         }
         let (symbolic, argsort) =
             SymbolicSparseColMat::try_new_from_indices(n, n, &pairs).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
-        let llt = SymbolicLlt::try_new(symbolic.as_ref(), Side::Lower).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: match usage {
+                FactorUse::Refactored => SupernodalThreshold::AUTO,
+                FactorUse::ManySolves => SupernodalThreshold::FORCE_SIMPLICIAL,
+            },
+            ..Default::default()
+        };
+        let llt = factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, SymmetricOrdering::Amd, params)
+            .map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
         Ok(SpdPattern {
             n,
             entries: lower_entries.len(),
             symbolic,
             argsort,
-            llt,
+            llt: Arc::new(llt),
         })
     }
 
@@ -83,15 +123,35 @@ impl SpdPattern {
         }
         let mat = SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values)
             .map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
-        let llt = Llt::try_new_with_symbolic(self.llt.clone(), mat.as_ref(), Side::Lower).map_err(|_| SparseError::NotPositiveDefinite)?;
-        Ok(SpdFactor { llt })
+        let mut factor = Vec::new();
+        factor.try_reserve_exact(self.llt.len_val()).map_err(|_| SparseError::OutOfMemory)?;
+        factor.resize(self.llt.len_val(), 0.0);
+        let par = faer::get_global_parallelism();
+        let mut scratch = MemBuffer::try_new(self.llt.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
+            .map_err(|_| SparseError::OutOfMemory)?;
+        self.llt
+            .factorize_numeric_llt(
+                &mut factor,
+                mat.as_ref(),
+                Side::Lower,
+                Default::default(),
+                par,
+                MemStack::new(&mut scratch),
+                Default::default(),
+            )
+            .map_err(|_| SparseError::NotPositiveDefinite)?;
+        Ok(SpdFactor {
+            symbolic: self.llt.clone(),
+            values: factor,
+        })
     }
 }
 
 impl SpdFactor {
-    /// Solves `A X = B` in place; `rhs` is `n × k`.
+    /// Solves `A X = B` in place; `rhs` is `n × k`. Sequential (the module's first comment).
     pub fn solve_in_place(&self, rhs: &mut Mat<f64>) {
-        self.llt.solve_in_place(rhs.as_mut());
+        let mut scratch = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(rhs.ncols(), Par::Seq));
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut scratch));
     }
 }
 

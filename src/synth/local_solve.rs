@@ -245,11 +245,26 @@ pub struct PatchModel {
 
 impl PatchModel {
     /// All local points `mean + basis · α`.
+    ///
+    /// Memory-bound at paper scale (a pass over the basis, 4 MB per patch at 95k vertices):
+    /// columns with a zero coefficient are skipped (the identity step's prior is one-hot) and
+    /// the rest are added four at a time, so the output is swept a quarter as often.
     pub fn shape(&self, alpha: &[f64]) -> Vec<[f64; 3]> {
         let mut flat = self.mean.clone();
-        for (c, &w) in alpha.iter().enumerate() {
-            for (f, b) in flat.iter_mut().zip(self.basis.col_as_slice(c)) {
-                *f += w * b;
+        let used: Vec<(usize, f64)> = alpha.iter().copied().enumerate().filter(|&(_, w)| w != 0.0).collect();
+        let col = |c: usize| self.basis.col_as_slice(c);
+        for group in used.chunks(4) {
+            if let [(c0, w0), (c1, w1), (c2, w2), (c3, w3)] = *group {
+                let (b0, b1, b2, b3) = (col(c0), col(c1), col(c2), col(c3));
+                for ((((f, x0), x1), x2), x3) in flat.iter_mut().zip(b0).zip(b1).zip(b2).zip(b3) {
+                    *f += w0 * x0 + w1 * x1 + w2 * x2 + w3 * x3;
+                }
+            } else {
+                for &(c, w) in group {
+                    for (f, b) in flat.iter_mut().zip(col(c)) {
+                        *f += w * b;
+                    }
+                }
             }
         }
         flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()

@@ -6,7 +6,7 @@ use faer::Mat;
 
 use crate::mesh::Mesh;
 use crate::model::patches::PatchLayout;
-use crate::sparse::{SparseError, SpdFactor, SpdPattern};
+use crate::sparse::{FactorUse, SparseError, SpdFactor, SpdPattern};
 
 /// `x(v) = Σ_i w_i(v) x_i(v)` over the patches containing `v` (weights sum to 1).
 ///
@@ -125,7 +125,7 @@ impl GradientBlend {
             entries.push((a.max(b), a.min(b)));
             values.push(-1.0);
         }
-        let factor = SpdPattern::new(nv, &entries)?.factor(&values)?;
+        let factor = SpdPattern::with_use(nv, &entries, FactorUse::ManySolves)?.factor(&values)?;
         Ok(GradientBlend {
             n_vertices: nv,
             edges,

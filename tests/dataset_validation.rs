@@ -46,6 +46,33 @@ fn a_valid_dataset_loads_in_mm() {
 }
 
 #[test]
+fn shapes_read_from_their_vertex_lines_equal_the_full_reader() {
+    // Written by `write_mesh`, every shape's text after its vertex lines is the template's, so
+    // only the vertex lines are parsed; with a comment appended to each file the tails differ
+    // and every file goes through the full reader. Same shapes either way; a shape whose faces
+    // are written differently but mean the same (extra spaces) is accepted by the full reader.
+    let fast = tempfile::tempdir().unwrap();
+    write_valid(fast.path());
+    let full = tempfile::tempdir().unwrap();
+    write_valid(full.path());
+    for id in ["a", "b"] {
+        for ex in ["jawOpen", "smile"] {
+            let p = full.path().join(id).join(format!("{ex}.obj"));
+            let text = std::fs::read_to_string(&p).unwrap();
+            let text = if ex == "smile" {
+                text.replace("\nf ", "\nf  ")
+            } else {
+                text + "# edited\n"
+            };
+            std::fs::write(&p, text).unwrap();
+        }
+    }
+    let (a, b) = (load_dataset(fast.path()).unwrap(), load_dataset(full.path()).unwrap());
+    assert_eq!(a.shapes, b.shapes);
+    assert!(a.shapes.iter().any(|&x| x != 0.0));
+}
+
+#[test]
 fn each_kind_of_problem_is_reported_with_its_file() {
     let cases: Vec<(&str, Box<dyn Fn(&Path)>, &str, &str)> = vec![
         (

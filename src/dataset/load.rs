@@ -9,8 +9,10 @@ use rayon::prelude::*;
 
 use crate::dataset::format::{DatasetJson, PatchesJson, PATCHES_FORMAT};
 use crate::dataset::{Dataset, Units, DATASET_FORMAT};
-use crate::mesh::io::read_mesh;
+use crate::mesh::io::obj::{parse_obj_vertices, vertex_head_len};
+use crate::mesh::io::{parse_mesh, read_file, read_mesh, MeshFormat};
 use crate::mesh::Mesh;
+use crate::mesh::MeshError;
 
 /// One thing wrong with a dataset, and where.
 #[derive(Clone, Debug, PartialEq)]
@@ -150,6 +152,7 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
     };
     let nv = template.n_vertices();
     template.points.iter_mut().for_each(|p| *p = p.map(|c| c * scale));
+    let known = template_path.as_deref().and_then(|p| KnownTail::of_template(p, nv));
 
     // Every shape, in parallel; problems come back in a deterministic order.
     let (ni, ne) = (meta.identities.len(), meta.expressions.len());
@@ -163,7 +166,7 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
         .enumerate()
         .filter_map(|(c, out)| {
             let path = shape_path(dir, &meta.identities[c / ne], &meta.expressions[c % ne]);
-            let read = read_shape(&path, &template, scale, out);
+            let read = read_shape(&path, &template, known.as_ref(), scale, out);
             task.inc();
             read.err()
         })
@@ -229,9 +232,46 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
     }
 }
 
+/// The text of an OBJ template after its vertex lines ([`vertex_head_len`]): UVs and faces. A
+/// shape file whose text after its own vertex lines is the same, byte for byte, has the
+/// template's faces and UVs by construction, so only its vertex lines are parsed. At paper
+/// scale the faces were as much of the reading as the coordinates (`docs/performance.md`).
+struct KnownTail {
+    tail: Vec<u8>,
+}
+
+impl KnownTail {
+    /// The template's tail when it is an OBJ file whose vertex lines hold all `nv` vertices.
+    fn of_template(path: &Path, nv: usize) -> Option<KnownTail> {
+        if MeshFormat::from_path(path) != Some(MeshFormat::Obj) {
+            return None;
+        }
+        let data = read_file(path).ok()?;
+        let cut = vertex_head_len(&data);
+        let head = parse_obj_vertices(&data[..cut], path).ok()?;
+        (head.len() == nv).then(|| KnownTail {
+            tail: data[cut..].to_vec(),
+        })
+    }
+
+    /// The vertices of the OBJ text `data` when its tail is the template's and its vertex lines
+    /// are `nv` valid `v` statements; `None` sends the file to the full reader.
+    fn vertices(&self, data: &[u8], path: &Path, nv: usize) -> Option<Vec<[f64; 3]>> {
+        let cut = vertex_head_len(data);
+        if data[cut..] != self.tail[..] {
+            return None;
+        }
+        // Non-finite coordinates go to the full reader, which names them (`Mesh::validate`).
+        parse_obj_vertices(&data[..cut], path)
+            .ok()
+            .filter(|p| p.len() == nv && p.iter().flatten().all(|c| c.is_finite()))
+    }
+}
+
 /// Reads one shape into `out` (`3#V`, scaled to mm) and checks it against the template: same
-/// vertex count, same faces.
-fn read_shape(path: &Path, template: &Mesh, scale: f64, out: &mut [f32]) -> Result<(), Problem> {
+/// vertex count, same faces. With `known` (an OBJ template) an OBJ shape whose faces and UVs are
+/// the template's text has only its vertex lines parsed ([`KnownTail`]).
+fn read_shape(path: &Path, template: &Mesh, known: Option<&KnownTail>, scale: f64, out: &mut [f32]) -> Result<(), Problem> {
     let problem = |message: String| Problem {
         file: path.to_path_buf(),
         message,
@@ -239,7 +279,18 @@ fn read_shape(path: &Path, template: &Mesh, scale: f64, out: &mut [f32]) -> Resu
     if !path.exists() {
         return Err(problem("missing file".into()));
     }
-    let mesh = read_mesh(path).map_err(|e| problem(strip_file_prefix(&e.to_string(), path)))?;
+    let strip = |e: MeshError| problem(strip_file_prefix(&e.to_string(), path));
+    let mesh = match known {
+        Some(k) if MeshFormat::from_path(path) == Some(MeshFormat::Obj) => {
+            let data = read_file(path).map_err(strip)?;
+            if let Some(points) = k.vertices(&data, path, template.n_vertices()) {
+                write_scaled(&points, scale, out);
+                return Ok(());
+            }
+            parse_mesh(&data, path).map_err(strip)?
+        }
+        _ => read_mesh(path).map_err(strip)?,
+    };
     if mesh.n_vertices() != template.n_vertices() {
         return Err(problem(format!(
             "has {} vertices, the template {}",
@@ -254,12 +305,17 @@ fn read_shape(path: &Path, template: &Mesh, scale: f64, out: &mut [f32]) -> Resu
             template.n_faces()
         )));
     }
-    for (o, p) in out.chunks_exact_mut(3).zip(&mesh.points) {
+    write_scaled(&mesh.points, scale, out);
+    Ok(())
+}
+
+/// `out` (`3#V`) ← `points` × `scale`, as `f32`.
+fn write_scaled(points: &[[f64; 3]], scale: f64, out: &mut [f32]) {
+    for (o, p) in out.chunks_exact_mut(3).zip(points) {
         for k in 0..3 {
             o[k] = (p[k] * scale) as f32;
         }
     }
-    Ok(())
 }
 
 /// Mesh errors already start with the file name; avoid saying it twice.

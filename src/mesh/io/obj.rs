@@ -104,6 +104,44 @@ pub fn parse_obj(data: &[u8], file: &Path) -> Result<Mesh, MeshError> {
     Ok(mesh)
 }
 
+/// The length of `data`'s leading run of comment and plain `v` lines (a byte offset at a line
+/// start, or the end): what differs between the shapes of one dataset, the rest (UVs, faces)
+/// being the same text in every file. A line continued with `\\` or a byte-order mark ends the
+/// run (the full reader handles them).
+pub fn vertex_head_len(data: &[u8]) -> usize {
+    let mut start = 0;
+    while start < data.len() {
+        let end = memchr::memchr(b'\n', &data[start..]).map_or(data.len(), |p| start + p);
+        let line = &data[start..end];
+        let line = line.strip_suffix(b"\r").unwrap_or(line);
+        let vertex = line.len() > 1 && line[0] == b'v' && (line[1] == b' ' || line[1] == b'\t');
+        if !(vertex || line.first() == Some(&b'#')) || line.last() == Some(&b'\\') {
+            break;
+        }
+        start = end + 1;
+    }
+    start.min(data.len())
+}
+
+/// The vertices of `head`, a run of comment and `v` lines as [`vertex_head_len`] delimits it,
+/// parsed as [`parse_obj`] parses them (same errors, line numbers from the file's start).
+pub fn parse_obj_vertices(head: &[u8], file: &Path) -> Result<Vec<[f64; 3]>, MeshError> {
+    let text = std::str::from_utf8(head).map_err(|e| MeshError::Parse {
+        file: file.to_path_buf(),
+        format: "OBJ",
+        detail: format!("not a text file (invalid UTF-8 at byte {})", e.valid_up_to()),
+    })?;
+    let mut parser = ObjParser::new(file);
+    for (i, raw) in lines(text).enumerate() {
+        parser.line = i + 1;
+        parser.statement(raw)?;
+    }
+    if !parser.face_indices.is_empty() || !parser.uv_coords.is_empty() {
+        return Err(parser.error("not a run of vertex lines"));
+    }
+    Ok(parser.points)
+}
+
 /// The lines of `text` as [`str::lines`] gives them (`\n` or `\r\n` ends a line), found with
 /// `memchr`: reading a dataset is mostly this and the number parsing.
 fn lines(text: &str) -> impl Iterator<Item = &str> {
@@ -353,6 +391,30 @@ pub fn write_obj_to<W: Write>(w: &mut W, mesh: &Mesh) -> std::io::Result<()> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn the_vertex_head_ends_at_the_first_other_line() {
+        let text = "# header\nv 1 2 3\r\nv\t4 5 6\nvt 0 1\nv 7 8 9\nf 1 2 3\n";
+        let cut = vertex_head_len(text.as_bytes());
+        assert_eq!(&text[cut..], "vt 0 1\nv 7 8 9\nf 1 2 3\n");
+        let head = parse_obj_vertices(&text.as_bytes()[..cut], Path::new("t.obj")).unwrap();
+        assert_eq!(head, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+        // A continued line, a byte-order mark and a blank line end it; the whole text when all
+        // lines are vertices.
+        for (t, want) in [
+            ("v 1 2 \\\n3\n", 0),
+            ("\u{feff}v 1 2 3\n", 0),
+            ("v 1 2 3\n\nv 4 5 6\n", 8),
+            ("v 1 2 3", 7),
+        ] {
+            assert_eq!(vertex_head_len(t.as_bytes()), want, "{t:?}");
+        }
+        let err = parse_obj_vertices(b"v 1 x 3\n", Path::new("t.obj")).unwrap_err().to_string();
+        assert!(
+            err.contains("t.obj") && err.contains("line 1") && err.contains("`x` is not a number"),
+            "{err}"
+        );
+    }
 
     fn parse(text: &str) -> Result<Mesh, MeshError> {
         parse_obj(text.as_bytes(), Path::new("test.obj"))

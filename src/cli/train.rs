@@ -115,6 +115,9 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     settings.regression.max_vertices = a.regression_vertices;
     bar.set_message("training");
     let mut model = train_validated(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
+    // The dataset is not needed any more: freed before the model file is assembled (at paper
+    // scale 1.4 GB, on top of the local tensors' contiguous copy, `model::file`).
+    drop(ds);
     bar.set_message("writing the model");
     save_model(&mut model, &a.out)?;
     bar.finish_and_clear();

@@ -221,8 +221,16 @@ fn arrays(model: &Model) -> Vec<(String, Array<'_>)> {
     a.push(("patches.offsets".into(), u32s_owned(vec![offsets.len()], offsets)));
     a.push(("patches.vertices".into(), u32s_owned(vec![verts.len()], verts)));
     a.push(("patches.weights".into(), f32s_owned(vec![weights.len()], weights)));
-    let means: Vec<f32> = model.local.iter().flat_map(|m| m.mean.iter().copied()).collect();
-    let tensors: Vec<f32> = model.local.iter().flat_map(|m| m.tensor.iter().copied()).collect();
+    // Concatenated into vectors of exactly their size: collected from a flat iterator the
+    // vector grew by doubling, up to twice the local tensors (2 GB at paper scale) and a
+    // reallocation's two buffers at once — the peak of a paper-scale `train`.
+    let concat = |part: &dyn Fn(&crate::model::local::LocalModel) -> &[f32]| {
+        let mut out = Vec::with_capacity(model.local.iter().map(|m| part(m).len()).sum());
+        model.local.iter().for_each(|m| out.extend_from_slice(part(m)));
+        out
+    };
+    let means: Vec<f32> = concat(&|m| &m.mean);
+    let tensors: Vec<f32> = concat(&|m| &m.tensor);
     a.push(("local.means".into(), f32s_owned(vec![means.len()], means)));
     a.push(("local.tensors".into(), f32s_owned(vec![tensors.len()], tensors)));
     a.push((

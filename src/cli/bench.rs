@@ -268,10 +268,11 @@ fn child_train(v: usize, ni: usize, ne: usize, read_from: Option<&std::path::Pat
     let before = current_rss_mib();
     let t1 = Instant::now();
     // The whole of `rigsynth train`: training, the regression's selection, the validation.
-    let model = rigsynth::eval::validate::train_validated(&ds, &TrainSettings::default())?;
+    let nv = ds.n_vertices();
+    let model = rigsynth::eval::validate::train_validated_owned(ds, &TrainSettings::default())?;
     let train_s = t1.elapsed().as_secs_f64();
     Ok(serde_json::to_string(&serde_json::json!({
-        "vertices": ds.n_vertices(), "identities": ni, "expressions": ne,
+        "vertices": nv, "identities": ni, "expressions": ne,
         "generate_s": if read.is_some() { serde_json::Value::Null } else { gen_s.into() }, "read": read,
         "train_s": train_s, "stages_s": model.info.seconds,
         "dataset_rss_mib": before, "peak_rss_mib": peak_rss_mib(),

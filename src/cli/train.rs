@@ -7,7 +7,7 @@ use clap::Args;
 
 use crate::cli::progress::spinner;
 use rigsynth::dataset::load_dataset;
-use rigsynth::eval::validate::train_validated;
+use rigsynth::eval::validate::train_validated_owned;
 use rigsynth::model::tucker::Truncation;
 use rigsynth::model::{save_model, TrainSettings};
 
@@ -114,10 +114,8 @@ pub fn run(a: TrainArgs, quiet: bool) -> anyhow::Result<bool> {
     settings.regression.max_identities = a.regression_identities;
     settings.regression.max_vertices = a.regression_vertices;
     bar.set_message("training");
-    let mut model = train_validated(&ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
-    // The dataset is not needed any more: freed before the model file is assembled (at paper
-    // scale 1.4 GB, on top of the local tensors' contiguous copy, `model::file`).
-    drop(ds);
+    // The dataset is consumed: aligned in place, and freed before the model file is assembled.
+    let mut model = train_validated_owned(ds, &settings).map_err(|e| anyhow::anyhow!("{dataset_name}: cannot train: {e}"))?;
     bar.set_message("writing the model");
     save_model(&mut model, &a.out)?;
     bar.finish_and_clear();

@@ -14,7 +14,7 @@ use crate::dataset::Dataset;
 use crate::eval::run::{evaluate, EvalError};
 use crate::model::expected::ExpectedError;
 use crate::model::regression::spread;
-use crate::model::train::{train, without_identities, TrainError, TrainSettings};
+use crate::model::train::{train, train_owned, without_identities, TrainError, TrainSettings};
 use crate::model::validation::{Tuned, ValidationCandidate, ValidationInfo};
 use crate::model::Model;
 use crate::synth::{Method, SynthSettings};
@@ -87,18 +87,71 @@ pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, 
         to = small_ds.n_vertices(),
         "validating on a simplified copy of the training set"
     );
+    validate_simplified(&mut model, &small_ds, settings)?;
+    model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
+    Ok(model)
+}
+
+/// As [`train_validated`], consuming `ds`. When the validation runs on a simplified copy, the
+/// copy is made first and the full model trained from `ds` itself ([`train_owned`]: its
+/// identities aligned in place, not in a copy of the dataset). Same model, same validation.
+pub fn train_validated_owned(ds: Dataset, settings: &TrainSettings) -> Result<Model, ValidateError> {
+    let max_v = settings.validation.max_vertices;
+    let simplified = {
+        let subset;
+        let train_ds = if settings.exclude.is_empty() {
+            &ds
+        } else {
+            subset = without_identities(&ds, &settings.exclude).map_err(|source| ValidateError::Train {
+                identity: "(none)".into(),
+                source,
+            })?;
+            &subset
+        };
+        let validating = settings.validation.folds > 0 && train_ds.n_identities() >= 4;
+        if !(validating && max_v > 0 && train_ds.n_vertices() > max_v) {
+            None
+        } else {
+            let t0 = Instant::now();
+            let small = decimate(train_ds, max_v)?.0;
+            tracing::info!(
+                from = train_ds.n_vertices(),
+                to = small.n_vertices(),
+                "validating on a simplified copy of the training set"
+            );
+            Some((small, t0.elapsed().as_secs_f64()))
+        }
+    };
+    let Some((small_ds, decimate_s)) = simplified else {
+        return train_validated(&ds, settings);
+    };
+    let mut model = train_owned(ds, settings).map_err(|source| ValidateError::Train {
+        identity: "(none)".into(),
+        source,
+    })?;
+    let t0 = Instant::now();
+    validate_simplified(&mut model, &small_ds, settings)?;
+    *model.info.seconds.entry("validation".into()).or_default() = t0.elapsed().as_secs_f64() + decimate_s;
+    Ok(model)
+}
+
+/// The validation on the simplified copy `small_ds` of the training set, stored in `model`:
+/// the copy's own model (its regression chosen at that resolution) and its folds.
+fn validate_simplified(model: &mut Model, small_ds: &Dataset, settings: &TrainSettings) -> Result<(), ValidateError> {
     let mut small_settings = TrainSettings {
         exclude: Vec::new(),
         ..settings.clone()
     };
     small_settings.regression.expected = false;
-    let small = trained(&small_ds, &small_settings)?;
-    let mut info = validate(&small_ds, &small, &small_settings)?;
+    let small = train(small_ds, &small_settings).map_err(|source| ValidateError::Train {
+        identity: "(none)".into(),
+        source,
+    })?;
+    let mut info = validate(small_ds, &small, &small_settings)?;
     info.vertices = Some(small_ds.n_vertices());
     model.info.default_method = Some(info.method.clone());
-    model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
     model.info.validation = Some(info);
-    Ok(model)
+    Ok(())
 }
 
 /// The dataset with only the neutral and `keep` expressions (names).

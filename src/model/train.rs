@@ -1,6 +1,7 @@
 //! Training: a dataset becomes a global model, a patch layout, a marker set and one local model
 //! per patch (paper §6.1, §6.2).
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -154,6 +155,17 @@ pub fn vertex_motion(ds: &Dataset) -> Vec<f64> {
 
 /// Trains the global-local model on `ds` (minus `settings.exclude`).
 pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError> {
+    train_from(Cow::Borrowed(ds), settings)
+}
+
+/// As [`train`], consuming `ds`: the identities are aligned in place instead of in a copy (at
+/// paper scale the dataset is 1.4 GB, and the copy was the difference between the in-memory
+/// and the from-files peak).
+pub fn train_owned(ds: Dataset, settings: &TrainSettings) -> Result<Model, TrainError> {
+    train_from(Cow::Owned(ds), settings)
+}
+
+fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Model, TrainError> {
     let mut seconds = BTreeMap::new();
     let mut clock = Instant::now();
     // One unit per stage timed below (motion … training_folds).
@@ -163,12 +175,10 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         clock = Instant::now();
         task.inc();
     };
-    let subset;
     let ds = if settings.exclude.is_empty() {
         ds
     } else {
-        subset = without_identities(ds, &settings.exclude)?;
-        &subset
+        Cow::Owned(without_identities(&ds, &settings.exclude)?)
     };
     if ds.n_identities() < 2 || ds.n_expressions() < 2 {
         return Err(TrainError::TooSmall {
@@ -177,19 +187,19 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
         });
     }
     let nv = ds.n_vertices();
-    let motion = vertex_motion(ds);
+    let motion = vertex_motion(&ds);
     lap("motion", &mut seconds);
-    let aligned;
     let mut identity_alignment_mm = Vec::new();
     let ds = if settings.align_identities {
-        let mut copy = ds.clone();
+        // A copy only when `ds` is borrowed.
+        let mut aligned = ds.into_owned();
         let m32: Vec<f32> = motion.iter().map(|&m| m as f32).collect();
-        identity_alignment_mm = crate::model::frame::align_identities(&mut copy, &m32);
-        aligned = copy;
-        &aligned
+        identity_alignment_mm = crate::model::frame::align_identities(&mut aligned, &m32);
+        Cow::Owned(aligned)
     } else {
         ds
     };
+    let ds: &Dataset = &ds;
     lap("align_identities", &mut seconds);
     tracing::info!(
         vertices = nv,

@@ -181,3 +181,39 @@ fn the_model_id_depends_on_the_content_only() {
     .unwrap();
     assert_ne!(save_model(&mut c, &dir.path().join("c.rsm")).unwrap(), ha);
 }
+
+#[test]
+fn training_from_an_owned_dataset_gives_the_same_model() {
+    // `rigsynth train` hands its dataset over (aligned in place, the validation's simplified
+    // copy made first); the model must be the one training from a borrowed dataset gives.
+    use rigsynth::eval::validate::{train_validated, train_validated_owned};
+    let ds = small_dataset(7, 5);
+    let mut s = settings();
+    s.validation.max_vertices = ds.n_vertices() / 2;
+    s.exclude = vec![ds.identities[6].clone()];
+    let a = train_validated(&ds, &s).unwrap();
+    let b = train_validated_owned(ds.clone(), &s).unwrap();
+    let untimed = |m: &rigsynth::model::Model| {
+        let mut info = m.info.clone();
+        info.seconds.clear();
+        if let Some(v) = &mut info.validation {
+            v.seconds = 0.0;
+        }
+        if let Some(r) = &mut info.regression {
+            r.seconds = 0.0;
+        }
+        info
+    };
+    let info = untimed(&a);
+    assert!(
+        info.validation.as_ref().is_some_and(|v| v.vertices.is_some()),
+        "validated on a simplified copy"
+    );
+    assert_eq!(info, untimed(&b));
+    assert_eq!(a.global.tucker.core[..], b.global.tucker.core[..]);
+    assert_eq!(a.local.len(), b.local.len());
+    for (x, y) in a.local.iter().zip(&b.local) {
+        assert_eq!(x.tensor[..], y.tensor[..]);
+        assert_eq!(x.mean[..], y.mean[..]);
+    }
+}

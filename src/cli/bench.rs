@@ -280,16 +280,9 @@ fn child_train(v: usize, ni: usize, ne: usize, read_from: Option<&std::path::Pat
     }))?)
 }
 
-/// The median of `x` (non-empty; the mean of the middle two for an even count).
+/// The median of `x` (the mean of the middle two for an even count).
 fn median(x: &[f64]) -> f64 {
-    let mut v = x.to_vec();
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
+    rigsynth::model::expected::percentile(x, 0.5)
 }
 
 fn child_synth(v: usize, ni: usize, ne: usize, repeat: usize) -> anyhow::Result<String> {

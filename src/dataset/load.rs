@@ -140,19 +140,21 @@ pub fn check_dataset(dir: &Path) -> CheckOutcome {
         (None, Some(id)) => Some(shape_path(dir, id, &meta.neutral)),
         (None, None) => None,
     };
-    let template = template_path.as_ref().and_then(|p| match read_mesh(p) {
-        Ok(m) => Some(m),
-        Err(e) => {
-            fail(p, format!("the template: {}", strip_file_prefix(&e.to_string(), p)));
-            None
-        }
-    });
-    let Some(mut template) = template else {
+    // Read once: parsed, and (an OBJ template) its text after the vertex lines kept.
+    let template = template_path
+        .as_ref()
+        .and_then(|p| match read_file(p).and_then(|data| Ok((parse_mesh(&data, p)?, data))) {
+            Ok((m, data)) => Some((KnownTail::of_template(&data, p, m.n_vertices()), m)),
+            Err(e) => {
+                fail(p, format!("the template: {}", strip_file_prefix(&e.to_string(), p)));
+                None
+            }
+        });
+    let Some((known, mut template)) = template else {
         return CheckOutcome { dataset: None, problems };
     };
     let nv = template.n_vertices();
     template.points.iter_mut().for_each(|p| *p = p.map(|c| c * scale));
-    let known = template_path.as_deref().and_then(|p| KnownTail::of_template(p, nv));
 
     // Every shape, in parallel; problems come back in a deterministic order.
     let (ni, ne) = (meta.identities.len(), meta.expressions.len());
@@ -241,13 +243,13 @@ struct KnownTail {
 }
 
 impl KnownTail {
-    /// The template's tail when it is an OBJ file whose vertex lines hold all `nv` vertices.
-    fn of_template(path: &Path, nv: usize) -> Option<KnownTail> {
+    /// The tail of the template's text `data` when it is an OBJ file (`path`) whose vertex
+    /// lines hold all `nv` vertices.
+    fn of_template(data: &[u8], path: &Path, nv: usize) -> Option<KnownTail> {
         if MeshFormat::from_path(path) != Some(MeshFormat::Obj) {
             return None;
         }
-        let data = read_file(path).ok()?;
-        let cut = vertex_head_len(&data);
+        let cut = vertex_head_len(data);
         let head = parse_obj_vertices(&data[..cut], path).ok()?;
         (head.len() == nv).then(|| KnownTail {
             tail: data[cut..].to_vec(),

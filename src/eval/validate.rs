@@ -6,6 +6,7 @@
 //! `position / position_copy + normal / normal_copy`, the copy being `copy-delta` on the same
 //! folds: both errors count, each relative to what no model gives.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -14,7 +15,7 @@ use crate::dataset::Dataset;
 use crate::eval::run::{evaluate, EvalError};
 use crate::model::expected::ExpectedError;
 use crate::model::regression::spread;
-use crate::model::train::{train, train_owned, without_identities, TrainError, TrainSettings};
+use crate::model::train::{train, train_from, without_identities, TrainError, TrainSettings};
 use crate::model::validation::{Tuned, ValidationCandidate, ValidationInfo};
 use crate::model::Model;
 use crate::synth::{Method, SynthSettings};
@@ -48,38 +49,42 @@ pub enum ValidateError {
 /// regression chosen, at full resolution. `docs/results.md` shows that the simplified scores
 /// rank global-local's candidates as the full ones do.
 pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, ValidateError> {
-    let trained = |ds: &Dataset, s: &TrainSettings| {
-        train(ds, s).map_err(|source| ValidateError::Train {
-            identity: "(none)".into(),
-            source,
-        })
+    train_validated_from(Cow::Borrowed(ds), settings)
+}
+
+/// As [`train_validated`], consuming `ds`: with a simplified validation the full model is
+/// trained from `ds` itself, its identities aligned in place rather than in a copy
+/// ([`train_from`]). Same model, same validation.
+pub fn train_validated_owned(ds: Dataset, settings: &TrainSettings) -> Result<Model, ValidateError> {
+    train_validated_from(Cow::Owned(ds), settings)
+}
+
+fn train_validated_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Model, ValidateError> {
+    let failed = |source| ValidateError::Train {
+        identity: "(none)".into(),
+        source,
     };
-    let subset;
-    let train_ds = if settings.exclude.is_empty() {
-        ds
-    } else {
-        subset = without_identities(ds, &settings.exclude).map_err(|source| ValidateError::Train {
-            identity: "(none)".into(),
-            source,
-        })?;
-        &subset
+    let subset = match settings.exclude.is_empty() {
+        true => None,
+        false => Some(without_identities(&ds, &settings.exclude).map_err(failed)?),
     };
+    let train_ds = subset.as_ref().unwrap_or(&ds);
     let validating = settings.validation.folds > 0 && train_ds.n_identities() >= 4;
     let max_v = settings.validation.max_vertices;
     if !(validating && max_v > 0 && train_ds.n_vertices() > max_v) {
-        let mut model = trained(ds, settings)?;
+        let mut model = train(&ds, settings).map_err(failed)?;
         if validating {
             let t0 = Instant::now();
-            let info = validate(train_ds, &model, settings)?;
+            let info = validate(subset.as_ref().unwrap_or(&ds), &model, settings)?;
             model.info.default_method = Some(info.method.clone());
             model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
             model.info.validation = Some(info);
         }
         return Ok(model);
     }
-    // The full model (with its own regression selection: the region count that predicts best
-    // depends on the resolution, `docs/results.md`), then the validation on the simplified copy.
-    let mut model = trained(ds, settings)?;
+    // The simplified copy first (so that an owned `ds` can then be aligned in place), then the
+    // full model (with its own regression selection: the region count that predicts best
+    // depends on the resolution, `docs/results.md`), then the validation on the copy.
     let t0 = Instant::now();
     let (small_ds, _) = decimate(train_ds, max_v)?;
     tracing::info!(
@@ -87,51 +92,15 @@ pub fn train_validated(ds: &Dataset, settings: &TrainSettings) -> Result<Model, 
         to = small_ds.n_vertices(),
         "validating on a simplified copy of the training set"
     );
+    let decimate_s = t0.elapsed().as_secs_f64();
+    drop(subset);
+    let mut model = train_from(ds, settings).map_err(failed)?;
+    let t1 = Instant::now();
     validate_simplified(&mut model, &small_ds, settings)?;
-    model.info.seconds.insert("validation".into(), t0.elapsed().as_secs_f64());
-    Ok(model)
-}
-
-/// As [`train_validated`], consuming `ds`. When the validation runs on a simplified copy, the
-/// copy is made first and the full model trained from `ds` itself ([`train_owned`]: its
-/// identities aligned in place, not in a copy of the dataset). Same model, same validation.
-pub fn train_validated_owned(ds: Dataset, settings: &TrainSettings) -> Result<Model, ValidateError> {
-    let max_v = settings.validation.max_vertices;
-    let simplified = {
-        let subset;
-        let train_ds = if settings.exclude.is_empty() {
-            &ds
-        } else {
-            subset = without_identities(&ds, &settings.exclude).map_err(|source| ValidateError::Train {
-                identity: "(none)".into(),
-                source,
-            })?;
-            &subset
-        };
-        let validating = settings.validation.folds > 0 && train_ds.n_identities() >= 4;
-        if !(validating && max_v > 0 && train_ds.n_vertices() > max_v) {
-            None
-        } else {
-            let t0 = Instant::now();
-            let small = decimate(train_ds, max_v)?.0;
-            tracing::info!(
-                from = train_ds.n_vertices(),
-                to = small.n_vertices(),
-                "validating on a simplified copy of the training set"
-            );
-            Some((small, t0.elapsed().as_secs_f64()))
-        }
-    };
-    let Some((small_ds, decimate_s)) = simplified else {
-        return train_validated(&ds, settings);
-    };
-    let mut model = train_owned(ds, settings).map_err(|source| ValidateError::Train {
-        identity: "(none)".into(),
-        source,
-    })?;
-    let t0 = Instant::now();
-    validate_simplified(&mut model, &small_ds, settings)?;
-    *model.info.seconds.entry("validation".into()).or_default() = t0.elapsed().as_secs_f64() + decimate_s;
+    model
+        .info
+        .seconds
+        .insert("validation".into(), decimate_s + t1.elapsed().as_secs_f64());
     Ok(model)
 }
 

@@ -158,14 +158,10 @@ pub fn train(ds: &Dataset, settings: &TrainSettings) -> Result<Model, TrainError
     train_from(Cow::Borrowed(ds), settings)
 }
 
-/// As [`train`], consuming `ds`: the identities are aligned in place instead of in a copy (at
+/// As [`train`]; an owned `ds` has its identities aligned in place instead of in a copy (at
 /// paper scale the dataset is 1.4 GB, and the copy was the difference between the in-memory
 /// and the from-files peak).
-pub fn train_owned(ds: Dataset, settings: &TrainSettings) -> Result<Model, TrainError> {
-    train_from(Cow::Owned(ds), settings)
-}
-
-fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Model, TrainError> {
+pub fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Model, TrainError> {
     let mut seconds = BTreeMap::new();
     let mut clock = Instant::now();
     // One unit per stage timed below (motion … training_folds).

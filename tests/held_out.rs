@@ -274,6 +274,30 @@ fn an_extrapolating_neutral_raises_the_warning_and_a_typical_one_does_not() {
 }
 
 #[test]
+fn the_training_identities_closed_form_z_scores_equal_the_scores_of_their_own_neutrals() {
+    let ds = small_dataset(9, 5);
+    let model = train(&ds, &quick("id08")).unwrap();
+    let s = SynthSettings::for_model(&model);
+    let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
+    let (ids, sys) = (&ctx.identities, ctx.regression.as_ref().unwrap());
+    for ridge in [0.001, 0.1, 1.0] {
+        let closed = sys.training_z_scores(ids.n(), ridge);
+        assert_eq!(closed.len(), ids.n());
+        for (i, &z) in closed.iter().enumerate() {
+            // Identity i's neutral `x̄ + B_n a_i`, scored through its shape.
+            let mut x = ids.xbar.clone();
+            for c in 0..ids.rank() {
+                for (xf, b) in x.iter_mut().zip(ids.bn.col_as_slice(c)) {
+                    *xf += ids.a[(i, c)] * b;
+                }
+            }
+            let direct = sys.z_score(ids, &x, ridge);
+            assert!(z > 0.0 && (z - direct).abs() <= 1e-9 * direct, "identity {i}, ridge {ridge}: {z} vs {direct}");
+        }
+    }
+}
+
+#[test]
 fn every_cache_manifest_carries_the_expected_error() {
     let dir = tempfile::tempdir().unwrap();
     let (model, scans) = model_and_scans(dir.path(), 6);

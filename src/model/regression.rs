@@ -296,6 +296,33 @@ impl RegionSystems {
         }
         (acc / n.max(1) as f64).sqrt()
     }
+
+    /// [`Self::z_score`] of every training identity's own neutral `x̄ + B_n a_i` (`#I`
+    /// values), in closed form: that neutral's projection in a region is column `i` of
+    /// `K_r = Q diag(s) Qᵀ`, so `q_mᵀ k = s_m q_{im}` — no pass over the vertices.
+    pub fn training_z_scores(&self, n: usize, ridge: f64) -> Vec<f64> {
+        let mut acc = vec![0.0f64; n];
+        let mut count = 0usize;
+        let mut w = vec![0.0f64; n];
+        for reg in self.layouts.iter().flatten() {
+            count += 1;
+            let lambda = ridge * reg.scale;
+            let mut typical = 0.0;
+            for (m, wm) in w.iter_mut().enumerate() {
+                let d = reg.s[m] + lambda;
+                *wm = reg.s[m] * reg.s[m] / (d * d);
+                typical += *wm / n as f64;
+            }
+            if typical <= 0.0 {
+                continue;
+            }
+            for (i, a) in acc.iter_mut().enumerate() {
+                let t: f64 = w.iter().enumerate().map(|(m, wm)| wm * reg.q[(i, m)] * reg.q[(i, m)]).sum();
+                *a += t / typical;
+            }
+        }
+        acc.iter().map(|a| (a / count.max(1) as f64).sqrt()).collect()
+    }
 }
 
 fn region(ids: &Identities, vertices: Vec<u32>) -> Result<Region, RegressionError> {
@@ -874,19 +901,7 @@ fn mean_identity_core(global: &GlobalModel, ubar: &[f64]) -> Vec<f64> {
 /// prediction is not available in closed form for the norm; the in-sample score is the
 /// reference).
 fn training_z_p95(ids: &Identities, chosen: &RegionSystems, ridge: f64) -> f64 {
-    let mut zs: Vec<f64> = (0..ids.n())
-        .into_par_iter()
-        .map(|i| {
-            let mut x = ids.xbar.clone();
-            for c in 0..ids.rank() {
-                let w = ids.a[(i, c)];
-                for (xf, b) in x.iter_mut().zip(ids.bn.col_as_slice(c)) {
-                    *xf += w * b;
-                }
-            }
-            chosen.z_score(ids, &x, ridge)
-        })
-        .collect();
+    let mut zs = chosen.training_z_scores(ids.n(), ridge);
     zs.sort_by(|a, b| a.total_cmp(b));
     crate::model::expected::percentile(&zs, 0.95)
 }

@@ -328,7 +328,13 @@ impl RegionSystems {
 fn region(ids: &Identities, vertices: Vec<u32>) -> Result<Region, RegressionError> {
     let r = ids.rank();
     let rows = 3 * vertices.len();
-    let b = Mat::from_fn(rows, r, |k, c| ids.bn[(3 * vertices[k / 3] as usize + k % 3, c)]);
+    let mut b = Mat::<f64>::zeros(rows, r);
+    for c in 0..r {
+        let (from, to) = (ids.bn.col_as_slice(c), b.col_as_slice_mut(c));
+        for (t, &v) in to.chunks_exact_mut(3).zip(&vertices) {
+            t.copy_from_slice(&from[3 * v as usize..3 * v as usize + 3]);
+        }
+    }
     // P = B Aᵀ (3m × #I); K = Pᵀ P.
     let mut p = Mat::<f64>::zeros(rows, ids.n());
     matmul(p.as_mut(), Accum::Replace, b.as_ref(), ids.a.transpose(), 1.0, Par::Seq);
@@ -534,7 +540,13 @@ impl<'a> Scorer<'a> {
             .iter()
             .flat_map(|&v| (0..3).map(move |a| 3 * v as usize + a))
             .collect();
-        let bn = Mat::from_fn(rows.len(), r, |k, c| ids.bn[(rows[k], c)]);
+        let mut bn = Mat::<f64>::zeros(rows.len(), r);
+        for c in 0..r {
+            let (from, to) = (ids.bn.col_as_slice(c), bn.col_as_slice_mut(c));
+            for (t, &f) in to.iter_mut().zip(&rows) {
+                *t = from[f];
+            }
+        }
         let expressions = expressions
             .iter()
             .map(|&e| {
@@ -592,34 +604,44 @@ impl<'a> Scorer<'a> {
             })
             .collect();
         let inv_layouts = 1.0 / systems.layouts.len().max(1) as f64;
-        let n_pairs = self.expressions.len() * self.identities.len();
-        let flat: Vec<(f64, f64)> = (0..n_pairs)
+        // Per scored identity (in parallel): its offset at every needed vertex, the sum over the
+        // layouts, once; then each expression's prediction from it.
+        let per_identity: Vec<Vec<(f64, f64)>> = (0..self.identities.len())
             .into_par_iter()
-            .map(|pair| {
-                let (x, s) = (pair / self.identities.len(), pair % self.identities.len());
-                let (ex, i) = (&self.expressions[x], self.identities[s]);
-                let (truth, truth_normals) = &ex.truth[s];
-                let mut pred = truth.clone();
-                let mut du = vec![0.0f64; r];
+            .map(|s| {
+                let i = self.identities[s];
+                let mut du = vec![0.0f64; self.sample.needed.len() * r];
                 for (k_needed, &v) in self.sample.needed.iter().enumerate() {
-                    let v = v as usize;
-                    du.iter_mut().for_each(|x| *x = 0.0);
+                    let d = &mut du[k_needed * r..(k_needed + 1) * r];
                     for (k, map) in vertex_region.iter().enumerate() {
-                        let o = &offsets[k][map[v] as usize][i * r..(i + 1) * r];
-                        for (x, y) in du.iter_mut().zip(o) {
+                        let o = &offsets[k][map[v as usize] as usize][i * r..(i + 1) * r];
+                        for (x, y) in d.iter_mut().zip(o) {
                             *x += y;
                         }
                     }
-                    for a in 0..3 {
-                        let row = &ex.d[(3 * k_needed + a) * r..(3 * k_needed + a + 1) * r];
-                        let err: f64 = row.iter().zip(&du).map(|(p, q)| p * q).sum();
-                        pred[v][a] += err * inv_layouts;
-                    }
                 }
-                shape_error_with(self.template, self.sample, &pred, truth, truth_normals)
+                self.expressions
+                    .iter()
+                    .map(|ex| {
+                        let (truth, truth_normals) = &ex.truth[s];
+                        let mut pred = truth.clone();
+                        for (k_needed, &v) in self.sample.needed.iter().enumerate() {
+                            let d = &du[k_needed * r..(k_needed + 1) * r];
+                            for a in 0..3 {
+                                let row = &ex.d[(3 * k_needed + a) * r..(3 * k_needed + a + 1) * r];
+                                let err: f64 = row.iter().zip(d).map(|(p, q)| p * q).sum();
+                                pred[v as usize][a] += err * inv_layouts;
+                            }
+                        }
+                        shape_error_with(self.template, self.sample, &pred, truth, truth_normals)
+                    })
+                    .collect()
             })
             .collect();
-        flat.chunks(self.identities.len().max(1)).map(|c| c.to_vec()).collect()
+        // Per expression, per identity.
+        (0..self.expressions.len())
+            .map(|x| per_identity.iter().map(|errs| errs[x]).collect())
+            .collect()
     }
 }
 

@@ -133,6 +133,10 @@ pub fn parse_obj_vertices(head: &[u8], file: &Path) -> Result<Vec<[f64; 3]>, Mes
     })?;
     let mut parser = ObjParser::new(file);
     for (i, raw) in lines(text).enumerate() {
+        if let Some(p) = plain_vertex(raw).filter(|_| parser.points.len() < u32::MAX as usize) {
+            parser.points.push(p);
+            continue;
+        }
         parser.line = i + 1;
         parser.statement(raw)?;
     }
@@ -140,6 +144,19 @@ pub fn parse_obj_vertices(head: &[u8], file: &Path) -> Result<Vec<[f64; 3]>, Mes
         return Err(parser.error("not a run of vertex lines"));
     }
     Ok(parser.points)
+}
+
+/// The three numbers of a line that is exactly `v x y z` (one space between tokens, nothing
+/// after `z`): what the statement parser would read from it, without its tokenizer. Any other
+/// line (tabs, more spaces, a fourth number, a comment, a bad number) is `None` and goes to the
+/// statement parser with its checks and messages. Datasets are written this way; reading them
+/// is mostly this.
+fn plain_vertex(line: &str) -> Option<[f64; 3]> {
+    let rest = line.strip_prefix("v ")?;
+    let i = memchr::memchr(b' ', rest.as_bytes())?;
+    let j = i + 1 + memchr::memchr(b' ', &rest.as_bytes()[i + 1..])?;
+    // A token with a space, tab, `#` or anything else but a number fails to parse.
+    Some([rest[..i].parse().ok()?, rest[i + 1..j].parse().ok()?, rest[j + 1..].parse().ok()?])
 }
 
 /// The lines of `text` as [`str::lines`] gives them (`\n` or `\r\n` ends a line), found with
@@ -409,6 +426,13 @@ mod tests {
         ] {
             assert_eq!(vertex_head_len(t.as_bytes()), want, "{t:?}");
         }
+        // Lines off the plain `v x y z` form read as the full parser reads them.
+        let odd = "v  1 2 3\nv 1\t2 3\nv 1 2 3 1\nv 1 2 3 # c\nv -1e3 +2.5 .5\nv 1 2 3#c\nv 1 2 3 \n";
+        let mut full = ObjParser::new(Path::new("t.obj"));
+        lines(odd).for_each(|l| full.statement(l).unwrap());
+        let want = full.points;
+        assert_eq!(want.len(), 7);
+        assert_eq!(parse_obj_vertices(odd.as_bytes(), Path::new("t.obj")).unwrap(), want);
         let err = parse_obj_vertices(b"v 1 x 3\n", Path::new("t.obj")).unwrap_err().to_string();
         assert!(
             err.contains("t.obj") && err.contains("line 1") && err.contains("`x` is not a number"),

@@ -120,6 +120,17 @@ pub fn evaluate_from(
     keep: &[(String, String)],
     input: &NeutralInput,
 ) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
+    // The inputs checked before the context is built.
+    resolve(model, ds, identities)?;
+    let ctx = ModelContext::new(model, &settings.solve, settings.coarse_weight);
+    evaluate_in(&ctx, ds, identities, methods, settings, keep, input)
+}
+
+/// The inputs checked against the model: per dataset expression `(dataset index, model
+/// index)`, and the dataset index of every identity named.
+type Resolved = (Vec<(usize, usize)>, Vec<usize>);
+
+fn resolve(model: &Model, ds: &Dataset, identities: &[String]) -> Result<Resolved, EvalError> {
     if identities.is_empty() {
         return Err(EvalError::NoIdentities);
     }
@@ -151,6 +162,23 @@ pub fn evaluate_from(
                 .ok_or_else(|| EvalError::UnknownIdentity(id.clone()))
         })
         .collect::<Result<_, _>>()?;
+    Ok((expr_map, id_idx))
+}
+
+/// As [`evaluate_from`], in an existing context of the model (built with `settings.solve` and
+/// `settings.coarse_weight`: the caller's to keep in step): a search over settings that leave
+/// the context alone builds it once.
+pub fn evaluate_in(
+    ctx: &ModelContext<'_>,
+    ds: &Dataset,
+    identities: &[String],
+    methods: &[Method],
+    settings: &SynthSettings,
+    keep: &[(String, String)],
+    input: &NeutralInput,
+) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
+    let model = ctx.model;
+    let (expr_map, id_idx) = resolve(model, ds, identities)?;
     let mut warnings = Vec::new();
     for id in identities {
         if model.info.identities.contains(id) {
@@ -159,7 +187,6 @@ pub fn evaluate_from(
             warnings.push(w);
         }
     }
-    let ctx = ModelContext::new(model, &settings.solve, settings.coarse_weight);
     let evaluator = Evaluator::new(&ds.template, &model.eval_vertices);
     let mut seconds: BTreeMap<String, f64> = BTreeMap::new();
     let mut acc: BTreeMap<Method, Accumulator> = methods.iter().map(|&m| (m, Accumulator::default())).collect();
@@ -207,7 +234,7 @@ pub fn evaluate_from(
                 (registered.points, Some(scan.to_dataset))
             }
         };
-        let target = TargetContext::new(&ctx, &input_neutral, methods, settings).map_err(|source| EvalError::Synth {
+        let target = TargetContext::new(ctx, &input_neutral, methods, settings).map_err(|source| EvalError::Synth {
             identity: id.clone(),
             source,
         })?;
@@ -222,7 +249,7 @@ pub fn evaluate_from(
         let results: Vec<JobResult> = jobs
             .par_iter()
             .map(|(m, de, me, name)| {
-                let r = synthesize_expression(&ctx, &target, *me, *m, settings)?;
+                let r = synthesize_expression(ctx, &target, *me, *m, settings)?;
                 let mut out = target.to_input_frame(&r.points);
                 if let Some(t) = &to_dataset {
                     out.iter_mut().for_each(|p| *p = t.apply(*p));

@@ -12,13 +12,14 @@ use std::time::Instant;
 
 use crate::dataset::decimate::{decimate, DecimateError};
 use crate::dataset::Dataset;
-use crate::eval::run::{evaluate, EvalError};
+use crate::eval::run::{evaluate_in, EvalError, NeutralInput};
 use crate::model::expected::ExpectedError;
 use crate::model::regression::spread;
 use crate::model::train::{train, train_from, without_identities, TrainError, TrainSettings};
 use crate::model::validation::{Tuned, ValidationCandidate, ValidationInfo};
 use crate::model::Model;
-use crate::synth::{Method, SynthSettings};
+use crate::synth::local_solve::SolveSettings;
+use crate::synth::{Method, ModelContext, SynthSettings};
 
 /// Errors of the validation.
 #[derive(Debug, thiserror::Error)]
@@ -204,10 +205,19 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
 
     // Per fold, per method: (position, normal), and per expression per fold.
     type Scores = (f64, f64, BTreeMap<String, Vec<(f64, f64)>>);
-    let run = |methods: &[Method], s: &SynthSettings| -> Result<Vec<Scores>, ValidateError> {
+    // Per fold, the model context of the last settings scored: most candidates change settings
+    // the context does not depend on, so it is built again only when the solve settings or the
+    // coarse weight change (one context per fold held at a time).
+    let mut contexts: Vec<Option<(SolveSettings, f64, ModelContext<'_>)>> = folds.iter().map(|_| None).collect();
+    let mut run = |methods: &[Method], s: &SynthSettings| -> Result<Vec<Scores>, ValidateError> {
         let mut acc: Vec<Scores> = methods.iter().map(|_| (0.0, 0.0, BTreeMap::new())).collect();
-        for (fm, h) in folds.iter().zip(&held) {
-            let report = evaluate(fm, &scored, std::slice::from_ref(h), methods, s)?;
+        for ((fm, h), slot) in folds.iter().zip(&held).zip(contexts.iter_mut()) {
+            if !matches!(slot, Some((solve, cw, _)) if *solve == s.solve && *cw == s.coarse_weight) {
+                *slot = None;
+                *slot = Some((s.solve.clone(), s.coarse_weight, ModelContext::new(fm, &s.solve, s.coarse_weight)));
+            }
+            let Some((_, _, ctx)) = slot.as_ref() else { continue };
+            let (report, _) = evaluate_in(ctx, &scored, std::slice::from_ref(h), methods, s, &[], &NeutralInput::Clean)?;
             for (k, m) in methods.iter().enumerate() {
                 if let Some(r) = report.methods.get(m.name()) {
                     acc[k].0 += r.position_error_mm / held.len() as f64;

@@ -83,9 +83,11 @@ fn train_validated_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Resul
         }
         return Ok(model);
     }
-    // The simplified copy first (so that an owned `ds` can then be aligned in place), then the
-    // full model (with its own regression selection: the region count that predicts best
-    // depends on the resolution, `docs/results.md`), then the validation on the copy.
+    // The validation on the simplified copy first, its models dropped before the full model is
+    // trained (they would sit beside it: at paper scale the peak was the full model with the
+    // fold models' memory still held), then the full model from `ds` (an owned `ds` aligned in
+    // place), with its own regression selection: the region count that predicts best depends
+    // on the resolution, `docs/results.md`.
     let t0 = Instant::now();
     let (small_ds, _) = decimate(train_ds, max_v)?;
     tracing::info!(
@@ -93,21 +95,20 @@ fn train_validated_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Resul
         to = small_ds.n_vertices(),
         "validating on a simplified copy of the training set"
     );
-    let decimate_s = t0.elapsed().as_secs_f64();
+    let info = validate_simplified(&small_ds, settings)?;
+    drop(small_ds);
+    let validation_s = t0.elapsed().as_secs_f64();
     drop(subset);
     let mut model = train_from(ds, settings).map_err(failed)?;
-    let t1 = Instant::now();
-    validate_simplified(&mut model, &small_ds, settings)?;
-    model
-        .info
-        .seconds
-        .insert("validation".into(), decimate_s + t1.elapsed().as_secs_f64());
+    model.info.default_method = Some(info.method.clone());
+    model.info.validation = Some(info);
+    model.info.seconds.insert("validation".into(), validation_s);
     Ok(model)
 }
 
-/// The validation on the simplified copy `small_ds` of the training set, stored in `model`:
-/// the copy's own model (its regression chosen at that resolution) and its folds.
-fn validate_simplified(model: &mut Model, small_ds: &Dataset, settings: &TrainSettings) -> Result<(), ValidateError> {
+/// The validation on the simplified copy `small_ds` of the training set: the copy's own model
+/// (its regression chosen at that resolution) and its folds.
+fn validate_simplified(small_ds: &Dataset, settings: &TrainSettings) -> Result<ValidationInfo, ValidateError> {
     let mut small_settings = TrainSettings {
         exclude: Vec::new(),
         ..settings.clone()
@@ -119,9 +120,7 @@ fn validate_simplified(model: &mut Model, small_ds: &Dataset, settings: &TrainSe
     })?;
     let mut info = validate(small_ds, &small, &small_settings)?;
     info.vertices = Some(small_ds.n_vertices());
-    model.info.default_method = Some(info.method.clone());
-    model.info.validation = Some(info);
-    Ok(())
+    Ok(info)
 }
 
 /// The dataset with only the neutral and `keep` expressions (names).

@@ -2,6 +2,7 @@
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
+use rayon::prelude::*;
 
 use crate::model::global::GlobalModel;
 use crate::model::Model;
@@ -101,14 +102,24 @@ pub fn fit_identity_in(global: &GlobalModel, neutral: usize, target: &[[f64; 3]]
 fn identity_core(global: &GlobalModel, u: &[f64]) -> Mat<f64> {
     let t = &global.tucker;
     let (f, r_exp) = (t.n_features, t.rank_expression());
-    let mut out = Mat::<f64>::zeros(f, r_exp);
-    for (a, &w) in u.iter().enumerate() {
-        let block = t.core_slice(a);
-        for b in 0..r_exp {
-            for (o, x) in out.col_as_slice_mut(b).iter_mut().zip(&block[b * f..(b + 1) * f]) {
-                *o += w * *x as f64;
+    // Column by column (in parallel): each column is summed over the identity coefficients while
+    // it stays in cache, in the same order as a pass per coefficient would (same bits).
+    let cols: Vec<Vec<f64>> = (0..r_exp)
+        .into_par_iter()
+        .map(|b| {
+            let mut col = vec![0.0f64; f];
+            for (a, &w) in u.iter().enumerate() {
+                let block = &t.core_slice(a)[b * f..(b + 1) * f];
+                for (o, x) in col.iter_mut().zip(block) {
+                    *o += w * *x as f64;
+                }
             }
-        }
+            col
+        })
+        .collect();
+    let mut out = Mat::<f64>::zeros(f, r_exp);
+    for (b, col) in cols.iter().enumerate() {
+        out.col_as_slice_mut(b).copy_from_slice(col);
     }
     out
 }

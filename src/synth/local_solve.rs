@@ -520,7 +520,14 @@ impl<'a> LocalSystem<'a> {
             .par_iter()
             .map(|(ai, aj)| {
                 let rows = ai.nrows() / 3;
-                let stack = |m: &Mat<f64>| Mat::<f64>::from_fn(rows, 3 * n, |v, lc| m[(3 * v + lc / n, lc % n)]);
+                let stack = |m: &Mat<f64>| {
+                    let mut s = Mat::<f64>::zeros(rows, 3 * n);
+                    for lc in 0..3 * n {
+                        let from = m.col_as_slice(lc % n).iter().skip(lc / n).step_by(3);
+                        s.col_as_slice_mut(lc).iter_mut().zip(from).for_each(|(d, x)| *d = *x);
+                    }
+                    s
+                };
                 let (si, sj) = (stack(ai), stack(aj));
                 let mut all = Mat::<f64>::zeros(3 * n, 3 * n);
                 matmul(all.as_mut(), Accum::Replace, sj.transpose(), si.as_ref(), 1.0, Par::Seq);

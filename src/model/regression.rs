@@ -195,12 +195,34 @@ impl Identities {
         t.contract_expression(&d)
     }
 
-    /// The feature rows `rows` of `D_e` (`rows.len() × r`).
-    pub fn motion_basis_rows(&self, global: &GlobalModel, e: usize, rows: &[usize]) -> Mat<f64> {
+    /// `D_e` at the feature rows `core` was gathered at (`rows × r`).
+    pub fn motion_basis_at(&self, global: &GlobalModel, e: usize, core: &CoreRows) -> Mat<f64> {
         let t = &global.tucker;
         let (ue, un) = (t.expression_row(e), t.expression_row(self.neutral));
         let d: Vec<f64> = ue.iter().zip(&un).map(|(a, b)| a - b).collect();
-        crate::model::tucker::contract_expression_rows(&t.core, t.n_features, t.rank_identity(), t.rank_expression(), &d, rows)
+        let all: Vec<usize> = (0..core.rows).collect();
+        crate::model::tucker::contract_expression_rows(&core.core, core.rows, t.rank_identity(), t.rank_expression(), &d, &all)
+    }
+}
+
+/// The global core at some feature rows, in the core's own layout (`r_id · r_exp` blocks of
+/// `rows` values): gathered in one pass, so that every scored expression's motion basis there
+/// reads this rather than the whole core (at paper scale 170 MB instead of 1.4 GB, 31 times).
+pub struct CoreRows {
+    core: Vec<f32>,
+    rows: usize,
+}
+
+impl CoreRows {
+    /// The rows `rows` (feature indices) of `global`'s core.
+    pub fn new(global: &GlobalModel, rows: &[usize]) -> CoreRows {
+        let t = &global.tucker;
+        let f = t.n_features;
+        let mut core = Vec::with_capacity(t.core.len() / f.max(1) * rows.len());
+        for block in t.core.chunks_exact(f.max(1)) {
+            core.extend(rows.iter().map(|&i| block[i]));
+        }
+        CoreRows { core, rows: rows.len() }
     }
 }
 
@@ -500,6 +522,10 @@ impl Sample {
         }
         Sample { vertices, needed, faces }
     }
+    /// The feature rows (`3v + a`) of the vertices the scoring needs, in order.
+    pub fn feature_rows(&self) -> Vec<usize> {
+        self.needed.iter().flat_map(|&v| (0..3).map(move |a| 3 * v as usize + a)).collect()
+    }
     /// Number of scored vertices.
     pub fn len(&self) -> usize {
         self.vertices.len()
@@ -529,17 +555,14 @@ impl<'a> Scorer<'a> {
         ids: &'a Identities,
         template: &'a Mesh,
         sample: &'a Sample,
+        core: &CoreRows,
         expressions: &[usize],
         identities: Vec<usize>,
     ) -> Scorer<'a> {
         let nv = template.n_vertices();
         let r = ids.rank();
         // Only the features of the vertices the scoring reads.
-        let rows: Vec<usize> = sample
-            .needed
-            .iter()
-            .flat_map(|&v| (0..3).map(move |a| 3 * v as usize + a))
-            .collect();
+        let rows = sample.feature_rows();
         let mut bn = Mat::<f64>::zeros(rows.len(), r);
         for c in 0..r {
             let (from, to) = (ids.bn.col_as_slice(c), bn.col_as_slice_mut(c));
@@ -550,7 +573,7 @@ impl<'a> Scorer<'a> {
         let expressions = expressions
             .iter()
             .map(|&e| {
-                let dm = ids.motion_basis_rows(global, e, &rows);
+                let dm = ids.motion_basis_at(global, e, core);
                 let d: Vec<f64> = (0..dm.nrows())
                     .flat_map(|f| (0..r).map(move |c| (f, c)))
                     .map(|(f, c)| dm[(f, c)])
@@ -751,7 +774,8 @@ pub fn choose(
     }
     let sample = Sample::new(template, eval_vertices, settings.max_vertices);
     tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "regression: ranked expressions");
-    let scorer = Scorer::new(global, &ids, template, &sample, &scored, identities.clone());
+    let core = CoreRows::new(global, &sample.feature_rows());
+    let scorer = Scorer::new(global, &ids, template, &sample, &core, &scored, identities.clone());
     tracing::debug!(
         seconds = t0.elapsed().as_secs_f64(),
         scored = sample.len(),
@@ -864,7 +888,7 @@ pub fn choose(
     let mut full = Vec::with_capacity(all_expressions.len());
     let mut full_copy = Vec::with_capacity(all_expressions.len());
     for &e in all_expressions.iter().filter(|_| settings.expected) {
-        let one = Scorer::new(global, &ids, template, &sample, &[e], identities.clone());
+        let one = Scorer::new(global, &ids, template, &sample, &core, &[e], identities.clone());
         full.extend(one.errors(&chosen, &chosen_offsets));
         full_copy.extend(one.errors(&chosen, &copy_offsets));
     }

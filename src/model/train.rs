@@ -186,7 +186,7 @@ pub fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Mode
     let motion = vertex_motion(&ds);
     lap("motion", &mut seconds);
     let mut identity_alignment_mm = Vec::new();
-    let ds = if settings.align_identities {
+    let held = if settings.align_identities {
         // A copy only when `ds` is borrowed.
         let mut aligned = ds.into_owned();
         let m32: Vec<f32> = motion.iter().map(|&m| m as f32).collect();
@@ -195,7 +195,7 @@ pub fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Mode
     } else {
         ds
     };
-    let ds: &Dataset = &ds;
+    let ds: &Dataset = &held;
     lap("align_identities", &mut seconds);
     tracing::info!(
         vertices = nv,
@@ -249,23 +249,6 @@ pub fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Mode
     let global_prior = crate::model::prior::best_prior(&global_prior_scores);
     lap("global_prior", &mut seconds);
 
-    let (regression_labels, regression) = if settings.regression.enabled && ds.n_identities() >= 3 {
-        tracing::info!("choosing the regional regression (exact leave one identity out)");
-        let (labels, info) = crate::model::regression::choose(
-            &global,
-            &ds.template,
-            &motion,
-            &eval_vertices,
-            &ds.expressions,
-            ds.neutral,
-            &settings.regression,
-        )?;
-        (labels, Some(info))
-    } else {
-        (Vec::new(), None)
-    };
-    lap("regression", &mut seconds);
-
     let fold_counts = crate::model::folds::training_fold_counts(ds, &crate::mesh::triangulate::triangulate(&ds.template));
     let training_folds = fold_counts
         .iter()
@@ -277,14 +260,37 @@ pub fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Mode
         .collect();
     lap("training_folds", &mut seconds);
 
+    // The shapes are not read past this point: an owned dataset (1.4 GB at paper scale) is
+    // dropped before the regression's selection, once the peak of a paper-scale `train`.
+    let template = ds.template.clone();
+    let (identities, expressions, neutral, landmarks) = (ds.identities.clone(), ds.expressions.clone(), ds.neutral, ds.landmarks.clone());
+    drop(held);
+
+    let (regression_labels, regression) = if settings.regression.enabled && identities.len() >= 3 {
+        tracing::info!("choosing the regional regression (exact leave one identity out)");
+        let (labels, info) = crate::model::regression::choose(
+            &global,
+            &template,
+            &motion,
+            &eval_vertices,
+            &expressions,
+            neutral,
+            &settings.regression,
+        )?;
+        (labels, Some(info))
+    } else {
+        (Vec::new(), None)
+    };
+    lap("regression", &mut seconds);
+
     let info = ModelInfo {
         format: MODEL_FORMAT.to_string(),
         rigsynth_version: env!("CARGO_PKG_VERSION").to_string(),
         units: "mm".to_string(),
-        identities: ds.identities.clone(),
-        expressions: ds.expressions.clone(),
-        neutral: ds.neutral,
-        landmarks: ds.landmarks.clone(),
+        identities,
+        expressions,
+        neutral,
+        landmarks,
         excluded_identities: settings.exclude.clone(),
         settings: settings.clone(),
         patch_source: patch_source.to_string(),
@@ -303,7 +309,7 @@ pub fn train_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Result<Mode
     };
     Ok(Model {
         info,
-        template: ds.template.clone(),
+        template,
         global,
         layout,
         local,

@@ -292,7 +292,10 @@ fn the_training_identities_closed_form_z_scores_equal_the_scores_of_their_own_ne
                 }
             }
             let direct = sys.z_score(ids, &x, ridge);
-            assert!(z > 0.0 && (z - direct).abs() <= 1e-9 * direct, "identity {i}, ridge {ridge}: {z} vs {direct}");
+            assert!(
+                z > 0.0 && (z - direct).abs() <= 1e-9 * direct,
+                "identity {i}, ridge {ridge}: {z} vs {direct}"
+            );
         }
     }
 }

@@ -281,7 +281,7 @@ fn the_training_identities_closed_form_z_scores_equal_the_scores_of_their_own_ne
     let ctx = ModelContext::new(&model, &s.solve, s.coarse_weight);
     let (ids, sys) = (&ctx.identities, ctx.regression.as_ref().unwrap());
     for ridge in [0.001, 0.1, 1.0] {
-        let closed = sys.training_z_scores(ids.n(), ridge);
+        let closed = sys.training_z_scores(ids, ridge);
         assert_eq!(closed.len(), ids.n());
         for (i, &z) in closed.iter().enumerate() {
             // Identity i's neutral `x̄ + B_n a_i`, scored through its shape.
@@ -293,7 +293,7 @@ fn the_training_identities_closed_form_z_scores_equal_the_scores_of_their_own_ne
             }
             let direct = sys.z_score(ids, &x, ridge);
             assert!(
-                z > 0.0 && (z - direct).abs() <= 1e-9 * direct,
+                z > 0.0 && (z - direct).abs() <= 1e-12 * direct,
                 "identity {i}, ridge {ridge}: {z} vs {direct}"
             );
         }

@@ -165,9 +165,9 @@ fn resolve(model: &Model, ds: &Dataset, identities: &[String]) -> Result<Resolve
     Ok((expr_map, id_idx))
 }
 
-/// As [`evaluate_from`], in an existing context of the model (built with `settings.solve` and
-/// `settings.coarse_weight`: the caller's to keep in step): a search over settings that leave
-/// the context alone builds it once.
+/// As [`evaluate_from`], in an existing context of the model: a search over settings that leave
+/// the context alone builds it once. A context built with other solve settings or another
+/// coarse weight than `settings` is not used: a fresh one is built for the call.
 pub fn evaluate_in(
     ctx: &ModelContext<'_>,
     ds: &Dataset,
@@ -177,6 +177,14 @@ pub fn evaluate_in(
     keep: &[(String, String)],
     input: &NeutralInput,
 ) -> Result<(EvalReport, Vec<KeptShapes>), EvalError> {
+    let fresh;
+    let ctx = if ctx.solve == settings.solve && ctx.coarse_weight == settings.coarse_weight {
+        ctx
+    } else {
+        tracing::debug!("evaluation: the context was built with other settings, building one");
+        fresh = ModelContext::new(ctx.model, &settings.solve, settings.coarse_weight);
+        &fresh
+    };
     let model = ctx.model;
     let (expr_map, id_idx) = resolve(model, ds, identities)?;
     let mut warnings = Vec::new();

@@ -18,7 +18,6 @@ use crate::model::regression::spread;
 use crate::model::train::{train, train_from, without_identities, TrainError, TrainSettings};
 use crate::model::validation::{Tuned, ValidationCandidate, ValidationInfo};
 use crate::model::Model;
-use crate::synth::local_solve::SolveSettings;
 use crate::synth::{Method, ModelContext, SynthSettings};
 
 /// Errors of the validation.
@@ -206,16 +205,18 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     type Scores = (f64, f64, BTreeMap<String, Vec<(f64, f64)>>);
     // Per fold, the model context of the last settings scored: most candidates change settings
     // the context does not depend on, so it is built again only when the solve settings or the
-    // coarse weight change (one context per fold held at a time).
-    let mut contexts: Vec<Option<(SolveSettings, f64, ModelContext<'_>)>> = folds.iter().map(|_| None).collect();
+    // coarse weight change. Every fold's context is held through the search (the candidates
+    // are scored over all folds in turn): a few tens of MB each at the validation's default
+    // resolution, more when `max_vertices` is 0 on a large mesh.
+    let mut contexts: Vec<Option<ModelContext<'_>>> = folds.iter().map(|_| None).collect();
     let mut run = |methods: &[Method], s: &SynthSettings| -> Result<Vec<Scores>, ValidateError> {
         let mut acc: Vec<Scores> = methods.iter().map(|_| (0.0, 0.0, BTreeMap::new())).collect();
         for ((fm, h), slot) in folds.iter().zip(&held).zip(contexts.iter_mut()) {
-            if !matches!(slot, Some((solve, cw, _)) if *solve == s.solve && *cw == s.coarse_weight) {
+            if !matches!(slot, Some(c) if c.solve == s.solve && c.coarse_weight == s.coarse_weight) {
                 *slot = None;
-                *slot = Some((s.solve.clone(), s.coarse_weight, ModelContext::new(fm, &s.solve, s.coarse_weight)));
+                *slot = Some(ModelContext::new(fm, &s.solve, s.coarse_weight));
             }
-            let Some((_, _, ctx)) = slot.as_ref() else { continue };
+            let Some(ctx) = slot.as_ref() else { continue };
             let (report, _) = evaluate_in(ctx, &scored, std::slice::from_ref(h), methods, s, &[], &NeutralInput::Clean)?;
             for (k, m) in methods.iter().enumerate() {
                 if let Some(r) = report.methods.get(m.name()) {

@@ -322,7 +322,8 @@ impl RegionSystems {
     /// [`Self::z_score`] of every training identity's own neutral `x̄ + B_n a_i` (`#I`
     /// values), in closed form: that neutral's projection in a region is column `i` of
     /// `K_r = Q diag(s) Qᵀ`, so `q_mᵀ k = s_m q_{im}` — no pass over the vertices.
-    pub fn training_z_scores(&self, n: usize, ridge: f64) -> Vec<f64> {
+    pub fn training_z_scores(&self, ids: &Identities, ridge: f64) -> Vec<f64> {
+        let n = ids.n();
         let mut acc = vec![0.0f64; n];
         let mut count = 0usize;
         let mut w = vec![0.0f64; n];
@@ -606,7 +607,8 @@ impl<'a> Scorer<'a> {
         }
     }
 
-    /// Per scored expression, per scored identity: the `(position mm, normal degrees)` error of
+    /// Per scored expression (one row each, empty when no identity is scored), per scored
+    /// identity: the `(position mm, normal degrees)` error of
     /// the held-out prediction whose per-region offsets are `offsets` (per layout, per region,
     /// `#I × r` row-major, [`loo_offsets`]) on `systems`.
     pub fn errors(&self, systems: &RegionSystems, offsets: &[Vec<Vec<f64>>]) -> Vec<Vec<(f64, f64)>> {
@@ -947,7 +949,7 @@ fn mean_identity_core(global: &GlobalModel, ubar: &[f64]) -> Vec<f64> {
 /// prediction is not available in closed form for the norm; the in-sample score is the
 /// reference).
 fn training_z_p95(ids: &Identities, chosen: &RegionSystems, ridge: f64) -> f64 {
-    let mut zs = chosen.training_z_scores(ids.n(), ridge);
+    let mut zs = chosen.training_z_scores(ids, ridge);
     zs.sort_by(|a, b| a.total_cmp(b));
     crate::model::expected::percentile(&zs, 0.95)
 }

@@ -82,6 +82,8 @@ pub struct ModelContext<'m> {
     pub dense: Vec<PatchConstraints>,
     /// The settings of every local solve (Eq. 13–16).
     pub solve: SolveSettings,
+    /// The coarse weight the sparse constraints were built with ([`SynthSettings::coarse_weight`]).
+    pub coarse_weight: f64,
     /// The factored gradient-domain reconstruction, when `solve.blend_anchor > 0`.
     pub gradient_blend: Option<GradientBlend>,
     /// Triangles and adjacency for the fold guard ([`crate::synth::guard`]).
@@ -202,6 +204,7 @@ impl<'m> ModelContext<'m> {
             markers_only,
             dense,
             solve: solve.clone(),
+            coarse_weight,
             gradient_blend,
             fold_guard,
             known_folds,

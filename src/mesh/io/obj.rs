@@ -132,14 +132,17 @@ pub fn parse_obj_vertices(head: &[u8], file: &Path) -> Result<Vec<[f64; 3]>, Mes
         detail: format!("not a text file (invalid UTF-8 at byte {})", e.valid_up_to()),
     })?;
     let mut parser = ObjParser::new(file);
+    let mut n_lines = 0;
     for (i, raw) in lines(text).enumerate() {
+        n_lines = i + 1;
         if let Some(p) = plain_vertex(raw).filter(|_| parser.points.len() < u32::MAX as usize) {
             parser.points.push(p);
             continue;
         }
-        parser.line = i + 1;
+        parser.line = n_lines;
         parser.statement(raw)?;
     }
+    parser.line = n_lines;
     if !parser.face_indices.is_empty() || !parser.uv_coords.is_empty() {
         return Err(parser.error("not a run of vertex lines"));
     }

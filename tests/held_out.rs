@@ -332,3 +332,32 @@ fn every_cache_manifest_carries_the_expected_error() {
     }
     assert!(q["identity_z"].as_f64().is_some() && q["warning"].is_null(), "{q}");
 }
+
+#[test]
+fn a_validated_training_is_the_same_model_on_one_thread_and_on_two() {
+    // Every stage run side by side (the validation's folds and their scoring, the prior's
+    // folds, the HOSVD's row blocks, the identities' alignment) sums in a fixed order: the
+    // model's content hash does not depend on the threads.
+    let ds = shared_or_linear(12, 4, true);
+    let mut settings = quick("id11");
+    settings.validation = ValidationSettings {
+        folds: 3,
+        max_expressions: 2,
+        global_prior: vec![3.0, 30.0],
+        vt02_prior: vec![1.0],
+        identity_prior: vec![0.3],
+        motion_fade_mm: vec![1.0],
+        coarse_weight: vec![1.0],
+        lambda_overlap: vec![0.1],
+        lambda_consistency: vec![0.3],
+        max_vertices: 0,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let hash = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let mut model = pool.install(|| train_validated(&ds, &settings).unwrap());
+        assert!(model.info.validation.is_some() && !model.info.global_prior_scores.is_empty());
+        save_model(&mut model, &dir.path().join(format!("{threads}.rsm"))).unwrap()
+    };
+    assert_eq!(hash(1), hash(2));
+}

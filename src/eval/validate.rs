@@ -10,6 +10,8 @@ use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use crate::dataset::decimate::{decimate, DecimateError};
 use crate::dataset::Dataset;
 use crate::eval::run::{evaluate_in, EvalError, NeutralInput};
@@ -88,6 +90,7 @@ fn train_validated_from(ds: Cow<'_, Dataset>, settings: &TrainSettings) -> Resul
     // place), with its own regression selection: the region count that predicts best depends
     // on the resolution, `docs/results.md`.
     let t0 = Instant::now();
+    tracing::info!(vertices = max_v, "simplifying the training set for the validation");
     let (small_ds, _) = decimate(train_ds, max_v)?;
     tracing::info!(
         from = train_ds.n_vertices(),
@@ -185,20 +188,24 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     } else {
         fold_settings.regression.enabled = false;
     }
-    let mut folds = Vec::with_capacity(held.len());
+    // The fold models side by side: each training has serial steps (the alignment, the
+    // decompositions) that leave a core idle when they run one after the other. Each is
+    // deterministic whatever the threads do.
     let task = crate::progress::Task::begin("validation: a model per held-out identity", held.len());
-    for h in &held {
-        tracing::info!(identity = %h, "validation: training without it");
-        let sub = without_identities(ds, std::slice::from_ref(h)).map_err(|source| ValidateError::Train {
-            identity: h.clone(),
-            source,
-        })?;
-        folds.push(train(&sub, &fold_settings).map_err(|source| ValidateError::Train {
-            identity: h.clone(),
-            source,
-        })?);
-        task.inc();
-    }
+    let folds: Vec<Model> = held
+        .par_iter()
+        .map(|h| {
+            tracing::info!(identity = %h, "validation: training without it");
+            let failed = |source| ValidateError::Train {
+                identity: h.clone(),
+                source,
+            };
+            let sub = without_identities(ds, std::slice::from_ref(h)).map_err(failed)?;
+            let m = train(&sub, &fold_settings).map_err(failed)?;
+            task.inc();
+            Ok(m)
+        })
+        .collect::<Result<_, ValidateError>>()?;
     drop(task);
 
     // Per fold, per method: (position, normal), and per expression per fold.
@@ -211,13 +218,22 @@ pub fn validate(ds: &Dataset, model: &Model, settings: &TrainSettings) -> Result
     let mut contexts: Vec<Option<ModelContext<'_>>> = folds.iter().map(|_| None).collect();
     let mut run = |methods: &[Method], s: &SynthSettings| -> Result<Vec<Scores>, ValidateError> {
         let mut acc: Vec<Scores> = methods.iter().map(|_| (0.0, 0.0, BTreeMap::new())).collect();
-        for ((fm, h), slot) in folds.iter().zip(&held).zip(contexts.iter_mut()) {
-            if !matches!(slot, Some(c) if c.solve == s.solve && c.coarse_weight == s.coarse_weight) {
-                *slot = None;
-                *slot = Some(ModelContext::new(fm, &s.solve, s.coarse_weight));
-            }
-            let Some(ctx) = slot.as_ref() else { continue };
-            let (report, _) = evaluate_in(ctx, &scored, std::slice::from_ref(h), methods, s, &[], &NeutralInput::Clean)?;
+        // The folds scored side by side (the same reasons as their training), summed in fold
+        // order.
+        let reports = folds
+            .par_iter()
+            .zip(&held)
+            .zip(contexts.par_iter_mut())
+            .map(|((fm, h), slot)| {
+                // The old context is dropped before its replacement is built.
+                if !matches!(slot, Some(c) if c.solve == s.solve && c.coarse_weight == s.coarse_weight) {
+                    *slot = None;
+                }
+                let ctx = slot.get_or_insert_with(|| ModelContext::new(fm, &s.solve, s.coarse_weight));
+                evaluate_in(ctx, &scored, std::slice::from_ref(h), methods, s, &[], &NeutralInput::Clean).map(|r| r.0)
+            })
+            .collect::<Result<Vec<_>, EvalError>>()?;
+        for report in reports {
             for (k, m) in methods.iter().enumerate() {
                 if let Some(r) = report.methods.get(m.name()) {
                     acc[k].0 += r.position_error_mm / held.len() as f64;

@@ -12,6 +12,7 @@
 
 use crate::dataset::Dataset;
 use crate::mesh::procrustes::{robust_procrustes, Motion, ProcrustesError, RobustAlignment};
+use rayon::prelude::*;
 
 /// Beyond this scale ratio to the template the face is taken to be in other units.
 pub const MAX_RIGID_SCALE: f64 = 1.5;
@@ -65,40 +66,38 @@ pub fn align_identities(ds: &mut Dataset, motion: &[f32]) -> Vec<f64> {
     let nv = ds.n_vertices();
     let ne = ds.n_expressions();
     let template = ds.template.points.clone();
-    let mut moved = Vec::with_capacity(ds.n_identities());
-    for i in 0..ds.n_identities() {
-        let neutral: Vec<[f64; 3]> = {
-            let s = ds.shape(i, ds.neutral);
-            (0..nv)
-                .map(|v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64])
-                .collect()
-        };
-        let Ok(a) = align_onto_template(&neutral, &template, &weights) else {
-            moved.push(0.0);
-            continue;
-        };
-        let t = a.transform;
-        let mut sq = 0.0;
-        for e in 0..ne {
-            let o = (i * ne + e) * 3 * nv;
-            for v in 0..nv {
-                let p = [
-                    ds.shapes[o + 3 * v] as f64,
-                    ds.shapes[o + 3 * v + 1] as f64,
-                    ds.shapes[o + 3 * v + 2] as f64,
-                ];
-                let q = t.apply(p);
-                if e == ds.neutral {
-                    sq += (0..3).map(|k| (q[k] - p[k]).powi(2)).sum::<f64>();
-                }
-                for k in 0..3 {
-                    ds.shapes[o + 3 * v + k] = q[k] as f32;
+    let neutral_e = ds.neutral;
+    // The identities are independent: in parallel, each on its own `#E · 3#V` slice.
+    ds.shapes
+        .par_chunks_mut((ne * 3 * nv).max(1))
+        .map(|shapes| {
+            let neutral: Vec<[f64; 3]> = {
+                let s = &shapes[neutral_e * 3 * nv..(neutral_e + 1) * 3 * nv];
+                (0..nv)
+                    .map(|v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64])
+                    .collect()
+            };
+            let Ok(a) = align_onto_template(&neutral, &template, &weights) else {
+                return 0.0;
+            };
+            let t = a.transform;
+            let mut sq = 0.0;
+            for e in 0..ne {
+                let o = e * 3 * nv;
+                for v in 0..nv {
+                    let p = [shapes[o + 3 * v] as f64, shapes[o + 3 * v + 1] as f64, shapes[o + 3 * v + 2] as f64];
+                    let q = t.apply(p);
+                    if e == neutral_e {
+                        sq += (0..3).map(|k| (q[k] - p[k]).powi(2)).sum::<f64>();
+                    }
+                    for k in 0..3 {
+                        shapes[o + 3 * v + k] = q[k] as f32;
+                    }
                 }
             }
-        }
-        moved.push((sq / nv.max(1) as f64).sqrt());
-    }
-    moved
+            (sq / nv.max(1) as f64).sqrt()
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 
 use crate::dataset::Dataset;
 use crate::model::tucker::{hosvd, Truncation, Tucker, TuckerError};
+use rayon::prelude::*;
 
 /// `shape ≈ mean + W ×₂ u_id ×₃ u_exp` over the whole mesh.
 #[derive(Clone, Debug)]
@@ -30,14 +31,20 @@ impl GlobalModel {
     ) -> Result<GlobalModel, TuckerError> {
         let f = 3 * n_vertices;
         let count = n_identities * n_expressions;
+        // Per feature, the sum over the shapes in their order; chunks of features in parallel.
         let mut mean = vec![0.0f64; f];
-        for c in 0..count.min(shapes.len() / f.max(1)) {
-            for (m, x) in mean.iter_mut().zip(&shapes[c * f..(c + 1) * f]) {
-                *m += *x as f64;
-            }
-        }
+        let shapes_used = count.min(shapes.len() / f.max(1));
         let inv = 1.0 / count.max(1) as f64;
-        mean.iter_mut().for_each(|m| *m *= inv);
+        const CHUNK: usize = 4096;
+        mean.par_chunks_mut(CHUNK).enumerate().for_each(|(k, m)| {
+            let (r0, len) = (k * CHUNK, m.len());
+            for c in 0..shapes_used {
+                for (m, x) in m.iter_mut().zip(&shapes[c * f + r0..c * f + r0 + len]) {
+                    *m += *x as f64;
+                }
+            }
+            m.iter_mut().for_each(|m| *m *= inv);
+        });
         let tucker = hosvd(shapes, f, n_identities, n_expressions, Some(&mean), truncation)?;
         Ok(GlobalModel { mean, tucker })
     }

@@ -18,6 +18,7 @@ use crate::dataset::Dataset;
 use crate::model::global::GlobalModel;
 use crate::model::global_fit::{fit_identity_in, pose_expression_in};
 use crate::model::tucker::Truncation;
+use rayon::prelude::*;
 
 /// One candidate of the leave-one-identity-out selection.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -67,48 +68,63 @@ pub fn score_priors(ds: &Dataset, truncation: Truncation, eval_vertices: &[u32],
             .map(|&v| [s[3 * v] as f64, s[3 * v + 1] as f64, s[3 * v + 2] as f64])
             .collect()
     };
+    // Per fold, each candidate's error (`None`: its fit failed), the folds in parallel and
+    // summed in fold order below.
+    let per_fold: Vec<Option<Vec<Option<f64>>>> = fold_identities(ni, folds)
+        .into_par_iter()
+        .map(|h| {
+            let mut shapes = Vec::with_capacity((ni - 1) * ne * 3 * ns);
+            for i in (0..ni).filter(|&i| i != h) {
+                for e in 0..ne {
+                    shapes.extend(sub(i, e).iter().flat_map(|p| p.map(|c| c as f32)));
+                }
+            }
+            // A fold whose model cannot be trained is left out of the choice, never fails training.
+            let global = match GlobalModel::from_shapes(&shapes, ns, ni - 1, ne, truncation) {
+                Ok(g) => g,
+                Err(e) => {
+                    tracing::warn!(identity = %ds.identities[h], "global prior: fold skipped: {e}");
+                    return None;
+                }
+            };
+            drop(shapes);
+            let neutral = sub(h, ds.neutral);
+            let truths: Vec<(usize, Vec<[f64; 3]>)> = (0..ne).filter(|&e| e != ds.neutral).map(|e| (e, sub(h, e))).collect();
+            let mut errors = Vec::with_capacity(candidates.len());
+            for &prior in candidates {
+                let Ok(fit) = fit_identity_in(&global, ds.neutral, &neutral, prior) else {
+                    errors.push(None);
+                    continue;
+                };
+                let n_pose = pose_expression_in(&global, &fit, ds.neutral);
+                let mut err = 0.0;
+                for (e, truth) in &truths {
+                    let k = pose_expression_in(&global, &fit, *e);
+                    let d: f64 = (0..ns)
+                        .map(|v| {
+                            let g = [
+                                neutral[v][0] + k[v][0] - n_pose[v][0],
+                                neutral[v][1] + k[v][1] - n_pose[v][1],
+                                neutral[v][2] + k[v][2] - n_pose[v][2],
+                            ];
+                            crate::mesh::norm(crate::mesh::sub(g, truth[v]))
+                        })
+                        .sum();
+                    err += d / ns as f64;
+                }
+                errors.push(Some(err / truths.len().max(1) as f64));
+            }
+            Some(errors)
+        })
+        .collect();
     let mut sums = vec![0.0f64; candidates.len()];
     let mut count = 0usize;
-    for h in fold_identities(ni, folds) {
-        let mut shapes = Vec::with_capacity((ni - 1) * ne * 3 * ns);
-        for i in (0..ni).filter(|&i| i != h) {
-            for e in 0..ne {
-                shapes.extend(sub(i, e).iter().flat_map(|p| p.map(|c| c as f32)));
+    for errors in per_fold.into_iter().flatten() {
+        for (s, e) in sums.iter_mut().zip(errors) {
+            match e {
+                Some(e) => *s += e,
+                None => *s = f64::INFINITY,
             }
-        }
-        // A fold whose model cannot be trained is left out of the choice, never fails training.
-        let global = match GlobalModel::from_shapes(&shapes, ns, ni - 1, ne, truncation) {
-            Ok(g) => g,
-            Err(e) => {
-                tracing::warn!(identity = %ds.identities[h], "global prior: fold skipped: {e}");
-                continue;
-            }
-        };
-        drop(shapes);
-        let neutral = sub(h, ds.neutral);
-        let truths: Vec<(usize, Vec<[f64; 3]>)> = (0..ne).filter(|&e| e != ds.neutral).map(|e| (e, sub(h, e))).collect();
-        for (c, &prior) in candidates.iter().enumerate() {
-            let Ok(fit) = fit_identity_in(&global, ds.neutral, &neutral, prior) else {
-                sums[c] = f64::INFINITY;
-                continue;
-            };
-            let n_pose = pose_expression_in(&global, &fit, ds.neutral);
-            let mut err = 0.0;
-            for (e, truth) in &truths {
-                let k = pose_expression_in(&global, &fit, *e);
-                let d: f64 = (0..ns)
-                    .map(|v| {
-                        let g = [
-                            neutral[v][0] + k[v][0] - n_pose[v][0],
-                            neutral[v][1] + k[v][1] - n_pose[v][1],
-                            neutral[v][2] + k[v][2] - n_pose[v][2],
-                        ];
-                        crate::mesh::norm(crate::mesh::sub(g, truth[v]))
-                    })
-                    .sum();
-                err += d / ns as f64;
-            }
-            sums[c] += err / truths.len().max(1) as f64;
         }
         count += 1;
     }

@@ -216,53 +216,72 @@ pub fn hosvd(
             e: ne,
         });
     }
-    // 1. Gram matrices of the identity and expression unfoldings, accumulated over row blocks.
+    // 1. Gram matrices of the identity and expression unfoldings, accumulated over row blocks
+    //    in order (the sums' order fixes their bits); the two Gram matrices side by side.
     let mut g_id = Mat::<f64>::zeros(ni, ni);
     let mut g_exp = Mat::<f64>::zeros(ne, ne);
     let mut block = Mat::<f64>::zeros(0, 0);
     for r0 in (0..f).step_by(ROW_BLOCK) {
         let rows = ROW_BLOCK.min(f - r0);
         load_block(data, f, ni * ne, mean, r0, rows, &mut block);
-        for e in 0..ne {
-            // X_e: rows × #I, the columns i·#E + e.
-            let x = strided_cols(block.as_ref(), e, ne, ni);
-            matmul(g_id.as_mut(), Accum::Add, x.transpose(), x, 1.0, Par::Seq);
-        }
-        for i in 0..ni {
-            let y = block.as_ref().subcols(i * ne, ne);
-            matmul(g_exp.as_mut(), Accum::Add, y.transpose(), y, 1.0, Par::Seq);
-        }
+        let b = block.as_ref();
+        rayon::join(
+            || {
+                for e in 0..ne {
+                    // X_e: rows × #I, the columns i·#E + e.
+                    let x = strided_cols(b, e, ne, ni);
+                    matmul(g_id.as_mut(), Accum::Add, x.transpose(), x, 1.0, Par::Seq);
+                }
+            },
+            || {
+                for i in 0..ni {
+                    let y = b.subcols(i * ne, ne);
+                    matmul(g_exp.as_mut(), Accum::Add, y.transpose(), y, 1.0, Par::Seq);
+                }
+            },
+        );
     }
     let (u_id, sv_id) = leading_eigenvectors(&g_id, truncation.identity_energy).ok_or(TuckerError::Eigen { mode: "identity" })?;
     let (u_exp, sv_exp) = leading_eigenvectors(&g_exp, truncation.expression_energy).ok_or(TuckerError::Eigen { mode: "expression" })?;
     let (r_id, r_exp) = (u_id.ncols(), u_exp.ncols());
 
     // 2. W = D ×₂ U_idᵀ ×₃ U_expᵀ, per row block: Z_i = D_i U_exp, then W = [vec Z_i] U_id.
+    //    The blocks are independent (each writes its own rows of every core column): in
+    //    parallel, each column of the core cut into its blocks' rows.
     let mut core = vec![0f32; r_id * r_exp * f];
-    let mut z = Mat::<f64>::zeros(0, 0);
-    let mut w = Mat::<f64>::zeros(0, 0);
-    for r0 in (0..f).step_by(ROW_BLOCK) {
-        let rows = ROW_BLOCK.min(f - r0);
-        load_block(data, f, ni * ne, mean, r0, rows, &mut block);
-        z.resize_with(rows * r_exp, ni, |_, _| 0.0);
-        for i in 0..ni {
-            let y = block.as_ref().subcols(i * ne, ne);
-            // Column i of z holds the rows × r_exp block Z_i, column-major.
-            let zi = faer::MatMut::from_column_major_slice_mut(z.col_as_slice_mut(i), rows, r_exp);
-            matmul(zi, Accum::Replace, y, u_exp.as_ref(), 1.0, Par::Seq);
-        }
-        w.resize_with(rows * r_exp, r_id, |_, _| 0.0);
-        matmul(w.as_mut(), Accum::Replace, z.as_ref(), u_id.as_ref(), 1.0, Par::Seq);
-        for a in 0..r_id {
-            let src = w.col_as_slice(a);
-            for b in 0..r_exp {
-                let dst = &mut core[(a * r_exp + b) * f + r0..(a * r_exp + b) * f + r0 + rows];
-                for (d, s) in dst.iter_mut().zip(&src[b * rows..(b + 1) * rows]) {
-                    *d = *s as f32;
-                }
-            }
+    let n_blocks = f.div_ceil(ROW_BLOCK);
+    let mut per_block: Vec<Vec<&mut [f32]>> = (0..n_blocks).map(|_| Vec::with_capacity(r_id * r_exp)).collect();
+    for column in core.chunks_mut(f.max(1)) {
+        for (k, rows) in column.chunks_mut(ROW_BLOCK).enumerate() {
+            per_block[k].push(rows);
         }
     }
+    per_block.into_par_iter().enumerate().for_each_init(
+        || (Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0)),
+        |(block, z, w), (k, mut dst)| {
+            let r0 = k * ROW_BLOCK;
+            let rows = ROW_BLOCK.min(f - r0);
+            load_block(data, f, ni * ne, mean, r0, rows, block);
+            z.resize_with(rows * r_exp, ni, |_, _| 0.0);
+            for i in 0..ni {
+                let y = block.as_ref().subcols(i * ne, ne);
+                // Column i of z holds the rows × r_exp block Z_i, column-major.
+                let zi = faer::MatMut::from_column_major_slice_mut(z.col_as_slice_mut(i), rows, r_exp);
+                matmul(zi, Accum::Replace, y, u_exp.as_ref(), 1.0, Par::Seq);
+            }
+            w.resize_with(rows * r_exp, r_id, |_, _| 0.0);
+            matmul(w.as_mut(), Accum::Replace, z.as_ref(), u_id.as_ref(), 1.0, Par::Seq);
+            // dst[a·r_exp + b]: this block's rows of core column (a, b).
+            for a in 0..r_id {
+                let src = w.col_as_slice(a);
+                for b in 0..r_exp {
+                    for (d, s) in dst[a * r_exp + b].iter_mut().zip(&src[b * rows..(b + 1) * rows]) {
+                        *d = *s as f32;
+                    }
+                }
+            }
+        },
+    );
     Ok(Tucker {
         n_features: f,
         u_identity: u_id,

@@ -217,3 +217,18 @@ fn training_from_an_owned_dataset_gives_the_same_model() {
         assert_eq!(x.mean[..], y.mean[..]);
     }
 }
+
+#[test]
+fn a_name_that_imitates_the_hash_field_does_not_confuse_the_saved_hash() {
+    // The file is written with a placeholder hash patched afterwards: a name holding the
+    // placeholder's own text (quotes and all) must neither be patched nor stop the save.
+    let mut ds = small_dataset(5, 3);
+    ds.identities[1] = format!("x\",\"content_hash\":\"{}\"", "0".repeat(64));
+    let mut model = train(&ds, &settings()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.rsm");
+    let hash = save_model(&mut model, &path).unwrap();
+    let loaded = load_model(&path, true).unwrap();
+    assert_eq!(loaded.info.content_hash, hash);
+    assert_eq!(loaded.info.identities[1], ds.identities[1]);
+}

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use faer::Mat;
+use rayon::prelude::*;
 use safetensors::tensor::{Dtype, TensorView};
 use sha2::{Digest, Sha256};
 
@@ -224,9 +225,21 @@ fn arrays(model: &Model) -> Vec<(String, Array<'_>)> {
     // Concatenated into vectors of exactly their size: collected from a flat iterator the
     // vector grew by doubling, up to twice the local tensors (2 GB at paper scale) and a
     // reallocation's two buffers at once — the peak of a paper-scale `train`.
-    let concat = |part: &dyn Fn(&crate::model::local::LocalModel) -> &[f32]| {
-        let mut out = Vec::with_capacity(model.local.iter().map(|m| part(m).len()).sum());
-        model.local.iter().for_each(|m| out.extend_from_slice(part(m)));
+    // The patches copied in parallel into their places of a zeroed (untouched until
+    // written) vector.
+    let concat = |part: &(dyn Fn(&crate::model::local::LocalModel) -> &[f32] + Sync)| {
+        let mut out = vec![0f32; model.local.iter().map(|m| part(m).len()).sum()];
+        let mut places = Vec::with_capacity(model.local.len());
+        let mut rest = out.as_mut_slice();
+        for m in &model.local {
+            let (place, tail) = rest.split_at_mut(part(m).len());
+            places.push(place);
+            rest = tail;
+        }
+        places
+            .into_par_iter()
+            .zip(&model.local)
+            .for_each(|(place, m)| place.copy_from_slice(part(m)));
         out
     };
     let means: Vec<f32> = concat(&|m| &m.mean);
@@ -301,6 +314,11 @@ fn hash_with<'a>(info_bytes: &[u8], arrays: impl Iterator<Item = (&'a str, Dtype
 
 /// Writes `model` to `path` atomically (temporary sibling, fsync, rename) and returns the
 /// content hash, which is also stored in `model.info`.
+///
+/// The hash and the write run side by side: the file is written with a placeholder of the
+/// hash's length in its metadata, which is then overwritten in place ([`patch_hash`]); the
+/// header keeps its length, so no offset moves. At paper scale (3 GB) hashing and writing took
+/// about 2 s each, one after the other.
 pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileError> {
     let io = |source| ModelFileError::Io {
         file: path.to_path_buf(),
@@ -309,14 +327,19 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
     let tmp = crate::atomic::temp_sibling(path);
     // The arrays borrow the model (no copy of its large arrays), so the hash goes into a copy
     // of the info for the file and into the model once they are written.
+    let clock = std::time::Instant::now();
     let (hash, written) = {
         let arrays = arrays(model);
-        let hash = content_hash(
-            &serde_json::to_value(&model.info).unwrap_or_default(),
-            arrays.iter().map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes())),
-        );
         let mut info = model.info.clone();
-        info.content_hash = hash.clone();
+        info.content_hash = HASH_PLACEHOLDER.to_string();
+        let hash = || {
+            let h = content_hash(
+                &serde_json::to_value(&model.info).unwrap_or_default(),
+                arrays.iter().map(|(n, a)| (n.as_str(), a.dtype, a.shape.as_slice(), a.bytes())),
+            );
+            tracing::debug!(seconds = clock.elapsed().as_secs_f64(), "model file: content hash");
+            h
+        };
         let write = || -> Result<(), ModelFileError> {
             let meta = serde_json::to_string(&info).map_err(|e| io(std::io::Error::other(e)))?;
             let views: Vec<(String, TensorView<'_>)> = arrays
@@ -325,15 +348,59 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
                 .collect::<Result<_, _>>()
                 .map_err(|e| io(std::io::Error::other(e.to_string())))?;
             safetensors::serialize_to_file(views, Some(HashMap::from([(META_KEY.to_string(), meta)])), &tmp)
-                .map_err(|e| io(std::io::Error::other(e.to_string())))
+                .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+            tracing::debug!(seconds = clock.elapsed().as_secs_f64(), "model file: written");
+            Ok(())
         };
-        (hash, write())
+        rayon::join(hash, write)
     };
-    model.info.content_hash = hash.clone();
-    written?;
-    crate::atomic::sync_file(&tmp).map_err(io)?;
+    let done = written
+        .and_then(|()| patch_hash(&tmp, &hash).map_err(io))
+        .and_then(|()| crate::atomic::sync_file(&tmp).map_err(io));
+    if let Err(e) = done {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
     crate::atomic::commit(&tmp, path).map_err(io)?;
+    tracing::debug!(seconds = clock.elapsed().as_secs_f64(), "model file: synced and renamed");
+    model.info.content_hash = hash.clone();
     Ok(hash)
+}
+
+/// What the metadata of a model file being written holds in place of its content hash: as
+/// long as a sha256 in hex.
+const HASH_PLACEHOLDER: &str = "0000000000000000000000000000000000000000000000000000000000000000";
+
+/// Overwrites [`HASH_PLACEHOLDER`] in the metadata of the safetensors file `tmp` with `hash`
+/// (same length). The metadata is JSON inside the header's JSON, so its own quotes are
+/// escaped there: the `content_hash` key appears as `content_hash\":\"`, which no quote inside
+/// a value (escaped twice) can imitate; it must appear exactly once.
+fn patch_hash(tmp: &Path, hash: &str) -> std::io::Result<()> {
+    use std::io::Read;
+    use std::os::unix::fs::FileExt;
+    if hash.len() != HASH_PLACEHOLDER.len() {
+        return Err(std::io::Error::other(format!("a content hash of {} characters", hash.len())));
+    }
+    let mut f = std::fs::OpenOptions::new().read(true).write(true).open(tmp)?;
+    let mut len = [0u8; 8];
+    f.read_exact(&mut len)?;
+    let n = usize::try_from(u64::from_le_bytes(len)).map_err(std::io::Error::other)?;
+    let mut header = vec![0u8; n];
+    f.read_exact(&mut header)?;
+    let needle = format!("content_hash\\\":\\\"{HASH_PLACEHOLDER}");
+    let found: Vec<usize> = header
+        .windows(needle.len())
+        .enumerate()
+        .filter(|(_, w)| *w == needle.as_bytes())
+        .map(|(k, _)| k)
+        .collect();
+    let [at] = found[..] else {
+        return Err(std::io::Error::other(format!(
+            "the written header holds the hash's placeholder {} times, not once",
+            found.len()
+        )));
+    };
+    f.write_all_at(hash.as_bytes(), (8 + at + needle.len() - HASH_PLACEHOLDER.len()) as u64)
 }
 
 /// Reads and validates a model file (a regular file, read into memory once). With `verify`,

@@ -305,9 +305,15 @@ pub fn register(
         Some(l) => l.resolve(model, settings.scan_units)?,
         None => Vec::new(),
     };
-    let surface = surface::Surface::new(scan, &Similarity::identity()).ok_or(RegisterError::Empty)?;
-    let space = identity::IdentitySpace::new(model);
-    let mean_face = space.mean_face();
+    let (surface, (space, mean_face)) = rayon::join(
+        || surface::Surface::new(scan, &Similarity::identity()),
+        || {
+            let space = identity::IdentitySpace::new(model);
+            let mean_face = space.mean_face();
+            (space, mean_face)
+        },
+    );
+    let surface = surface.ok_or(RegisterError::Empty)?;
     stage(&mut stages, "prepare", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
@@ -339,7 +345,16 @@ pub fn register(
         prior_candidates: &settings.model_prior_candidates,
         prior_rounds: settings.model_prior_rounds,
     };
-    let fit = identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, &weights);
+    // The non-rigid ICP's systems depend on the template only: built meanwhile, on the cores
+    // the fit's serial steps leave idle.
+    let (fit, systems) = rayon::join(
+        || identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, &weights),
+        || {
+            let t = Instant::now();
+            nicp::NicpSystems::new(template, &settings.nicp).map(|s| (s, t.elapsed().as_secs_f64()))
+        },
+    );
+    let (systems, systems_s) = systems?;
     // Absorb the fit's placement into the model → scan similarity, so the model frame stays the
     // identity space's frame.
     let placement_inv = fit.placement.inverse();
@@ -351,8 +366,9 @@ pub fn register(
     stage(&mut stages, "model_fit", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
-    let result = nicp::nicp(template, &rest, &target, &lm_model, &[], &settings.nicp)?;
+    let result = nicp::nicp(template, &rest, &target, &lm_model, &[], &settings.nicp, Some(&systems))?;
     stage(&mut stages, "nicp", t.elapsed().as_secs_f64());
+    stage(&mut stages, "nicp.systems", systems_s);
     stage(&mut stages, "nicp.factor_solve", result.solve_seconds);
     stage(&mut stages, "nicp.correspond", result.query_seconds);
 

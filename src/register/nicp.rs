@@ -23,6 +23,7 @@
 use std::time::Instant;
 
 use faer::Mat;
+use rayon::prelude::*;
 
 use crate::mesh::adjacency::edges;
 use crate::mesh::normals::vertex_normals_for;
@@ -184,6 +185,42 @@ impl System {
     }
 }
 
+/// The part of [`nicp`] that depends on the template and the settings only, not on the scan:
+/// the template's edge graph and, per coarsening the schedule uses, its [`System`] (the
+/// pattern and its symbolic factorisation, ~0.1 s at ICT's 11k vertices). Built on its own so
+/// that [`crate::register::register`] can build it while the identity-space fit runs (or a
+/// caller can keep it for many scans of one model).
+pub struct NicpSystems {
+    graph: Graph,
+    /// Indexed by the number of coarsening passes; `None` for counts the schedule does not use.
+    systems: Vec<Option<System>>,
+}
+
+impl NicpSystems {
+    /// The systems of `template` for the schedule of `settings`, the distinct coarsenings in
+    /// parallel.
+    pub fn new(template: &Mesh, settings: &NicpSettings) -> Result<NicpSystems, SparseError> {
+        let graph = Graph::unit(template.n_vertices(), edges(template));
+        let mut used: Vec<usize> = (0..settings.stiffness.len())
+            .map(|level| settings.coarsening.get(level).copied().unwrap_or(0))
+            .collect();
+        used.sort_unstable();
+        used.dedup();
+        let built: Vec<(usize, System)> = used
+            .par_iter()
+            .map(|&passes| System::new(clusters(&graph, passes)).map(|s| (passes, s)))
+            .collect::<Result<_, _>>()?;
+        let mut systems: Vec<Option<System>> = Vec::new();
+        for (passes, system) in built {
+            if systems.len() <= passes {
+                systems.resize_with(passes + 1, || None);
+            }
+            systems[passes] = Some(system);
+        }
+        Ok(NicpSystems { graph, systems })
+    }
+}
+
 /// Normalised coordinates of the rest shape: centroid and RMS radius.
 fn normalisation(rest: &[[f64; 3]]) -> ([f64; 3], f64) {
     let n = rest.len().max(1) as f64;
@@ -199,7 +236,8 @@ fn normalisation(rest: &[[f64; 3]]) -> ([f64; 3], f64) {
 
 /// Deforms `rest` (`#V` points in the topology of `template`, model frame) onto `target`,
 /// pulled by `landmarks` (`(template vertex, model-frame point)`). `exclude`: `#V` flags of
-/// template vertices that never get a data term (or empty).
+/// template vertices that never get a data term (or empty). `prepared`: the template's systems
+/// for these `settings` ([`NicpSystems::new`]), or `None` to build them here.
 ///
 /// A coarsened level ([`NicpSettings::coarsening`]) minimises the same energy over transforms
 /// that are constant on each cluster (`X = P Y`, `P` the cluster membership): the data term of
@@ -213,9 +251,18 @@ pub fn nicp(
     landmarks: &[(u32, [f64; 3])],
     exclude: &[bool],
     settings: &NicpSettings,
+    prepared: Option<&NicpSystems>,
 ) -> Result<NicpResult, SparseError> {
     let n = template.n_vertices();
-    let graph = Graph::unit(n, edges(template));
+    let built;
+    let prepared = match prepared {
+        Some(p) => p,
+        None => {
+            built = NicpSystems::new(template, settings)?;
+            &built
+        }
+    };
+    let graph = &prepared.graph;
     let (c, r) = normalisation(rest);
     let v: Vec<[f64; 4]> = rest
         .iter()
@@ -265,18 +312,13 @@ pub fn nicp(
     let mut levels = Vec::new();
     let (mut solve_s, mut query_s) = (0.0, 0.0);
     let mut points = rest.to_vec();
-    // One system (pattern and symbolic factorisation) per coarsening, built when first used.
-    let mut systems: Vec<Option<System>> = Vec::new();
     let mut previous_passes: Option<usize> = None;
     for (level, &s) in settings.stiffness.iter().enumerate() {
         let t_level = Instant::now();
         let passes = settings.coarsening.get(level).copied().unwrap_or(0);
-        if systems.len() <= passes {
-            systems.resize_with(passes + 1, || None);
-        }
-        let system = match &mut systems[passes] {
-            Some(system) => &*system,
-            empty => &*empty.insert(System::new(clusters(&graph, passes))?),
+        // Every coarsening of the schedule has its system ([`NicpSystems::new`]).
+        let Some(Some(system)) = prepared.systems.get(passes) else {
+            return Err(SparseError::Pattern(format!("no system prepared for {passes} coarsening passes")));
         };
         let nodes = system.n();
         // The level's unknowns: each node's transform, the mean of its vertices' transforms

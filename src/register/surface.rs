@@ -53,14 +53,26 @@ impl Surface {
     /// `None` for an empty scan or one too large for 32-bit item ids.
     pub fn new(scan: &Mesh, to_frame: &Similarity) -> Option<Surface> {
         let points: Vec<[f64; 3]> = scan.points.par_iter().map(|&p| to_frame.apply(p)).collect();
-        let normals = vertex_normals_for(scan, &points);
+        if points.is_empty() {
+            return None;
+        }
+        // Normals, kd-tree, borders and adjacency are independent: side by side.
+        // Coordinates are finite (validated meshes), so none equals kiddo's reserved maximum.
+        let ((normals, tree), (boundary, adj)) = rayon::join(
+            || {
+                rayon::join(
+                    || vertex_normals_for(scan, &points),
+                    || ImmutableKdTree::new_from_slice(&points).ok(),
+                )
+            },
+            || rayon::join(|| boundary_vertices(scan), || vertex_adjacency(scan)),
+        );
+        let tree = tree?;
         let mut border = vec![false; points.len()];
-        let boundary = boundary_vertices(scan);
         for &v in &boundary {
             border[v as usize] = true;
         }
         let mut outward = vec![[0.0; 3]; points.len()];
-        let adj = vertex_adjacency(scan);
         for &v in &boundary {
             let v = v as usize;
             let (p, n) = (points[v], normals[v]);
@@ -84,11 +96,6 @@ impl Surface {
                 *b = true;
             }
         }
-        if points.is_empty() {
-            return None;
-        }
-        // Coordinates are finite (validated meshes), so none equals kiddo's reserved maximum.
-        let tree = ImmutableKdTree::new_from_slice(&points).ok()?;
         Some(Surface {
             points,
             normals,

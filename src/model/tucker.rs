@@ -256,12 +256,17 @@ pub fn hosvd(
             per_block[k].push(rows);
         }
     }
-    per_block.into_par_iter().enumerate().for_each_init(
-        || (Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0)),
-        |(block, z, w), (k, mut dst)| {
-            let r0 = k * ROW_BLOCK;
+    // One contiguous run of blocks per thread, each with one set of buffers: a buffer per
+    // block (or per rayon split) allocated and faulted in 20 MB at a time, ~9 s of system time
+    // at paper scale.
+    let mut work: Vec<(usize, Vec<&mut [f32]>)> = per_block.into_iter().enumerate().collect();
+    let per_thread = n_blocks.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    work.par_chunks_mut(per_thread).for_each(|run| {
+        let (mut block, mut z, mut w) = (Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0));
+        for (k, dst) in run.iter_mut() {
+            let r0 = *k * ROW_BLOCK;
             let rows = ROW_BLOCK.min(f - r0);
-            load_block(data, f, ni * ne, mean, r0, rows, block);
+            load_block(data, f, ni * ne, mean, r0, rows, &mut block);
             z.resize_with(rows * r_exp, ni, |_, _| 0.0);
             for i in 0..ni {
                 let y = block.as_ref().subcols(i * ne, ne);
@@ -280,8 +285,8 @@ pub fn hosvd(
                     }
                 }
             }
-        },
-    );
+        }
+    });
     Ok(Tucker {
         n_features: f,
         u_identity: u_id,

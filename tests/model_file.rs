@@ -231,4 +231,12 @@ fn a_name_that_imitates_the_hash_field_does_not_confuse_the_saved_hash() {
     let loaded = load_model(&path, true).unwrap();
     assert_eq!(loaded.info.content_hash, hash);
     assert_eq!(loaded.info.identities[1], ds.identities[1]);
+    // Saved again over itself: nothing but the model is left in the folder (no temporary of
+    // ours nor of safetensors').
+    save_model(&mut model, &path).unwrap();
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, vec!["m.rsm".to_string()]);
 }

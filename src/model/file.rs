@@ -324,7 +324,16 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
         file: path.to_path_buf(),
         source,
     };
-    let tmp = crate::atomic::temp_sibling(path);
+    // A private temporary folder named like every temporary (`.<name>.tmp-<pid>`, which the
+    // daemon's sweep recognises): safetensors writes through a temporary of its own, named
+    // without our pid, in the folder of the file it is given, and a run killed while saving
+    // would leave that one (3 GB at paper scale) beside the model.
+    let tmp_dir = crate::atomic::temp_sibling(path);
+    if tmp_dir.exists() {
+        std::fs::remove_dir_all(&tmp_dir).map_err(io)?;
+    }
+    std::fs::create_dir(&tmp_dir).map_err(io)?;
+    let tmp = tmp_dir.join("model.rsm");
     // The arrays borrow the model (no copy of its large arrays), so the hash goes into a copy
     // of the info for the file and into the model once they are written.
     let clock = std::time::Instant::now();
@@ -356,12 +365,13 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
     };
     let done = written
         .and_then(|()| patch_hash(&tmp, &hash).map_err(io))
-        .and_then(|()| crate::atomic::sync_file(&tmp).map_err(io));
+        .and_then(|()| crate::atomic::sync_file(&tmp).map_err(io))
+        .and_then(|()| crate::atomic::commit(&tmp, path).map_err(io));
     if let Err(e) = done {
-        let _ = std::fs::remove_file(&tmp);
+        let _ = std::fs::remove_dir_all(&tmp_dir);
         return Err(e);
     }
-    crate::atomic::commit(&tmp, path).map_err(io)?;
+    std::fs::remove_dir(&tmp_dir).map_err(io)?;
     tracing::debug!(seconds = clock.elapsed().as_secs_f64(), "model file: synced and renamed");
     model.info.content_hash = hash.clone();
     Ok(hash)

@@ -54,6 +54,23 @@ fn quick(exclude: &str) -> TrainSettings {
     t
 }
 
+/// A validation of 3 folds × 2 expressions over one value per setting (the tests' grids
+/// override what they vary).
+fn small_grid() -> ValidationSettings {
+    ValidationSettings {
+        folds: 3,
+        max_expressions: 2,
+        global_prior: vec![3.0],
+        vt02_prior: vec![1.0],
+        identity_prior: vec![0.3],
+        motion_fade_mm: vec![1.0],
+        coarse_weight: vec![1.0],
+        lambda_overlap: vec![0.1],
+        lambda_consistency: vec![0.3],
+        ..Default::default()
+    }
+}
+
 fn max_distance(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     a.iter()
         .zip(b)
@@ -132,16 +149,8 @@ fn validation_chooses_by_the_result_and_its_choice_survives_save_and_load() {
     let ds = shared_or_linear(12, 4, true);
     let mut settings = quick("id11");
     settings.validation = ValidationSettings {
-        folds: 3,
-        max_expressions: 2,
         global_prior: vec![3.0, 30.0],
-        vt02_prior: vec![1.0],
-        identity_prior: vec![0.3],
-        motion_fade_mm: vec![1.0],
-        coarse_weight: vec![1.0],
-        lambda_overlap: vec![0.1],
-        lambda_consistency: vec![0.3],
-        ..Default::default()
+        ..small_grid()
     };
     let mut model = train_validated(&ds, &settings).unwrap();
     let v = model.info.validation.clone().unwrap();
@@ -199,16 +208,8 @@ fn above_the_vertex_limit_the_validation_runs_on_a_simplified_copy_and_the_model
     let nv = ds.n_vertices();
     let mut settings = quick("id11");
     settings.validation = ValidationSettings {
-        folds: 3,
-        max_expressions: 2,
-        global_prior: vec![3.0],
-        vt02_prior: vec![1.0],
-        identity_prior: vec![0.3],
-        motion_fade_mm: vec![1.0],
-        coarse_weight: vec![1.0],
-        lambda_overlap: vec![0.1],
-        lambda_consistency: vec![0.3],
         max_vertices: nv / 2,
+        ..small_grid()
     };
     let model = train_validated(&ds, &settings).unwrap();
     assert_eq!(model.n_vertices(), nv);
@@ -341,16 +342,9 @@ fn a_validated_training_is_the_same_model_on_one_thread_and_on_two() {
     let ds = shared_or_linear(12, 4, true);
     let mut settings = quick("id11");
     settings.validation = ValidationSettings {
-        folds: 3,
-        max_expressions: 2,
         global_prior: vec![3.0, 30.0],
-        vt02_prior: vec![1.0],
-        identity_prior: vec![0.3],
-        motion_fade_mm: vec![1.0],
-        coarse_weight: vec![1.0],
-        lambda_overlap: vec![0.1],
-        lambda_consistency: vec![0.3],
         max_vertices: 0,
+        ..small_grid()
     };
     let dir = tempfile::tempdir().unwrap();
     let hash = |threads: usize| {

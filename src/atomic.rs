@@ -60,15 +60,20 @@ pub fn write_with(path: &Path, fill: impl FnOnce(&mut io::BufWriter<&File>) -> i
     commit(&tmp, path)
 }
 
+/// Removes a file or a folder tree (a symbolic link itself, never what it points to).
+pub fn remove_any(path: &Path) -> io::Result<()> {
+    if fs::symlink_metadata(path)?.is_dir() {
+        fs::remove_dir_all(path)
+    } else {
+        fs::remove_file(path)
+    }
+}
+
 /// Renames the finished temporary `tmp` (a file or a folder, already synced) to `path` and
 /// fsyncs the parent folder so the rename itself is durable.
 pub fn commit(tmp: &Path, path: &Path) -> io::Result<()> {
     if let Err(e) = fs::rename(tmp, path) {
-        let _ = if tmp.is_dir() {
-            fs::remove_dir_all(tmp)
-        } else {
-            fs::remove_file(tmp)
-        };
+        let _ = remove_any(tmp);
         return Err(e);
     }
     sync_parent(path)

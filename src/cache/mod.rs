@@ -42,7 +42,7 @@ use std::time::Instant;
 
 use serde_json::json;
 
-use crate::atomic;
+use crate::atomic::{self, remove_any};
 use crate::dataset::Units;
 use crate::synth::local_solve::Energy;
 use crate::synth::rig::Rig;
@@ -184,15 +184,6 @@ pub fn write_cache(out_dir: &Path, rig: &Rig, req: &CacheRequest) -> Result<Cach
     }
     tracing::info!(dir = %final_dir.display(), files = manifest.outputs.len() + 1, "cache written");
     Ok(CacheOutput { dir: final_dir, manifest })
-}
-
-/// Removes a file or a folder tree.
-fn remove_any(path: &Path) -> std::io::Result<()> {
-    if fs::symlink_metadata(path)?.is_dir() {
-        fs::remove_dir_all(path)
-    } else {
-        fs::remove_file(path)
-    }
 }
 
 /// Moves the finished, synced folder `tmp` to `final_dir`, replacing what is there.

@@ -9,9 +9,10 @@
 //! or it is this node's own journal temporary, and no process with that pid is running here.
 
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use super::root::Root;
+use crate::atomic::remove_any;
 pub use crate::atomic::{alive, temp_pid};
 
 /// Removes this node's temporaries of dead processes from the root's own folders (never the
@@ -48,17 +49,10 @@ pub fn sweep(root: &Root, node: &str, pids: &BTreeSet<u32>) -> (Vec<PathBuf>, BT
     (removed, left)
 }
 
-fn remove_any(path: &Path) -> std::io::Result<()> {
-    if std::fs::symlink_metadata(path)?.is_dir() {
-        std::fs::remove_dir_all(path)
-    } else {
-        std::fs::remove_file(path)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
 
     #[test]
     fn only_this_nodes_dead_temporaries_go() {

@@ -329,8 +329,8 @@ pub fn save_model(model: &mut Model, path: &Path) -> Result<String, ModelFileErr
     // without our pid, in the folder of the file it is given, and a run killed while saving
     // would leave that one (3 GB at paper scale) beside the model.
     let tmp_dir = crate::atomic::temp_sibling(path);
-    if tmp_dir.exists() {
-        std::fs::remove_dir_all(&tmp_dir).map_err(io)?;
+    if std::fs::symlink_metadata(&tmp_dir).is_ok() {
+        crate::atomic::remove_any(&tmp_dir).map_err(io)?;
     }
     std::fs::create_dir(&tmp_dir).map_err(io)?;
     let tmp = tmp_dir.join("model.rsm");

@@ -250,16 +250,15 @@ pub fn hosvd(
     //    parallel, each column of the core cut into its blocks' rows.
     let mut core = vec![0f32; r_id * r_exp * f];
     let n_blocks = f.div_ceil(ROW_BLOCK);
-    let mut per_block: Vec<Vec<&mut [f32]>> = (0..n_blocks).map(|_| Vec::with_capacity(r_id * r_exp)).collect();
+    // Per block: its index and its rows of every core column.
+    let mut work: Vec<(usize, Vec<&mut [f32]>)> = (0..n_blocks).map(|k| (k, Vec::with_capacity(r_id * r_exp))).collect();
     for column in core.chunks_mut(f.max(1)) {
         for (k, rows) in column.chunks_mut(ROW_BLOCK).enumerate() {
-            per_block[k].push(rows);
+            work[k].1.push(rows);
         }
     }
-    // One contiguous run of blocks per thread, each with one set of buffers: a buffer per
-    // block (or per rayon split) allocated and faulted in 20 MB at a time, ~9 s of system time
-    // at paper scale.
-    let mut work: Vec<(usize, Vec<&mut [f32]>)> = per_block.into_iter().enumerate().collect();
+    // One contiguous run of blocks per thread, each with one set of buffers (a block's buffer
+    // is ~20 MB at paper scale: allocated once per thread, not once per block or rayon split).
     let per_thread = n_blocks.div_ceil(rayon::current_num_threads().max(1)).max(1);
     work.par_chunks_mut(per_thread).for_each(|run| {
         let (mut block, mut z, mut w) = (Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0));

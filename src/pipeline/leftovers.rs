@@ -13,7 +13,7 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use crate::atomic::{alive, temp_pid};
+use crate::atomic::{alive, remove_any, temp_pid};
 
 /// Clears the leftovers of `names` (cache names) and of this shard's summary `summary` (its
 /// file name, `shard-<I>-of-<N>.json`) in `out`; returns the paths removed or restored. Failures are logged and skipped (the run then fails
@@ -68,14 +68,6 @@ pub fn clear(out: &Path, names: &[String], summary: &str) -> Vec<PathBuf> {
         file.starts_with(&summary_temp).then_some(false)
     });
     cleared
-}
-
-fn remove_any(path: &Path) -> std::io::Result<()> {
-    if std::fs::symlink_metadata(path)?.is_dir() {
-        std::fs::remove_dir_all(path)
-    } else {
-        std::fs::remove_file(path)
-    }
 }
 
 #[cfg(test)]

@@ -366,7 +366,7 @@ pub fn register(
     stage(&mut stages, "model_fit", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
-    let result = nicp::nicp(template, &rest, &target, &lm_model, &[], &settings.nicp, Some(&systems))?;
+    let result = nicp::nicp(template, &rest, &target, &lm_model, &[], &settings.nicp, &systems)?;
     stage(&mut stages, "nicp", t.elapsed().as_secs_f64());
     stage(&mut stages, "nicp.systems", systems_s);
     stage(&mut stages, "nicp.factor_solve", result.solve_seconds);

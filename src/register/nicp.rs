@@ -68,6 +68,13 @@ pub struct NicpSettings {
     pub iterations: Vec<usize>,
 }
 
+impl NicpSettings {
+    /// Coarsening passes at stiffness level `level` (0 past the end of [`Self::coarsening`]).
+    pub fn passes(&self, level: usize) -> usize {
+        self.coarsening.get(level).copied().unwrap_or(0)
+    }
+}
+
 fn default_coarse_stiffness() -> f64 {
     0.125
 }
@@ -201,9 +208,7 @@ impl NicpSystems {
     /// parallel.
     pub fn new(template: &Mesh, settings: &NicpSettings) -> Result<NicpSystems, SparseError> {
         let graph = Graph::unit(template.n_vertices(), edges(template));
-        let mut used: Vec<usize> = (0..settings.stiffness.len())
-            .map(|level| settings.coarsening.get(level).copied().unwrap_or(0))
-            .collect();
+        let mut used: Vec<usize> = (0..settings.stiffness.len()).map(|level| settings.passes(level)).collect();
         used.sort_unstable();
         used.dedup();
         let built: Vec<(usize, System)> = used
@@ -237,7 +242,7 @@ fn normalisation(rest: &[[f64; 3]]) -> ([f64; 3], f64) {
 /// Deforms `rest` (`#V` points in the topology of `template`, model frame) onto `target`,
 /// pulled by `landmarks` (`(template vertex, model-frame point)`). `exclude`: `#V` flags of
 /// template vertices that never get a data term (or empty). `prepared`: the template's systems
-/// for these `settings` ([`NicpSystems::new`]), or `None` to build them here.
+/// for these `settings` ([`NicpSystems::new`]).
 ///
 /// A coarsened level ([`NicpSettings::coarsening`]) minimises the same energy over transforms
 /// that are constant on each cluster (`X = P Y`, `P` the cluster membership): the data term of
@@ -251,17 +256,9 @@ pub fn nicp(
     landmarks: &[(u32, [f64; 3])],
     exclude: &[bool],
     settings: &NicpSettings,
-    prepared: Option<&NicpSystems>,
+    prepared: &NicpSystems,
 ) -> Result<NicpResult, SparseError> {
     let n = template.n_vertices();
-    let built;
-    let prepared = match prepared {
-        Some(p) => p,
-        None => {
-            built = NicpSystems::new(template, settings)?;
-            &built
-        }
-    };
     let graph = &prepared.graph;
     let (c, r) = normalisation(rest);
     let v: Vec<[f64; 4]> = rest
@@ -315,7 +312,7 @@ pub fn nicp(
     let mut previous_passes: Option<usize> = None;
     for (level, &s) in settings.stiffness.iter().enumerate() {
         let t_level = Instant::now();
-        let passes = settings.coarsening.get(level).copied().unwrap_or(0);
+        let passes = settings.passes(level);
         // Every coarsening of the schedule has its system ([`NicpSystems::new`]).
         let Some(Some(system)) = prepared.systems.get(passes) else {
             return Err(SparseError::Pattern(format!("no system prepared for {passes} coarsening passes")));

@@ -1003,3 +1003,91 @@ fn end_to_end_evaluation_starts_from_raw_scans() {
         Ok((r, _)) => panic!("a 40 mm-noise scan without landmarks was registered: {:?}", r.registration),
     }
 }
+
+/// `eval --scans DIR` (issue 14): scans given as files — `<identity>.obj` with its landmark
+/// sidecar, in the frame of the truth — are registered and evaluated as simulated ones are; the
+/// report names the folder and each file and splits the vertex error near and far from the
+/// landmarks; a missing or doubled scan is an error naming the folder and the identity.
+#[test]
+fn end_to_end_evaluation_reads_a_folder_of_scans_with_their_truth() {
+    use rigsynth::eval::raw::{simulate_scan, RawScanSettings};
+    use rigsynth::eval::{evaluate_from, EvalError, NeutralInput};
+    use rigsynth::synth::{Method, SynthSettings};
+    let f = fixture();
+    let methods = [Method::default_for(&f.model)];
+    let settings = SynthSettings::default().retuned_for(&f.model, &Default::default());
+    let dir = tempfile::tempdir().unwrap();
+    let ids = [f.ds.identities[0].clone(), f.ds.identities[HELD].clone()];
+    // Each scan as a studio would hand it over: in the truth's frame, in cm, its clicks in mm.
+    for (k, id) in ids.iter().enumerate() {
+        let i = f.ds.identities.iter().position(|x| x == id).unwrap();
+        let sim = simulate_scan(
+            &f.model,
+            &f.ds.template,
+            &f.ds.shape_points(i, f.ds.neutral),
+            k as u64,
+            &RawScanSettings::default(),
+        );
+        let scan = sim
+            .scan
+            .with_points(sim.scan.points.iter().map(|&p| sim.to_dataset.apply(p).map(|c| c / 10.0)).collect());
+        let path = dir.path().join(format!("{id}.obj"));
+        rigsynth::mesh::io::obj::write_obj(&path, &scan).unwrap();
+        let clicks = sim.landmarks.unwrap();
+        let lm = Landmarks {
+            file: None,
+            units: Units::Mm,
+            points: clicks.points.iter().map(|(n, &p)| (n.clone(), sim.to_dataset.apply(p))).collect(),
+        };
+        rigsynth::register::landmarks::write_landmarks(&rigsynth::register::sidecar_path(&path), &lm).unwrap();
+    }
+    let input = NeutralInput::ScanFolder {
+        folder: dir.path().to_path_buf(),
+        units: Units::Cm,
+    };
+    let (r, _) = evaluate_from(&f.model, &f.ds, &ids, &methods, &settings, &[], &input).unwrap();
+    let reg = r.registration.as_ref().expect("a registration block");
+    eprintln!("{:?}", reg.identities);
+    assert_eq!(reg.scan_folder.as_deref(), Some(dir.path()));
+    assert!(reg.simulated.is_none() && reg.failures.is_empty());
+    assert_eq!(reg.identities.len(), 2);
+    for (e, id) in reg.identities.iter().zip(&ids) {
+        assert_eq!(e.scan_file.as_deref(), Some(dir.path().join(format!("{id}.obj")).as_path()));
+        assert!(e.accepted && e.init == "landmarks" && e.landmarks >= 5, "{e:?}");
+        let (near, far, frac) = (
+            e.vertex_error_near_landmarks_mm.unwrap(),
+            e.vertex_error_far_from_landmarks_mm.unwrap(),
+            e.near_landmarks_fraction.unwrap(),
+        );
+        assert!(frac > 0.0 && frac < 1.0, "{e:?}");
+        let mixed = frac * near + (1.0 - frac) * far;
+        assert!(
+            (mixed - e.vertex_error_mm).abs() < 1e-9,
+            "the split adds up: {mixed} vs {}",
+            e.vertex_error_mm
+        );
+    }
+    // The training identity comes back as its clean neutral does, the held-out one near its truth.
+    assert!(reg.identities[0].vertex_error_mm < 0.3, "{:?}", reg.identities[0]);
+    assert!(reg.identities[1].vertex_error_mm < 1.5 && reg.identities[1].surface_error_mm < 0.2);
+    // The same scans simulated (another frame and units): the same registration, to rounding.
+    let simulated = NeutralInput::RawScans(RawScanSettings::default());
+    let (s, _) = evaluate_from(&f.model, &f.ds, &ids, &methods, &settings, &[], &simulated).unwrap();
+    for (a, b) in reg.identities.iter().zip(&s.registration.as_ref().unwrap().identities) {
+        assert!(
+            (a.vertex_error_mm - b.vertex_error_mm).abs() < 0.02,
+            "file {a:?} vs simulated {b:?}"
+        );
+    }
+    // A scan missing, or two of one identity: errors naming the folder and the identity.
+    let other = [f.ds.identities[1].clone()];
+    let e = evaluate_from(&f.model, &f.ds, &other, &methods, &settings, &[], &input).unwrap_err();
+    assert!(matches!(e, EvalError::Scan { .. }), "{e}");
+    assert!(
+        e.to_string().contains(&other[0]) && e.to_string().contains(&dir.path().display().to_string()),
+        "{e}"
+    );
+    std::fs::write(dir.path().join(format!("{}.ply", ids[0])), b"").unwrap();
+    let e = evaluate_from(&f.model, &f.ds, &ids[..1], &methods, &settings, &[], &input).unwrap_err();
+    assert!(e.to_string().contains("several scans") && e.to_string().contains(".ply"), "{e}");
+}

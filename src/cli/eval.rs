@@ -53,6 +53,15 @@ pub struct EvalArgs {
     /// With --raw-scans: seed of the scan noise, shuffle and clicks.
     #[arg(long, default_value_t = 1, requires = "raw_scans")]
     pub raw_seed: u64,
+    /// End to end from scan files: each identity's scan is `<identity>.obj` (or .ply, .gltf,
+    /// .glb) in this folder, with its `<scan>.landmarks.json` sidecar when it has one, in the
+    /// frame of the identity's truth in the dataset; registered, synthesized and compared as
+    /// with --raw-scans (the report's `registration` block names the folder and each file).
+    #[arg(long, conflicts_with = "raw_scans")]
+    pub scans: Option<PathBuf>,
+    /// With --scans: units of the scans' coordinates (mm, cm or m).
+    #[arg(long, value_parser = crate::cli::synth::parse_units, default_value = "mm", requires = "scans")]
+    pub units: rigsynth::dataset::Units,
     #[command(flatten)]
     pub tuning: SynthFlags,
 }
@@ -122,6 +131,14 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
             landmark_names,
             ..Default::default()
         })
+    } else if let Some(folder) = &a.scans {
+        if !folder.is_dir() {
+            anyhow::bail!("--scans {}: not a folder", folder.display());
+        }
+        NeutralInput::ScanFolder {
+            folder: folder.clone(),
+            units: a.units,
+        }
     } else {
         NeutralInput::Clean
     };
@@ -179,6 +196,12 @@ pub fn run(a: EvalArgs, quiet: bool) -> anyhow::Result<bool> {
             r.seconds,
             r.identities.len()
         );
+        if let (Some(near), Some(far)) = (r.vertex_error_near_landmarks_mm, r.vertex_error_far_from_landmarks_mm) {
+            say!(
+                "  vertex error within {} mm of a landmark {near:.3} mm, farther {far:.3} mm",
+                rigsynth::eval::raw::NEAR_LANDMARK_MM
+            );
+        }
     }
     if let Some((n, dir)) = plot_files {
         say!("plots: {n} PNG files in {}", dir.display());

@@ -7,17 +7,31 @@
 //! so the report's errors are the ones a studio sees from a raw scan; its `registration` block
 //! holds the registered neutral's own errors.
 //!
+//! The scans may instead be files ([`read_scan`]: `<identity>.obj|ply|gltf|glb` in a folder,
+//! with their `<scan>.landmarks.json` sidecars, in the frame of the dataset's truth): a
+//! studio's own scans with their registered truth.
+//!
 //! The registration error is the registered neutral's vertex distance to the true neutral
 //! (correspondence: sliding along the skin counts) and its distance to the true surface (fit
-//! only), both mean over the model's evaluation vertices, mm.
+//! only), both mean over the model's evaluation vertices, mm. The vertex error is also split by
+//! the distance of the vertex (on the true neutral) to the nearest of the model's landmark
+//! vertices, at [`NEAR_LANDMARK_MM`]: near the clicks, correspondence is pinned by them; far from
+//! them (the neck, the top of the forehead, the ears) only by the model and the stiffness.
+
+use std::path::{Path, PathBuf};
 
 use crate::dataset::{Dataset, Units};
+use crate::mesh::io::{read_mesh, MeshFormat};
 use crate::mesh::procrustes::Similarity;
-use crate::mesh::{norm, sub, Mesh};
+use crate::mesh::{norm, sub, Mesh, MeshError};
 use crate::model::Model;
 use crate::register::simulate::{raw_scan, subdivided, RawScan};
 use crate::register::surface::Surface;
-use crate::register::{register, Landmarks, RegisterError, RegisterSettings};
+use crate::register::{register, sidecar_landmarks, LandmarkError, Landmarks, RegisterError, RegisterSettings};
+
+/// Evaluation vertices within this distance (mm, on the true neutral) of a model landmark vertex
+/// count as near the landmarks in [`RegistrationEntry::vertex_error_near_landmarks_mm`].
+pub const NEAR_LANDMARK_MM: f64 = 20.0;
 
 /// How the raw scans are simulated.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -51,7 +65,8 @@ impl Default for RawScanSettings {
     }
 }
 
-/// A simulated raw scan of one identity's neutral.
+/// The raw scan of one identity's neutral: simulated ([`simulate_scan`]) or read from a file
+/// ([`read_scan`]).
 #[derive(Clone, Debug)]
 pub struct SimulatedScan {
     /// The scan (another topology, scan frame and units).
@@ -63,6 +78,89 @@ pub struct SimulatedScan {
     pub units: Units,
     /// Scan frame → dataset frame (mm).
     pub to_dataset: Similarity,
+    /// The file it was read from (`None`: simulated).
+    pub file: Option<PathBuf>,
+}
+
+/// Why a scan of a scan folder could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ScanFileError {
+    /// The folder holds no scan of the identity.
+    #[error("{folder}: no scan of identity {identity:?} (expected {identity}.obj, .ply, .gltf or .glb)")]
+    Missing {
+        /// The scan folder.
+        folder: PathBuf,
+        /// The identity.
+        identity: String,
+    },
+    /// The folder holds several scans of the identity.
+    #[error("{folder}: several scans of identity {identity:?} ({}): keep one", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", "))]
+    Ambiguous {
+        /// The scan folder.
+        folder: PathBuf,
+        /// The identity.
+        identity: String,
+        /// The candidate files.
+        files: Vec<PathBuf>,
+    },
+    /// The scan file could not be read (the error names the file).
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// Its landmark sidecar is broken (the error names the file).
+    #[error(transparent)]
+    Landmarks(#[from] LandmarkError),
+}
+
+/// The scan of `identity` in `folder`: the one file `<identity>.obj`, `.ply`, `.gltf` or `.glb`
+/// (extension in any case) with the landmarks of its sidecar `<scan>.landmarks.json` when there
+/// is one; its coordinates in `units`, in the frame of the identity's truth in the dataset
+/// (so the registered neutral is compared with the truth as it is, without any alignment that
+/// would hide a slide). Only the files named after the identity are read.
+pub fn read_scan(folder: &Path, identity: &str, units: Units) -> Result<SimulatedScan, ScanFileError> {
+    let files: Vec<PathBuf> = ["obj", "ply", "gltf", "glb", "OBJ", "PLY", "GLTF", "GLB"]
+        .iter()
+        .map(|ext| folder.join(format!("{identity}.{ext}")))
+        .filter(|p| MeshFormat::from_path(p).is_some() && std::fs::symlink_metadata(p).is_ok())
+        .collect();
+    // On a case-insensitive file system the upper-case names are the same files.
+    let mut unique: Vec<PathBuf> = Vec::new();
+    for f in files {
+        let canonical = std::fs::canonicalize(&f).unwrap_or_else(|_| f.clone());
+        if !unique
+            .iter()
+            .any(|u| std::fs::canonicalize(u).unwrap_or_else(|_| u.clone()) == canonical)
+        {
+            unique.push(f);
+        }
+    }
+    let file = match unique.len() {
+        0 => {
+            return Err(ScanFileError::Missing {
+                folder: folder.to_path_buf(),
+                identity: identity.to_string(),
+            })
+        }
+        1 => unique.remove(0),
+        _ => {
+            return Err(ScanFileError::Ambiguous {
+                folder: folder.to_path_buf(),
+                identity: identity.to_string(),
+                files: unique,
+            })
+        }
+    };
+    let scan = read_mesh(&file)?;
+    let landmarks = sidecar_landmarks(&file)?;
+    Ok(SimulatedScan {
+        scan,
+        landmarks,
+        units,
+        to_dataset: Similarity {
+            scale: units.to_mm(),
+            ..Similarity::identity()
+        },
+        file: Some(file),
+    })
 }
 
 /// The registration of one identity's raw scan, as reported.
@@ -87,6 +185,21 @@ pub struct RegistrationEntry {
     pub vertex_error_mm: f64,
     /// Mean distance of the registered neutral's vertices to the true surface (mm).
     pub surface_error_mm: f64,
+    /// [`Self::vertex_error_mm`] over the evaluation vertices within [`NEAR_LANDMARK_MM`] of a
+    /// model landmark vertex (on the true neutral; every landmark of the model, clicked or not),
+    /// mm; `None` when there are none (as in older reports).
+    #[serde(default)]
+    pub vertex_error_near_landmarks_mm: Option<f64>,
+    /// [`Self::vertex_error_mm`] over the other evaluation vertices (mm); `None` when there are
+    /// none.
+    #[serde(default)]
+    pub vertex_error_far_from_landmarks_mm: Option<f64>,
+    /// Fraction of the evaluation vertices near the landmarks.
+    #[serde(default)]
+    pub near_landmarks_fraction: Option<f64>,
+    /// The scan file (`None`: simulated).
+    #[serde(default)]
+    pub scan_file: Option<PathBuf>,
     /// Seconds the registration took.
     pub seconds: f64,
 }
@@ -98,10 +211,21 @@ pub struct RegistrationSummary {
     pub vertex_error_mm: f64,
     /// Mean over identities of [`RegistrationEntry::surface_error_mm`].
     pub surface_error_mm: f64,
+    /// Mean over the identities that have one of
+    /// [`RegistrationEntry::vertex_error_near_landmarks_mm`].
+    #[serde(default)]
+    pub vertex_error_near_landmarks_mm: Option<f64>,
+    /// Mean over the identities that have one of
+    /// [`RegistrationEntry::vertex_error_far_from_landmarks_mm`].
+    #[serde(default)]
+    pub vertex_error_far_from_landmarks_mm: Option<f64>,
     /// Mean seconds per registration.
     pub seconds: f64,
     /// How the scans were made (`None` for scans given as files).
     pub simulated: Option<RawScanSettings>,
+    /// The folder the scans were read from (`None`: simulated).
+    #[serde(default)]
+    pub scan_folder: Option<PathBuf>,
     /// Per identity, in the report's order.
     pub identities: Vec<RegistrationEntry>,
     /// The identities whose raw scan registration refused (left out of the evaluation, named in
@@ -124,11 +248,18 @@ impl RegistrationSummary {
     pub fn new(simulated: Option<RawScanSettings>, identities: Vec<RegistrationEntry>) -> RegistrationSummary {
         let n = identities.len().max(1) as f64;
         let mean = |f: fn(&RegistrationEntry) -> f64| identities.iter().map(f).sum::<f64>() / n;
+        let mean_some = |f: fn(&RegistrationEntry) -> Option<f64>| {
+            let v: Vec<f64> = identities.iter().filter_map(f).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        };
         RegistrationSummary {
             vertex_error_mm: mean(|e| e.vertex_error_mm),
             surface_error_mm: mean(|e| e.surface_error_mm),
+            vertex_error_near_landmarks_mm: mean_some(|e| e.vertex_error_near_landmarks_mm),
+            vertex_error_far_from_landmarks_mm: mean_some(|e| e.vertex_error_far_from_landmarks_mm),
             seconds: mean(|e| e.seconds),
             simulated,
+            scan_folder: None,
             identities,
             failures: Vec::new(),
         }
@@ -194,6 +325,7 @@ pub fn simulate_scan(model: &Model, template: &Mesh, neutral: &[[f64; 3]], index
         landmarks,
         units: s.units,
         to_dataset: to_scan.inverse(),
+        file: None,
     }
 }
 
@@ -244,8 +376,22 @@ pub fn register_scan(
         Some(s) => face.iter().map(|&v| s.closest(registered[v as usize]).distance).sum::<f64>() / n,
         None => f64::NAN,
     };
+    let near = near_landmarks(model, truth);
+    let mean_over = |pick: bool| {
+        let errors: Vec<f64> = face
+            .iter()
+            .zip(&near)
+            .filter(|(_, &n)| n == pick)
+            .map(|(&v, _)| norm(sub(registered[v as usize], truth[v as usize])))
+            .collect();
+        (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64)
+    };
     let entry = RegistrationEntry {
         identity: identity.to_string(),
+        vertex_error_near_landmarks_mm: mean_over(true),
+        vertex_error_far_from_landmarks_mm: mean_over(false),
+        near_landmarks_fraction: (!face.is_empty()).then(|| near.iter().filter(|&&b| b).count() as f64 / n),
+        scan_file: scan.file.clone(),
         scan_vertices: scan.scan.n_vertices(),
         landmarks: scan.landmarks.as_ref().map_or(0, |l| l.points.len()),
         init: reg.report.init.as_ref().map_or_else(String::new, |i| i.method.clone()),
@@ -256,4 +402,23 @@ pub fn register_scan(
         seconds: reg.report.seconds_total,
     };
     Ok((reg.mesh, entry))
+}
+
+/// Per evaluation vertex of `model` (in its order): within [`NEAR_LANDMARK_MM`] of one of the
+/// model's landmark vertices on `truth` (`#V` points, mm).
+fn near_landmarks(model: &Model, truth: &[[f64; 3]]) -> Vec<bool> {
+    let marks: Vec<[f64; 3]> = model
+        .info
+        .landmarks
+        .values()
+        .filter_map(|&v| truth.get(v as usize).copied())
+        .collect();
+    let Some(index) = crate::register::surface::PointIndex::new(&marks) else {
+        return vec![false; model.eval_vertices.len()];
+    };
+    model
+        .eval_vertices
+        .iter()
+        .map(|&v| truth.get(v as usize).is_some_and(|&p| index.nearest(p).1 <= NEAR_LANDMARK_MM))
+        .collect()
 }

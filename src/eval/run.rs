@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::dataset::Dataset;
 use crate::eval::metrics::{Evaluator, ShapeErrors};
-use crate::eval::raw::{register_scan, simulate_scan, RawScanSettings, RegistrationFailure, RegistrationSummary};
+use crate::eval::raw::{read_scan, register_scan, simulate_scan, RawScanSettings, RegistrationFailure, RegistrationSummary};
 use crate::eval::report::{Accumulator, EvalReport};
 use crate::model::Model;
 use crate::synth::{synthesize_expression, ModelContext, TargetContext};
@@ -45,6 +45,15 @@ pub enum EvalError {
         /// Why registration failed.
         #[source]
         source: crate::register::RegisterError,
+    },
+    /// The scan of one evaluated identity could not be read from the scan folder.
+    #[error("identity {identity}: {source}")]
+    Scan {
+        /// Name of the identity whose scan was read.
+        identity: String,
+        /// Why (naming the folder or the file).
+        #[source]
+        source: crate::eval::raw::ScanFileError,
     },
     /// Synthesis failed for one evaluated identity.
     #[error("identity {identity}: {source}")]
@@ -94,6 +103,16 @@ pub enum NeutralInput {
     /// ([`crate::eval::raw`]): the report then holds the errors a studio sees from a raw scan
     /// and a `registration` block.
     RawScans(RawScanSettings),
+    /// Each identity's scan read from a folder ([`crate::eval::raw::read_scan`]: its
+    /// `<identity>.obj|ply|gltf|glb` with an optional landmark sidecar, in the frame of the
+    /// identity's truth, coordinates in `units`) and registered onto the template first, as
+    /// `RawScans` does with a simulated one.
+    ScanFolder {
+        /// The folder of scans.
+        folder: std::path::PathBuf,
+        /// Units of the scans' coordinates.
+        units: crate::dataset::Units,
+    },
 }
 
 /// As [`evaluate`], also keeping the synthesized shapes of the `keep` (identity, expression)
@@ -213,10 +232,17 @@ pub fn evaluate_in(
         let neutral = ds.shape_points(i, ds.neutral);
         // The neutral synthesis starts from (in its own frame) and the map of that frame back
         // to the dataset's.
-        let (input_neutral, to_dataset) = match input {
-            NeutralInput::Clean => (neutral.clone(), None),
-            NeutralInput::RawScans(s) => {
-                let scan = simulate_scan(model, &ds.template, &neutral, k as u64, s);
+        let scan = match input {
+            NeutralInput::Clean => None,
+            NeutralInput::RawScans(s) => Some(simulate_scan(model, &ds.template, &neutral, k as u64, s)),
+            NeutralInput::ScanFolder { folder, units } => Some(read_scan(folder, id, *units).map_err(|source| EvalError::Scan {
+                identity: id.clone(),
+                source,
+            })?),
+        };
+        let (input_neutral, to_dataset) = match scan {
+            None => (neutral.clone(), None),
+            Some(scan) => {
                 let (registered, entry) = match register_scan(model, ds, id, &scan, &neutral) {
                     Ok(r) => r,
                     Err(source) => {
@@ -319,6 +345,11 @@ pub fn evaluate_in(
             NeutralInput::RawScans(s) => Some(RegistrationSummary {
                 failures,
                 ..RegistrationSummary::new(Some(s.clone()), registrations)
+            }),
+            NeutralInput::ScanFolder { folder, .. } => Some(RegistrationSummary {
+                failures,
+                scan_folder: Some(folder.clone()),
+                ..RegistrationSummary::new(None, registrations)
             }),
         },
     };

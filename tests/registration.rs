@@ -1091,3 +1091,50 @@ fn end_to_end_evaluation_reads_a_folder_of_scans_with_their_truth() {
     let e = evaluate_from(&f.model, &f.ds, &ids[..1], &methods, &settings, &[], &input).unwrap_err();
     assert!(e.to_string().contains("several scans") && e.to_string().contains(".ply"), "{e}");
 }
+
+/// The regional identity fit (issue 14) represents what the global identity space cannot: a
+/// face that is one training identity on its left and another on its right. Fitted to that
+/// surface (point-to-plane, so sliding along it is free, and the true landmarks), the regional
+/// fit's vertices come much closer to the truth than the best global fit given every true
+/// correspondence; with no rounds it is the global shape itself.
+#[test]
+fn the_regional_fit_represents_a_face_the_global_space_cannot() {
+    use rigsynth::register::identity::IdentitySpace;
+    use rigsynth::register::regional::{fit, RegionalSettings};
+    use rigsynth::register::surface::{Rejection, Target};
+    let f = fixture();
+    let space = IdentitySpace::new(&f.model);
+    let t = &f.model.global.tucker;
+    let row = |i: usize| -> Vec<f64> { (0..t.rank_identity()).map(|c| t.u_identity[(i, c)]).collect() };
+    let (left, right) = (space.shape(&row(0)), space.shape(&row(1)));
+    let n = left.len();
+    let cx = left.iter().map(|p| p[0]).sum::<f64>() / n as f64;
+    let chimera: Vec<[f64; 3]> = (0..n)
+        .map(|v| {
+            let s = ((left[v][0] - cx) / 15.0).clamp(-1.0, 1.0) * 0.5 + 0.5;
+            let s = s * s * (3.0 - 2.0 * s);
+            [0, 1, 2].map(|k| (1.0 - s) * left[v][k] + s * right[v][k])
+        })
+        .collect();
+    let error = |p: &[[f64; 3]]| p.iter().zip(&chimera).map(|(a, b)| norm(sub(*a, *b))).sum::<f64>() / n as f64;
+    let u = space.fit(&chimera, &vec![1.0; n], 1e-4);
+    let global = space.shape(&u);
+    let surface = Surface::new(&f.model.template.with_points(chimera.clone()), &Similarity::identity()).unwrap();
+    let target = Target::new(&surface, Similarity::identity());
+    let landmarks: Vec<(u32, [f64; 3])> = f.model.info.landmarks.values().map(|&v| (v, chimera[v as usize])).collect();
+    let settings = RegionalSettings::default();
+    let regional = fit(&space, &f.model, &u, &target, &landmarks, &Rejection::default(), &settings);
+    eprintln!(
+        "chimera: global fit (true correspondences) {:.3} mm, regional fit {:.3} mm after {} rounds",
+        error(&global),
+        error(&regional.points),
+        regional.rounds
+    );
+    assert_eq!(regional.rounds, settings.rounds);
+    assert!(error(&regional.points) < 0.6 * error(&global), "the regional fit does not help");
+    let off = RegionalSettings { rounds: 0, ..settings };
+    assert_eq!(
+        fit(&space, &f.model, &u, &target, &landmarks, &Rejection::default(), &off).points,
+        global
+    );
+}

@@ -111,6 +111,11 @@ impl IdentitySpace {
         (count > 0).then(|| (acc / count as f64).sqrt())
     }
 
+    /// The basis `A` (`3#V × r_id`, rows `3v..3v+3` are vertex `v`'s x, y, z).
+    pub fn basis(&self) -> &Mat<f64> {
+        &self.a
+    }
+
     /// The mean identity coefficients `ū`.
     pub fn mean_identity(&self) -> &[f64] {
         &self.u_bar

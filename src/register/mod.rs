@@ -26,6 +26,7 @@ pub mod init;
 pub mod landmarks;
 pub mod nicp;
 pub mod quality;
+pub mod regional;
 pub mod simulate;
 pub mod surface;
 
@@ -74,6 +75,10 @@ pub struct RegisterSettings {
     /// Rounds of the identity-space fit after the cross-validated prior was chosen.
     #[serde(default = "default_model_prior_rounds")]
     pub model_prior_rounds: usize,
+    /// Settings of the regional identity fit ([`regional`]) that refines the global one patch
+    /// by patch before the non-rigid ICP (absent in older reports: off).
+    #[serde(default = "regional_off")]
+    pub regional: regional::RegionalSettings,
     /// Settings of the optimal-step non-rigid ICP ([`nicp`]): stiffness schedule, correspondence
     /// rejection, landmark weight.
     pub nicp: NicpSettings,
@@ -94,6 +99,7 @@ impl Default for RegisterSettings {
             model_point_weight: 0.2,
             model_prior_candidates: default_model_prior_candidates(),
             model_prior_rounds: default_model_prior_rounds(),
+            regional: regional::RegionalSettings::default(),
             nicp: NicpSettings::default(),
             trust_erosion_rings: 1,
             quality: QualityThresholds::default(),
@@ -107,6 +113,14 @@ fn default_model_prior_candidates() -> Vec<f64> {
 
 fn default_model_prior_rounds() -> usize {
     6
+}
+
+/// Reports written before the regional fit existed ran without it.
+fn regional_off() -> regional::RegionalSettings {
+    regional::RegionalSettings {
+        rounds: 0,
+        ..Default::default()
+    }
 }
 
 /// A similarity as stored in reports.
@@ -364,6 +378,23 @@ pub fn register(
     let lm_model: Vec<(u32, [f64; 3])> = resolved.iter().map(|(_, v, p)| (*v, to_model.apply(*p))).collect();
     let target = surface::Target::new(&surface, to_scan);
     stage(&mut stages, "model_fit", t.elapsed().as_secs_f64());
+
+    let t = Instant::now();
+    let rest = if settings.regional.rounds > 0 {
+        regional::fit(
+            &space,
+            model,
+            &fit.u,
+            &target,
+            &lm_model,
+            &settings.nicp.rejection,
+            &settings.regional,
+        )
+        .points
+    } else {
+        rest
+    };
+    stage(&mut stages, "regional_fit", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
     let result = nicp::nicp(template, &rest, &target, &lm_model, &[], &settings.nicp, &systems)?;

@@ -402,3 +402,41 @@ fn a_neutral_far_from_the_training_set_gives_artifact_free_shapes() {
         assert!(shape.points.iter().all(|p| p.iter().all(|c| c.is_finite())));
     }
 }
+
+/// `rigsynth model info faces.rsm | head -1`: a reader that closes the pipe early is no crash
+/// (println! panics on a broken pipe); the command ends as it would have.
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    use std::io::Read;
+    use std::process::{Command, Stdio};
+    let d = tempfile::tempdir().unwrap();
+    let (ds_dir, model) = (d.path().join("faces"), d.path().join("faces.rsm"));
+    ok(&[
+        "dataset",
+        "synth",
+        "--out",
+        s(&ds_dir),
+        "--identities",
+        "4",
+        "--expressions",
+        "3",
+        "--vertices",
+        "800",
+        "--seed",
+        "5",
+    ]);
+    ok(&["train", "--dataset", s(&ds_dir), "--out", s(&model), "--patches", "6"]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
+        .args(["model", "info", s(&model), "--verify"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the first line is written (the hash check comes first).
+    drop(child.stdout.take());
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(status.success(), "{status:?}: {stderr}");
+}

@@ -102,12 +102,12 @@ pub fn run(a: BatchArgs, quiet: bool) -> anyhow::Result<bool> {
     let run = run_batch(&ctx, &scans, shard, &a.out, &pipeline, &job, &stop, |o| match &o.outcome {
         Outcome::Done { dir } => {
             if !quiet {
-                println!("done     {} → {}", o.scan.display(), dir.display());
+                out!("done     {} → {}", o.scan.display(), dir.display());
             }
         }
         Outcome::Skipped { dir } => {
             if !quiet {
-                println!("skipped  {} ({} is up to date)", o.scan.display(), dir.display());
+                out!("skipped  {} ({} is up to date)", o.scan.display(), dir.display());
             }
         }
         Outcome::Failed { stage, error } => eprintln!("failed   {} [{}]: {error}", o.scan.display(), stage.name()),
@@ -150,7 +150,7 @@ pub fn run(a: BatchArgs, quiet: bool) -> anyhow::Result<bool> {
         String::new()
     };
     if !quiet {
-        println!("{summary}{shard_note} in {seconds:.1} s; summary {}", summary_file.display());
+        out!("{summary}{shard_note} in {seconds:.1} s; summary {}", summary_file.display());
     }
     Ok(summary.failed == 0 && summary.not_started == 0)
 }
@@ -184,7 +184,7 @@ fn run_collect(a: &BatchArgs, quiet: bool) -> anyhow::Result<bool> {
     }
     if !quiet {
         let c = report.counts;
-        println!(
+        out!(
             "{} of {} shards: {} done, {} skipped, {} failed, {} not started; longest shard {:.1} s; report {}",
             report.runs.len(),
             report.shards,

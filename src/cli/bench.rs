@@ -152,7 +152,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
             ("train", None) => child_train(v, a.identities, a.expressions, a.read_from.as_deref())?,
             _ => child_synth(v, a.identities, a.expressions, a.repeat as usize)?,
         };
-        println!("{line}");
+        out!("{line}");
         return Ok(true);
     }
     let exe = std::env::current_exe()?;
@@ -199,7 +199,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<bool> {
             }
             None => child(&[])?,
         };
-        println!("{}", serde_json::to_string(&row)?);
+        out!("{}", serde_json::to_string(&row)?);
         rows.push(row);
     }
     if let Some(p) = &a.json {
@@ -480,7 +480,7 @@ fn bench_watch(a: &WatchBenchArgs) -> anyhow::Result<bool> {
             "peak_rss_mib": peak, "threads": rayon::current_num_threads(),
             "stage_seconds_mean": stopped["stage_seconds_mean"].clone(),
         });
-        println!("{}", serde_json::to_string(&row)?);
+        out!("{}", serde_json::to_string(&row)?);
         rows.push(row);
         std::fs::remove_dir_all(&root)?;
     }
@@ -618,7 +618,7 @@ fn bench_register(a: &RegisterBenchArgs) -> anyhow::Result<bool> {
         "vertex_error_mm": vertex_err, "surface_error_mm": surface_err, "quality": reg.report.quality,
         "threads": rayon::current_num_threads(), "peak_rss_mib": peak_rss_mib(),
     });
-    println!("{}", serde_json::to_string(&row)?);
+    out!("{}", serde_json::to_string(&row)?);
     if let Some(p) = &a.json {
         rigsynth::atomic::write_file(p, serde_json::to_string_pretty(&row)?.as_bytes())?;
     }

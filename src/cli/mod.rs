@@ -11,7 +11,18 @@ pub fn quiet() -> bool {
     QUIET.load(Ordering::Relaxed)
 }
 
-/// `println!` unless `-q` was given: what a command reports about its work (errors go to stderr
+/// A line on stdout, as `println!` but without its panic when stdout is closed
+/// (`rigsynth model info faces.rsm | head -1`): the line is dropped and the command goes on.
+macro_rules! out {
+    () => {
+        out!("")
+    };
+    ($($arg:tt)*) => {
+        $crate::cli::progress::write_stdout(format_args!($($arg)*))
+    };
+}
+
+/// `out!` unless `-q` was given: what a command reports about its work (errors go to stderr
 /// whatever `-q` says).
 macro_rules! say {
     () => {

@@ -28,29 +28,30 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
     let ModelCommand::Info(a) = cmd;
     let model = load_model(&a.model, a.verify)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&model.info)?);
+        out!("{}", serde_json::to_string_pretty(&model.info)?);
         return Ok(true);
     }
     let g = &model.global.tucker;
-    println!("model {} ({})", a.model.display(), model.info.id());
-    println!(
+    out!("model {} ({})", a.model.display(), model.info.id());
+    out!(
         "  format {}, trained by rigsynth {}",
-        model.info.format, model.info.rigsynth_version
+        model.info.format,
+        model.info.rigsynth_version
     );
-    println!(
+    out!(
         "  {} vertices, {} faces, UVs: {}",
         model.n_vertices(),
         model.template.n_faces(),
         if model.template.uvs.is_some() { "yes" } else { "no" }
     );
-    println!(
+    out!(
         "  {} identities × {} expressions (neutral: {})",
         model.n_identities(),
         model.n_expressions(),
         model.info.expressions[model.info.neutral]
     );
-    println!("  global ranks: identity {}, expression {}", g.rank_identity(), g.rank_expression());
-    println!(
+    out!("  global ranks: identity {}, expression {}", g.rank_identity(), g.rank_expression());
+    out!(
         "  {} patches ({}), {} markers ({})",
         model.layout.n_patches(),
         model.info.patch_source,
@@ -58,26 +59,26 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
         model.info.marker_source
     );
     if !model.info.excluded_identities.is_empty() {
-        println!("  held out: {}", model.info.excluded_identities.join(", "));
+        out!("  held out: {}", model.info.excluded_identities.join(", "));
     }
-    println!("  expressions: {}", model.info.expressions.join(", "));
+    out!("  expressions: {}", model.info.expressions.join(", "));
     match model.info.global_prior {
-        Some(p) => println!("  global prior λ = {p} (chosen at training by leave-one-identity-out)"),
-        None => println!("  global prior: not chosen at training (synthesis uses its default)"),
+        Some(p) => out!("  global prior λ = {p} (chosen at training by leave-one-identity-out)"),
+        None => out!("  global prior: not chosen at training (synthesis uses its default)"),
     }
     match &model.info.training_folds {
-        Some(f) => println!(
+        Some(f) => out!(
             "  training folds: {} triangle folds over {} expressions (kept by the fold guard)",
             f.values().map(Vec::len).sum::<usize>(),
             f.values().filter(|v| !v.is_empty()).count()
         ),
-        None => println!("  training folds: not recorded (model from before the fold guard; the guard is off)"),
+        None => out!("  training folds: not recorded (model from before the fold guard; the guard is off)"),
     }
     for line in crate::cli::choices::choice_lines(&model) {
-        println!("  {line}");
+        out!("  {line}");
     }
     let landmarks: Vec<&str> = model.info.landmarks.keys().map(|k| k.as_str()).collect();
-    println!(
+    out!(
         "  landmarks ({}, the names a <scan>.landmarks.json may use): {}",
         landmarks.len(),
         if landmarks.is_empty() {
@@ -87,7 +88,7 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<bool> {
         }
     );
     if a.verify {
-        println!("  content hash verified: {}", model.info.content_hash);
+        out!("  content hash verified: {}", model.info.content_hash);
     }
     Ok(true)
 }

@@ -44,7 +44,19 @@ pub fn spinner(message: &str, quiet: bool) -> ProgressBar {
 
 /// Writes a line to stdout without tearing the bars drawn on stderr.
 pub fn print_line(line: std::fmt::Arguments<'_>) {
-    bars().suspend(|| println!("{line}"));
+    bars().suspend(|| write_stdout(line));
+}
+
+/// Writes `line` and a newline to stdout. A closed stdout (the reader of a pipe gone) drops the
+/// line; any other failure is said once on stderr. Never panics, unlike `println!`.
+pub fn write_stdout(line: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    static SAID: std::sync::Once = std::sync::Once::new();
+    if let Err(e) = writeln!(std::io::stdout().lock(), "{line}") {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            SAID.call_once(|| eprintln!("warning: cannot write to stdout: {e}"));
+        }
+    }
 }
 
 /// Where log lines go: stderr, with the bars lifted off while a line is written (the fmt layer

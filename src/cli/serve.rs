@@ -41,7 +41,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<bool> {
     let server = Server::start(&a.listen, status, stop, wake_tx, Some(site))?;
     // The address goes to stdout even under -q: a script needs it to use the page.
     match server.addr {
-        Some(addr) => println!("serving {} on http://{addr}/", a.out.display()),
+        Some(addr) => out!("serving {} on http://{addr}/", a.out.display()),
         None => anyhow::bail!("--listen {}: no address bound", a.listen),
     }
     // A signal (SIGINT, SIGTERM) wakes us; then stop.

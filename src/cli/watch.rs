@@ -61,7 +61,7 @@ pub struct WatchArgs {
 
 pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     if a.print_config_schema {
-        println!("{:#}", schema());
+        out!("{:#}", schema());
         return Ok(true);
     }
     let mut config = match &a.config {
@@ -151,13 +151,13 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
         let w = config.workers;
         let workers = [w.ingest, w.register, w.global_fit, w.local_expression, w.local_identity, w.export];
         if json {
-            println!(
+            out!(
                 "{}",
                 serde_json::json!({"state": "watching", "node": node, "ingest": folders, "workers": workers, "status": server.addr.map(|a| format!("http://{a}"))})
             );
         } else {
             let listen = server.addr.map(|a| format!(", status on http://{a}")).unwrap_or_default();
-            println!(
+            out!(
                 "watching {} (node {node}, workers per stage {workers:?}{listen})",
                 folders.join(", ")
             );
@@ -169,13 +169,13 @@ pub fn run(a: WatchArgs, quiet: bool, json: bool) -> anyhow::Result<bool> {
     server.shutdown();
     if !quiet {
         match (&summary, json) {
-            (Ok(s), false) => println!("stopped: {} done, {} failed", s.done, s.failed),
-            (Ok(s), true) => println!(
+            (Ok(s), false) => out!("stopped: {} done, {} failed", s.done, s.failed),
+            (Ok(s), true) => out!(
                 "{}",
                 serde_json::json!({"state": "stopped", "node": node, "done": s.done, "failed": s.failed, "stage_seconds_mean": status.stage_means()})
             ),
-            (Err(_), false) => println!("stopped on an error"),
-            (Err(e), true) => println!("{}", serde_json::json!({"state": "stopped", "node": node, "error": e.to_string()})),
+            (Err(_), false) => out!("stopped on an error"),
+            (Err(e), true) => out!("{}", serde_json::json!({"state": "stopped", "node": node, "error": e.to_string()})),
         }
     }
     summary?;
@@ -212,7 +212,7 @@ fn log_event(e: &Event, node: &str, quiet: bool, json: bool) {
             Event::Returned { .. } | Event::Vanished { .. } | Event::Swept { .. } => {}
         }
         if matches!(e, Event::Failed { .. } | Event::Blocked { .. } | Event::ModelRefused { .. }) || !quiet {
-            println!("{o}");
+            out!("{o}");
         }
         return;
     }
@@ -221,7 +221,7 @@ fn log_event(e: &Event, node: &str, quiet: bool, json: bool) {
         Event::Blocked { scan, error } => eprintln!("blocked  {}: {error}", scan.display()),
         Event::ModelRefused { model, error } => eprintln!("model    {} refused: {error}", model.display()),
         _ if quiet => {}
-        Event::Claimed { scan, recovered } => println!(
+        Event::Claimed { scan, recovered } => out!(
             "claimed  {}{}",
             scan.display(),
             if *recovered {
@@ -230,23 +230,23 @@ fn log_event(e: &Event, node: &str, quiet: bool, json: bool) {
                 ""
             }
         ),
-        Event::Stage { scan, stage } => println!("stage    {} {}", scan.display(), stage.name()),
-        Event::Retrying { scan, attempt, error } => println!("retrying {} (attempt {attempt}): {error}", scan.display()),
-        Event::Done { scan, cache, skipped } => println!(
+        Event::Stage { scan, stage } => out!("stage    {} {}", scan.display(), stage.name()),
+        Event::Retrying { scan, attempt, error } => out!("retrying {} (attempt {attempt}): {error}", scan.display()),
+        Event::Done { scan, cache, skipped } => out!(
             "done     {} → {}{}",
             scan.display(),
             cache.display(),
             if *skipped { " (already up to date)" } else { "" }
         ),
-        Event::Returned { scan } => println!("returned {} (not started; back in its ingest folder)", scan.display()),
-        Event::TakenOver { scan, from } => println!(
+        Event::Returned { scan } => out!("returned {} (not started; back in its ingest folder)", scan.display()),
+        Event::TakenOver { scan, from } => out!(
             "takeover {} (claimed by {from}, whose heartbeat stopped; back in its ingest folder)",
             scan.display()
         ),
-        Event::Vanished { scan } => println!("vanished {} (deleted after its claim; nothing to process)", scan.display()),
-        Event::Swept { path } => println!("swept    {} (a temporary of a dead process)", path.display()),
+        Event::Vanished { scan } => out!("vanished {} (deleted after its claim; nothing to process)", scan.display()),
+        Event::Swept { path } => out!("swept    {} (a temporary of a dead process)", path.display()),
         Event::ModelReloaded { model, from, to } => {
-            println!("model    {} reloaded: {from} → {to} (used from the next job on)", model.display())
+            out!("model    {} reloaded: {from} → {to} (used from the next job on)", model.display())
         }
     }
 }

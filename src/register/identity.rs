@@ -603,6 +603,17 @@ pub struct ScanFit {
     pub prior_cv: Vec<PriorScore>,
 }
 
+/// The weight of each of `landmarks` landmarks so that together they weigh `relative` times
+/// the accepted correspondences (`valid`, one per template vertex; at least a tenth of the
+/// vertices count, so a scan with few accepted ones does not hand the fit to the clicks).
+pub fn landmark_weight(relative: f64, valid: &[bool], landmarks: usize) -> f64 {
+    if landmarks == 0 {
+        return 0.0;
+    }
+    let n_valid = valid.iter().filter(|&&v| v).count();
+    relative * n_valid.max(valid.len() / 10) as f64 / landmarks as f64
+}
+
 /// Fits the identity space to the scan (model-based ICP). Per round: closest points of the
 /// current shape, then one Gauss–Newton step of the identity and a small similarity together
 /// ([`IdentitySpace::fit_constraints_posed`]) under point-to-plane rows for every accepted
@@ -642,17 +653,12 @@ pub fn fit_to_scan(
         let placed: Vec<[f64; 3]> = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();
         let normals = crate::mesh::normals::vertex_normals_for(template, &placed);
         let corr = target.correspond(&placed, &normals, rule);
-        let n_valid = corr.valid.iter().filter(|&&v| v).count();
-        let wl = if landmarks.is_empty() {
-            0.0
-        } else {
-            weights.landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64
-        };
+        let wl = landmark_weight(weights.landmark_weight, &corr.valid, landmarks.len());
         // In the placement's frame: point-to-plane rows for the surface (tangential motion is
         // free, so the landmarks and the prior can move the face along the surface in one
         // step), a weak point-to-point pull, and the landmarks point-to-point.
         let inv = placement.inverse();
-        let mut surface = Vec::with_capacity(2 * n_valid);
+        let mut surface = Vec::with_capacity(2 * n);
         for (v, h) in corr.hits.iter().enumerate() {
             if !corr.valid[v] {
                 continue;

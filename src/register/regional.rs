@@ -129,12 +129,7 @@ pub fn fit(
     for _ in 0..s.rounds {
         let normals = vertex_normals_for(template, &points);
         let corr = target.correspond(&points, &normals, rule);
-        let n_valid = corr.valid.iter().filter(|&&v| v).count();
-        let wl = if landmarks.is_empty() {
-            0.0
-        } else {
-            s.landmark_weight * n_valid.max(n / 10) as f64 / landmarks.len() as f64
-        };
+        let wl = crate::register::identity::landmark_weight(s.landmark_weight, &corr.valid, landmarks.len());
         // Per vertex: the 3 × 3 weight H_v of its constraints and H_v-weighted residual h_v
         // against the global shape (the unknowns are the deviations from it).
         let mut h = vec![[[0.0f64; 3]; 3]; n];

@@ -13,15 +13,16 @@
 //! `λ s² Σ_p ‖d_p‖²` (towards the global fit) and a coupling `μ s² Σ_{p~q} ‖d_p − d_q‖²` over
 //! patches that share vertices. All patches share the global fit's frame: a patch cannot slide
 //! on its own (independently fitted patches, each with its own rigid frame, disagreed in their
-//! overlaps, `docs/method.md`). The normal equations are one dense `K r_id` system per round
-//! (faer's Cholesky), assembled from per-patch products of the constraint-weighted basis rows.
+//! overlaps, `docs/method.md`). The normal equations are one `K r_id` system per round
+//! (block-sparse: a patch is coupled to the few it overlaps; one numeric Cholesky factorisation on
+//! a pattern analysed once, [`crate::sparse::SpdPattern`], the second round by PCG from it),
+//! assembled from per-patch products of the constraint-weighted basis rows.
 //!
 //! Why not the global space alone: with 48 training identities it is 1.2 mm from a held-out
 //! ICT face given the true correspondences, its patches together a few tenths of a mm; the
 //! non-rigid ICP keeps much of its rest shape's layout far from the landmarks.
 
-use faer::linalg::solvers::Solve;
-use faer::{Mat, Side};
+use faer::Mat;
 use rayon::prelude::*;
 
 use crate::mesh::normals::vertex_normals_for;
@@ -123,9 +124,32 @@ pub fn fit(
             }
         }
     }
-    let pairs: Vec<(usize, usize)> = shared.keys().copied().filter(|(p, q)| p != q).collect();
+    if (0..k).any(|p| !shared.contains_key(&(p, p))) {
+        // A patch without vertices would leave its unknowns out of every equation.
+        return report;
+    }
     let blocks: Vec<(&(usize, usize), &Vec<(usize, f64, f64)>)> = shared.iter().collect();
-    let mut factor: Option<faer::linalg::solvers::Llt<f64>> = None;
+    // The normal equations' sparsity: one dense r × r block per patch and per pair of
+    // coupled patches (lower triangle), with its symbolic factorisation, for the whole fit.
+    let dim = k * r;
+    let (mut entries, mut offsets, mut diagonal_offsets) = (Vec::new(), Vec::with_capacity(blocks.len()), vec![0; k]);
+    for &(&(p, q), _) in &blocks {
+        offsets.push(entries.len());
+        if p == q {
+            diagonal_offsets[p] = entries.len();
+        }
+        for i in 0..r {
+            if p == q {
+                entries.extend((0..=i).map(|j| (p * r + i, p * r + j)));
+            } else {
+                entries.extend((0..r).map(|j| (q * r + j, p * r + i)));
+            }
+        }
+    }
+    let Ok(pattern) = crate::sparse::SpdPattern::new(dim, &entries) else {
+        return report;
+    };
+    let mut factor: Option<crate::sparse::SpdFactor> = None;
     for _ in 0..s.rounds {
         let normals = vertex_normals_for(template, &points);
         let corr = target.correspond(&points, &normals, rule);
@@ -183,16 +207,44 @@ pub fn fit(
                 }
             })
             .collect();
-        let dim = k * r;
-        let mut g = Mat::<f64>::zeros(dim, dim);
-        for (&(&(p, q), _), block) in blocks.iter().zip(&products) {
+        // The lower triangle of G in the pattern's order: each block's products, then the ridge
+        // on the diagonal and the coupling between the blocks of coupled patches.
+        let mut values = vec![0.0; entries.len()];
+        for ((&(&(p, q), _), product), &offset) in blocks.iter().zip(&products).zip(&offsets) {
             for i in 0..r {
-                for j in 0..r {
-                    g[(p * r + i, q * r + j)] += block[(i, j)];
-                    if p != q {
-                        g[(q * r + j, p * r + i)] += block[(i, j)];
+                if p == q {
+                    for j in 0..=i {
+                        values[offset + i * (i + 1) / 2 + j] = product[(i, j)];
+                    }
+                } else {
+                    for j in 0..r {
+                        values[offset + i * r + j] = product[(i, j)];
                     }
                 }
+            }
+        }
+        let diagonal = |p: usize, c: usize| diagonal_offsets[p] + c * (c + 1) / 2 + c;
+        let scale = (0..k)
+            .flat_map(|p| (0..r).map(move |c| (p, c)))
+            .map(|(p, c)| values[diagonal(p, c)])
+            .sum::<f64>()
+            / dim as f64;
+        if !(scale > 0.0 && scale.is_finite()) {
+            break;
+        }
+        for p in 0..k {
+            for c in 0..r {
+                values[diagonal(p, c)] += s.prior * scale;
+            }
+        }
+        for (&(&(p, q), _), &offset) in blocks.iter().zip(&offsets) {
+            if p == q {
+                continue;
+            }
+            for c in 0..r {
+                values[diagonal(p, c)] += s.coupling * scale;
+                values[diagonal(q, c)] += s.coupling * scale;
+                values[offset + c * r + c] -= s.coupling * scale;
             }
         }
         let mut b = Mat::<f64>::zeros(dim, 1);
@@ -206,29 +258,22 @@ pub fn fit(
                 }
             }
         }
-        let scale = (0..dim).map(|i| g[(i, i)]).sum::<f64>() / dim as f64;
-        if !(scale > 0.0 && scale.is_finite()) {
-            break;
-        }
-        for i in 0..dim {
-            g[(i, i)] += s.prior * scale;
-        }
-        for &(p, q) in &pairs {
-            for c in 0..r {
-                let (i, j) = (p * r + c, q * r + c);
-                g[(i, i)] += s.coupling * scale;
-                g[(j, j)] += s.coupling * scale;
-                g[(i, j)] -= s.coupling * scale;
-                g[(j, i)] -= s.coupling * scale;
-            }
-        }
         // The first round's factorisation preconditions the later rounds' conjugate gradients
         // (their systems differ only by the correspondences); a fresh one when they stall.
-        let mut d = factor.as_ref().and_then(|f| pcg(&g, &b, f, PCG_ITERATIONS));
+        let mut d = None;
+        if let Some(f) = &factor {
+            let mut x = b.clone();
+            f.solve_in_place(&mut x);
+            if crate::sparse::pcg(&entries, &values, &b, f, &mut x, PCG_ITERATIONS).1 {
+                d = Some(x);
+            }
+        }
         if d.is_none() {
-            let Ok(llt) = g.llt(Side::Lower) else { break };
-            d = Some(llt.solve(&b));
-            factor = Some(llt);
+            let Ok(f) = pattern.factor(&values) else { break };
+            let mut x = b.clone();
+            f.solve_in_place(&mut x);
+            d = Some(x);
+            factor = Some(f);
         }
         let Some(d) = d.filter(|d| (0..dim).all(|i| d[(i, 0)].is_finite())) else {
             break;
@@ -254,40 +299,6 @@ pub fn fit(
 
 /// Most conjugate-gradient iterations of a later round before it is factored afresh.
 const PCG_ITERATIONS: usize = 20;
-
-/// `G d = b` by conjugate gradients preconditioned with `factor` (an earlier round's `G`),
-/// from `factor`'s own solution, to a relative residual of 10⁻¹⁰; `None` when that takes more
-/// than `max_iterations`.
-fn pcg(g: &Mat<f64>, b: &Mat<f64>, factor: &faer::linalg::solvers::Llt<f64>, max_iterations: usize) -> Option<Mat<f64>> {
-    let dot = |x: &Mat<f64>, y: &Mat<f64>| (0..x.nrows()).map(|i| x[(i, 0)] * y[(i, 0)]).sum::<f64>();
-    let tol = 1e-10 * dot(b, b).sqrt();
-    let mut x = factor.solve(b);
-    let mut r = b - g * &x;
-    if dot(&r, &r).sqrt() <= tol {
-        return Some(x);
-    }
-    let mut z = factor.solve(&r);
-    let mut p = z.clone();
-    let mut rz = dot(&r, &z);
-    for _ in 0..max_iterations {
-        let q = g * &p;
-        let pq = dot(&p, &q);
-        if pq.is_nan() || pq <= 0.0 {
-            return None;
-        }
-        let alpha = rz / pq;
-        x += alpha * &p;
-        r -= alpha * &q;
-        if dot(&r, &r).sqrt() <= tol {
-            return Some(x);
-        }
-        z = factor.solve(&r);
-        let rz_next = dot(&r, &z);
-        p = &z + (rz_next / rz) * &p;
-        rz = rz_next;
-    }
-    None
-}
 
 /// Lower Cholesky factor `L` of a 3 × 3 symmetric positive semi-definite `h` (`h = L Lᵀ`);
 /// `None` for a zero or indefinite matrix.

@@ -570,6 +570,11 @@ pub struct ScanFitWeights<'a> {
     pub prior_candidates: &'a [f64],
     /// Rounds at the chosen prior.
     pub prior_rounds: usize,
+    /// Capture range: the adaptive rejection threshold never goes below this (mm) in round 0…
+    pub capture_mm: f64,
+    /// … and below `capture_mm · capture_decay^round` in later rounds (never below the rule's
+    /// own floor; 1: the same range in every round).
+    pub capture_decay: f64,
 }
 
 /// Fewest landmarks for which the prior is cross-validated.
@@ -645,9 +650,10 @@ pub fn fit_to_scan(
     let cross_validate = !weights.prior_candidates.is_empty() && landmarks.len() >= MIN_CV_LANDMARKS;
     let total = weights.iterations + if cross_validate { weights.prior_rounds } else { 0 };
     for it in 0..total {
-        // Wide acceptance first (the initial alignment may be a few mm off), then the rule's.
+        // Wide acceptance (the initial alignment may be a few mm off, and a neck held at
+        // another angle than the mean face's lies farther than the rule's floor from it).
         let rule = &crate::register::surface::Rejection {
-            min_distance_mm: rule.min_distance_mm.max(8.0 * 0.6f64.powi(it as i32)),
+            min_distance_mm: rule.min_distance_mm.max(weights.capture_mm * weights.capture_decay.powi(it as i32)),
             ..*rule
         };
         let placed: Vec<[f64; 3]> = space.shape(&u).into_iter().map(|p| placement.apply(p)).collect();

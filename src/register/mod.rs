@@ -75,6 +75,14 @@ pub struct RegisterSettings {
     /// Rounds of the identity-space fit after the cross-validated prior was chosen.
     #[serde(default = "default_model_prior_rounds")]
     pub model_prior_rounds: usize,
+    /// Capture range of the identity-space fit (mm, model frame): correspondences up to this
+    /// far are accepted (within the rule's adaptive threshold) in its first round.
+    #[serde(default = "default_model_capture_mm")]
+    pub model_capture_mm: f64,
+    /// Factor by which the capture range shrinks per round towards the rule's floor (1: kept
+    /// in every round; absent in older reports, which ran with 0.6).
+    #[serde(default = "older_model_capture_decay")]
+    pub model_capture_decay: f64,
     /// Settings of the regional identity fit ([`regional`]) that refines the global one patch
     /// by patch before the non-rigid ICP (absent in older reports: off).
     #[serde(default = "regional_off")]
@@ -99,6 +107,8 @@ impl Default for RegisterSettings {
             model_point_weight: 0.2,
             model_prior_candidates: default_model_prior_candidates(),
             model_prior_rounds: default_model_prior_rounds(),
+            model_capture_mm: default_model_capture_mm(),
+            model_capture_decay: 1.0,
             regional: regional::RegionalSettings::default(),
             nicp: NicpSettings::default(),
             trust_erosion_rings: 1,
@@ -113,6 +123,15 @@ fn default_model_prior_candidates() -> Vec<f64> {
 
 fn default_model_prior_rounds() -> usize {
     6
+}
+
+fn default_model_capture_mm() -> f64 {
+    8.0
+}
+
+/// Reports written before the capture range was a setting shrank it by 0.6 per round.
+fn older_model_capture_decay() -> f64 {
+    0.6
 }
 
 /// Reports written before the regional fit existed ran without it.
@@ -358,6 +377,8 @@ pub fn register(
         iterations: settings.model_fit_iterations,
         prior_candidates: &settings.model_prior_candidates,
         prior_rounds: settings.model_prior_rounds,
+        capture_mm: settings.model_capture_mm,
+        capture_decay: settings.model_capture_decay,
     };
     // The non-rigid ICP's systems depend on the template only: built meanwhile, on the cores
     // the fit's serial steps leave idle.

@@ -601,11 +601,15 @@ fn without_landmarks_the_automatic_initialisation_finds_the_face() {
                 let (mean, worst, surface) = face_error(f, 5, &reg.mesh, &to_scan.inverse());
                 let init = reg.report.init.as_ref().unwrap();
 
-                eprintln!("automatic (extra geometry: {extra}): confidence {:?}, margin {:?}, vertex error mean {mean:.3} mm, worst {worst:.3} mm, distance to the true surface {surface:.3} mm", init.confidence, init.margin);
+                eprintln!("automatic (extra geometry: {extra}): confidence {:?} (the mean face: {:?}), margin {:?}, vertex error mean {mean:.3} mm, worst {worst:.3} mm, distance to the true surface {surface:.3} mm", init.confidence, init.mean_face_confidence, init.margin);
                 // On the surface; the correspondence without landmarks is the identity space's
                 // (several mm off: see docs/method.md).
                 assert!(surface < 1.0, "{surface}");
                 assert!(mean < 10.0, "{mean}");
+                // The confidence is the identity-space fit's: it lands on the scan at least
+                // as well as the mean face it started from.
+                let (fitted, mean_face) = (init.confidence.unwrap(), init.mean_face_confidence.unwrap());
+                assert!(fitted >= mean_face && fitted >= 0.85, "{fitted} vs the mean face's {mean_face}");
             }
             // With a neck and a plate around it, refusing for low confidence is the right answer
             // too; anything else is not.

@@ -8,8 +8,12 @@
 //!   the 24 proper axis permutations/sign choices mapping one frame onto the other, at the scale
 //!   given by the scan's units and at the scale of the principal extents; from each, ICP (rigid,
 //!   then similarity) of a sample of mean-face vertices onto the scan. The best candidate by
-//!   inlier fraction wins; its confidence is that fraction, and the margin to the best candidate
-//!   with a clearly different rotation is reported.
+//!   inlier fraction wins. That candidate and the best one with a clearly different rotation
+//!   are then refined by the caller's identity-space fit (`refit`), and the confidence is the
+//!   inlier fraction of the *fitted* face: a held-out face can lie more than 3 mm from the
+//!   mean face over half its area although the alignment is right (measured: ICT held-out
+//!   scans at 0.30–0.82 of the mean face, see docs/method.md). The margin is the chosen
+//!   refined candidate's fraction minus the other's, when their refined rotations still differ.
 
 use rayon::prelude::*;
 
@@ -29,12 +33,17 @@ pub struct InitReport {
     pub landmark_fit_rms_mm: Option<f64>,
     /// The landmark farthest from the scan surface and its distance (model mm).
     pub worst_landmark: Option<(String, f64)>,
-    /// Automatic: fraction of the sampled mean-face vertices within 3 mm of the scan with
-    /// compatible normals, for the chosen candidate.
+    /// Automatic: fraction of the sampled face-region vertices of the identity-space fit from
+    /// the chosen candidate within 3 mm of the scan with compatible normals.
     pub confidence: Option<f64>,
     /// Automatic: confidence of the chosen candidate minus that of the best candidate whose
-    /// rotation differs by more than 30°.
+    /// rotation differs by more than 30° (both refined; the confidence itself when both
+    /// refinements end in the same orientation).
     pub margin: Option<f64>,
+    /// Automatic: the same fraction for the mean face at the chosen candidate, before the
+    /// identity-space fit (absent in older reports, whose `confidence` was this).
+    #[serde(default)]
+    pub mean_face_confidence: Option<f64>,
     /// Automatic: candidates tried.
     pub candidates: usize,
 }
@@ -77,7 +86,8 @@ pub enum InitError {
     /// [`InitSettings::min_auto_margin`] (both 0 when no candidate could be evaluated).
     #[error("the automatic alignment is not confident: {confidence:.2} of the face lands on the scan (at least {min_confidence} needed), margin to the next orientation {margin:.2} (at least {min_margin}) — give landmarks (<scan>.landmarks.json)")]
     LowConfidence {
-        /// Inlier fraction of the best candidate, in [0, 1] (see [`InitReport::confidence`]).
+        /// Inlier fraction of the best candidate's fitted face, in [0, 1] (see
+        /// [`InitReport::confidence`]).
         confidence: f64,
         /// Its confidence minus that of the best candidate rotated by more than 30°.
         margin: f64,
@@ -113,7 +123,7 @@ impl Default for InitSettings {
             max_landmark_fit_mm: 12.0,
             max_landmark_outlier_mm: 25.0,
             max_landmark_surface_mm: 5.0,
-            min_auto_confidence: 0.6,
+            min_auto_confidence: 0.85,
             min_auto_margin: 0.05,
             auto_samples: 1500,
             auto_iterations: 24,
@@ -178,6 +188,7 @@ pub fn from_landmarks(
         worst_landmark: Some(worst),
         confidence: None,
         margin: None,
+        mean_face_confidence: None,
         candidates: 1,
     };
     Ok((t, report))
@@ -268,7 +279,9 @@ struct Candidate {
 
 /// Automatic initialisation (no landmarks). `face`: the mean face in the template topology
 /// (model frame, mm); `region`: the template vertices to match (the face region; empty: all);
-/// `mm_per_unit`: millimetres per scan unit (the scan's declared units).
+/// `mm_per_unit`: millimetres per scan unit (the scan's declared units); `refit`: the
+/// identity-space fit from a candidate `t` (its placement in the model frame and the fitted
+/// `#V` points placed by it), which the confidence is measured on.
 pub fn automatic(
     template: &Mesh,
     face: &[[f64; 3]],
@@ -277,6 +290,7 @@ pub fn automatic(
     surface: &Surface,
     mm_per_unit: f64,
     s: &InitSettings,
+    refit: &(dyn Fn(&Similarity) -> (Similarity, Vec<[f64; 3]>) + Sync),
 ) -> Result<(Similarity, InitReport), InitError> {
     let (cf, af, vf) = principal_frame(template, face);
     let (cs, as_, vs) = principal_frame(scan, &scan.points);
@@ -336,12 +350,31 @@ pub fn automatic(
     let second = candidates
         .iter()
         .filter(|c| c.t.inverse().compose(&best.t).rotation_angle() > 30f64.to_radians())
-        .map(|c| c.score)
-        .fold(0.0, f64::max);
-    let margin = best.score - second;
-    if best.score < s.min_auto_confidence || margin < s.min_auto_margin {
+        .max_by(|a, b| a.score.total_cmp(&b.score));
+    // Both refined by the identity-space fit and scored as fitted faces.
+    let refined = |c: &Candidate| -> Candidate {
+        let (placement, fitted) = refit(&c.t);
+        let normals = vertex_normals_for(template, &fitted);
+        let pts: Vec<[f64; 3]> = sample.iter().map(|&v| fitted.get(v).copied().unwrap_or([f64::NAN; 3])).collect();
+        let nrm: Vec<[f64; 3]> = sample.iter().map(|&v| normals.get(v).copied().unwrap_or([0.0; 3])).collect();
+        Candidate {
+            score: inlier_fraction(surface, &c.t, &pts, &nrm),
+            t: c.t.compose(&placement),
+        }
+    };
+    let (rb, rs) = rayon::join(|| refined(best), || second.map(refined));
+    let (chosen, start, other) = match (rs, second) {
+        (Some(r2), Some(c2)) if r2.score > rb.score => (r2, c2, Some(rb)),
+        (r2, _) => (rb, best, r2),
+    };
+    // Refinements that ended in the same orientation are one answer, not two.
+    let competitor = other
+        .filter(|o| o.t.inverse().compose(&chosen.t).rotation_angle() > 30f64.to_radians())
+        .map_or(0.0, |o| o.score);
+    let margin = chosen.score - competitor;
+    if chosen.score < s.min_auto_confidence || margin < s.min_auto_margin {
         return Err(InitError::LowConfidence {
-            confidence: best.score,
+            confidence: chosen.score,
             margin,
             min_confidence: s.min_auto_confidence,
             min_margin: s.min_auto_margin,
@@ -352,11 +385,24 @@ pub fn automatic(
         landmarks: 0,
         landmark_fit_rms_mm: None,
         worst_landmark: None,
-        confidence: Some(best.score),
+        confidence: Some(chosen.score),
         margin: Some(margin),
+        mean_face_confidence: Some(start.score),
         candidates: candidates.len(),
     };
-    Ok((best.t, report))
+    Ok((start.t, report))
+}
+
+/// Fraction of the points `pts` (model frame, normals `nrm`), placed by `t`, within 3 mm
+/// (model) of the scan with normals within 60°.
+fn inlier_fraction(surface: &Surface, t: &Similarity, pts: &[[f64; 3]], nrm: &[[f64; 3]]) -> f64 {
+    let rule = Rejection {
+        max_distance_mm: 3.0,
+        min_distance_mm: 3.0,
+        median_factor: 1e9,
+        max_normal_angle_deg: 60.0,
+    };
+    Target::new(surface, *t).correspond(pts, nrm, &rule).valid_fraction()
 }
 
 /// ICP of the sample `src` (normals `src_n`) onto the scan from `t`: first half rigid, second
@@ -367,21 +413,6 @@ fn icp(src: &[[f64; 3]], src_n: &[[f64; 3]], surface: &Surface, mut t: Similarit
         min_distance_mm: 2.0,
         median_factor: 2.5,
         max_normal_angle_deg: 60.0,
-    };
-    let score_of = |t: &Similarity| -> f64 {
-        let target = Target::new(surface, *t);
-        let pts: Vec<[f64; 3]> = src.to_vec();
-        let c = target.correspond(
-            &pts,
-            src_n,
-            &Rejection {
-                max_distance_mm: 3.0,
-                min_distance_mm: 3.0,
-                median_factor: 1e9,
-                max_normal_angle_deg: 60.0,
-            },
-        );
-        c.valid_fraction()
     };
     for it in 0..iterations {
         let target = Target::new(surface, t);
@@ -403,5 +434,8 @@ fn icp(src: &[[f64; 3]], src_n: &[[f64; 3]], surface: &Surface, mut t: Similarit
             _ => break,
         }
     }
-    Candidate { score: score_of(&t), t }
+    Candidate {
+        score: inlier_fraction(surface, &t, src, src_n),
+        t,
+    }
 }

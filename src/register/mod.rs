@@ -349,6 +349,16 @@ pub fn register(
     let surface = surface.ok_or(RegisterError::Empty)?;
     stage(&mut stages, "prepare", t.elapsed().as_secs_f64());
 
+    let weights = identity::ScanFitWeights {
+        prior: settings.model_prior,
+        landmark_weight: settings.model_landmark_weight,
+        point_weight: settings.model_point_weight,
+        iterations: settings.model_fit_iterations,
+        prior_candidates: &settings.model_prior_candidates,
+        prior_rounds: settings.model_prior_rounds,
+        capture_mm: settings.model_capture_mm,
+        capture_decay: settings.model_capture_decay,
+    };
     let t = Instant::now();
     let (mut to_scan, init_report) = if resolved.is_empty() {
         init::automatic(
@@ -359,6 +369,11 @@ pub fn register(
             &surface,
             settings.scan_units.to_mm(),
             &settings.init,
+            &|start| {
+                let target = surface::Target::new(&surface, *start);
+                let fit = identity::fit_to_scan(&space, template, &target, &[], &settings.nicp.rejection, &weights);
+                (fit.placement, fit.points)
+            },
         )?
     } else {
         init::from_landmarks(&mean_face, &resolved, &surface, settings.scan_units.to_mm(), &settings.init)?
@@ -370,16 +385,6 @@ pub fn register(
     let to_model = to_scan.inverse();
     let lm_model: Vec<(u32, [f64; 3])> = resolved.iter().map(|(_, v, p)| (*v, to_model.apply(*p))).collect();
     let target = surface::Target::new(&surface, to_scan);
-    let weights = identity::ScanFitWeights {
-        prior: settings.model_prior,
-        landmark_weight: settings.model_landmark_weight,
-        point_weight: settings.model_point_weight,
-        iterations: settings.model_fit_iterations,
-        prior_candidates: &settings.model_prior_candidates,
-        prior_rounds: settings.model_prior_rounds,
-        capture_mm: settings.model_capture_mm,
-        capture_decay: settings.model_capture_decay,
-    };
     // The non-rigid ICP's systems depend on the template only: built meanwhile, on the cores
     // the fit's serial steps leave idle.
     let (fit, systems) = rayon::join(

@@ -281,8 +281,9 @@ struct Candidate {
 /// (model frame, mm); `region`: the template vertices to match (the face region; empty: all);
 /// `mm_per_unit`: millimetres per scan unit (the scan's declared units); `refit`: the
 /// identity-space fit from a candidate `t` (its placement in the model frame and the fitted
-/// `#V` points placed by it), which the confidence is measured on.
-pub fn automatic(
+/// `#V` points placed by it, and whatever else the caller keeps of it: returned for the
+/// chosen candidate), which the confidence is measured on.
+pub fn automatic<F: Send>(
     template: &Mesh,
     face: &[[f64; 3]],
     region: &[u32],
@@ -290,8 +291,8 @@ pub fn automatic(
     surface: &Surface,
     mm_per_unit: f64,
     s: &InitSettings,
-    refit: &(dyn Fn(&Similarity) -> (Similarity, Vec<[f64; 3]>) + Sync),
-) -> Result<(Similarity, InitReport), InitError> {
+    refit: &(dyn Fn(&Similarity) -> (Similarity, Vec<[f64; 3]>, F) + Sync),
+) -> Result<(Similarity, InitReport, F), InitError> {
     let (cf, af, vf) = principal_frame(template, face);
     let (cs, as_, vs) = principal_frame(scan, &scan.points);
     let normals = vertex_normals_for(template, face);
@@ -352,20 +353,21 @@ pub fn automatic(
         .filter(|c| c.t.inverse().compose(&best.t).rotation_angle() > 30f64.to_radians())
         .max_by(|a, b| a.score.total_cmp(&b.score));
     // Both refined by the identity-space fit and scored as fitted faces.
-    let refined = |c: &Candidate| -> Candidate {
-        let (placement, fitted) = refit(&c.t);
+    let refined = |c: &Candidate| -> (Candidate, F) {
+        let (placement, fitted, kept) = refit(&c.t);
         let normals = vertex_normals_for(template, &fitted);
         let pts: Vec<[f64; 3]> = sample.iter().map(|&v| fitted.get(v).copied().unwrap_or([f64::NAN; 3])).collect();
         let nrm: Vec<[f64; 3]> = sample.iter().map(|&v| normals.get(v).copied().unwrap_or([0.0; 3])).collect();
-        Candidate {
+        let refined = Candidate {
             score: inlier_fraction(surface, &c.t, &pts, &nrm),
             t: c.t.compose(&placement),
-        }
+        };
+        (refined, kept)
     };
     let (rb, rs) = rayon::join(|| refined(best), || second.map(refined));
-    let (chosen, start, other) = match (rs, second) {
-        (Some(r2), Some(c2)) if r2.score > rb.score => (r2, c2, Some(rb)),
-        (r2, _) => (rb, best, r2),
+    let ((chosen, kept), start, other) = match (rs, second) {
+        (Some(r2), Some(c2)) if r2.0.score > rb.0.score => (r2, c2, Some(rb.0)),
+        (r2, _) => (rb, best, r2.map(|r| r.0)),
     };
     // Refinements that ended in the same orientation are one answer, not two.
     let competitor = other
@@ -390,7 +392,7 @@ pub fn automatic(
         mean_face_confidence: Some(start.score),
         candidates: candidates.len(),
     };
-    Ok((start.t, report))
+    Ok((start.t, report, kept))
 }
 
 /// Fraction of the points `pts` (model frame, normals `nrm`), placed by `t`, within 3 mm

@@ -360,8 +360,10 @@ pub fn register(
         capture_decay: settings.model_capture_decay,
     };
     let t = Instant::now();
-    let (mut to_scan, init_report) = if resolved.is_empty() {
-        init::automatic(
+    // Without landmarks the alignment's confidence is measured on identity-space fits, of which
+    // the chosen one is the registration's own (the same start, weights and target).
+    let (mut to_scan, init_report, prefit) = if resolved.is_empty() {
+        let (t, report, fit) = init::automatic(
             template,
             &mean_face,
             &face_region(model),
@@ -372,11 +374,13 @@ pub fn register(
             &|start| {
                 let target = surface::Target::new(&surface, *start);
                 let fit = identity::fit_to_scan(&space, template, &target, &[], &settings.nicp.rejection, &weights);
-                (fit.placement, fit.points)
+                (fit.placement, fit.points.clone(), fit)
             },
-        )?
+        )?;
+        (t, report, Some(fit))
     } else {
-        init::from_landmarks(&mean_face, &resolved, &surface, settings.scan_units.to_mm(), &settings.init)?
+        let (t, report) = init::from_landmarks(&mean_face, &resolved, &surface, settings.scan_units.to_mm(), &settings.init)?;
+        (t, report, None)
     };
     stage(&mut stages, "init", t.elapsed().as_secs_f64());
 
@@ -387,13 +391,17 @@ pub fn register(
     let target = surface::Target::new(&surface, to_scan);
     // The non-rigid ICP's systems depend on the template only: built meanwhile, on the cores
     // the fit's serial steps leave idle.
-    let (fit, systems) = rayon::join(
-        || identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, &weights),
-        || {
-            let t = Instant::now();
-            nicp::NicpSystems::new(template, &settings.nicp).map(|s| (s, t.elapsed().as_secs_f64()))
-        },
-    );
+    let build_systems = || {
+        let t = Instant::now();
+        nicp::NicpSystems::new(template, &settings.nicp).map(|s| (s, t.elapsed().as_secs_f64()))
+    };
+    let (fit, systems) = match prefit {
+        Some(fit) => (fit, build_systems()),
+        None => rayon::join(
+            || identity::fit_to_scan(&space, template, &target, &lm_model, &settings.nicp.rejection, &weights),
+            build_systems,
+        ),
+    };
     let (systems, systems_s) = systems?;
     // Absorb the fit's placement into the model → scan similarity, so the model frame stays the
     // identity space's frame.

@@ -43,7 +43,9 @@ pub struct RegionalSettings {
     pub coupling: f64,
     /// Weight of the point-to-point pull relative to the point-to-plane rows.
     pub point_weight: f64,
-    /// Weight of all landmarks together relative to all accepted correspondences.
+    /// Weight of all landmarks together relative to all accepted correspondences (0.25: the
+    /// global fit already placed the face by them; held lighter, the patches follow the scan
+    /// between clicks instead of each click's noise, docs/method.md step 2b).
     pub landmark_weight: f64,
     /// Leading identity components each patch may deviate in (0: all).
     pub components: usize,
@@ -56,7 +58,7 @@ impl Default for RegionalSettings {
             prior: 1e-4,
             coupling: 0.1,
             point_weight: 0.2,
-            landmark_weight: 1.0,
+            landmark_weight: 0.25,
             components: 0,
         }
     }

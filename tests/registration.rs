@@ -1142,3 +1142,81 @@ fn the_regional_fit_represents_a_face_the_global_space_cannot() {
         global
     );
 }
+
+/// `points` (dataset frame, mm) with everything below `y0` bent about the horizontal axis
+/// through `(·, y0, z0)`: the angle grows smoothly from 0 at `y0` to `max_deg` at `y0 − depth`
+/// and stays there below — a chin and jaw held at another angle than any training face's.
+fn bent(points: &[[f64; 3]], y0: f64, z0: f64, depth: f64, max_deg: f64) -> Vec<[f64; 3]> {
+    points
+        .iter()
+        .map(|&[x, y, z]| {
+            let s = ((y0 - y) / depth).clamp(0.0, 1.0);
+            let a = max_deg.to_radians() * s * s * (3.0 - 2.0 * s);
+            let (dy, dz) = (y - y0, z - z0);
+            [x, y0 + dy * a.cos() - dz * a.sin(), z0 + dy * a.sin() + dz * a.cos()]
+        })
+        .collect()
+}
+
+#[test]
+fn a_region_turned_away_from_the_mean_face_is_still_captured() {
+    // The identity fit accepts correspondences up to `model_capture_mm` in every round
+    // (docs/method.md step 2): with the range shrinking to the rejection floor (3 mm) after
+    // two rounds, as before, the bent part of the face was left to the non-rigid ICP.
+    let f = fixture();
+    let id = 3;
+    let chin = f.ds.shape_points(id, 0)[f.ds.landmarks["chin"] as usize];
+    let bend = |p: &[[f64; 3]]| bent(p, chin[1] + 30.0, chin[2] - 40.0, 30.0, 14.0);
+    let truth = bend(&f.ds.shape_points(id, 0));
+    let fine = f.fine.template.with_points(bend(&f.fine.shape_points(id, 0)));
+    let scan = simulate::raw_scan(
+        &fine,
+        &simulate::RawScan {
+            noise: 0.05,
+            hole: None,
+            extra_geometry: false,
+            shuffle: true,
+            seed: 17,
+        },
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    let noise = Normal::new(0.0, 0.3).unwrap();
+    let clicks: BTreeMap<String, [f64; 3]> = f
+        .model
+        .info
+        .landmarks
+        .iter()
+        .map(|(k, &v)| (k.clone(), truth[v as usize].map(|c| c + noise.sample(&mut rng))))
+        .collect();
+    let lm = sidecar(&clicks, &Similarity::identity(), Units::Mm, Units::Mm);
+    // Error over the bent part of the face region.
+    let region: Vec<u32> = f
+        .model
+        .eval_vertices
+        .iter()
+        .copied()
+        .filter(|&v| truth[v as usize][1] < chin[1] + 20.0)
+        .collect();
+    assert!(region.len() > 50, "{} bent vertices", region.len());
+    let error = |s: &RegisterSettings| {
+        // The scan is in the dataset frame: the result is compared as it is.
+        let reg = registered(&f.model, &scan, Some(&lm), s);
+        region
+            .iter()
+            .map(|&v| norm(sub(reg.mesh.points[v as usize], truth[v as usize])))
+            .sum::<f64>()
+            / region.len() as f64
+    };
+    let now = error(&RegisterSettings::default());
+    let shrinking = error(&RegisterSettings {
+        model_capture_decay: 0.6,
+        ..Default::default()
+    });
+    eprintln!(
+        "bent chin and jaw ({} vertices): {now:.3} mm with the capture range kept, {shrinking:.3} mm with it shrinking",
+        region.len()
+    );
+    // 1.44 against 1.60 mm at the time of writing (8°: 0.83 / 0.86, 20°: 2.22 / 2.29; the bent
+    // chin is outside the identity space, so neither is small).
+    assert!(now < 0.95 * shrinking, "{now} vs {shrinking}");
+}

@@ -34,25 +34,35 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `rigsynth dataset synth` into `dir`: `identities` × `expressions` procedural faces of about
+/// `vertices` vertices (`seed`: the command's default when `None`).
+fn synth_faces(dir: &Path, identities: usize, expressions: usize, vertices: usize, seed: Option<u64>) {
+    let (i, e, v) = (identities.to_string(), expressions.to_string(), vertices.to_string());
+    let seed = seed.map(|x| x.to_string());
+    let mut args = vec![
+        "dataset",
+        "synth",
+        "--out",
+        s(dir),
+        "--identities",
+        &i,
+        "--expressions",
+        &e,
+        "--vertices",
+        &v,
+    ];
+    if let Some(seed) = &seed {
+        args.extend(["--seed", seed.as_str()]);
+    }
+    ok(&args);
+}
+
 #[test]
 fn synth_check_train_load_reproduces_the_training_meshes() {
     let d = tempfile::tempdir().unwrap();
     let ds_dir = d.path().join("faces");
     let model = d.path().join("faces.rsm");
-    ok(&[
-        "dataset",
-        "synth",
-        "--out",
-        s(&ds_dir),
-        "--identities",
-        "6",
-        "--expressions",
-        "5",
-        "--vertices",
-        "2000",
-        "--seed",
-        "3",
-    ]);
+    synth_faces(&ds_dir, 6, 5, 2000, Some(3));
     let check = ok(&["dataset", "check", s(&ds_dir)]);
     assert!(check.contains("no problems found") && check.contains("jawOpen"), "{check}");
     ok(&["train", "--dataset", s(&ds_dir), "--out", s(&model), "--patches", "12"]);
@@ -99,18 +109,7 @@ fn held_out_evaluation_orders_the_methods_as_the_paper() {
     let ds_dir = d.path().join("faces");
     let model = d.path().join("faces.rsm");
     let report = d.path().join("report.json");
-    ok(&[
-        "dataset",
-        "synth",
-        "--out",
-        s(&ds_dir),
-        "--identities",
-        "20",
-        "--expressions",
-        "10",
-        "--vertices",
-        "4000",
-    ]);
+    synth_faces(&ds_dir, 20, 10, 4000, None);
     let held = "id016,id017,id018,id019";
     ok(&["train", "--dataset", s(&ds_dir), "--out", s(&model), "--exclude", held]);
     let plots = d.path().join("plots");
@@ -218,18 +217,7 @@ fn synth_writes_one_obj_per_expression_and_a_summary_and_refuses_bad_input() {
     let d = tempfile::tempdir().unwrap();
     let ds_dir = d.path().join("faces");
     let model = d.path().join("faces.rsm");
-    ok(&[
-        "dataset",
-        "synth",
-        "--out",
-        s(&ds_dir),
-        "--identities",
-        "8",
-        "--expressions",
-        "6",
-        "--vertices",
-        "2000",
-    ]);
+    synth_faces(&ds_dir, 8, 6, 2000, None);
     ok(&[
         "train",
         "--dataset",
@@ -411,20 +399,7 @@ fn a_closed_stdout_is_not_a_panic() {
     use std::process::{Command, Stdio};
     let d = tempfile::tempdir().unwrap();
     let (ds_dir, model) = (d.path().join("faces"), d.path().join("faces.rsm"));
-    ok(&[
-        "dataset",
-        "synth",
-        "--out",
-        s(&ds_dir),
-        "--identities",
-        "4",
-        "--expressions",
-        "3",
-        "--vertices",
-        "800",
-        "--seed",
-        "5",
-    ]);
+    synth_faces(&ds_dir, 4, 3, 800, Some(5));
     ok(&["train", "--dataset", s(&ds_dir), "--out", s(&model), "--patches", "6"]);
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigsynth"))
         .args(["model", "info", s(&model), "--verify"])
